@@ -1,0 +1,8 @@
+// Each binding file registers one part of the Python API on the module nefsac._core.
+#pragma once
+#include <nanobind/nanobind.h>
+
+namespace nb = nanobind;
+void bind_estimators(nb::module_& m);  // bind_estimators.cpp: estimate_essential/_fundamental (+ batch)
+void bind_filter(nb::module_& m);      // bind_filter.cpp: native NeFSAC network (SampleFilter backend)
+void bind_labels(nb::module_& m);      // bind_labels.cpp: batched minimal-sample labelling for training

@@ -1,0 +1,8 @@
+#include "bindings.hpp"
+
+NB_MODULE(_core, m) {
+  m.doc() = "nefsac native core: robust two-view estimation and the NeFSAC sample filter";
+  bind_estimators(m);
+  bind_filter(m);
+  bind_labels(m);
+}

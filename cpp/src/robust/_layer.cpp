@@ -1,0 +1,1 @@
+// keeps the layer library non-empty
