@@ -1,3 +1,181 @@
-#include "bindings.hpp"
+// nefsac._core._NetworkScorer: the native NeFSAC network (backend of nefsac.filter.SampleFilter).
+// Arrays are validated here (dtype, shape, C order, CPU) with ValueErrors naming the argument; the Python layer
+// converts user input to float32 / int32 C-contiguous arrays before calling.
+#include <cstring>
+#include <memory>
+#include <mutex>
+#include <stdexcept>
+#include <string>
+#include <vector>
 
-void bind_filter(nb::module_& m) { (void)m; }
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/pair.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/tuple.h>
+
+#include "bindings.hpp"
+#include "nefsac/filter/network.hpp"
+
+namespace {
+
+using AnyArray = nb::ndarray<nb::ro>;
+using OutArray = nb::ndarray<nb::numpy, float>;
+
+std::string shape_str(const AnyArray& a) {
+  std::string s = "(";
+  for (size_t i = 0; i < a.ndim(); ++i) s += (i ? ", " : "") + std::to_string(a.shape(i));
+  return s + (a.ndim() == 1 ? ",)" : ")");
+}
+
+// Checks dtype (float32 or int32), CPU, C-contiguity and the shape (-1 = any); returns the data pointer.
+template <typename T>
+const T* checked(const AnyArray& a, const char* name, std::initializer_list<long> shape) {
+  if (!a.is_valid()) throw nb::value_error((std::string(name) + ": expected an array").c_str());
+  const char* tname = std::is_same_v<T, float> ? "float32" : "int32";
+  if (a.dtype() != nb::dtype<T>())
+    throw nb::value_error((std::string(name) + ": expected dtype " + tname).c_str());
+  if (a.device_type() != nb::device::cpu::value)
+    throw nb::value_error((std::string(name) + ": expected a CPU array").c_str());
+  bool ok = a.ndim() == shape.size();
+  size_t i = 0;
+  for (long s : shape) {
+    if (!ok) break;
+    if (s >= 0 && long(a.shape(i)) != s) ok = false;
+    ++i;
+  }
+  if (!ok) {
+    std::string want = "(";
+    i = 0;
+    for (long s : shape) want += (i++ ? ", " : "") + (s >= 0 ? std::to_string(s) : std::string("*"));
+    want += shape.size() == 1 ? ",)" : ")";
+    throw nb::value_error((std::string(name) + ": expected shape " + want + ", got " + shape_str(a)).c_str());
+  }
+  int64_t expect = 1;
+  for (size_t d = a.ndim(); d-- > 0;) {
+    if (a.shape(d) != 1 && a.stride(d) != expect)
+      throw nb::value_error((std::string(name) + ": expected a C-contiguous array").c_str());
+    expect *= int64_t(a.shape(d));
+  }
+  return static_cast<const T*>(a.data());
+}
+
+std::vector<float> to_vec(const AnyArray& a, const char* name, std::initializer_list<long> shape) {
+  const float* p = checked<float>(a, name, shape);
+  return std::vector<float>(p, p + a.size());
+}
+
+OutArray make_out(float* data, std::initializer_list<size_t> shape) {
+  nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<float*>(p); });
+  return OutArray(data, shape, owner);
+}
+
+struct PyNetworkScorer {
+  nefsac::NetworkWeights weights;  // kept so that other bindings can build their own (per-thread) scorers
+  std::unique_ptr<nefsac::NetworkScorer> scorer;
+  std::mutex mu;  // NetworkScorer owns scratch buffers: serialise concurrent calls from Python threads
+};
+
+}  // namespace
+
+// For other binding files (declare it there): the weights of a nefsac._core._NetworkScorer instance, e.g.
+// SampleFilter._native, to construct nefsac::NetworkScorer objects inside native estimators (one per thread).
+// Throws nb::type_error if obj is not a _NetworkScorer. Call with the GIL held.
+const nefsac::NetworkWeights& nefsac_network_weights(nb::handle obj) {
+  if (!nb::isinstance<PyNetworkScorer>(obj))
+    throw nb::type_error("expected a nefsac._core._NetworkScorer (SampleFilter._native)");
+  return nb::cast<PyNetworkScorer&>(obj).weights;
+}
+
+void bind_filter(nb::module_& m) {
+  nb::class_<PyNetworkScorer>(m, "_NetworkScorer",
+                              "Native float32 NeFSAC network (see nefsac/filter/network.hpp). Not for direct use: "
+                              "nefsac.filter.SampleFilter wraps it.")
+      .def(
+          "__init__",
+          [](PyNetworkScorer* self, const AnyArray& aggr, const AnyArray& mlp1_w0, const AnyArray& mlp1_b0,
+             const AnyArray& mlp1_w1, const AnyArray& mlp1_b1, const AnyArray& mlp2_w0, const AnyArray& mlp2_b0,
+             const AnyArray& mlp2_w1, const AnyArray& mlp2_b1, const AnyArray& fin_w0, const AnyArray& fin_b0,
+             const AnyArray& fin_w1, const AnyArray& fin_b1, int width1, int width2, int width_head,
+             int sample_size) {
+            nefsac::NetworkWeights w;
+            w.sample_size = sample_size;
+            w.width1 = width1, w.width2 = width2, w.width_head = width_head;
+            if (width1 < 1 || width2 < 1 || width_head < 1)
+              throw nb::value_error("widths must be positive");
+            const long w1 = width1, w2 = width2, wh = width_head;
+            const std::vector<float> ag = to_vec(aggr, "aggr", {3});
+            for (int i = 0; i < 3; ++i) w.aggr[i] = ag[i];
+            w.mlp1_w0 = to_vec(mlp1_w0, "mlp1_w0", {w1, 4});
+            w.mlp1_b0 = to_vec(mlp1_b0, "mlp1_b0", {w1});
+            w.mlp1_w1 = to_vec(mlp1_w1, "mlp1_w1", {w1, w1});
+            w.mlp1_b1 = to_vec(mlp1_b1, "mlp1_b1", {w1});
+            w.mlp2_w0 = to_vec(mlp2_w0, "mlp2_w0", {w2, 2 * w1});
+            w.mlp2_b0 = to_vec(mlp2_b0, "mlp2_b0", {w2});
+            w.mlp2_w1 = to_vec(mlp2_w1, "mlp2_w1", {w2, w2});
+            w.mlp2_b1 = to_vec(mlp2_b1, "mlp2_b1", {w2});
+            w.fin_w0 = to_vec(fin_w0, "fin_w0", {wh, w2});
+            w.fin_b0 = to_vec(fin_b0, "fin_b0", {wh});
+            w.fin_w1 = to_vec(fin_w1, "fin_w1", {3, wh});
+            w.fin_b1 = to_vec(fin_b1, "fin_b1", {3});
+            new (self) PyNetworkScorer();
+            try {
+              self->weights = w;
+              self->scorer = std::make_unique<nefsac::NetworkScorer>(w);  // NetworkWeights::check -> ValueError
+            } catch (...) {
+              self->~PyNetworkScorer();
+              throw;
+            }
+          },
+          nb::arg("aggr"), nb::arg("mlp1_w0"), nb::arg("mlp1_b0"), nb::arg("mlp1_w1"), nb::arg("mlp1_b1"),
+          nb::arg("mlp2_w0"), nb::arg("mlp2_b0"), nb::arg("mlp2_w1"), nb::arg("mlp2_b1"), nb::arg("fin_w0"),
+          nb::arg("fin_b0"), nb::arg("fin_w1"), nb::arg("fin_b1"), nb::arg("width1") = 32, nb::arg("width2") = 64,
+          nb::arg("width_head") = 32, nb::arg("sample_size") = 5,
+          "Weights in torch layout (W is [out, in]), float32 C-contiguous.")
+      .def_prop_ro("sample_size", [](PyNetworkScorer& s) { return s.scorer->sample_size(); })
+      .def_prop_ro("num_points", [](PyNetworkScorer& s) { return s.scorer->num_points(); })
+      .def(
+          "score_samples",
+          [](PyNetworkScorer& s, const AnyArray& samples) {
+            const long mm = s.scorer->sample_size();
+            const float* x = checked<float>(samples, "samples", {-1, mm, 4});
+            const size_t B = samples.shape(0);
+            if (B > size_t(1) << 30) throw nb::value_error("samples: batch too large");
+            std::unique_ptr<float[]> ls(new float[std::max<size_t>(B, 1)]), br(new float[std::max<size_t>(B, 1) * 3]);
+            {
+              nb::gil_scoped_release release;
+              std::lock_guard<std::mutex> lock(s.mu);
+              s.scorer->score_samples(x, int(B), ls.get(), br.get());
+            }
+            return std::make_pair(make_out(ls.release(), {B}), make_out(br.release(), {B, 3}));
+          },
+          nb::arg("samples"),
+          "samples: float32 (B, m, 4) -> (log_score (B,), branches (B, 3)).")
+      .def(
+          "set_points",
+          [](PyNetworkScorer& s, const AnyArray& points) {
+            const float* x = checked<float>(points, "points", {-1, 4});
+            const size_t n = points.shape(0);
+            if (n > size_t(1) << 28) throw nb::value_error("points: too many points");
+            nb::gil_scoped_release release;
+            std::lock_guard<std::mutex> lock(s.mu);
+            s.scorer->set_points(x, int(n));
+          },
+          nb::arg("points"), "points: float32 (n, 4) correspondences in the model's input convention (cached).")
+      .def(
+          "score_indices",
+          [](PyNetworkScorer& s, const AnyArray& indices) {
+            const long mm = s.scorer->sample_size();
+            const int32_t* ix = checked<int32_t>(indices, "indices", {-1, mm});
+            const size_t B = indices.shape(0);
+            if (B > size_t(1) << 30) throw nb::value_error("indices: batch too large");
+            std::unique_ptr<float[]> ls(new float[std::max<size_t>(B, 1)]), br(new float[std::max<size_t>(B, 1) * 3]);
+            {
+              nb::gil_scoped_release release;
+              std::lock_guard<std::mutex> lock(s.mu);
+              s.scorer->score_indices(ix, int(B), ls.get(), br.get());  // std::out_of_range -> IndexError
+            }
+            return std::make_pair(make_out(ls.release(), {B}), make_out(br.release(), {B, 3}));
+          },
+          nb::arg("indices"),
+          "indices: int32 (B, m) into the points of set_points -> (log_score (B,), branches (B, 3)).");
+}

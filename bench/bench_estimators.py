@@ -1,0 +1,129 @@
+"""Benchmark of nefsac against the peers on the same correspondences, single thread.
+
+Sets: synthetic (generic and driving scenes, inlier ratio 0.1-0.7), KITTI 06 easy (gaps 1-5, ratio 0.8),
+KITTI 06 hard (gaps 6-12, ratio 0.9), Strecha (fountain-P11 and Herz-Jesus-P8, consecutive and next-but-one
+views, half resolution). Reports AUC@5/10/20 of max(R, t) error, median errors, median and mean ms, models
+evaluated; writes bench/results/estimators_<problem>.md and .json.
+
+    python bench/bench_estimators.py --problem E [--sets synthetic,kitti-easy,kitti-hard,strecha] [--stride 1]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
+
+import nefsac  # noqa: E402
+from nefsac.eval import peers  # noqa: E402
+from nefsac.eval.metrics import summarize  # noqa: E402
+
+NEFSAC_E = {
+    "nefsac": {},
+    "nefsac-uniform-msac": {"sampler": "uniform", "score": "msac"},
+    "nefsac-magsac++": {"score": "magsac++"},
+}
+NEFSAC_F = NEFSAC_E
+
+
+def run_nefsac(problem: str, cfg: dict, p: common.Problem, threshold: float):
+    if problem == "E":
+        t0 = time.perf_counter()
+        r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, threshold=threshold, **cfg)
+        dt = time.perf_counter() - t0
+        R, t = (r.R, r.t) if r.success else (None, None)
+    else:
+        t0 = time.perf_counter()
+        r = nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, image_size1=p.size1, image_size2=p.size2,
+                                        threshold=threshold, **cfg)
+        dt = time.perf_counter() - t0
+        R = t = None
+        if r.success:
+            R, t, _ = peers.pose_from_fundamental(r.F, p.x1, p.x2, p.K1, p.K2, r.inliers)
+            dt = time.perf_counter() - t0
+    return R, t, dt, r.stats["models_evaluated"]
+
+
+def run_peer(problem: str, name: str, p: common.Problem, threshold: float):
+    res = peers.run_peer(name, p.x1, p.x2, p.K1, p.K2, threshold=threshold, problem=problem,
+                         image_size1=p.size1, image_size2=p.size2)
+    return res.R, res.t, res.seconds, (res.models if res.models is not None else res.iterations)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--problem", default="E", choices=["E", "F"])
+    ap.add_argument("--sets", default="synthetic,kitti-easy,kitti-hard,strecha")
+    ap.add_argument("--stride", type=int, default=1, help="KITTI frame stride")
+    ap.add_argument("--synthetic-count", type=int, default=20)
+    ap.add_argument("--threshold", type=float, default=1.0)
+    ap.add_argument("--methods", default="", help="comma list to restrict methods")
+    ap.add_argument("--out", default="")
+    args = ap.parse_args(argv)
+    try:
+        import cv2
+        cv2.setNumThreads(1)
+    except ImportError:
+        pass
+    sets = {}
+    for s in args.sets.split(","):
+        if s == "synthetic":
+            for kind in ("generic", "driving"):
+                for ratio in (0.1, 0.3, 0.5, 0.7):
+                    sets[f"synth-{kind}-{ratio}"] = common.synthetic_set(kind, ratio, args.synthetic_count)
+        elif not common.have_shared():
+            print(f"skipping {s}: ../shared/data not found", file=sys.stderr)
+        elif s == "kitti-easy":
+            sets[s] = common.kitti_set(False, args.stride)
+        elif s == "kitti-hard":
+            sets[s] = common.kitti_set(True, args.stride)
+        elif s == "strecha":
+            sets[s] = common.strecha_set()
+        elif s == "tum":
+            sets[s] = common.tum_set()
+    ours = NEFSAC_E if args.problem == "E" else NEFSAC_F
+    methods = list(ours) + peers.available_peers(args.problem)
+    if args.methods:
+        keep = set(args.methods.split(","))
+        methods = [m for m in methods if m in keep]
+    rows, raw = [], {}
+    for set_name, problems in sets.items():
+        print(f"== {set_name}: {len(problems)} pairs, median {int(np.median([len(p.x1) for p in problems]))} matches",
+              flush=True)
+        for m in methods:
+            recs = []
+            for p in problems:
+                if m in ours:
+                    R, t, dt, models = run_nefsac(args.problem, ours[m], p, args.threshold)
+                else:
+                    R, t, dt, models = run_peer(args.problem, m, p, args.threshold)
+                re, te = common.errors(R, t, p)
+                recs.append({"R_err": re, "t_err": te, "seconds": dt, "models": models})
+            s = summarize(recs)
+            row = {"set": set_name, "method": m, **s}
+            rows.append(row)
+            raw.setdefault(set_name, {})[m] = recs
+            print(f"  {m:24s} AUC@10 {s['auc@10']:6.2f}  medR {s['median_R_err']:.3f}  medt {s['median_t_err']:.3f}"
+                  f"  med {s['median_ms']:7.2f} ms  mean {s['mean_ms']:7.2f} ms  models {s['mean_models']:.0f}",
+                  flush=True)
+    cols = [("set", "set", ""), ("method", "method", ""), ("AUC@5", "auc@5", "{:.2f}"), ("AUC@10", "auc@10", "{:.2f}"),
+            ("AUC@20", "auc@20", "{:.2f}"), ("med R err", "median_R_err", "{:.3f}"),
+            ("med t err", "median_t_err", "{:.3f}"), ("med ms", "median_ms", "{:.2f}"), ("mean ms", "mean_ms", "{:.2f}"),
+            ("models", "mean_models", "{:.0f}"), ("fail", "failure_rate", "{:.3f}")]
+    table = common.markdown_table(rows, cols)
+    common.RESULTS.mkdir(parents=True, exist_ok=True)
+    out = Path(args.out) if args.out else common.RESULTS / f"estimators_{args.problem}.md"
+    out.write_text(f"# Estimators, problem {args.problem}, threshold {args.threshold} px, single thread\n\n"
+                   f"AUC in percent.\n\n{table}\n")
+    out.with_suffix(".json").write_text(json.dumps(raw, default=float))
+    print(table)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,68 @@
+// Single-core fp32 FMA throughput microbenchmark (used by bench_filter_speed.py).
+// Runs NACC independent accumulator chains of fused multiply-adds (enough to cover FMA latency on all ports),
+// for the widest vector ISA the compiler was told about (-march=native), and reports the best-of-N rate in
+// GFMA/s (one FMA = one multiply-add per lane; FLOP/s = 2x this).
+// Build: g++ -O3 -march=native -o fma_peak fma_peak.cpp
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <immintrin.h>
+
+#if defined(__AVX512F__)
+using V = __m512;
+static constexpr int kLanes = 16;
+static const char* kIsa = "avx512f";
+static inline V vset(float x) { return _mm512_set1_ps(x); }
+static inline V vfma(V a, V b, V c) { return _mm512_fmadd_ps(a, b, c); }
+static inline V vadd(V a, V b) { return _mm512_add_ps(a, b); }
+static inline float vsum(V a) { return _mm512_reduce_add_ps(a); }
+#elif defined(__AVX2__) && defined(__FMA__)
+using V = __m256;
+static constexpr int kLanes = 8;
+static const char* kIsa = "avx2+fma";
+static inline V vset(float x) { return _mm256_set1_ps(x); }
+static inline V vfma(V a, V b, V c) { return _mm256_fmadd_ps(a, b, c); }
+static inline V vadd(V a, V b) { return _mm256_add_ps(a, b); }
+static inline float vsum(V a) {
+  alignas(32) float t[8]; _mm256_store_ps(t, a); float s = 0; for (float x : t) s += x; return s;
+}
+#else
+#error "fma_peak needs AVX2+FMA or AVX-512 (compile with -march=native on an x86-64 machine that has them)"
+#endif
+
+static constexpr int NACC = 16;  // independent chains: >= FMA latency (4) x FMA ports (2), with margin
+
+// Explicit register variables (an array would be spilled to the stack by GCC and measure the store path).
+__attribute__((noinline)) static float run(long iters, float m, float a) {
+  const V vm = vset(m), va = vset(a);
+  V c0 = vset(1.00f), c1 = vset(1.01f), c2 = vset(1.02f), c3 = vset(1.03f), c4 = vset(1.04f), c5 = vset(1.05f),
+    c6 = vset(1.06f), c7 = vset(1.07f), c8 = vset(1.08f), c9 = vset(1.09f), c10 = vset(1.10f), c11 = vset(1.11f),
+    c12 = vset(1.12f), c13 = vset(1.13f), c14 = vset(1.14f), c15 = vset(1.15f);
+  for (long it = 0; it < iters; ++it) {
+    c0 = vfma(c0, vm, va); c1 = vfma(c1, vm, va); c2 = vfma(c2, vm, va); c3 = vfma(c3, vm, va);
+    c4 = vfma(c4, vm, va); c5 = vfma(c5, vm, va); c6 = vfma(c6, vm, va); c7 = vfma(c7, vm, va);
+    c8 = vfma(c8, vm, va); c9 = vfma(c9, vm, va); c10 = vfma(c10, vm, va); c11 = vfma(c11, vm, va);
+    c12 = vfma(c12, vm, va); c13 = vfma(c13, vm, va); c14 = vfma(c14, vm, va); c15 = vfma(c15, vm, va);
+  }
+  V s = vadd(vadd(vadd(vadd(c0, c1), vadd(c2, c3)), vadd(vadd(c4, c5), vadd(c6, c7))),
+             vadd(vadd(vadd(c8, c9), vadd(c10, c11)), vadd(vadd(c12, c13), vadd(c14, c15))));
+  return vsum(s);
+}
+
+int main(int argc, char** argv) {
+  const long iters = argc > 1 ? std::atol(argv[1]) : 20000000L;
+  const int reps = argc > 2 ? std::atoi(argv[2]) : 7;
+  double best = 0;
+  float sink = 0;
+  run(iters / 10, 0.999999f, 1e-7f);  // warm up (frequency ramp, AVX-512 license)
+  for (int r = 0; r < reps; ++r) {
+    auto t0 = std::chrono::steady_clock::now();
+    sink += run(iters, 0.999999f, 1e-7f);
+    double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    double gfma = double(iters) * NACC * kLanes / s * 1e-9;
+    if (gfma > best) best = gfma;
+  }
+  std::printf("isa=%s lanes=%d chains=%d best_gfma_per_s=%.3f gflops=%.3f (sink %g)\n", kIsa, kLanes, NACC, best,
+              2 * best, double(sink));
+  return 0;
+}

@@ -1,0 +1,100 @@
+// Native float32 inference of the NeFSAC minimal-sample scoring network (Cavalli et al., ECCV 2022).
+//
+// Network (per minimal sample of m correspondences, channels (x1, y1, x2, y2)):
+//   f_i  = LReLU(W1b LReLU(W1a x_i + b1a) + b1b)                      mlp1, 4 -> width1 -> width1
+//   g    = max_i f_i                                                   pooled point feature
+//   y_i  = LReLU(W2b LReLU(W2a [f_i; g] + b2a) + b2b)                  mlp2, 2*width1 -> width2 -> width2
+//   e    = max_i y_i                                                   sample feature
+//   z    = max(e(x1,y1,x2,y2), e(x2,y2,x1,y1))                         image-swap invariance
+//   l    = Wfb LReLU(Wfa z + bfa) + bfb                                head -> 3 logits
+//   log_score = sum_j aggr_j * log_sigmoid(l_j)                        (score = prod_j sigmoid(l_j)^aggr_j)
+// LReLU has slope 0.01.
+//
+// Input conventions (the weights decide, nothing is normalised here): essential-matrix models take camera
+// coordinates (K^-1 applied to pixels); fundamental-matrix models take each image's pixels mapped to [-1, 1] by
+// that image's own width and height (x' = 2x/W - 1, y' = 2y/H - 1).
+//
+// Evaluation uses the structure of the network: mlp1 and the point half of mlp2's first layer depend on one
+// correspondence only, so NetworkScorer::set_points caches, per correspondence and per image order, f_i and
+// A_i = W2a[:, :width1] f_i + b2a; a sample then costs the pooled half W2a[:, width1:] g, the per-point
+// LReLU(A_i + P), mlp2's second layer on 2m rows, the max-pools and the head (about 47k multiply-adds for
+// m = 5 at the default widths). Kernels are register-blocked float32 FMA loops (AVX-512 / AVX2+FMA / portable).
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+namespace nefsac {
+
+// Weights in torch layout: every W is [out, in], row-major (a Linear computes x @ W^T + b).
+struct NetworkWeights {
+  int sample_size = 5;
+  int width1 = 32, width2 = 64, width_head = 32;
+  std::vector<float> mlp1_w0, mlp1_b0, mlp1_w1, mlp1_b1;  // [width1, 4], [width1], [width1, width1], [width1]
+  std::vector<float> mlp2_w0, mlp2_b0, mlp2_w1, mlp2_b1;  // [width2, 2*width1], [width2], [width2, width2], [width2]
+  std::vector<float> fin_w0, fin_b0, fin_w1, fin_b1;      // [width_head, width2], [width_head], [3, width_head], [3]
+  float aggr[3] = {1.f, 1.f, 1.f};                        // branch exponents of the score
+
+  // Throws std::invalid_argument with a message naming the offending array on wrong sizes, non-positive or
+  // absurd widths / sample size, or non-finite values.
+  void check() const;
+};
+
+namespace detail {
+struct AlignedFree { void operator()(float* p) const noexcept; };
+// 64-byte aligned float buffer (no std::vector so that resizing never value-initialises hot buffers twice).
+class FloatBuffer {
+ public:
+  void resize(std::size_t n);  // discards the contents when it grows
+  float* data() { return p_.get(); }
+  const float* data() const { return p_.get(); }
+  std::size_t size() const { return n_; }
+ private:
+  std::unique_ptr<float, AlignedFree> p_;
+  std::size_t n_ = 0;
+};
+}  // namespace detail
+
+// One per estimate call or per thread: not thread-safe (owns scratch buffers and the point cache).
+// Construction copies and re-lays out the weights; nothing is allocated inside score_* afterwards.
+class NetworkScorer {
+ public:
+  explicit NetworkScorer(const NetworkWeights& w);  // calls w.check()
+  int sample_size() const { return m_; }
+
+  // samples: (B, m, 4) float32, C order, in the model's input convention.
+  // log_score (B): sum_i aggr_i * log_sigmoid(z_i), computed stably. branches (B, 3): sigmoid(z_i), may be nullptr.
+  void score_samples(const float* samples, int B, float* log_score, float* branches);
+
+  // Cached path for the RANSAC loop: set the n correspondences once, (n, 4) float32 in the input convention
+  // (allocates the cache: ~(width1 + width2) * 2 floats per point) ...
+  void set_points(const float* points, int n);
+  int num_points() const { return n_; }
+  // ... then score B index tuples, (B, m) int32 indices into those points. Throws std::out_of_range on an index
+  // outside [0, n) (before writing any output).
+  void score_indices(const int32_t* idx, int B, float* log_score, float* branches);
+
+  // Number of samples processed per inner chunk (scratch is sized for this many).
+  static constexpr int kChunk = 20;
+
+ private:
+  void compute_point_cache(const float* points, int n, float* F, float* A, float* tmp) const;
+  void score_chunk(const int32_t* idx, int S, const float* F, const float* A, int n, float* log_score,
+                   float* branches);
+
+  int m_, w1_, w2_, wh_;      // sample size and true widths
+  int w1p_, w2p_, whp_;       // widths padded to the vector length (zero weights / biases in the padding)
+  float aggr_[3];
+  // Transposed, padded weights: WT[k * ld + out].
+  detail::FloatBuffer w1a_t_[2], b1a_, w1b_t_, b1b_, w2a_lt_, w2a_rt_, b2a_, w2b_t_, b2b_, wfa_t_, bfa_, wfb_, bfb_;
+  // Point cache (set_points): F[o][n][w1p], A[o][n][w2p] for the two image orders o.
+  int n_ = 0;
+  detail::FloatBuffer cacheF_, cacheA_, cacheTmp_;
+  // Per-chunk scratch.
+  detail::FloatBuffer G_, P_, H_, Z_, U_;
+  detail::FloatBuffer locF_, locA_, locTmp_;  // direct path: per-chunk point cache
+  std::vector<int32_t> locIdx_;
+};
+
+}  // namespace nefsac

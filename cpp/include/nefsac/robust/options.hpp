@@ -1,0 +1,61 @@
+// Options of the robust estimator: a plain struct with defaults (units in comments) and check().
+#pragma once
+#include <cstdint>
+#include <string>
+
+namespace nefsac {
+
+enum class SamplerKind { Uniform, Prosac };
+enum class ScoreKind { Msac, MagsacPP };
+enum class LocalOptKind { None, Lo, LoRefine };  // none | LO-RANSAC (inner LS + IRLS) | LO + nonlinear step
+enum class FilterMode { Fixed, Adaptive };
+
+struct RansacOptions {
+  double threshold = 1.0;        // inlier threshold on the Sampson error, pixels
+  double confidence = 0.999;     // probability of having drawn an all-inlier sample at termination
+  int64_t min_iterations = 50;   // minimal samples examined before termination may stop the run
+  int64_t max_iterations = 10000;  // hard cap on minimal samples examined
+  uint64_t seed = 0;             // seeds the per-call RNG
+  SamplerKind sampler = SamplerKind::Prosac;  // PROSAC when a quality is given, else uniform
+  ScoreKind score = ScoreKind::Msac;
+  bool sprt = true;              // SPRT verification (Chum & Matas 2008)
+  LocalOptKind local_optimization = LocalOptKind::LoRefine;
+  int lo_iterations = 10;        // inner RANSAC iterations of one LO run
+  int lo_sample_size = 0;        // inner sample size (0: 7 * minimal sample size, capped by the inliers / 2)
+  int lo_irls_iterations = 3;    // iteratively reweighted LS steps with a shrinking threshold
+  double lo_threshold_multiplier = 3.0;  // IRLS starts at this multiple of the threshold
+  bool final_refinement = true;  // nonlinear refinement on the final inliers (E: on (R, t); F: rank 2)
+  int refine_iterations = 20;    // LM iterations of the final refinement
+  bool degensac = true;          // F only: DEGENSAC homography test + plane-and-parallax
+  int prosac_growth_max_samples = 200000;  // PROSAC's T_N
+  double sprt_delta = 0.05;      // initial SPRT delta (probability a point fits a bad model), adapted
+  double sprt_epsilon = 0.1;     // initial SPRT epsilon (inlier ratio), adapted
+  double sprt_time_model = 200;  // cost of one hypothesis, in point verifications (SPRT's t_M)
+  // NeFSAC filter (the ranker itself is passed to the estimator separately)
+  int filter_batch = 10000;      // N: samples drawn and scored per batch
+  int filter_keep = 500;         // k: best samples of a batch that are examined, in order
+  FilterMode filter_mode = FilterMode::Adaptive;
+
+  // Empty when valid, else the name of the first bad option and why.
+  std::string check() const {
+    if (!(threshold > 0.0) || !(threshold < 1e300)) return "threshold must be a positive finite number of pixels";
+    if (!(confidence > 0.0 && confidence < 1.0)) return "confidence must be in (0, 1)";
+    if (min_iterations < 0) return "min_iterations must be >= 0";
+    if (max_iterations < 1) return "max_iterations must be >= 1";
+    if (min_iterations > max_iterations) return "min_iterations must be <= max_iterations";
+    if (lo_iterations < 0) return "lo_iterations must be >= 0";
+    if (lo_sample_size < 0) return "lo_sample_size must be >= 0";
+    if (lo_irls_iterations < 0) return "lo_irls_iterations must be >= 0";
+    if (!(lo_threshold_multiplier >= 1.0)) return "lo_threshold_multiplier must be >= 1";
+    if (refine_iterations < 0) return "refine_iterations must be >= 0";
+    if (prosac_growth_max_samples < 1) return "prosac_growth_max_samples must be >= 1";
+    if (!(sprt_delta > 0.0 && sprt_delta < 1.0)) return "sprt_delta must be in (0, 1)";
+    if (!(sprt_epsilon > 0.0 && sprt_epsilon < 1.0)) return "sprt_epsilon must be in (0, 1)";
+    if (!(sprt_time_model > 0.0)) return "sprt_time_model must be > 0";
+    if (filter_batch < 1) return "filter_batch must be >= 1";
+    if (filter_keep < 1 || filter_keep > filter_batch) return "filter_keep must be in [1, filter_batch]";
+    return {};
+  }
+};
+
+}  // namespace nefsac

@@ -1,0 +1,286 @@
+// The generic robust loop. It only wires the policy components:
+//   sampler (uniform | PROSAC, optionally ranked by the NeFSAC filter) -> sample check -> minimal solver ->
+//   model check (cheirality / orientation, DEGENSAC) -> verifier (SPRT, plus an exact early exit once a
+//   hypothesis cannot beat the best) -> score (MSAC | MAGSAC++) -> local optimization on every new best ->
+//   termination (RANSAC or PROSAC count, SPRT-aware) -> final refinement -> inlier mask.
+// A Problem supplies the geometry (see estimators/essential.cpp and estimators/fundamental.cpp):
+//   static constexpr int kMinimal, kNonMinimal;  static constexpr bool kDegeneracy;
+//   bool sample_ok(const int* idx);
+//   int solve(const int* idx, std::vector<Mat3>* models);           // minimal solver, conditioned coordinates
+//   bool check(const Mat3& M, const int* idx);                      // model check on the sample
+//   bool fit(const int* idx, const double* w, int n, Mat3* M);      // weighted least squares
+//   bool refine(const int* idx, const double* w, int n, int iters, double loss_scale, Mat3* M);
+//   bool degenerate(const Mat3& M, const int* idx, Mat3* H);        // kDegeneracy only
+//   bool from_homography(const Mat3& H, int i, int j, Mat3* M);      // kDegeneracy only
+#pragma once
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <vector>
+
+#include "nefsac/geometry/epipolar.hpp"
+#include "nefsac/robust/data.hpp"
+#include "nefsac/robust/options.hpp"
+#include "nefsac/robust/result.hpp"
+#include "nefsac/robust/rng.hpp"
+#include "nefsac/robust/sampler.hpp"
+#include "nefsac/robust/score.hpp"
+#include "nefsac/robust/sprt.hpp"
+#include "nefsac/robust/termination.hpp"
+#include "nefsac/solvers/homography.hpp"
+
+namespace nefsac {
+
+using Clock = std::chrono::steady_clock;
+inline double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+template <class Problem>
+class Ransac {
+ public:
+  Ransac(Problem& problem, const Correspondences& data, const RansacOptions& opt, Sampler& sampler, Rng& rng,
+         const std::vector<int>* prosac_order, double models_per_sample)
+      : P_(problem), d_(data), opt_(opt), sampler_(sampler), rng_(rng), scorer_(opt.score, opt.threshold),
+        sprt_(opt.sprt_epsilon, opt.sprt_delta, opt.sprt_time_model, models_per_sample), prosac_order_(prosac_order) {
+    const int n = d_.n;
+    idx_buf_.resize(n);
+    w_buf_.resize(n);
+    tmp_idx_.resize(n);
+    mask_sorted_.resize(prosac_order_ ? n : 0);
+    models_.reserve(16);
+  }
+
+  // Runs the loop; fills result.model (conditioned coordinates), result.F, inliers (storage order), stats.
+  void run(Result* res) {
+    const auto t_start = Clock::now();
+    constexpr int m = Problem::kMinimal;
+    int sample[m];
+    Stats& st = res->stats;
+    const int n = d_.n;
+    double best_cost = std::numeric_limits<double>::infinity();
+    int best_inliers = 0;
+    Mat3 best = Mat3::Zero();
+    bool have = false;
+    int64_t needed = opt_.max_iterations;
+    res->reason = Reason::MaxIterations;
+
+    for (int64_t it = 0; it < opt_.max_iterations; ++it) {
+      if (have && it >= std::max<int64_t>(needed, opt_.min_iterations)) { res->reason = Reason::Converged; break; }
+      auto t0 = Clock::now();
+      sampler_.next(rng_, sample);
+      ++st.iterations;
+      const bool ok = P_.sample_ok(sample);
+      auto t1 = Clock::now();
+      st.seconds_sampling += std::chrono::duration<double>(t1 - t0).count();
+      if (!ok) { ++st.samples_rejected; continue; }
+      const int nsol = P_.solve(sample, &models_);
+      int valid = 0;
+      for (int s = 0; s < nsol; ++s) {
+        if (P_.check(models_[s], sample)) models_[valid++] = models_[s];
+        else ++st.models_rejected;
+      }
+      auto t2 = Clock::now();
+      st.seconds_solver += std::chrono::duration<double>(t2 - t1).count();
+      bool improved = false;
+      for (int s = 0; s < valid; ++s) {
+        ++st.models_evaluated;
+        const Mat3 F = d_.to_pixels(models_[s]);
+        const Eval ev = evaluate(F, best_cost, opt_.sprt);
+        if (ev.stopped) {
+          sprt_.update_delta(ev.fits, ev.tested);
+          if (ev.by_sprt) ++st.sprt_rejections;
+          continue;
+        }
+        if (ev.cost < best_cost) {
+          best_cost = ev.cost; best_inliers = ev.fits; best = models_[s]; have = true; improved = true;
+          if constexpr (Problem::kDegeneracy) {
+            Mat3 H;
+            if (opt_.degensac && P_.degenerate(best, sample, &H)) {
+              ++st.degenerate_samples;
+              plane_and_parallax(H, &best, &best_cost, &best_inliers);
+            }
+          }
+        }
+      }
+      auto t3 = Clock::now();
+      st.seconds_scoring += std::chrono::duration<double>(t3 - t2).count();
+      if (improved) {
+        if (opt_.local_optimization != LocalOptKind::None && best_inliers >= Problem::kNonMinimal) {
+          local_optimize(&best, &best_cost, &best_inliers);
+          ++st.lo_runs;
+        }
+        sprt_.update_epsilon(double(best_inliers) / n);
+        needed = termination(best);
+        st.seconds_lo += seconds_since(t3);
+      }
+    }
+    if (!have) {
+      res->reason = Reason::NoModel;
+      st.seconds_total = seconds_since(t_start);
+      return;
+    }
+    // Final refinement on the inliers, kept only when it lowers the cost.
+    const auto t_ref = Clock::now();
+    if (opt_.final_refinement && best_inliers >= Problem::kNonMinimal) {
+      for (int round = 0; round < 2; ++round) {
+        const int k = collect(d_.to_pixels(best), scorer_.threshold_sq(), true);
+        if (k < Problem::kNonMinimal) break;
+        Mat3 M = best;
+        if (!P_.refine(idx_buf_.data(), w_buf_.data(), k, opt_.refine_iterations, loss_scale(), &M)) break;
+        const Eval ev = evaluate(d_.to_pixels(M), std::numeric_limits<double>::infinity(), false);
+        if (!(ev.cost < best_cost)) break;
+        best = M; best_cost = ev.cost; best_inliers = ev.fits;
+      }
+    }
+    st.seconds_refine = seconds_since(t_ref);
+    res->model = best / best.norm();
+    res->F = d_.to_pixels(res->model);
+    res->F /= res->F.norm();
+    res->cost = best_cost;
+    res->inliers.assign(n, 0);
+    int count = 0;
+    const double thr2 = scorer_.threshold_sq();
+    for (int i = 0; i < n; ++i) {
+      const bool in = sampson_sq(res->F, d_.x1[i], d_.y1[i], d_.x2[i], d_.y2[i]) < thr2;
+      res->inliers[i] = in;
+      count += in;
+    }
+    res->num_inliers = count;
+    st.inlier_ratio = double(count) / n;
+    st.seconds_total = seconds_since(t_start);
+  }
+
+ private:
+  struct Eval { double cost = 0; int fits = 0; int tested = 0; bool stopped = false; bool by_sprt = false; };
+
+  Eval evaluate(const Mat3& F, double best_cost, bool use_sprt) const {
+    Eval e;
+    const int n = d_.n;
+    const double thr2 = scorer_.threshold_sq();
+    const double lf = sprt_.log_fit(), lm = sprt_.log_miss(), la = sprt_.log_threshold();
+    double llr = 0.0;
+    const double* x1 = d_.x1.data(); const double* y1 = d_.y1.data();
+    const double* x2 = d_.x2.data(); const double* y2 = d_.y2.data();
+    for (int i = 0; i < n; ++i) {
+      const double r2 = sampson_sq(F, x1[i], y1[i], x2[i], y2[i]);
+      if (r2 < thr2) { ++e.fits; e.cost += scorer_.cost(r2); llr += lf; }
+      else { e.cost += 1.0; llr += lm; }
+      if (use_sprt && llr > la) { e.tested = i + 1; e.stopped = true; e.by_sprt = true; return e; }
+      if (e.cost >= best_cost) { e.tested = i + 1; e.stopped = true; return e; }
+    }
+    e.tested = n;
+    return e;
+  }
+
+  // Indices (and IRLS weights) of the points under thr2 for the pixel model F; returns the count.
+  int collect(const Mat3& F, double thr2, bool weights) {
+    int k = 0;
+    for (int i = 0; i < d_.n; ++i) {
+      const double r2 = sampson_sq(F, d_.x1[i], d_.y1[i], d_.x2[i], d_.y2[i]);
+      if (r2 < thr2) {
+        idx_buf_[k] = i;
+        // MSAC keeps unit weights (the refiner's robust loss does the rest); MAGSAC++ uses its weights.
+        w_buf_[k] = weights ? std::max(1e-3, scorer_.weight(r2 * scorer_.threshold_sq() / thr2)) : 1.0;
+        ++k;
+      }
+    }
+    return k;
+  }
+
+  double loss_scale() const { return opt_.threshold * d_.cond_per_px; }
+
+  // LO-RANSAC (Chum, Matas, Kittler 2003; LO+ of Lebeda, Matas, Chum 2012): inner RANSAC on non-minimal
+  // samples of the inliers, iteratively reweighted least squares with a shrinking threshold, then (mode
+  // LoRefine) a nonlinear step. Each candidate is kept only when it lowers the cost.
+  void local_optimize(Mat3* best, double* best_cost, int* best_inliers) {
+    const double thr2 = scorer_.threshold_sq();
+    auto consider = [&](const Mat3& M) {
+      const Eval ev = evaluate(d_.to_pixels(M), *best_cost, false);
+      if (!ev.stopped && ev.cost < *best_cost) { *best = M; *best_cost = ev.cost; *best_inliers = ev.fits; return true; }
+      return false;
+    };
+    // Inner RANSAC.
+    int k = collect(d_.to_pixels(*best), thr2, true);
+    const int m = Problem::kMinimal;
+    int s = opt_.lo_sample_size > 0 ? opt_.lo_sample_size : 7 * m;
+    s = std::min(s, std::max(Problem::kNonMinimal, k / 2));
+    if (k > s && s >= Problem::kNonMinimal) {
+      Mat3 inner_best = *best;
+      for (int it = 0; it < opt_.lo_iterations; ++it) {
+        // Partial Fisher-Yates on the inlier list.
+        for (int j = 0; j < s; ++j) {
+          const int r = j + int(rng_.uniform(uint32_t(k - j)));
+          std::swap(idx_buf_[j], idx_buf_[r]);
+          std::swap(w_buf_[j], w_buf_[r]);
+        }
+        Mat3 M;
+        if (P_.fit(idx_buf_.data(), w_buf_.data(), s, &M) && consider(M)) inner_best = M;
+      }
+      (void)inner_best;
+    }
+    // IRLS with a threshold shrinking from multiplier * threshold to the threshold.
+    const int irls = opt_.lo_irls_iterations;
+    for (int j = 0; j < irls; ++j) {
+      const double mult = irls > 1 ? std::pow(opt_.lo_threshold_multiplier, double(irls - 1 - j) / (irls - 1)) : 1.0;
+      const int kk = collect(d_.to_pixels(*best), thr2 * mult * mult, true);
+      if (kk < Problem::kNonMinimal) break;
+      Mat3 M;
+      if (P_.fit(idx_buf_.data(), w_buf_.data(), kk, &M)) consider(M);
+    }
+    if (opt_.local_optimization == LocalOptKind::LoRefine) {
+      const int kk = collect(d_.to_pixels(*best), thr2, true);
+      Mat3 M = *best;
+      if (kk >= Problem::kNonMinimal && P_.refine(idx_buf_.data(), w_buf_.data(), kk, 4, loss_scale(), &M)) consider(M);
+    }
+  }
+
+  // DEGENSAC's plane-and-parallax: F = [e']_x H with e' from two correspondences off the plane H.
+  void plane_and_parallax(const Mat3& H_cond, Mat3* best, double* best_cost, int* best_inliers) {
+    const Mat3 Hpix = d_.T2.inverse() * H_cond * d_.T1;
+    int k = 0;
+    const double thr2 = scorer_.threshold_sq();
+    for (int i = 0; i < d_.n; ++i)
+      if (homography_transfer_sq(Hpix, d_.x1[i], d_.y1[i], d_.x2[i], d_.y2[i]) > thr2) tmp_idx_[k++] = i;
+    if (k < 2) return;
+    const int draws = std::min<int64_t>(100, ransac_needed(double(*best_inliers) / d_.n, 2, opt_.confidence));
+    for (int it = 0; it < draws; ++it) {
+      const int a = tmp_idx_[rng_.uniform(uint32_t(k))];
+      int b = tmp_idx_[rng_.uniform(uint32_t(k))];
+      if (a == b) continue;
+      Mat3 M;
+      if (!P_.from_homography(H_cond, a, b, &M)) continue;
+      const Eval ev = evaluate(d_.to_pixels(M), *best_cost, false);
+      if (!ev.stopped && ev.cost < *best_cost) { *best = M; *best_cost = ev.cost; *best_inliers = ev.fits; }
+    }
+  }
+
+  int64_t termination(const Mat3& best) {
+    const double accept = opt_.sprt ? sprt_.acceptance_probability() : 1.0;
+    const Mat3 F = d_.to_pixels(best);
+    const double thr2 = scorer_.threshold_sq();
+    int count = 0;
+    for (int i = 0; i < d_.n; ++i) count += sampson_sq(F, d_.x1[i], d_.y1[i], d_.x2[i], d_.y2[i]) < thr2;
+    int64_t k = ransac_needed(double(count) / d_.n, Problem::kMinimal, opt_.confidence, accept);
+    if (prosac_order_) {
+      const auto& ord = *prosac_order_;
+      for (size_t i = 0; i < ord.size(); ++i) mask_sorted_[i] = sampson_sq(F, d_.x1[ord[i]], d_.y1[ord[i]], d_.x2[ord[i]], d_.y2[ord[i]]) < thr2;
+      k = std::min(k, prosac_needed(mask_sorted_, Problem::kMinimal, opt_.confidence, sprt_.delta(), accept));
+    }
+    return std::min<int64_t>(k, opt_.max_iterations);
+  }
+
+  Problem& P_;
+  const Correspondences& d_;
+  const RansacOptions& opt_;
+  Sampler& sampler_;
+  Rng& rng_;
+  Scorer scorer_;
+  Sprt sprt_;
+  const std::vector<int>* prosac_order_;
+  std::vector<Mat3> models_;
+  std::vector<int> idx_buf_, tmp_idx_;
+  std::vector<double> w_buf_;
+  std::vector<uint8_t> mask_sorted_;
+};
+
+}  // namespace nefsac

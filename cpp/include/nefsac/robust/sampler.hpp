@@ -1,0 +1,94 @@
+// Samplers of minimal samples (indices into the storage order of Correspondences).
+//  - UniformSampler: m distinct indices uniformly at random.
+//  - ProsacSampler: O. Chum, J. Matas, "Matching with PROSAC - progressive sample consensus", CVPR 2005:
+//    samples from a growing top-n of the points sorted by decreasing quality.
+//  - RankedSampler: the NeFSAC hook. Draws a batch of N samples from a base sampler, ranks them with a
+//    SampleRanker (the neural filter) and hands out the best k in decreasing score. With no ranker it is a
+//    pass-through (the do-nothing default).
+#pragma once
+#include <cstdint>
+#include <vector>
+
+#include "nefsac/robust/rng.hpp"
+
+namespace nefsac {
+
+class Sampler {
+ public:
+  virtual ~Sampler() = default;
+  virtual int sample_size() const = 0;
+  // Writes the next sample's m indices.
+  virtual void next(Rng& rng, int* idx) = 0;
+};
+
+class UniformSampler final : public Sampler {
+ public:
+  UniformSampler(int n, int m) : n_(n), m_(m) {}
+  int sample_size() const override { return m_; }
+  void next(Rng& rng, int* idx) override {
+    for (int i = 0; i < m_; ++i) {
+      for (;;) {
+        const int c = int(rng.uniform(uint32_t(n_)));
+        bool dup = false;
+        for (int j = 0; j < i; ++j) dup |= (idx[j] == c);
+        if (!dup) { idx[i] = c; break; }
+      }
+    }
+  }
+
+ private:
+  int n_, m_;
+};
+
+class ProsacSampler final : public Sampler {
+ public:
+  // order: storage indices sorted by decreasing quality (order[0] is the best match).
+  ProsacSampler(std::vector<int> order, int m, int64_t growth_max_samples);
+  int sample_size() const override { return m_; }
+  void next(Rng& rng, int* idx) override;
+  int current_n() const { return n_; }
+  const std::vector<int>& order() const { return order_; }
+
+ private:
+  std::vector<int> order_;
+  int N_, m_, n_;
+  int64_t t_ = 0;
+  double Tn_;        // T_n (real-valued expected count of samples from the top n)
+  int64_t Tn_prime_; // T'_n
+  int64_t TN_;
+};
+
+// Ranks a batch of samples: higher score is better.
+class SampleRanker {
+ public:
+  virtual ~SampleRanker() = default;
+  // idx: B * m storage indices; writes B scores.
+  virtual void score(const int* idx, int B, float* scores) = 0;
+};
+
+class RankedSampler final : public Sampler {
+ public:
+  RankedSampler(Sampler* base, SampleRanker* ranker, int batch, int keep);
+  int sample_size() const override { return m_; }
+  void next(Rng& rng, int* idx) override;
+  void set_ranker(SampleRanker* r) { ranker_ = r; }
+  // Changes N and k for the next batch (the adaptive filter uses this).
+  void set_batch(int batch, int keep);
+  int64_t samples_scored() const { return scored_; }
+  int64_t batches() const { return batches_; }
+  double seconds_scoring() const { return seconds_; }
+
+ private:
+  void refill(Rng& rng);
+  Sampler* base_;
+  SampleRanker* ranker_;
+  int m_, batch_, keep_;
+  std::vector<int> pool_;       // batch * m
+  std::vector<float> scores_;   // batch
+  std::vector<int> order_;      // batch
+  int cursor_ = 0, available_ = 0;
+  int64_t scored_ = 0, batches_ = 0;
+  double seconds_ = 0.0;
+};
+
+}  // namespace nefsac

@@ -1,0 +1,41 @@
+// Scores of a hypothesis: MSAC (truncated quadratic, Torr & Zisserman 2000) and MAGSAC++ (Barath et al.,
+// CVPR 2020: the loss marginalized over a uniform noise scale up to sigma_max). Both are costs in [0, n]
+// (an outlier costs 1), lower is better; residuals are Sampson errors in pixels.
+#pragma once
+#include <vector>
+
+#include "nefsac/robust/options.hpp"
+
+namespace nefsac {
+class Scorer {
+ public:
+  Scorer(ScoreKind kind, double threshold_px);
+  ScoreKind kind() const { return kind_; }
+  double threshold() const { return thr_; }
+  double threshold_sq() const { return thr2_; }
+  // Cost of one point from its squared residual, in [0, 1].
+  double cost(double r2) const {
+    if (r2 >= thr2_) return 1.0;
+    if (kind_ == ScoreKind::Msac) return r2 * inv_thr2_;
+    const double u = r2 * table_scale_;
+    const int i = int(u);
+    const double f = u - i;
+    return loss_[i] + f * (loss_[i + 1] - loss_[i]);
+  }
+  // Weight for iteratively reweighted least squares at this residual (1 inside the threshold for MSAC;
+  // the marginal inlier likelihood for MAGSAC++, normalized to 1 at zero residual). 0 outside.
+  double weight(double r2) const {
+    if (r2 >= thr2_) return 0.0;
+    if (kind_ == ScoreKind::Msac) return 1.0;
+    const double u = r2 * table_scale_;
+    const int i = int(u);
+    const double f = u - i;
+    return weight_[i] + f * (weight_[i + 1] - weight_[i]);
+  }
+
+ private:
+  ScoreKind kind_;
+  double thr_, thr2_, inv_thr2_, table_scale_ = 0.0;
+  std::vector<double> loss_, weight_;  // MAGSAC++ tables, uniform in r^2 over [0, thr^2]
+};
+}  // namespace nefsac

@@ -1,0 +1,42 @@
+// Termination: the number of samples needed to have drawn an all-inlier sample with a given confidence.
+//  - RANSAC: k = log(1 - c) / log(1 - P), P = eps^m, times SPRT's acceptance probability (1 - 1/A) when the
+//    verifier may reject a good model (Chum & Matas 2008).
+//  - PROSAC (Chum & Matas 2005): the stopping size n* minimizes k_n over the top-n sets whose inlier count
+//    passes the non-randomness test (binomial tail with the bad-model support rate beta, psi = 0.05, normal
+//    approximation) and the run stops once the samples drawn reach k_{n*} (maximality).
+#pragma once
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <vector>
+
+namespace nefsac {
+
+inline int64_t ransac_needed(double inlier_ratio, int m, double confidence, double accept = 1.0) {
+  const double p = std::pow(std::min(1.0, std::max(0.0, inlier_ratio)), m) * accept;
+  if (p <= 0.0) return std::numeric_limits<int64_t>::max();
+  if (p >= 1.0) return 1;
+  const double k = std::log(1.0 - confidence) / std::log1p(-p);
+  if (!(k < 9e18)) return std::numeric_limits<int64_t>::max();
+  return int64_t(std::ceil(k));
+}
+
+// PROSAC stopping count given the inlier flags of the best model in quality order.
+// inlier_sorted[i]: is the i-th best-quality point an inlier. beta: chance a point supports a bad model.
+inline int64_t prosac_needed(const std::vector<uint8_t>& inlier_sorted, int m, double confidence, double beta,
+                             double accept = 1.0) {
+  const int N = int(inlier_sorted.size());
+  int64_t best = std::numeric_limits<int64_t>::max();
+  int In = 0;
+  for (int n = 1; n <= N; ++n) {
+    In += inlier_sorted[n - 1];
+    if (n < m + 2) continue;
+    // Non-randomness: I_n must exceed what a bad model would get (m + binomial(n - m, beta) at psi = 0.05).
+    const double mu = (n - m) * beta, sd = std::sqrt(std::max(1e-12, (n - m) * beta * (1.0 - beta)));
+    if (In < m + mu + 1.645 * sd) continue;
+    const int64_t k = ransac_needed(double(In) / n, m, confidence, accept);
+    if (k < best) best = k;
+  }
+  return best;
+}
+}  // namespace nefsac

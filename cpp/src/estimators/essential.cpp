@@ -1,0 +1,123 @@
+// Essential matrix estimation: 5-point minimal solver, cheirality on the sample, LS / LM on (R, t).
+#include <algorithm>
+#include <cmath>
+
+#include "nefsac/estimators/estimators.hpp"
+#include "nefsac/estimators/prepare.hpp"
+#include "nefsac/geometry/epipolar.hpp"
+#include "nefsac/robust/ransac.hpp"
+#include "nefsac/solvers/essential_5pt.hpp"
+#include "nefsac/solvers/linear.hpp"
+#include "nefsac/solvers/refine.hpp"
+
+namespace nefsac {
+namespace {
+
+class EssentialProblem {
+ public:
+  static constexpr int kMinimal = 5;
+  static constexpr int kNonMinimal = 8;
+  static constexpr bool kDegeneracy = false;
+
+  explicit EssentialProblem(const Correspondences& d) : d_(d), g1_(d.n), g2_(d.n) {}
+
+  bool sample_ok(const int* idx) const {
+    for (int i = 0; i < kMinimal; ++i)
+      for (int j = 0; j < i; ++j) {
+        if ((d_.p1[idx[i]] - d_.p1[idx[j]]).squaredNorm() < 1e-16) return false;
+        if ((d_.p2[idx[i]] - d_.p2[idx[j]]).squaredNorm() < 1e-16) return false;
+      }
+    return true;
+  }
+  int solve(const int* idx, std::vector<Mat3>* out) {
+    gather(idx, kMinimal);
+    return solve_essential_5pt(g1_.data(), g2_.data(), out);
+  }
+  // Cheirality: some decomposition of E puts all five points in front of both cameras.
+  bool check(const Mat3& E, const int* idx) {
+    gather(idx, kMinimal);
+    Pose p;
+    return pose_from_essential(E, g1_.data(), g2_.data(), kMinimal, &p) == kMinimal;
+  }
+  bool fit(const int* idx, const double* w, int n, Mat3* E) {
+    gather(idx, n);
+    return fit_essential_linear(g1_.data(), g2_.data(), w, n, E);
+  }
+  bool refine(const int* idx, const double* w, int n, int iters, double loss_scale, Mat3* E) {
+    gather(idx, n);
+    Pose pose;
+    // The decomposition is chosen on up to 100 points (the storage order is random).
+    if (pose_from_essential(*E, g1_.data(), g2_.data(), std::min(n, 100), &pose) == 0) return false;
+    RefineOptions o;
+    o.max_iterations = iters;
+    o.loss_scale = loss_scale;
+    refine_essential(g1_.data(), g2_.data(), w, n, o, &pose);
+    *E = essential_from_pose(pose.R, pose.t);
+    return E->allFinite();
+  }
+  bool degenerate(const Mat3&, const int*, Mat3*) { return false; }
+  bool from_homography(const Mat3&, int, int, Mat3*) { return false; }
+
+ private:
+  void gather(const int* idx, int n) {
+    for (int i = 0; i < n; ++i) { g1_[i] = d_.p1[idx[i]]; g2_[i] = d_.p2[idx[i]]; }
+  }
+  const Correspondences& d_;
+  std::vector<Vec3> g1_, g2_;
+};
+
+}  // namespace
+
+Result estimate_essential(const PairInput& in, const RansacOptions& opt, RankerFactory* filter) {
+  Result res;
+  const auto t0 = Clock::now();
+  if (in.n < EssentialProblem::kMinimal) { res.reason = Reason::TooFewPoints; return res; }
+  Rng rng(opt.seed);
+  Correspondences d;
+  prepare_correspondences(in, in.K1.inverse(), in.K2.inverse(), rng, &d);
+  if (input_degenerate(d)) {
+    res.reason = Reason::DegenerateInput;
+    res.inliers.assign(in.n, 0);
+    return res;
+  }
+  SampleRanker* ranker = filter ? filter->make(d, in) : nullptr;
+  SamplerSet samplers;
+  make_samplers(in, d, opt, EssentialProblem::kMinimal, ranker, &samplers);
+  EssentialProblem problem(d);
+  Ransac<EssentialProblem> ransac(problem, d, opt, *samplers.sampler, rng,
+                                  samplers.prosac ? &samplers.prosac_order : nullptr, 4.0);
+  ransac.run(&res);
+  res.stats.sampler_used = samplers.prosac ? 1 : 0;
+  if (samplers.ranked) {
+    res.stats.samples_scored = samplers.ranked->samples_scored();
+    res.stats.filter_batches = samplers.ranked->batches();
+    res.stats.seconds_filter = samplers.ranked->seconds_scoring();
+  }
+  if (filter && ranker) filter->release(ranker);
+  if (res.inliers.empty()) { res.inliers.assign(in.n, 0); res.stats.seconds_total = seconds_since(t0); return res; }
+  // Pose from all inliers; zero-motion check on their parallax.
+  std::vector<Vec3> a, b;
+  std::vector<double> flow;
+  for (int i = 0; i < d.n; ++i)
+    if (res.inliers[i]) {
+      a.push_back(d.p1[i]); b.push_back(d.p2[i]);
+      flow.push_back(std::hypot(d.x2[i] - d.x1[i], d.y2[i] - d.y1[i]));
+    }
+  const int in_front = pose_from_essential(res.model, a.data(), b.data(), int(a.size()), &res.pose);
+  res.success = res.num_inliers >= EssentialProblem::kMinimal && in_front > 0;
+  if (!res.success && res.reason != Reason::NoModel) res.reason = Reason::NoModel;
+  if (!flow.empty()) {
+    std::nth_element(flow.begin(), flow.begin() + flow.size() / 2, flow.end());
+    if (flow[flow.size() / 2] < opt.threshold) { res.success = false; res.reason = Reason::NoMotion; }
+  }
+  to_caller_order(d, &res);
+  res.stats.seconds_total = seconds_since(t0);
+  return res;
+}
+
+std::vector<Result> estimate_essential_batch(const std::vector<PairInput>& in, const RansacOptions& opt, int threads,
+                                             RankerFactory* filter) {
+  return run_batch(in.size(), threads, [&](size_t i) { return estimate_essential(in[i], opt, filter); });
+}
+
+}  // namespace nefsac

@@ -1,0 +1,137 @@
+// Fundamental matrix estimation: 7-point minimal solver, oriented epipolar constraint, DEGENSAC,
+// LS / LM with rank 2, all in Hartley-conditioned coordinates; scored in pixels.
+#include <algorithm>
+#include <cmath>
+
+#include "nefsac/estimators/estimators.hpp"
+#include "nefsac/estimators/prepare.hpp"
+#include "nefsac/geometry/epipolar.hpp"
+#include "nefsac/robust/degensac.hpp"
+#include "nefsac/robust/ransac.hpp"
+#include "nefsac/solvers/fundamental_7pt.hpp"
+#include "nefsac/solvers/homography.hpp"
+#include "nefsac/solvers/linear.hpp"
+#include "nefsac/solvers/refine.hpp"
+
+namespace nefsac {
+namespace {
+
+class FundamentalProblem {
+ public:
+  static constexpr int kMinimal = 7;
+  static constexpr int kNonMinimal = 8;
+  static constexpr bool kDegeneracy = true;
+
+  FundamentalProblem(const Correspondences& d, double h_threshold_cond)
+      : d_(d), g1_(d.n), g2_(d.n), h_thr_sq_(h_threshold_cond * h_threshold_cond) {}
+
+  bool sample_ok(const int* idx) const {
+    for (int i = 0; i < kMinimal; ++i)
+      for (int j = 0; j < i; ++j) {
+        if ((d_.p1[idx[i]] - d_.p1[idx[j]]).squaredNorm() < 1e-16) return false;
+        if ((d_.p2[idx[i]] - d_.p2[idx[j]]).squaredNorm() < 1e-16) return false;
+      }
+    return true;
+  }
+  int solve(const int* idx, std::vector<Mat3>* out) {
+    gather(idx, kMinimal);
+    return solve_fundamental_7pt(g1_.data(), g2_.data(), out);
+  }
+  // Oriented epipolar constraint (Chum, Werner, Matas 2004): (e' x x2_i) . (F x1_i) has one sign on the sample.
+  bool check(const Mat3& F, const int* idx) {
+    const Vec3 c0 = F.col(0), c1 = F.col(1), c2 = F.col(2);
+    Vec3 e = c0.cross(c1);
+    const Vec3 e02 = c0.cross(c2), e12 = c1.cross(c2);
+    if (e02.squaredNorm() > e.squaredNorm()) e = e02;
+    if (e12.squaredNorm() > e.squaredNorm()) e = e12;
+    if (e.squaredNorm() < 1e-30) return false;
+    double sign0 = 0.0;
+    for (int i = 0; i < kMinimal; ++i) {
+      const Vec3& a = d_.p1[idx[i]];
+      const Vec3& b = d_.p2[idx[i]];
+      const double s = e.cross(b).dot(F * a);
+      if (i == 0) sign0 = s;
+      else if (s * sign0 < 0.0) return false;
+    }
+    return true;
+  }
+  bool fit(const int* idx, const double* w, int n, Mat3* F) {
+    gather(idx, n);
+    return fit_fundamental_linear(g1_.data(), g2_.data(), w, n, F);
+  }
+  bool refine(const int* idx, const double* w, int n, int iters, double loss_scale, Mat3* F) {
+    gather(idx, n);
+    RefineOptions o;
+    o.max_iterations = iters;
+    o.loss_scale = loss_scale;
+    refine_fundamental(g1_.data(), g2_.data(), w, n, o, F);
+    return F->allFinite();
+  }
+  bool degenerate(const Mat3& F, const int* idx, Mat3* H) {
+    gather(idx, kMinimal);
+    return degensac_sample_is_degenerate(F, g1_.data(), g2_.data(), h_thr_sq_, H);
+  }
+  bool from_homography(const Mat3& H, int i, int j, Mat3* F) {
+    const Vec3 a[2] = {d_.p1[i], d_.p1[j]}, b[2] = {d_.p2[i], d_.p2[j]};
+    return fundamental_from_homography_2pt(H, a, b, F) && F->allFinite();
+  }
+
+ private:
+  void gather(const int* idx, int n) {
+    for (int i = 0; i < n; ++i) { g1_[i] = d_.p1[idx[i]]; g2_[i] = d_.p2[idx[i]]; }
+  }
+  const Correspondences& d_;
+  std::vector<Vec3> g1_, g2_;
+  double h_thr_sq_;
+};
+
+}  // namespace
+
+Result estimate_fundamental(const PairInput& in, const RansacOptions& opt, RankerFactory* filter) {
+  Result res;
+  const auto t0 = Clock::now();
+  if (in.n < FundamentalProblem::kMinimal) { res.reason = Reason::TooFewPoints; return res; }
+  Rng rng(opt.seed);
+  Correspondences d;
+  prepare_correspondences(in, hartley_conditioning(in.x1, in.n), hartley_conditioning(in.x2, in.n), rng, &d);
+  if (input_degenerate(d)) {
+    res.reason = Reason::DegenerateInput;
+    res.inliers.assign(in.n, 0);
+    return res;
+  }
+  SampleRanker* ranker = filter ? filter->make(d, in) : nullptr;
+  SamplerSet samplers;
+  make_samplers(in, d, opt, FundamentalProblem::kMinimal, ranker, &samplers);
+  FundamentalProblem problem(d, opt.threshold * d.cond_per_px);
+  Ransac<FundamentalProblem> ransac(problem, d, opt, *samplers.sampler, rng,
+                                    samplers.prosac ? &samplers.prosac_order : nullptr, 1.5);
+  ransac.run(&res);
+  res.stats.sampler_used = samplers.prosac ? 1 : 0;
+  if (samplers.ranked) {
+    res.stats.samples_scored = samplers.ranked->samples_scored();
+    res.stats.filter_batches = samplers.ranked->batches();
+    res.stats.seconds_filter = samplers.ranked->seconds_scoring();
+  }
+  if (filter && ranker) filter->release(ranker);
+  if (res.inliers.empty()) { res.inliers.assign(in.n, 0); res.stats.seconds_total = seconds_since(t0); return res; }
+  res.model = res.F;  // F is reported in pixels
+  res.success = res.num_inliers >= FundamentalProblem::kMinimal + 1;
+  if (!res.success) res.reason = Reason::NoModel;
+  std::vector<double> flow;
+  for (int i = 0; i < d.n; ++i)
+    if (res.inliers[i]) flow.push_back(std::hypot(d.x2[i] - d.x1[i], d.y2[i] - d.y1[i]));
+  if (!flow.empty()) {
+    std::nth_element(flow.begin(), flow.begin() + flow.size() / 2, flow.end());
+    if (flow[flow.size() / 2] < opt.threshold) { res.success = false; res.reason = Reason::NoMotion; }
+  }
+  to_caller_order(d, &res);
+  res.stats.seconds_total = seconds_since(t0);
+  return res;
+}
+
+std::vector<Result> estimate_fundamental_batch(const std::vector<PairInput>& in, const RansacOptions& opt, int threads,
+                                               RankerFactory* filter) {
+  return run_batch(in.size(), threads, [&](size_t i) { return estimate_fundamental(in[i], opt, filter); });
+}
+
+}  // namespace nefsac

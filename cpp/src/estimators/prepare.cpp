@@ -1,0 +1,99 @@
+#include "nefsac/estimators/prepare.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+namespace nefsac {
+
+void prepare_correspondences(const PairInput& in, const Mat3& T1, const Mat3& T2, Rng& rng, Correspondences* d) {
+  const int n = in.n;
+  d->n = n;
+  d->T1 = T1; d->T2 = T2;
+  d->original.resize(n);
+  std::iota(d->original.begin(), d->original.end(), 0);
+  for (int i = n - 1; i > 0; --i) std::swap(d->original[i], d->original[rng.uniform(uint32_t(i + 1))]);
+  d->x1.resize(n); d->y1.resize(n); d->x2.resize(n); d->y2.resize(n);
+  d->p1.resize(n); d->p2.resize(n);
+  for (int i = 0; i < n; ++i) {
+    const int o = d->original[i];
+    d->x1[i] = in.x1[2 * o]; d->y1[i] = in.x1[2 * o + 1];
+    d->x2[i] = in.x2[2 * o]; d->y2[i] = in.x2[2 * o + 1];
+    d->p1[i] = T1 * Vec3(d->x1[i], d->y1[i], 1.0);
+    d->p2[i] = T2 * Vec3(d->x2[i], d->y2[i], 1.0);
+    d->p1[i] /= d->p1[i](2);
+    d->p2[i] /= d->p2[i](2);
+  }
+  d->cond_per_px = 0.25 * (std::abs(T1(0, 0)) + std::abs(T1(1, 1)) + std::abs(T2(0, 0)) + std::abs(T2(1, 1)));
+}
+
+namespace {
+bool image_degenerate(const std::vector<double>& x, const std::vector<double>& y) {
+  const int n = int(x.size());
+  double mx = 0, my = 0;
+  for (int i = 0; i < n; ++i) { mx += x[i]; my += y[i]; }
+  mx /= n; my /= n;
+  double sxx = 0, syy = 0, sxy = 0;
+  for (int i = 0; i < n; ++i) {
+    const double dx = x[i] - mx, dy = y[i] - my;
+    sxx += dx * dx; syy += dy * dy; sxy += dx * dy;
+  }
+  sxx /= n; syy /= n; sxy /= n;
+  const double tr = sxx + syy, det = sxx * syy - sxy * sxy;
+  const double disc = std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
+  const double l_max = 0.5 * tr + disc, l_min = std::max(0.0, 0.5 * tr - disc);
+  // Coincident: spread under 1e-3 px. Collinear: the minor axis under 1e-3 px (or 1e-6 of the major).
+  if (l_max < 1e-6) return true;
+  return l_min < std::max(1e-6, 1e-12 * l_max);
+}
+}  // namespace
+
+bool input_degenerate(const Correspondences& d) {
+  return image_degenerate(d.x1, d.y1) || image_degenerate(d.x2, d.y2);
+}
+
+Mat3 hartley_conditioning(const double* x, int n) {
+  double mx = 0, my = 0;
+  for (int i = 0; i < n; ++i) { mx += x[2 * i]; my += x[2 * i + 1]; }
+  mx /= n; my /= n;
+  double dist = 0;
+  for (int i = 0; i < n; ++i) dist += std::hypot(x[2 * i] - mx, x[2 * i + 1] - my);
+  dist /= n;
+  const double s = dist > 1e-12 ? std::sqrt(2.0) / dist : 1.0;
+  Mat3 T;
+  T << s, 0, -s * mx, 0, s, -s * my, 0, 0, 1;
+  return T;
+}
+
+void make_samplers(const PairInput& in, const Correspondences& d, const RansacOptions& opt, int m,
+                   SampleRanker* ranker, SamplerSet* s) {
+  s->prosac = opt.sampler == SamplerKind::Prosac && in.quality != nullptr;
+  if (s->prosac) {
+    s->prosac_order.resize(d.n);
+    std::iota(s->prosac_order.begin(), s->prosac_order.end(), 0);
+    const double* q = in.quality;
+    const std::vector<int>& orig = d.original;
+    // Decreasing quality; ties by the caller's index (deterministic).
+    std::stable_sort(s->prosac_order.begin(), s->prosac_order.end(), [&](int a, int b) {
+      const double qa = q[orig[a]], qb = q[orig[b]];
+      return qa > qb || (qa == qb && orig[a] < orig[b]);
+    });
+    s->base = std::make_unique<ProsacSampler>(s->prosac_order, m, opt.prosac_growth_max_samples);
+  } else {
+    s->base = std::make_unique<UniformSampler>(d.n, m);
+  }
+  s->sampler = s->base.get();
+  if (ranker) {
+    s->ranked = std::make_unique<RankedSampler>(s->base.get(), ranker, opt.filter_batch, opt.filter_keep);
+    s->sampler = s->ranked.get();
+  }
+}
+
+void to_caller_order(const Correspondences& d, Result* res) {
+  if (res->inliers.empty()) return;
+  std::vector<uint8_t> mask(d.n, 0);
+  for (int i = 0; i < d.n; ++i) mask[d.original[i]] = res->inliers[i];
+  res->inliers.swap(mask);
+}
+
+}  // namespace nefsac

@@ -1,0 +1,467 @@
+// Native float32 inference of the NeFSAC sample-scoring network; see nefsac/filter/network.hpp.
+#include "nefsac/filter/network.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <limits>
+#include <new>
+#include <stdexcept>
+#include <string>
+
+#if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__))
+// GCC 12 reports false -Wmaybe-uninitialized positives from inside its own AVX-512 intrinsic headers.
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#include <immintrin.h>
+#endif
+
+namespace nefsac {
+
+// ---------------------------------------------------------------------------------------------------------------
+// Weights validation
+// ---------------------------------------------------------------------------------------------------------------
+namespace {
+void check_array(const char* name, const std::vector<float>& a, long expected, const char* formula) {
+  if (long(a.size()) != expected)
+    throw std::invalid_argument(std::string("NetworkWeights: ") + name + " has " + std::to_string(a.size()) +
+                                " values, expected " + formula + " = " + std::to_string(expected));
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (!std::isfinite(a[i]))
+      throw std::invalid_argument(std::string("NetworkWeights: ") + name + " has a non-finite value at flat index " +
+                                  std::to_string(i));
+}
+void check_width(const char* name, int w) {
+  if (w < 1 || w > 4096)
+    throw std::invalid_argument(std::string("NetworkWeights: ") + name + " = " + std::to_string(w) +
+                                " is outside [1, 4096]");
+}
+}  // namespace
+
+void NetworkWeights::check() const {
+  if (sample_size < 1 || sample_size > 64)
+    throw std::invalid_argument("NetworkWeights: sample_size = " + std::to_string(sample_size) +
+                                " is outside [1, 64] (5 for E, 7 for F)");
+  check_width("width1", width1);
+  check_width("width2", width2);
+  check_width("width_head", width_head);
+  const long w1 = width1, w2 = width2, wh = width_head;
+  check_array("mlp1_w0", mlp1_w0, w1 * 4, "width1*4");
+  check_array("mlp1_b0", mlp1_b0, w1, "width1");
+  check_array("mlp1_w1", mlp1_w1, w1 * w1, "width1*width1");
+  check_array("mlp1_b1", mlp1_b1, w1, "width1");
+  check_array("mlp2_w0", mlp2_w0, w2 * 2 * w1, "width2*2*width1");
+  check_array("mlp2_b0", mlp2_b0, w2, "width2");
+  check_array("mlp2_w1", mlp2_w1, w2 * w2, "width2*width2");
+  check_array("mlp2_b1", mlp2_b1, w2, "width2");
+  check_array("fin_w0", fin_w0, wh * w2, "width_head*width2");
+  check_array("fin_b0", fin_b0, wh, "width_head");
+  check_array("fin_w1", fin_w1, 3 * wh, "3*width_head");
+  check_array("fin_b1", fin_b1, 3, "3");
+  for (int i = 0; i < 3; ++i)
+    if (!std::isfinite(aggr[i]))
+      throw std::invalid_argument("NetworkWeights: aggr[" + std::to_string(i) + "] is not finite");
+}
+
+namespace detail {
+void AlignedFree::operator()(float* p) const noexcept { std::free(p); }
+void FloatBuffer::resize(std::size_t n) {
+  if (n <= n_ && p_) { n_ = n; return; }
+  std::size_t bytes = ((std::max<std::size_t>(n, 1) * sizeof(float) + 63) / 64) * 64;
+  void* p = std::aligned_alloc(64, bytes);
+  if (!p) throw std::bad_alloc();
+  p_.reset(static_cast<float*>(p));
+  n_ = n;
+}
+}  // namespace detail
+
+// ---------------------------------------------------------------------------------------------------------------
+// Vector abstraction: L lanes; tiles of up to RMAX rows x CBMAX vectors of accumulators.
+// ---------------------------------------------------------------------------------------------------------------
+namespace {
+#define NEFSAC_INLINE inline __attribute__((always_inline))
+
+#if defined(__AVX512F__)
+constexpr int L = 16, CBMAX = 4, RMAX = 5;  // 20 accumulators + 4 weight vectors + broadcast (32 zmm)
+using V = __m512;
+NEFSAC_INLINE V vload(const float* p) { return _mm512_loadu_ps(p); }
+NEFSAC_INLINE void vstore(float* p, V v) { _mm512_storeu_ps(p, v); }
+NEFSAC_INLINE V vset1(float x) { return _mm512_set1_ps(x); }
+NEFSAC_INLINE V vzero() { return _mm512_setzero_ps(); }
+NEFSAC_INLINE V vfma(V a, V b, V c) { return _mm512_fmadd_ps(a, b, c); }
+NEFSAC_INLINE V vadd(V a, V b) { return _mm512_add_ps(a, b); }
+NEFSAC_INLINE V vmul(V a, V b) { return _mm512_mul_ps(a, b); }
+NEFSAC_INLINE V vmax(V a, V b) { return _mm512_max_ps(a, b); }
+NEFSAC_INLINE float vsum(V a) { return _mm512_reduce_add_ps(a); }
+#elif defined(__AVX2__) && defined(__FMA__)
+constexpr int L = 8, CBMAX = 2, RMAX = 4;  // 8 accumulators + 2 weights + broadcast + 2 running max (16 ymm)
+using V = __m256;
+NEFSAC_INLINE V vload(const float* p) { return _mm256_loadu_ps(p); }
+NEFSAC_INLINE void vstore(float* p, V v) { _mm256_storeu_ps(p, v); }
+NEFSAC_INLINE V vset1(float x) { return _mm256_set1_ps(x); }
+NEFSAC_INLINE V vzero() { return _mm256_setzero_ps(); }
+NEFSAC_INLINE V vfma(V a, V b, V c) { return _mm256_fmadd_ps(a, b, c); }
+NEFSAC_INLINE V vadd(V a, V b) { return _mm256_add_ps(a, b); }
+NEFSAC_INLINE V vmul(V a, V b) { return _mm256_mul_ps(a, b); }
+NEFSAC_INLINE V vmax(V a, V b) { return _mm256_max_ps(a, b); }
+NEFSAC_INLINE float vsum(V a) {
+  __m128 s = _mm_add_ps(_mm256_castps256_ps128(a), _mm256_extractf128_ps(a, 1));
+  s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+  s = _mm_add_ss(s, _mm_movehdup_ps(s));
+  return _mm_cvtss_f32(s);
+}
+#else
+// Portable fallback: the compiler vectorises the fixed-length loops with whatever it has.
+constexpr int L = 8, CBMAX = 1, RMAX = 4;
+struct V { float v[L]; };
+NEFSAC_INLINE V vload(const float* p) { V r; for (int i = 0; i < L; ++i) r.v[i] = p[i]; return r; }
+NEFSAC_INLINE void vstore(float* p, V a) { for (int i = 0; i < L; ++i) p[i] = a.v[i]; }
+NEFSAC_INLINE V vset1(float x) { V r; for (int i = 0; i < L; ++i) r.v[i] = x; return r; }
+NEFSAC_INLINE V vzero() { return vset1(0.f); }
+NEFSAC_INLINE V vfma(V a, V b, V c) { V r; for (int i = 0; i < L; ++i) r.v[i] = a.v[i] * b.v[i] + c.v[i]; return r; }
+NEFSAC_INLINE V vadd(V a, V b) { V r; for (int i = 0; i < L; ++i) r.v[i] = a.v[i] + b.v[i]; return r; }
+NEFSAC_INLINE V vmul(V a, V b) { V r; for (int i = 0; i < L; ++i) r.v[i] = a.v[i] * b.v[i]; return r; }
+NEFSAC_INLINE V vmax(V a, V b) { V r; for (int i = 0; i < L; ++i) r.v[i] = a.v[i] > b.v[i] ? a.v[i] : b.v[i]; return r; }
+NEFSAC_INLINE float vsum(V a) { float s = 0; for (int i = 0; i < L; ++i) s += a.v[i]; return s; }
+#endif
+
+constexpr float kSlope = 0.01f;
+// LeakyReLU(x) = max(x, 0.01 x) (exact for slope < 1; monotone, so it commutes with max-pooling).
+NEFSAC_INLINE V lrelu(V x) { return vmax(x, vmul(x, vset1(kSlope))); }
+inline float lrelu(float x) { return x > 0.f ? x : kSlope * x; }
+
+inline int padded(int w) { return (w + L - 1) / L * L; }
+
+enum Act { kNone = 0, kLRelu = 1 };
+
+// out[r][0 : CB*L] = act(bias + sum_k in[r][k] * wt[k][0 : CB*L]) for r < R.
+template <int R, int CB, int ACT>
+NEFSAC_INLINE void dense_tile(const float* __restrict in, int ldi, int K, const float* __restrict wt, int ldw,
+                              const float* __restrict bias, float* __restrict out, int ldo) {
+  V acc[R][CB];
+#pragma GCC unroll 4
+  for (int c = 0; c < CB; ++c) {
+    const V b = bias ? vload(bias + c * L) : vzero();
+#pragma GCC unroll 8
+    for (int r = 0; r < R; ++r) acc[r][c] = b;
+  }
+  for (int k = 0; k < K; ++k) {
+    const float* w = wt + std::size_t(k) * ldw;
+    V wv[CB];
+#pragma GCC unroll 4
+    for (int c = 0; c < CB; ++c) wv[c] = vload(w + c * L);
+#pragma GCC unroll 8
+    for (int r = 0; r < R; ++r) {
+      const V x = vset1(in[std::size_t(r) * ldi + k]);
+#pragma GCC unroll 4
+      for (int c = 0; c < CB; ++c) acc[r][c] = vfma(x, wv[c], acc[r][c]);
+    }
+  }
+#pragma GCC unroll 8
+  for (int r = 0; r < R; ++r)
+#pragma GCC unroll 4
+    for (int c = 0; c < CB; ++c) vstore(out + std::size_t(r) * ldo + c * L, ACT == kLRelu ? lrelu(acc[r][c]) : acc[r][c]);
+}
+
+template <int CB, int ACT, int R = RMAX - 1>
+NEFSAC_INLINE void dense_tail(int rows, const float* in, int ldi, int K, const float* wt, int ldw, const float* bias,
+                              float* out, int ldo) {
+  if constexpr (R >= 1) {
+    if (rows == R) dense_tile<R, CB, ACT>(in, ldi, K, wt, ldw, bias, out, ldo);
+    else dense_tail<CB, ACT, R - 1>(rows, in, ldi, K, wt, ldw, bias, out, ldo);
+  }
+}
+
+template <int CB, int ACT>
+void dense_rows(const float* in, int ldi, int nrows, int K, const float* wt, int ldw, const float* bias, float* out,
+                int ldo) {
+  int r = 0;
+  for (; r + RMAX <= nrows; r += RMAX)
+    dense_tile<RMAX, CB, ACT>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, bias, out + std::size_t(r) * ldo, ldo);
+  if (r < nrows)
+    dense_tail<CB, ACT>(nrows - r, in + std::size_t(r) * ldi, ldi, K, wt, ldw, bias, out + std::size_t(r) * ldo, ldo);
+}
+
+template <int ACT, int CB = CBMAX>
+NEFSAC_INLINE void dense_cols(int cb, const float* in, int ldi, int nrows, int K, const float* wt, int ldw,
+                              const float* bias, float* out, int ldo) {
+  if constexpr (CB >= 1) {
+    if (cb == CB) dense_rows<CB, ACT>(in, ldi, nrows, K, wt, ldw, bias, out, ldo);
+    else dense_cols<ACT, CB - 1>(cb, in, ldi, nrows, K, wt, ldw, bias, out, ldo);
+  }
+}
+
+// out[r][:Np] = act(bias + in[r][:K] @ wt[:K][:Np]) for r < nrows, where Np = nv * L and ldw = Np.
+template <int ACT>
+void dense(const float* in, int ldi, int nrows, int K, const float* wt, int nv, const float* bias, float* out,
+           int ldo) {
+  const int ldw = nv * L;
+  for (int c = 0; c < nv; c += CBMAX) {
+    const int cb = std::min(CBMAX, nv - c);
+    dense_cols<ACT>(cb, in, ldi, nrows, K, wt + c * L, ldw, bias ? bias + c * L : nullptr, out + c * L, ldo);
+  }
+}
+
+// run[c] = max(run[c], max_r (bias + in[r] @ wt)[c-block]) for a tile of R rows.
+template <int R, int CB>
+NEFSAC_INLINE void maxpool_tile(const float* __restrict in, int ldi, int K, const float* __restrict wt, int ldw,
+                                const float* __restrict bias, V (&run)[CB]) {
+  V acc[R][CB];
+#pragma GCC unroll 4
+  for (int c = 0; c < CB; ++c) {
+    const V b = vload(bias + c * L);
+#pragma GCC unroll 8
+    for (int r = 0; r < R; ++r) acc[r][c] = b;
+  }
+  for (int k = 0; k < K; ++k) {
+    const float* w = wt + std::size_t(k) * ldw;
+    V wv[CB];
+#pragma GCC unroll 4
+    for (int c = 0; c < CB; ++c) wv[c] = vload(w + c * L);
+#pragma GCC unroll 8
+    for (int r = 0; r < R; ++r) {
+      const V x = vset1(in[std::size_t(r) * ldi + k]);
+#pragma GCC unroll 4
+      for (int c = 0; c < CB; ++c) acc[r][c] = vfma(x, wv[c], acc[r][c]);
+    }
+  }
+#pragma GCC unroll 4
+  for (int c = 0; c < CB; ++c) {
+    V m = acc[0][c];
+#pragma GCC unroll 8
+    for (int r = 1; r < R; ++r) m = vmax(m, acc[r][c]);
+    run[c] = vmax(run[c], m);
+  }
+}
+
+template <int CB, int R = RMAX - 1>
+NEFSAC_INLINE void maxpool_tail(int rows, const float* in, int ldi, int K, const float* wt, int ldw, const float* bias,
+                                V (&run)[CB]) {
+  if constexpr (R >= 1) {
+    if (rows == R) maxpool_tile<R, CB>(in, ldi, K, wt, ldw, bias, run);
+    else maxpool_tail<CB, R - 1>(rows, in, ldi, K, wt, ldw, bias, run);
+  }
+}
+
+template <int CB>
+void maxpool_rows(const float* in, int ldi, int nrows, int K, const float* wt, int ldw, const float* bias,
+                  float* out) {
+  V run[CB];
+#pragma GCC unroll 4
+  for (int c = 0; c < CB; ++c) run[c] = vset1(-std::numeric_limits<float>::infinity());
+  int r = 0;
+  for (; r + RMAX <= nrows; r += RMAX) maxpool_tile<RMAX, CB>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, bias, run);
+  if (r < nrows) maxpool_tail<CB>(nrows - r, in + std::size_t(r) * ldi, ldi, K, wt, ldw, bias, run);
+#pragma GCC unroll 4
+  for (int c = 0; c < CB; ++c) vstore(out + c * L, lrelu(run[c]));
+}
+
+template <int CB = CBMAX>
+NEFSAC_INLINE void maxpool_cols(int cb, const float* in, int ldi, int nrows, int K, const float* wt, int ldw,
+                                const float* bias, float* out) {
+  if constexpr (CB >= 1) {
+    if (cb == CB) maxpool_rows<CB>(in, ldi, nrows, K, wt, ldw, bias, out);
+    else maxpool_cols<CB - 1>(cb, in, ldi, nrows, K, wt, ldw, bias, out);
+  }
+}
+
+// out[:Np] = LReLU(max_r (bias + in[r][:K] @ wt[:K][:Np])) over r < nrows (= max_r LReLU(...)).
+void dense_maxpool_lrelu(const float* in, int ldi, int nrows, int K, const float* wt, int nv, const float* bias,
+                         float* out) {
+  const int ldw = nv * L;
+  for (int c = 0; c < nv; c += CBMAX)
+    maxpool_cols(std::min(CBMAX, nv - c), in, ldi, nrows, K, wt + c * L, ldw, bias + c * L, out + c * L);
+}
+
+// Transposed copy with zero padding: dst[k][j] = src[j][col0 + k] for j < out, k < kin; dst is kin x outp.
+void transpose_pad(const std::vector<float>& src, int out, int in_total, int col0, int kin, int outp,
+                   detail::FloatBuffer& dst, const int* col_perm = nullptr) {
+  dst.resize(std::size_t(kin) * outp);
+  std::fill(dst.data(), dst.data() + dst.size(), 0.f);
+  for (int k = 0; k < kin; ++k) {
+    const int col = col0 + (col_perm ? col_perm[k] : k);
+    for (int j = 0; j < out; ++j) dst.data()[std::size_t(k) * outp + j] = src[std::size_t(j) * in_total + col];
+  }
+}
+void copy_pad(const std::vector<float>& src, int n, int np, detail::FloatBuffer& dst) {
+  dst.resize(np);
+  std::fill(dst.data(), dst.data() + np, 0.f);
+  std::copy(src.begin(), src.begin() + n, dst.data());
+}
+
+constexpr int kRowBlock = 256;  // rows of the mlp1 hidden layer computed at a time (scratch size)
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------------------------
+// NetworkScorer
+// ---------------------------------------------------------------------------------------------------------------
+NetworkScorer::NetworkScorer(const NetworkWeights& w) {
+  w.check();
+  m_ = w.sample_size;
+  w1_ = w.width1, w2_ = w.width2, wh_ = w.width_head;
+  w1p_ = padded(w1_), w2p_ = padded(w2_), whp_ = padded(wh_);
+  for (int i = 0; i < 3; ++i) aggr_[i] = w.aggr[i];
+  static const int kId[4] = {0, 1, 2, 3}, kSwap[4] = {2, 3, 0, 1};  // image order 1 reads (x2, y2, x1, y1)
+  transpose_pad(w.mlp1_w0, w1_, 4, 0, 4, w1p_, w1a_t_[0], kId);
+  transpose_pad(w.mlp1_w0, w1_, 4, 0, 4, w1p_, w1a_t_[1], kSwap);
+  copy_pad(w.mlp1_b0, w1_, w1p_, b1a_);
+  transpose_pad(w.mlp1_w1, w1_, w1_, 0, w1_, w1p_, w1b_t_);
+  copy_pad(w.mlp1_b1, w1_, w1p_, b1b_);
+  transpose_pad(w.mlp2_w0, w2_, 2 * w1_, 0, w1_, w2p_, w2a_lt_);    // point half   [f_i; .]
+  transpose_pad(w.mlp2_w0, w2_, 2 * w1_, w1_, w1_, w2p_, w2a_rt_);  // pooled half  [.; g]
+  copy_pad(w.mlp2_b0, w2_, w2p_, b2a_);
+  transpose_pad(w.mlp2_w1, w2_, w2_, 0, w2_, w2p_, w2b_t_);
+  copy_pad(w.mlp2_b1, w2_, w2p_, b2b_);
+  transpose_pad(w.fin_w0, wh_, w2_, 0, w2_, whp_, wfa_t_);
+  copy_pad(w.fin_b0, wh_, whp_, bfa_);
+  wfb_.resize(std::size_t(3) * whp_);
+  std::fill(wfb_.data(), wfb_.data() + wfb_.size(), 0.f);
+  for (int j = 0; j < 3; ++j)
+    for (int k = 0; k < wh_; ++k) wfb_.data()[std::size_t(j) * whp_ + k] = w.fin_w1[std::size_t(j) * wh_ + k];
+  copy_pad(w.fin_b1, 3, 3, bfb_);
+
+  const int S = kChunk;
+  G_.resize(std::size_t(2) * S * w1p_);
+  P_.resize(std::size_t(2) * S * w2p_);
+  H_.resize(std::size_t(2) * m_ * w2p_);
+  Z_.resize(std::size_t(S) * w2p_);
+  U_.resize(std::size_t(S) * whp_);
+  locF_.resize(std::size_t(2) * S * m_ * w1p_);
+  locA_.resize(std::size_t(2) * S * m_ * w2p_);
+  locTmp_.resize(std::size_t(kRowBlock) * w1p_);
+  std::fill(locTmp_.data(), locTmp_.data() + locTmp_.size(), 0.f);
+  locIdx_.resize(std::size_t(S) * m_);
+  for (int i = 0; i < S * m_; ++i) locIdx_[i] = i;
+}
+
+// F[o][n][w1p] (mlp1 output) and A[o][n][w2p] (= W2a[:, :w1] f + b2a) for both image orders o.
+void NetworkScorer::compute_point_cache(const float* points, int n, float* F, float* A, float* tmp) const {
+  const int nv1 = w1p_ / L, nv2 = w2p_ / L;
+  for (int o = 0; o < 2; ++o) {
+    float* Fo = F + std::size_t(o) * n * w1p_;
+    float* Ao = A + std::size_t(o) * n * w2p_;
+    for (int r0 = 0; r0 < n; r0 += kRowBlock) {
+      const int rows = std::min(kRowBlock, n - r0);
+      dense<kLRelu>(points + std::size_t(r0) * 4, 4, rows, 4, w1a_t_[o].data(), nv1, b1a_.data(), tmp, w1p_);
+      dense<kLRelu>(tmp, w1p_, rows, w1_, w1b_t_.data(), nv1, b1b_.data(), Fo + std::size_t(r0) * w1p_, w1p_);
+      dense<kNone>(Fo + std::size_t(r0) * w1p_, w1p_, rows, w1_, w2a_lt_.data(), nv2, b2a_.data(),
+                   Ao + std::size_t(r0) * w2p_, w2p_);
+    }
+  }
+}
+
+void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* F, const float* A, int n, float* log_score,
+                                float* branches) {
+  const int m = m_, nv1 = w1p_ / L, nv2 = w2p_ / L, nvh = whp_ / L;
+  float* G = G_.data();
+  float* P = P_.data();
+  float* H = H_.data();
+  float* Z = Z_.data();
+  float* U = U_.data();
+  // Rows of the point cache are random accesses: prefetch them a little ahead of use.
+  auto prefetch_rows = [&](const float* base, int ld, int s) {
+    const int32_t* ix = idx + std::size_t(s) * m;
+    for (int o = 0; o < 2; ++o)
+      for (int i = 0; i < m; ++i) {
+        const char* a = reinterpret_cast<const char*>(base + (std::size_t(o) * n + ix[i]) * ld);
+        for (int b = 0; b < ld * int(sizeof(float)); b += 64) __builtin_prefetch(a + b);
+      }
+  };
+  constexpr int kAhead = 2;
+  for (int s = 0; s < std::min(S, kAhead); ++s) prefetch_rows(F, w1p_, s);
+  // Pooled point features g (per sample and image order).
+  for (int s = 0; s < S; ++s) {
+    const int32_t* ix = idx + std::size_t(s) * m;
+    if (s + kAhead < S) prefetch_rows(F, w1p_, s + kAhead);
+    if (s == S - 1) prefetch_rows(A, w2p_, 0);
+    for (int o = 0; o < 2; ++o) {
+      const float* Fo = F + std::size_t(o) * n * w1p_;
+      float* g = G + std::size_t(2 * s + o) * w1p_;
+      for (int v = 0; v < nv1; ++v) {
+        V acc = vload(Fo + std::size_t(ix[0]) * w1p_ + v * L);
+        for (int i = 1; i < m; ++i) acc = vmax(acc, vload(Fo + std::size_t(ix[i]) * w1p_ + v * L));
+        vstore(g + v * L, acc);
+      }
+    }
+  }
+  // Pooled half of mlp2's first layer: P = g @ W2a[:, w1:]^T.
+  dense<kNone>(G, w1p_, 2 * S, w1_, w2a_rt_.data(), nv2, nullptr, P, w2p_);
+  // Per sample: h = LReLU(A_i + P) on 2m rows, mlp2's second layer, max over points and image orders.
+  for (int s = 0; s < S; ++s) {
+    const int32_t* ix = idx + std::size_t(s) * m;
+    if (s + 1 < S) prefetch_rows(A, w2p_, s + 1);
+    for (int o = 0; o < 2; ++o) {
+      const float* Ao = A + std::size_t(o) * n * w2p_;
+      const float* p = P + std::size_t(2 * s + o) * w2p_;
+      for (int i = 0; i < m; ++i) {
+        const float* a = Ao + std::size_t(ix[i]) * w2p_;
+        float* h = H + std::size_t(o * m + i) * w2p_;
+        for (int v = 0; v < nv2; ++v) vstore(h + v * L, lrelu(vadd(vload(a + v * L), vload(p + v * L))));
+      }
+    }
+    dense_maxpool_lrelu(H, w2p_, 2 * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z + std::size_t(s) * w2p_);
+  }
+  // Head.
+  dense<kLRelu>(Z, w2p_, S, w2_, wfa_t_.data(), nvh, bfa_.data(), U, whp_);
+  const float* wfb = wfb_.data();
+  for (int s = 0; s < S; ++s) {
+    const float* u = U + std::size_t(s) * whp_;
+    double ls = 0.0;
+    for (int j = 0; j < 3; ++j) {
+      V acc = vmul(vload(u), vload(wfb + std::size_t(j) * whp_));
+      for (int v = 1; v < nvh; ++v) acc = vfma(vload(u + v * L), vload(wfb + std::size_t(j) * whp_ + v * L), acc);
+      const float z = vsum(acc) + bfb_.data()[j];
+      // log_sigmoid(z) = min(z, 0) - log1p(exp(-|z|)); sigmoid(z) = exp(log_sigmoid(z)). log(1 + t) instead of
+      // log1p(t) (t in (0, 1]): the absolute error stays below 1e-7, i.e. a relative error of the score that small,
+      // and glibc's logf is several times faster than its log1pf.
+      const float t = std::exp(-std::fabs(z));
+      const float lsj = std::min(z, 0.f) - std::log(1.f + t);
+      ls += double(aggr_[j]) * lsj;
+      if (branches) branches[std::size_t(s) * 3 + j] = z >= 0.f ? 1.f / (1.f + t) : t / (1.f + t);
+    }
+    log_score[s] = float(ls);
+  }
+}
+
+void NetworkScorer::set_points(const float* points, int n) {
+  if (n < 0) throw std::invalid_argument("NetworkScorer::set_points: negative number of points");
+  if (n > 0 && !points) throw std::invalid_argument("NetworkScorer::set_points: null points");
+  cacheF_.resize(std::size_t(2) * std::max(n, 1) * w1p_);
+  cacheA_.resize(std::size_t(2) * std::max(n, 1) * w2p_);
+  cacheTmp_.resize(std::size_t(kRowBlock) * w1p_);
+  n_ = n;
+  if (n > 0) compute_point_cache(points, n, cacheF_.data(), cacheA_.data(), cacheTmp_.data());
+}
+
+void NetworkScorer::score_indices(const int32_t* idx, int B, float* log_score, float* branches) {
+  if (B < 0) throw std::invalid_argument("NetworkScorer::score_indices: negative batch size");
+  if (B == 0) return;
+  if (!idx || !log_score) throw std::invalid_argument("NetworkScorer::score_indices: null pointer");
+  const std::size_t total = std::size_t(B) * m_;
+  for (std::size_t i = 0; i < total; ++i)
+    if (idx[i] < 0 || idx[i] >= n_)
+      throw std::out_of_range("NetworkScorer::score_indices: index " + std::to_string(idx[i]) + " at flat position " +
+                              std::to_string(i) + " is outside [0, " + std::to_string(n_) +
+                              ") (call set_points first)");
+  for (int b0 = 0; b0 < B; b0 += kChunk) {
+    const int S = std::min(kChunk, B - b0);
+    score_chunk(idx + std::size_t(b0) * m_, S, cacheF_.data(), cacheA_.data(), n_, log_score + b0,
+                branches ? branches + std::size_t(b0) * 3 : nullptr);
+  }
+}
+
+void NetworkScorer::score_samples(const float* samples, int B, float* log_score, float* branches) {
+  if (B < 0) throw std::invalid_argument("NetworkScorer::score_samples: negative batch size");
+  if (B == 0) return;
+  if (!samples || !log_score) throw std::invalid_argument("NetworkScorer::score_samples: null pointer");
+  for (int b0 = 0; b0 < B; b0 += kChunk) {
+    const int S = std::min(kChunk, B - b0);
+    const int n = S * m_;
+    compute_point_cache(samples + std::size_t(b0) * m_ * 4, n, locF_.data(), locA_.data(), locTmp_.data());
+    score_chunk(locIdx_.data(), S, locF_.data(), locA_.data(), n, log_score + b0,
+                branches ? branches + std::size_t(b0) * 3 : nullptr);
+  }
+}
+
+}  // namespace nefsac

@@ -1,0 +1,91 @@
+#include "nefsac/robust/sampler.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numeric>
+
+namespace nefsac {
+
+ProsacSampler::ProsacSampler(std::vector<int> order, int m, int64_t growth_max_samples)
+    : order_(std::move(order)), N_(int(order_.size())), m_(m), n_(m), TN_(growth_max_samples) {
+  // T_m = T_N * prod_{i=0}^{m-1} (m - i) / (N - i)
+  double Tn = double(TN_);
+  for (int i = 0; i < m_; ++i) Tn *= double(m_ - i) / double(N_ - i);
+  Tn_ = Tn;
+  Tn_prime_ = 1;
+}
+
+void ProsacSampler::next(Rng& rng, int* idx) {
+  ++t_;
+  // Grow the top-n set when its share of samples is used up (T'_{n+1} = T'_n + ceil(T_{n+1} - T_n)).
+  while (t_ > Tn_prime_ && n_ < N_) {
+    const double Tn1 = Tn_ * double(n_ + 1) / double(n_ + 1 - m_);
+    Tn_prime_ += int64_t(std::ceil(Tn1 - Tn_));
+    Tn_ = Tn1;
+    ++n_;
+  }
+  if (t_ > Tn_prime_ || n_ == m_) {
+    // PROSAC has become RANSAC on the top n (or the first sample): m distinct among the top n.
+    for (int i = 0; i < m_; ++i) {
+      for (;;) {
+        const int c = int(rng.uniform(uint32_t(n_)));
+        bool dup = false;
+        for (int j = 0; j < i; ++j) dup |= (idx[j] == order_[c]);
+        if (!dup) { idx[i] = order_[c]; break; }
+      }
+    }
+    return;
+  }
+  // m - 1 among the top n - 1, plus the n-th point.
+  for (int i = 0; i < m_ - 1; ++i) {
+    for (;;) {
+      const int c = int(rng.uniform(uint32_t(n_ - 1)));
+      bool dup = false;
+      for (int j = 0; j < i; ++j) dup |= (idx[j] == order_[c]);
+      if (!dup) { idx[i] = order_[c]; break; }
+    }
+  }
+  idx[m_ - 1] = order_[n_ - 1];
+}
+
+RankedSampler::RankedSampler(Sampler* base, SampleRanker* ranker, int batch, int keep)
+    : base_(base), ranker_(ranker), m_(base->sample_size()) {
+  set_batch(batch, keep);
+}
+
+void RankedSampler::set_batch(int batch, int keep) {
+  batch_ = std::max(1, batch);
+  keep_ = std::min(std::max(1, keep), batch_);
+  if (int(scores_.size()) < batch_) {
+    pool_.resize(size_t(batch_) * m_);
+    scores_.resize(batch_);
+    order_.resize(batch_);
+  }
+}
+
+void RankedSampler::refill(Rng& rng) {
+  for (int b = 0; b < batch_; ++b) base_->next(rng, &pool_[size_t(b) * m_]);
+  const auto t0 = std::chrono::steady_clock::now();
+  ranker_->score(pool_.data(), batch_, scores_.data());
+  std::iota(order_.begin(), order_.begin() + batch_, 0);
+  // Best k in decreasing score; ties by draw order so the result is deterministic.
+  const float* s = scores_.data();
+  std::partial_sort(order_.begin(), order_.begin() + keep_, order_.begin() + batch_, [s](int a, int b) {
+    return s[a] > s[b] || (s[a] == s[b] && a < b);
+  });
+  seconds_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  scored_ += batch_;
+  ++batches_;
+  cursor_ = 0;
+  available_ = keep_;
+}
+
+void RankedSampler::next(Rng& rng, int* idx) {
+  if (ranker_ == nullptr) { base_->next(rng, idx); return; }
+  if (cursor_ >= available_) refill(rng);
+  const int* src = &pool_[size_t(order_[cursor_++]) * m_];
+  for (int i = 0; i < m_; ++i) idx[i] = src[i];
+}
+
+}  // namespace nefsac

@@ -1,1 +1,0 @@
-// keeps the layer library non-empty

@@ -1,0 +1,399 @@
+// Levenberg-Marquardt refinement of E on its manifold and of F with rank 2 kept exactly.
+//
+// Residual (both problems): the signed Sampson error r = x2^T M x1 / sqrt(d), with
+// d = (M x1)_0^2 + (M x1)_1^2 + (M^T x2)_0^2 + (M^T x2)_1^2, for M = E or F.
+// Its gradient with respect to the entries of M is a sum of two rank-1 matrices,
+//   dr/dM = p x1^T + x2 q^T,   p = x2 / sqrt(d) - (r / d) (a0, a1, 0)^T,   q = -(r / d) (b0, b1, 0)^T,
+// with a = M x1, b = M^T x2, so that every Jacobian below is a few cross products per point.
+//
+// Essential: E = [t]_x R, local parameters (w, v) in R^3 x R^2:
+//   R <- R exp([w]_x)                         dE/dw_k = E [e_k]_x
+//   t <- cos|u| t + sin|u| u/|u|, u = B v     dE/dv_j = [B_j]_x R   (B: orthonormal basis of t's tangent plane)
+//   dr/dw = x1 x (E^T p) + q x (E^T x2),   dr/dt = (R x1) x p + (R q) x x2,   dr/dv = B^T dr/dt.
+// Fundamental (Bartoli & Sturm 2004): F = U diag(1, s, 0) V^T, U, V in SO(3), local parameters (a, b, s):
+//   U <- U exp([a]_x), V <- V exp([b]_x), s <- s + ds.  With u1 = U^T p, v1 = V^T x1, u2 = U^T x2, v2 = V^T q,
+//   D = diag(1, s, 0):  dr/da = (D v1) x u1 + (D v2) x u2,  dr/db = (D u1) x v1 + (D u2) x v2,
+//   dr/ds = u1_1 v1_1 + u2_1 v2_1.
+// Loss: sum_i w_i rho(r_i), rho(r) = s^2/2 log(1 + r^2/s^2) (Cauchy) or r^2/2; Gauss-Newton/IRLS normal equations
+// with weights w_i / (1 + r_i^2/s^2), accumulated point by point (no n x k Jacobian, no heap allocation).
+#include "nefsac/solvers/refine.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/SVD>
+#include <cmath>
+
+namespace nefsac {
+namespace detail {
+// Exposed (not in the public header) so that the unit tests can check the analytic Jacobians.
+double essential_sampson_jacobian(const Mat3& R, const Vec3& t, const Vec3& x1, const Vec3& x2, double J[5]);
+void essential_retract(const Mat3& R, const Vec3& t, const double delta[5], Mat3* R_out, Vec3* t_out);
+double fundamental_sampson_jacobian(const Mat3& U, double s, const Mat3& V, const Vec3& x1, const Vec3& x2,
+                                    double J[7]);
+void fundamental_retract(const Mat3& U, double s, const Mat3& V, const double delta[7], Mat3* U_out,
+                         double* s_out, Mat3* V_out);
+}  // namespace detail
+
+namespace {
+using Vec5 = Eigen::Matrix<double, 5, 1>;
+using Mat5 = Eigen::Matrix<double, 5, 5>;
+using Vec7 = Eigen::Matrix<double, 7, 1>;
+using Mat7 = Eigen::Matrix<double, 7, 7>;
+
+inline Mat3 skew3(const Vec3& v) {
+  Mat3 S;
+  S << 0.0, -v(2), v(1), v(2), 0.0, -v(0), -v(1), v(0), 0.0;
+  return S;
+}
+
+// Rodrigues' formula.
+inline Mat3 so3_exp(const Vec3& w) {
+  const double th2 = w.squaredNorm();
+  const Mat3 K = skew3(w);
+  if (th2 < 1e-16) return Mat3::Identity() + K + 0.5 * K * K;
+  const double th = std::sqrt(th2);
+  return Mat3::Identity() + (std::sin(th) / th) * K + ((1.0 - std::cos(th)) / th2) * (K * K);
+}
+
+// Orthonormal basis (b1, b2) of the plane orthogonal to the unit vector t; a deterministic function of t.
+inline void tangent_basis(const Vec3& t, Vec3* b1, Vec3* b2) {
+  int k = 0;
+  if (std::abs(t(1)) < std::abs(t(k))) k = 1;
+  if (std::abs(t(2)) < std::abs(t(k))) k = 2;
+  Vec3 e = Vec3::Zero();
+  e(k) = 1.0;
+  *b1 = t.cross(e).normalized();
+  *b2 = t.cross(*b1);
+}
+
+inline Vec3 sphere_retract(const Vec3& t, const Vec3& b1, const Vec3& b2, double v0, double v1) {
+  const Vec3 u = v0 * b1 + v1 * b2;
+  const double th = u.norm();
+  if (th < 1e-300) return t;
+  return (std::cos(th) * t + (std::sin(th) / th) * u).normalized();
+}
+
+// Re-orthonormalizes a rotation (polar factor via SVD is overkill; Gram-Schmidt on the columns suffices).
+inline Mat3 orthonormalize(const Mat3& R) {
+  Vec3 c0 = R.col(0).normalized();
+  Vec3 c1 = (R.col(1) - c0.dot(R.col(1)) * c0).normalized();
+  Mat3 Q;
+  Q.col(0) = c0;
+  Q.col(1) = c1;
+  Q.col(2) = c0.cross(c1);
+  return Q;
+}
+
+// Sampson residual of one point and the rank-1 factors (p, q) of its gradient dr/dM = p x1^T + x2 q^T.
+// a = M x1, b = M^T x2 are returned too. False when the denominator vanishes.
+inline bool sampson_grad(const Mat3& M, const Vec3& x1, const Vec3& x2, double* r, Vec3* p, Vec3* q, Vec3* a,
+                         Vec3* b) {
+  *a = M * x1;
+  *b = M.transpose() * x2;
+  const double num = x2.dot(*a);
+  const double den = (*a)(0) * (*a)(0) + (*a)(1) * (*a)(1) + (*b)(0) * (*b)(0) + (*b)(1) * (*b)(1);
+  if (!(den > 1e-300)) return false;
+  const double inv_s = 1.0 / std::sqrt(den);
+  *r = num * inv_s;
+  const double c = *r * inv_s * inv_s;  // num / den^{3/2}
+  *p = inv_s * x2;
+  (*p)(0) -= c * (*a)(0);
+  (*p)(1) -= c * (*a)(1);
+  *q = Vec3(-c * (*b)(0), -c * (*b)(1), 0.0);
+  return true;
+}
+
+struct Loss {
+  double s2 = 0.0;  // squared Cauchy scale; 0: least squares
+  explicit Loss(double scale) : s2(scale > 0.0 ? scale * scale : 0.0) {}
+  double rho(double r2) const { return s2 > 0.0 ? 0.5 * s2 * std::log1p(r2 / s2) : 0.5 * r2; }
+  double weight(double r2) const { return s2 > 0.0 ? 1.0 / (1.0 + r2 / s2) : 1.0; }
+};
+
+// H += wr J J^T (lower triangle only), g += wr r J.
+template <int K>
+inline void accumulate_lower(const Eigen::Matrix<double, K, 1>& J, double wr, double r,
+                             Eigen::Matrix<double, K, K>* H, Eigen::Matrix<double, K, 1>* g) {
+  const Eigen::Matrix<double, K, 1> wJ = wr * J;
+  for (int c = 0; c < K; ++c)
+    for (int k = c; k < K; ++k) (*H)(k, c) += wJ(k) * J(c);
+  *g += r * wJ;
+}
+template <int K>
+inline void symmetrize(Eigen::Matrix<double, K, K>* H) {
+  for (int c = 0; c < K; ++c)
+    for (int k = c + 1; k < K; ++k) (*H)(c, k) = (*H)(k, c);
+}
+
+// ---------- essential ----------
+inline void essential_point(const Mat3& E, const Mat3& R, const Vec3& b1, const Vec3& b2, const Vec3& x1,
+                            const Vec3& x2, double* r, Vec5* J, bool* ok) {
+  Vec3 p, q, a, b;
+  *ok = sampson_grad(E, x1, x2, r, &p, &q, &a, &b);
+  if (!*ok) return;
+  const Vec3 jw = x1.cross(E.transpose() * p) + q.cross(b);
+  const Vec3 jt = (R * x1).cross(p) + (R * q).cross(x2);
+  *J << jw(0), jw(1), jw(2), b1.dot(jt), b2.dot(jt);
+}
+
+// Robust cost at (R, t) and, if H != nullptr, the IRLS normal equations H = sum w J J^T, g = sum w r J.
+double essential_system(const Mat3& R, const Vec3& t, const Vec3* x1, const Vec3* x2, const double* w, int n,
+                        const Loss& loss, Mat5* H, Vec5* g) {
+  const Mat3 E = skew3(t) * R;
+  Vec3 b1, b2;
+  tangent_basis(t, &b1, &b2);
+  double cost = 0.0;
+  if (H) {
+    H->setZero();
+    g->setZero();
+  }
+  for (int i = 0; i < n; ++i) {
+    const double wi = w ? w[i] : 1.0;
+    if (!(wi > 0.0)) continue;
+    double r;
+    Vec5 J;
+    bool ok;
+    if (H) {
+      essential_point(E, R, b1, b2, x1[i], x2[i], &r, &J, &ok);
+    } else {
+      const Vec3 a = E * x1[i];
+      const Vec3 b = E.transpose() * x2[i];
+      const double den = a(0) * a(0) + a(1) * a(1) + b(0) * b(0) + b(1) * b(1);
+      ok = den > 1e-300;
+      r = ok ? x2[i].dot(a) / std::sqrt(den) : 0.0;
+    }
+    if (!ok) continue;
+    const double r2 = r * r;
+    cost += wi * loss.rho(r2);
+    if (H) {
+      const double wr = wi * loss.weight(r2);
+      accumulate_lower<5>(J, wr, r, H, g);
+    }
+  }
+  if (H) symmetrize<5>(H);
+  return cost;
+}
+
+// ---------- fundamental ----------
+inline void fundamental_point(const Mat3& F, const Mat3& U, double s, const Mat3& V, const Vec3& x1,
+                              const Vec3& x2, double* r, Vec7* J, bool* ok) {
+  Vec3 p, q, a, b;
+  *ok = sampson_grad(F, x1, x2, r, &p, &q, &a, &b);
+  if (!*ok) return;
+  const Vec3 u1 = U.transpose() * p, v1 = V.transpose() * x1;
+  const Vec3 u2 = U.transpose() * x2, v2 = V.transpose() * q;
+  const Vec3 Dv1(v1(0), s * v1(1), 0.0), Dv2(v2(0), s * v2(1), 0.0);
+  const Vec3 Du1(u1(0), s * u1(1), 0.0), Du2(u2(0), s * u2(1), 0.0);
+  const Vec3 ja = Dv1.cross(u1) + Dv2.cross(u2);
+  const Vec3 jb = Du1.cross(v1) + Du2.cross(v2);
+  *J << ja(0), ja(1), ja(2), jb(0), jb(1), jb(2), u1(1) * v1(1) + u2(1) * v2(1);
+}
+
+inline Mat3 compose_f(const Mat3& U, double s, const Mat3& V) {
+  return U.col(0) * V.col(0).transpose() + s * (U.col(1) * V.col(1).transpose());
+}
+
+double sampson_cost(const Mat3& M, const Vec3* x1, const Vec3* x2, const double* w, int n, const Loss& loss) {
+  double cost = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const double wi = w ? w[i] : 1.0;
+    if (!(wi > 0.0)) continue;
+    const Vec3 a = M * x1[i];
+    const Vec3 b = M.transpose() * x2[i];
+    const double den = a(0) * a(0) + a(1) * a(1) + b(0) * b(0) + b(1) * b(1);
+    if (!(den > 1e-300)) continue;
+    const double num = x2[i].dot(a);
+    cost += wi * loss.rho(num * num / den);
+  }
+  return cost;
+}
+
+double fundamental_system(const Mat3& U, double s, const Mat3& V, const Vec3* x1, const Vec3* x2,
+                          const double* w, int n, const Loss& loss, Mat7* H, Vec7* g) {
+  const Mat3 F = compose_f(U, s, V);
+  H->setZero();
+  g->setZero();
+  double cost = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const double wi = w ? w[i] : 1.0;
+    if (!(wi > 0.0)) continue;
+    double r;
+    Vec7 J;
+    bool ok;
+    fundamental_point(F, U, s, V, x1[i], x2[i], &r, &J, &ok);
+    if (!ok) continue;
+    const double r2 = r * r;
+    cost += wi * loss.rho(r2);
+    const double wr = wi * loss.weight(r2);
+    accumulate_lower<7>(J, wr, r, H, g);
+  }
+  symmetrize<7>(H);
+  return cost;
+}
+
+// Marquardt damping: A = H + lambda * diag(H), with a floor on the diagonal so that flat directions
+// (gauge freedoms, e.g. s = 1 for F) stay solvable.
+template <int K>
+Eigen::Matrix<double, K, 1> lm_step(const Eigen::Matrix<double, K, K>& H, const Eigen::Matrix<double, K, 1>& g,
+                                    double lambda) {
+  Eigen::Matrix<double, K, K> A = H;
+  const double floor = 1e-12 * (H.diagonal().maxCoeff() + 1e-300);
+  for (int k = 0; k < K; ++k) A(k, k) += lambda * std::max(H(k, k), floor) + 1e-300;
+  return A.ldlt().solve(-g);
+}
+
+constexpr double kLambda0 = 1e-4;
+constexpr double kLambdaMin = 1e-12;
+constexpr double kLambdaMax = 1e12;
+// Converged when an accepted step lowers the cost by less than this fraction (no further digits to gain).
+constexpr double kRelCostTol = 1e-12;
+}  // namespace
+
+namespace detail {
+double essential_sampson_jacobian(const Mat3& R, const Vec3& t, const Vec3& x1, const Vec3& x2, double J[5]) {
+  const Vec3 tu = t.normalized();
+  Vec3 b1, b2;
+  tangent_basis(tu, &b1, &b2);
+  double r = 0.0;
+  Vec5 Jv = Vec5::Zero();
+  bool ok;
+  essential_point(skew3(tu) * R, R, b1, b2, x1, x2, &r, &Jv, &ok);
+  for (int k = 0; k < 5; ++k) J[k] = ok ? Jv(k) : 0.0;
+  return ok ? r : 0.0;
+}
+void essential_retract(const Mat3& R, const Vec3& t, const double d[5], Mat3* R_out, Vec3* t_out) {
+  const Vec3 tu = t.normalized();
+  Vec3 b1, b2;
+  tangent_basis(tu, &b1, &b2);
+  *R_out = R * so3_exp(Vec3(d[0], d[1], d[2]));
+  *t_out = sphere_retract(tu, b1, b2, d[3], d[4]);
+}
+double fundamental_sampson_jacobian(const Mat3& U, double s, const Mat3& V, const Vec3& x1, const Vec3& x2,
+                                    double J[7]) {
+  double r = 0.0;
+  Vec7 Jv = Vec7::Zero();
+  bool ok;
+  fundamental_point(compose_f(U, s, V), U, s, V, x1, x2, &r, &Jv, &ok);
+  for (int k = 0; k < 7; ++k) J[k] = ok ? Jv(k) : 0.0;
+  return ok ? r : 0.0;
+}
+void fundamental_retract(const Mat3& U, double s, const Mat3& V, const double d[7], Mat3* U_out, double* s_out,
+                         Mat3* V_out) {
+  *U_out = U * so3_exp(Vec3(d[0], d[1], d[2]));
+  *V_out = V * so3_exp(Vec3(d[3], d[4], d[5]));
+  *s_out = s + d[6];
+}
+}  // namespace detail
+
+int refine_essential(const Vec3* x1, const Vec3* x2, const double* w, int n, const RefineOptions& opt, Pose* pose) {
+  if (!pose || !x1 || !x2 || n <= 0 || opt.max_iterations <= 0) return 0;
+  const double tn = pose->t.norm();
+  if (!(tn > 0.0) || !std::isfinite(tn) || !pose->R.allFinite()) return 0;
+  const Loss loss(opt.loss_scale);
+  Mat3 R = pose->R;
+  Vec3 t = pose->t / tn;  // E's scale does not change the Sampson error: same cost as the pose given
+  Mat5 H;
+  Vec5 g;
+  double cost = essential_system(R, t, x1, x2, w, n, loss, &H, &g);
+  if (!std::isfinite(cost)) return 0;
+  double lambda = kLambda0;
+  bool improved = false;
+  int iter = 0;
+  while (iter < opt.max_iterations) {
+    if (g.cwiseAbs().maxCoeff() <= opt.gradient_tol) break;
+    ++iter;
+    const Vec5 d = lm_step<5>(H, g, lambda);
+    if (!d.allFinite()) {
+      lambda *= 10.0;
+      if (lambda > kLambdaMax) break;
+      continue;
+    }
+    if (d.norm() <= opt.step_tol) break;
+    Vec3 b1, b2;
+    tangent_basis(t, &b1, &b2);
+    const Mat3 Rn = R * so3_exp(d.head<3>());
+    const Vec3 tn_ = sphere_retract(t, b1, b2, d(3), d(4));
+    Mat5 Hn;
+    Vec5 gn;
+    const double cn = essential_system(Rn, tn_, x1, x2, w, n, loss, &Hn, &gn);
+    if (cn < cost) {
+      const bool tiny = cost - cn <= kRelCostTol * cost;
+      R = Rn;
+      t = tn_;
+      cost = cn;
+      H = Hn;
+      g = gn;
+      improved = true;
+      lambda = std::max(lambda * 0.1, kLambdaMin);
+      if (tiny) break;
+    } else {
+      lambda *= 10.0;
+      if (lambda > kLambdaMax) break;
+    }
+  }
+  if (improved) {
+    const Mat3 Rq = orthonormalize(R);
+    // Re-orthonormalization moves R by ~1e-16; keep it only if it does not raise the cost.
+    if (essential_system(Rq, t, x1, x2, w, n, loss, nullptr, nullptr) <= cost) R = Rq;
+    pose->R = R;
+    pose->t = t;
+  }
+  return iter;
+}
+
+int refine_fundamental(const Vec3* x1, const Vec3* x2, const double* w, int n, const RefineOptions& opt, Mat3* F) {
+  if (!F || !x1 || !x2 || n <= 0 || opt.max_iterations <= 0 || !F->allFinite()) return 0;
+  const double fnorm = F->norm();
+  if (!(fnorm > 0.0)) return 0;
+  const Loss loss(opt.loss_scale);
+  const double cost_in = sampson_cost(*F, x1, x2, w, n, loss);
+  Eigen::JacobiSVD<Mat3> svd(*F / fnorm, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Mat3 U = svd.matrixU(), V = svd.matrixV();
+  const Vec3 sv = svd.singularValues();
+  if (!(sv(0) > 0.0)) return 0;
+  // The third singular vectors multiply 0: flipping them makes U, V proper rotations without changing F.
+  if (U.determinant() < 0.0) U.col(2) *= -1.0;
+  if (V.determinant() < 0.0) V.col(2) *= -1.0;
+  double s = sv(1) / sv(0);
+  Mat7 H;
+  Vec7 g;
+  double cost = fundamental_system(U, s, V, x1, x2, w, n, loss, &H, &g);
+  if (!std::isfinite(cost)) return 0;
+  double lambda = kLambda0;
+  int iter = 0;
+  while (iter < opt.max_iterations) {
+    if (g.cwiseAbs().maxCoeff() <= opt.gradient_tol) break;
+    ++iter;
+    const Vec7 d = lm_step<7>(H, g, lambda);
+    if (!d.allFinite()) {
+      lambda *= 10.0;
+      if (lambda > kLambdaMax) break;
+      continue;
+    }
+    if (d.norm() <= opt.step_tol) break;
+    const Mat3 Un = U * so3_exp(d.head<3>());
+    const Mat3 Vn = V * so3_exp(d.segment<3>(3));
+    const double sn = s + d(6);
+    Mat7 Hn;
+    Vec7 gn;
+    const double cn = fundamental_system(Un, sn, Vn, x1, x2, w, n, loss, &Hn, &gn);
+    if (cn < cost) {
+      const bool tiny = cost - cn <= kRelCostTol * cost;
+      U = Un;
+      V = Vn;
+      s = sn;
+      cost = cn;
+      H = Hn;
+      g = gn;
+      lambda = std::max(lambda * 0.1, kLambdaMin);
+      if (tiny) break;
+    } else {
+      lambda *= 10.0;
+      if (lambda > kLambdaMax) break;
+    }
+  }
+  // Output: exactly rank 2 (outer products of two column pairs), the input's Frobenius norm.
+  const Mat3 Fo = compose_f(U, s, V) * (fnorm / std::sqrt(1.0 + s * s));
+  if (sampson_cost(Fo, x1, x2, w, n, loss) < cost_in) *F = Fo;
+  return iter;
+}
+}  // namespace nefsac

@@ -1,0 +1,226 @@
+// NetworkScorer: parity with a naive double-precision forward pass, cached == direct, invariances, errors.
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <stdexcept>
+#include <vector>
+
+#include "check.hpp"
+#include "nefsac/filter/network.hpp"
+
+using nefsac::NetworkScorer;
+using nefsac::NetworkWeights;
+
+namespace {
+
+NetworkWeights random_weights(int m, int w1, int w2, int wh, unsigned seed) {
+  std::mt19937 rng(seed);
+  NetworkWeights w;
+  w.sample_size = m;
+  w.width1 = w1, w.width2 = w2, w.width_head = wh;
+  auto fill = [&](std::vector<float>& v, std::size_t n, int fan_in) {
+    std::normal_distribution<float> nd(0.f, 1.f / std::sqrt(float(fan_in)));
+    v.resize(n);
+    for (auto& x : v) x = nd(rng);
+  };
+  fill(w.mlp1_w0, std::size_t(w1) * 4, 4);
+  fill(w.mlp1_b0, w1, 4);
+  fill(w.mlp1_w1, std::size_t(w1) * w1, w1);
+  fill(w.mlp1_b1, w1, w1);
+  fill(w.mlp2_w0, std::size_t(w2) * 2 * w1, 2 * w1);
+  fill(w.mlp2_b0, w2, 2 * w1);
+  fill(w.mlp2_w1, std::size_t(w2) * w2, w2);
+  fill(w.mlp2_b1, w2, w2);
+  fill(w.fin_w0, std::size_t(wh) * w2, w2);
+  fill(w.fin_b0, wh, w2);
+  fill(w.fin_w1, std::size_t(3) * wh, wh);
+  fill(w.fin_b1, 3, wh);
+  w.aggr[0] = 0.7f, w.aggr[1] = 0.85f, w.aggr[2] = -0.01f;
+  return w;
+}
+
+double lrelu(double x) { return x > 0 ? x : 0.01 * x; }
+
+// Straightforward forward pass of the original network (double precision) for one sample.
+void naive_forward(const NetworkWeights& w, const float* x, double* log_score, double* branches) {
+  const int m = w.sample_size, w1 = w.width1, w2 = w.width2, wh = w.width_head;
+  auto lin = [](const std::vector<float>& W, const std::vector<float>& b, const std::vector<double>& in, int out) {
+    std::vector<double> y(out);
+    const int n_in = int(in.size());
+    for (int j = 0; j < out; ++j) {
+      double s = b[j];
+      for (int k = 0; k < n_in; ++k) s += double(W[std::size_t(j) * n_in + k]) * in[k];
+      y[j] = s;
+    }
+    return y;
+  };
+  std::vector<double> z(w2, -1e300);
+  for (int order = 0; order < 2; ++order) {
+    std::vector<std::vector<double>> f(m);
+    std::vector<double> g(w1, -1e300);
+    for (int i = 0; i < m; ++i) {
+      const float* p = x + 4 * i;
+      std::vector<double> in = order == 0 ? std::vector<double>{p[0], p[1], p[2], p[3]}
+                                          : std::vector<double>{p[2], p[3], p[0], p[1]};
+      auto h = lin(w.mlp1_w0, w.mlp1_b0, in, w1);
+      for (auto& v : h) v = lrelu(v);
+      f[i] = lin(w.mlp1_w1, w.mlp1_b1, h, w1);
+      for (auto& v : f[i]) v = lrelu(v);
+      for (int k = 0; k < w1; ++k) g[k] = std::max(g[k], f[i][k]);
+    }
+    for (int i = 0; i < m; ++i) {
+      std::vector<double> cat(f[i]);
+      cat.insert(cat.end(), g.begin(), g.end());
+      auto h = lin(w.mlp2_w0, w.mlp2_b0, cat, w2);
+      for (auto& v : h) v = lrelu(v);
+      auto y = lin(w.mlp2_w1, w.mlp2_b1, h, w2);
+      for (int k = 0; k < w2; ++k) z[k] = std::max(z[k], lrelu(y[k]));
+    }
+  }
+  auto u = lin(w.fin_w0, w.fin_b0, z, wh);
+  for (auto& v : u) v = lrelu(v);
+  auto l = lin(w.fin_w1, w.fin_b1, u, 3);
+  *log_score = 0;
+  for (int j = 0; j < 3; ++j) {
+    const double ls = std::min(l[j], 0.0) - std::log1p(std::exp(-std::fabs(l[j])));
+    *log_score += w.aggr[j] * ls;
+    branches[j] = std::exp(ls);
+  }
+}
+
+std::vector<float> random_points(int n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  std::vector<float> p(std::size_t(n) * 4);
+  for (auto& v : p) v = u(rng);
+  return p;
+}
+
+std::vector<float> gather(const std::vector<float>& pts, const std::vector<int32_t>& idx) {
+  std::vector<float> s(idx.size() * 4);
+  for (std::size_t i = 0; i < idx.size(); ++i)
+    for (int c = 0; c < 4; ++c) s[i * 4 + c] = pts[std::size_t(idx[i]) * 4 + c];
+  return s;
+}
+
+void check_parity(int m, int w1, int w2, int wh, int B) {
+  const NetworkWeights w = random_weights(m, w1, w2, wh, 7u + m + w1 + w2 + wh);
+  NetworkScorer sc(w);
+  CHECK(sc.sample_size() == m);
+  const std::vector<float> x = random_points(B * m, 11);
+  std::vector<float> ls(B), br(std::size_t(B) * 3);
+  sc.score_samples(x.data(), B, ls.data(), br.data());
+  double worst = 0;
+  for (int b = 0; b < B; ++b) {
+    double rls, rbr[3];
+    naive_forward(w, x.data() + std::size_t(b) * m * 4, &rls, rbr);
+    worst = std::max(worst, std::fabs(ls[b] - rls) / (1.0 + std::fabs(rls)));
+    for (int j = 0; j < 3; ++j) worst = std::max(worst, std::fabs(br[b * 3 + j] - rbr[j]) / std::max(rbr[j], 1e-30));
+  }
+  CHECK_MSG(worst < 1e-4, "m=%d widths=%d/%d/%d worst relative error %g", m, w1, w2, wh, worst);
+}
+
+}  // namespace
+
+TEST_CASE("direct path matches a naive double forward (default widths, E and F)") {
+  check_parity(5, 32, 64, 32, 45);
+  check_parity(7, 32, 64, 32, 23);
+}
+
+TEST_CASE("odd widths and sample sizes (padding, tails)") {
+  check_parity(1, 3, 5, 7, 9);
+  check_parity(4, 17, 33, 19, 41);
+  check_parity(9, 40, 80, 48, 21);
+}
+
+TEST_CASE("cached path equals direct path exactly") {
+  for (int m : {5, 7}) {
+    const NetworkWeights w = random_weights(m, 32, 64, 32, 3u + m);
+    NetworkScorer sc(w);
+    const int n = 300, B = 77;
+    const std::vector<float> pts = random_points(n, 5);
+    std::mt19937 rng(9);
+    std::uniform_int_distribution<int> ud(0, n - 1);
+    std::vector<int32_t> idx(std::size_t(B) * m);
+    for (auto& i : idx) i = ud(rng);
+    const std::vector<float> samples = gather(pts, idx);
+    std::vector<float> ls1(B), ls2(B), br1(std::size_t(B) * 3), br2(std::size_t(B) * 3);
+    sc.set_points(pts.data(), n);
+    CHECK(sc.num_points() == n);
+    sc.score_indices(idx.data(), B, ls1.data(), br1.data());
+    sc.score_samples(samples.data(), B, ls2.data(), br2.data());
+    bool same = true;
+    for (int b = 0; b < B; ++b) {
+      same = same && ls1[b] == ls2[b];
+      for (int j = 0; j < 3; ++j) same = same && br1[b * 3 + j] == br2[b * 3 + j];
+    }
+    CHECK_MSG(same, "m=%d cached and direct results differ", m);
+    // score_samples must not have clobbered the point cache
+    std::vector<float> ls3(B);
+    sc.score_indices(idx.data(), B, ls3.data(), nullptr);
+    CHECK(std::equal(ls1.begin(), ls1.end(), ls3.begin()));
+  }
+}
+
+TEST_CASE("swap and permutation invariance") {
+  const int m = 5, B = 33;
+  const NetworkWeights w = random_weights(m, 32, 64, 32, 21);
+  NetworkScorer sc(w);
+  const std::vector<float> x = random_points(B * m, 13);
+  std::vector<float> swapped(x.size()), permuted(x.size());
+  for (int b = 0; b < B; ++b)
+    for (int i = 0; i < m; ++i) {
+      const float* p = x.data() + (std::size_t(b) * m + i) * 4;
+      float* q = swapped.data() + (std::size_t(b) * m + i) * 4;
+      q[0] = p[2], q[1] = p[3], q[2] = p[0], q[3] = p[1];
+      const int j = (i * 3 + b) % m;  // a permutation of the points (3 is coprime with 5)
+      std::copy(p, p + 4, permuted.data() + (std::size_t(b) * m + j) * 4);
+    }
+  std::vector<float> a(B), s(B), p(B);
+  sc.score_samples(x.data(), B, a.data(), nullptr);
+  sc.score_samples(swapped.data(), B, s.data(), nullptr);
+  sc.score_samples(permuted.data(), B, p.data(), nullptr);
+  double worst = 0;
+  for (int b = 0; b < B; ++b) worst = std::max({worst, double(std::fabs(a[b] - s[b])), double(std::fabs(a[b] - p[b]))});
+  CHECK_MSG(worst <= 1e-5, "invariance violated by %g", worst);
+}
+
+TEST_CASE("bad weights and bad indices throw") {
+  NetworkWeights w = random_weights(5, 32, 64, 32, 1);
+  {
+    NetworkWeights bad = w;
+    bad.mlp2_w1.pop_back();
+    bool threw = false;
+    try { NetworkScorer sc(bad); } catch (const std::invalid_argument&) { threw = true; }
+    CHECK(threw);
+  }
+  {
+    NetworkWeights bad = w;
+    bad.fin_b0[3] = std::nanf("");
+    bool threw = false;
+    try { NetworkScorer sc(bad); } catch (const std::invalid_argument&) { threw = true; }
+    CHECK(threw);
+  }
+  {
+    NetworkWeights bad = w;
+    bad.sample_size = 0;
+    bool threw = false;
+    try { bad.check(); } catch (const std::invalid_argument&) { threw = true; }
+    CHECK(threw);
+  }
+  NetworkScorer sc(w);
+  const std::vector<float> pts = random_points(10, 2);
+  sc.set_points(pts.data(), 10);
+  std::vector<int32_t> idx = {0, 1, 2, 3, 10};
+  float ls = 0;
+  bool threw = false;
+  try { sc.score_indices(idx.data(), 1, &ls, nullptr); } catch (const std::out_of_range&) { threw = true; }
+  CHECK(threw);
+  idx[4] = -1;
+  threw = false;
+  try { sc.score_indices(idx.data(), 1, &ls, nullptr); } catch (const std::out_of_range&) { threw = true; }
+  CHECK(threw);
+  sc.score_indices(idx.data(), 0, &ls, nullptr);  // empty batch: no-op
+}
+
+TEST_MAIN()

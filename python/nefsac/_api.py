@@ -1,0 +1,214 @@
+"""The estimation API: input validation (clear ValueErrors naming the argument), then the native core."""
+from __future__ import annotations
+
+import os
+from typing import Any, Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from . import _core
+from .options import RansacOptions
+from .result import EssentialResult, FundamentalResult, _essential_from_native, _fundamental_from_native
+
+__all__ = ["estimate_essential", "estimate_fundamental", "estimate_essential_batch", "estimate_fundamental_batch"]
+
+
+def _points(name: str, x: Any) -> np.ndarray:
+    if x is None:
+        raise ValueError(f"{name} is required: an (n, 2) array of pixel coordinates")
+    a = np.asarray(x)
+    if a.dtype == object or a.dtype.kind not in "fiu" or a.dtype.kind == "c":
+        raise ValueError(f"{name} must be a real float array (float64 or float32), got dtype {a.dtype}")
+    if a.dtype.kind in "iu":
+        raise ValueError(f"{name} must be float64 or float32 pixel coordinates, got integer dtype {a.dtype}")
+    if a.dtype not in (np.float64, np.float32):
+        raise ValueError(f"{name} must be float64 or float32, got {a.dtype}")
+    if a.ndim != 2 or a.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (n, 2), got {a.shape}")
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name} contains NaN or inf")
+    return a
+
+
+def _intrinsics(name: str, K: Any) -> np.ndarray:
+    if K is None:
+        raise ValueError(f"{name} is required: a (3, 3) camera matrix")
+    a = np.asarray(K)
+    if a.dtype == object or a.dtype.kind not in "fiu":
+        raise ValueError(f"{name} must be a real (3, 3) array, got dtype {a.dtype}")
+    if a.shape != (3, 3):
+        raise ValueError(f"{name} must have shape (3, 3), got {a.shape}")
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name} contains NaN or inf")
+    if abs(a[2, 2]) < 1e-12 or np.linalg.cond(a) > 1e12:
+        raise ValueError(f"{name} is singular (not an invertible camera matrix)")
+    return a
+
+
+def _quality(q: Any, n: int) -> Optional[np.ndarray]:
+    if q is None:
+        return None
+    a = np.asarray(q)
+    if a.dtype == object or a.dtype.kind not in "fiub":
+        raise ValueError(f"quality must be a real array of shape ({n},), got dtype {a.dtype}")
+    if a.ndim != 1 or a.shape[0] != n:
+        raise ValueError(f"quality must have shape ({n},) (one value per correspondence), got {a.shape}")
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if not np.isfinite(a).all():
+        raise ValueError("quality contains NaN or inf")
+    return a
+
+
+def _image_size(name: str, s: Any) -> Tuple[int, int]:
+    if s is None:
+        return (0, 0)
+    try:
+        w, h = s
+        w, h = int(w), int(h)
+    except Exception:
+        raise ValueError(f"{name} must be (width, height) in pixels, got {s!r}") from None
+    if w <= 0 or h <= 0:
+        raise ValueError(f"{name} must be positive (width, height), got {s!r}")
+    return (w, h)
+
+
+def _options(options: Optional[RansacOptions], overrides: dict) -> RansacOptions:
+    if options is None:
+        return RansacOptions(**overrides)
+    if not isinstance(options, RansacOptions):
+        if isinstance(options, dict):
+            return RansacOptions(**{**options, **overrides})
+        raise ValueError(f"options must be a nefsac.RansacOptions, a dict or None, got {type(options).__name__}")
+    return options.replace(**overrides) if overrides else options
+
+
+def _pair(x1: Any, x2: Any, minimal: int) -> Tuple[np.ndarray, np.ndarray]:
+    a = _points("x1", x1)
+    b = _points("x2", x2)
+    if a.shape[0] != b.shape[0]:
+        raise ValueError(f"x1 and x2 must have the same length, got {a.shape[0]} and {b.shape[0]}")
+    if a.shape[0] < minimal:
+        raise ValueError(f"x1 has {a.shape[0]} correspondences, fewer than a minimal sample ({minimal})")
+    return a, b
+
+
+def _filter(opts: RansacOptions, problem: str):
+    f = opts.filter
+    if f is None:
+        return None
+    from .filter import SampleFilter  # the native NeFSAC network
+    if not isinstance(f, SampleFilter):
+        f = SampleFilter.load(f, problem=problem)
+    if f.problem != problem:
+        raise ValueError(f"filter is a model for {f.problem}, not for {problem}")
+    return f._native_factory()
+
+
+def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, options: Optional[RansacOptions] = None,
+                       quality: Any = None, **overrides: Any) -> EssentialResult:
+    """Robust essential matrix (5-point) from pixel correspondences.
+
+    Args:
+        x1, x2: (n, 2) pixel coordinates in image 1 and 2 (float64 or float32, any memory order), n >= 5.
+        K1, K2: (3, 3) intrinsics of the two cameras.
+        options: a :class:`RansacOptions` (defaults when None); keyword ``overrides`` replace single options.
+        quality: optional (n,) match quality, higher is better (e.g. 1 - ratio of the ratio test); the PROSAC
+            sampler draws in decreasing quality.
+
+    Returns:
+        :class:`EssentialResult` with E, R, t (x2 = R x1 + t, unit t), the inlier mask and statistics.
+
+    Raises:
+        ValueError: bad shapes or dtypes, NaN or inf, too few points, singular K, invalid options.
+    """
+    a, b = _pair(x1, x2, 5)
+    k1 = _intrinsics("K1", K1)
+    k2 = _intrinsics("K2", K2)
+    q = _quality(quality, a.shape[0])
+    opts = _options(options, overrides)
+    flt = _filter(opts, "E")
+    return _essential_from_native(_core.estimate_essential(a, b, k1, k2, q, opts._native(), flt))
+
+
+def estimate_fundamental(x1: Any, x2: Any, options: Optional[RansacOptions] = None, quality: Any = None,
+                         image_size1: Optional[Sequence[int]] = None, image_size2: Optional[Sequence[int]] = None,
+                         **overrides: Any) -> FundamentalResult:
+    """Robust fundamental matrix (7-point, DEGENSAC) from pixel correspondences.
+
+    Args:
+        x1, x2: (n, 2) pixel coordinates, n >= 7.
+        options, quality, overrides: as in :func:`estimate_essential`.
+        image_size1, image_size2: optional (width, height) of the images in pixels (used by the NeFSAC filter's
+            input normalization; without them the filter uses the points' bounding box).
+
+    Returns:
+        :class:`FundamentalResult` (F in pixels, rank 2, unit norm).
+    """
+    a, b = _pair(x1, x2, 7)
+    q = _quality(quality, a.shape[0])
+    s1 = _image_size("image_size1", image_size1)
+    s2 = _image_size("image_size2", image_size2)
+    opts = _options(options, overrides)
+    flt = _filter(opts, "F")
+    return _fundamental_from_native(
+        _core.estimate_fundamental(a, b, q, opts._native(), s1[0], s1[1], s2[0], s2[1], flt))
+
+
+def _threads(threads: Optional[int]) -> int:
+    if threads is None:
+        return 0
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
+        raise ValueError(f"threads must be a non-negative integer (0 or None: all cores), got {threads!r}")
+    return int(threads)
+
+
+def estimate_essential_batch(pairs: Iterable[Sequence[Any]], options: Optional[RansacOptions] = None,
+                             threads: Optional[int] = None, **overrides: Any) -> List[EssentialResult]:
+    """Many essential-matrix problems on several threads; results do not depend on ``threads``.
+
+    Args:
+        pairs: iterable of ``(x1, x2, K1, K2)`` or ``(x1, x2, K1, K2, quality)``.
+        threads: worker threads (None or 0: all cores).
+    """
+    prepared = []
+    for i, p in enumerate(pairs):
+        if len(p) not in (4, 5):
+            raise ValueError(f"pairs[{i}] must be (x1, x2, K1, K2[, quality])")
+        try:
+            a, b = _pair(p[0], p[1], 5)
+            k1, k2 = _intrinsics("K1", p[2]), _intrinsics("K2", p[3])
+            q = _quality(p[4] if len(p) == 5 else None, a.shape[0])
+        except ValueError as e:
+            raise ValueError(f"pairs[{i}]: {e}") from None
+        prepared.append((a, b, k1, k2, q))
+    opts = _options(options, overrides)
+    flt = _filter(opts, "E")
+    out = _core.estimate_essential_batch(prepared, opts._native(), _threads(threads), flt)
+    return [_essential_from_native(d) for d in out]
+
+
+def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], options: Optional[RansacOptions] = None,
+                               threads: Optional[int] = None, **overrides: Any) -> List[FundamentalResult]:
+    """Many fundamental-matrix problems on several threads.
+
+    Args:
+        pairs: iterable of ``(x1, x2)``, ``(x1, x2, quality)`` or ``(x1, x2, quality, image_size1, image_size2)``.
+    """
+    prepared = []
+    for i, p in enumerate(pairs):
+        if len(p) not in (2, 3, 5):
+            raise ValueError(f"pairs[{i}] must be (x1, x2[, quality[, image_size1, image_size2]])")
+        try:
+            a, b = _pair(p[0], p[1], 7)
+            q = _quality(p[2] if len(p) >= 3 else None, a.shape[0])
+            s1 = _image_size("image_size1", p[3] if len(p) == 5 else None)
+            s2 = _image_size("image_size2", p[4] if len(p) == 5 else None)
+        except ValueError as e:
+            raise ValueError(f"pairs[{i}]: {e}") from None
+        prepared.append((a, b, q, s1[0], s1[1], s2[0], s2[1]))
+    opts = _options(options, overrides)
+    flt = _filter(opts, "F")
+    out = _core.estimate_fundamental_batch(prepared, opts._native(), _threads(threads), flt)
+    return [_fundamental_from_native(d) for d in out]

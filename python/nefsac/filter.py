@@ -1,0 +1,452 @@
+"""NeFSAC minimal-sample filter: load a scoring network and score minimal samples natively (no torch).
+
+The network (Cavalli, Pollefeys, Barath, ECCV 2022) maps a minimal sample of ``m`` correspondences
+(channels ``x1, y1, x2, y2``; m = 5 for essential matrices "E", 7 for fundamental matrices "F") to three branch
+logits ``z``; the score used to rank samples is ``prod_i sigmoid(z_i) ** w_i``. This module returns its logarithm,
+``log_score = sum_i w_i * log_sigmoid(z_i)`` (float32, computed stably), and the branch probabilities
+``sigmoid(z_i)``. Inference runs in the native float32 kernels of ``nefsac._core._NetworkScorer``.
+
+Usage::
+
+    from nefsac.filter import SampleFilter, normalize_correspondences
+    filt = SampleFilter.load("reference_E_kitti")         # or a path, or a shipped model name
+    pts = normalize_correspondences(x1, x2, K1=K1, K2=K2)  # (n, 4) in the model's input convention
+    log_score = filt.score(pts[sample_indices])            # (B, m, 4) -> (B,)
+    filt.set_points(pts); log_score = filt.score_indices(sample_indices)   # cached path, (B, m) int
+
+Input conventions (``SampleFilter.input_normalization``)
+-------------------------------------------------------
+``"camera"`` (E models): calibrated coordinates, ``K^-1 [x, y, 1]^T`` dehomogenised.
+``"image_unit"`` (F models): each image's pixel coordinates mapped to [-1, 1] by its own width and height,
+``x' = 2 x / W - 1``, ``y' = 2 y / H - 1``. :func:`normalize_points` / :func:`normalize_correspondences` implement both.
+
+Model names accepted by :meth:`SampleFilter.load`
+-------------------------------------------------
+``load(name_or_path, problem=None)`` resolves, in this order:
+
+1. an existing file path (either format below);
+2. a shipped model: ``python/nefsac/models/<name>.npz``. Our models are named ``<problem>_<domain>``:
+   ``E_driving``, ``E_photo``, ``F_driving``, ``F_photo`` (driving = KITTI-like forward motion, photo = internet
+   photo collections). ``load("driving", problem="E")`` is shorthand for ``E_driving``.
+   :func:`available_models` lists what is installed;
+3. the authors' pretrained models, ``reference_E_kitti``, ``reference_E_phototourism``, ``reference_F_kitti``,
+   ``reference_F_phototourism``: read (never copied) from the directory in ``$NEFSAC_REFERENCE_DIR``, else
+   ``/work/shared/reference/nefsac-original``; their BSD-3 LICENSE text is attached as ``meta["license"]``.
+
+Weight file format (ours, ``format_version`` 1)
+-----------------------------------------------
+A NumPy ``.npz`` (written by :func:`save_weights`, read with ``allow_pickle=False``) holding
+
+* the 13 float32 arrays, keyed exactly as in the original PyTorch model (a Linear computes ``x @ W.T + b``):
+  ``aggr_weights`` (3,), ``mlp1.layers.0.weight`` (width1, 4), ``mlp1.layers.0.bias`` (width1,),
+  ``mlp1.layers.1.weight`` (width1, width1), ``mlp1.layers.1.bias`` (width1,),
+  ``mlp2.layers.0.weight`` (width2, 2*width1), ``mlp2.layers.0.bias`` (width2,),
+  ``mlp2.layers.1.weight`` (width2, width2), ``mlp2.layers.1.bias`` (width2,),
+  ``mlp_fin.layers.0.weight`` (width_head, width2), ``mlp_fin.layers.0.bias`` (width_head,),
+  ``mlp_fin.layers.1.weight`` (3, width_head), ``mlp_fin.layers.1.bias`` (3,);
+* ``__meta__``: a 0-d unicode array holding one JSON object::
+
+      {"format_version": 1,
+       "problem": "E" | "F",
+       "sample_size": 5 | 7,                        # must match the problem
+       "input_normalization": "camera" | "image_unit",
+       "widths": {"width1": 32, "width2": 64, "width_head": 32},   # must match the array shapes
+       "training": {...},                           # free-form summary: data, epochs, losses, metrics, date, commit
+       "license": "..."}                            # optional; required in spirit for weights derived from BSD-3 ones
+
+  Unknown extra keys are preserved. Readers reject a larger ``format_version``.
+
+The authors' files (``nefsac_{E,F}_{kitti,phototourism}.npz``) have the same 13 arrays and no ``__meta__``; the
+problem is taken from the file name (``nefsac_E_*`` / ``nefsac_F_*``) or the ``problem=`` argument (the arrays
+alone cannot tell E from F: the first layer is 4 -> 32 for both).
+
+Errors: files that cannot be read (missing: ``FileNotFoundError``; a directory, truncated or not an npz, missing
+keys, wrong shapes, non-finite weights, bad ``__meta__``: ``ValueError``) fail at load time. Scoring raises
+``ValueError`` on input of the wrong shape (e.g. a wrong sample size) or non-finite values.
+Thread safety: a SampleFilter may be shared between threads; native calls release the GIL and are serialised
+per SampleFilter (create one per thread for parallel scoring).
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import zipfile
+from pathlib import Path
+from typing import Any, Dict, Mapping, Optional, Tuple, Union
+
+import numpy as np
+
+__all__ = [
+    "SampleFilter",
+    "save_weights",
+    "load_weights",
+    "normalize_points",
+    "normalize_correspondences",
+    "available_models",
+    "ARRAY_KEYS",
+    "FORMAT_VERSION",
+    "REFERENCE_MODELS",
+]
+
+FORMAT_VERSION = 1
+ARRAY_KEYS = (
+    "aggr_weights",
+    "mlp1.layers.0.weight", "mlp1.layers.0.bias", "mlp1.layers.1.weight", "mlp1.layers.1.bias",
+    "mlp2.layers.0.weight", "mlp2.layers.0.bias", "mlp2.layers.1.weight", "mlp2.layers.1.bias",
+    "mlp_fin.layers.0.weight", "mlp_fin.layers.0.bias", "mlp_fin.layers.1.weight", "mlp_fin.layers.1.bias",
+)
+SAMPLE_SIZE = {"E": 5, "F": 7}
+DEFAULT_NORMALIZATION = {"E": "camera", "F": "image_unit"}
+NORMALIZATIONS = ("camera", "image_unit")
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+REFERENCE_MODELS = {
+    "reference_E_kitti": "nefsac_E_kitti.npz",
+    "reference_E_phototourism": "nefsac_E_phototourism.npz",
+    "reference_F_kitti": "nefsac_F_kitti.npz",
+    "reference_F_phototourism": "nefsac_F_phototourism.npz",
+}
+_DEFAULT_REFERENCE_DIR = "/work/shared/reference/nefsac-original"
+_REFERENCE_SOURCE = "github.com/cavalli1234/NeFSAC@f96595b3281e42fe41091e91719ac402e1cd5f1f pretrained_models/"
+_REFERENCE_LICENSE_FALLBACK = "BSD 3-Clause License. Copyright (c) 2022, Luca Cavalli. All rights reserved."
+
+
+def _reference_dirs():
+    env = os.environ.get("NEFSAC_REFERENCE_DIR")
+    return [Path(env)] if env else [Path(_DEFAULT_REFERENCE_DIR)]
+
+
+def available_models():
+    """Names accepted by :meth:`SampleFilter.load`: shipped models, then reference models whose file is present."""
+    names = sorted(p.stem for p in MODELS_DIR.glob("*.npz")) if MODELS_DIR.is_dir() else []
+    for name, fname in REFERENCE_MODELS.items():
+        if any((d / fname).is_file() for d in _reference_dirs()):
+            names.append(name)
+    return names
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Arrays and metadata
+# ---------------------------------------------------------------------------------------------------------------
+def _expected_shapes(w1: int, w2: int, wh: int) -> Dict[str, Tuple[int, ...]]:
+    return {
+        "aggr_weights": (3,),
+        "mlp1.layers.0.weight": (w1, 4), "mlp1.layers.0.bias": (w1,),
+        "mlp1.layers.1.weight": (w1, w1), "mlp1.layers.1.bias": (w1,),
+        "mlp2.layers.0.weight": (w2, 2 * w1), "mlp2.layers.0.bias": (w2,),
+        "mlp2.layers.1.weight": (w2, w2), "mlp2.layers.1.bias": (w2,),
+        "mlp_fin.layers.0.weight": (wh, w2), "mlp_fin.layers.0.bias": (wh,),
+        "mlp_fin.layers.1.weight": (3, wh), "mlp_fin.layers.1.bias": (3,),
+    }
+
+
+def _infer_widths(arrays: Mapping[str, np.ndarray], where: str) -> Dict[str, int]:
+    try:
+        w1 = int(np.shape(arrays["mlp1.layers.0.weight"])[0])
+        w2 = int(np.shape(arrays["mlp2.layers.0.weight"])[0])
+        wh = int(np.shape(arrays["mlp_fin.layers.0.weight"])[0])
+    except (IndexError, TypeError) as e:
+        raise ValueError(f"{where}: cannot infer the layer widths from the weight shapes ({e})") from None
+    return {"width1": w1, "width2": w2, "width_head": wh}
+
+
+def _check_arrays(arrays: Mapping[str, Any], where: str, widths: Optional[Mapping[str, int]] = None):
+    """Validated float32 C-contiguous copies of the 13 arrays, and the widths."""
+    missing = [k for k in ARRAY_KEYS if k not in arrays]
+    if missing:
+        raise ValueError(f"{where}: missing weight arrays {missing}")
+    inferred = _infer_widths(arrays, where)
+    if widths is not None:
+        for k in ("width1", "width2", "width_head"):
+            if int(widths.get(k, -1)) != inferred[k]:
+                raise ValueError(f"{where}: __meta__ widths {dict(widths)} do not match the weight shapes {inferred}")
+    shapes = _expected_shapes(inferred["width1"], inferred["width2"], inferred["width_head"])
+    out = {}
+    for k in ARRAY_KEYS:
+        a = np.asarray(arrays[k])
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"{where}: weight array {k!r} has non-numeric dtype {a.dtype}")
+        if a.shape != shapes[k]:
+            raise ValueError(f"{where}: weight array {k!r} has shape {a.shape}, expected {shapes[k]}")
+        a = np.ascontiguousarray(a, dtype=np.float32)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{where}: weight array {k!r} has non-finite values")
+        out[k] = a
+    return out, inferred
+
+
+def _normalize_meta(meta: Mapping[str, Any], widths: Mapping[str, int], where: str) -> Dict[str, Any]:
+    if not isinstance(meta, Mapping):
+        raise ValueError(f"{where}: __meta__ must be a JSON object")
+    meta = dict(meta)
+    version = meta.setdefault("format_version", FORMAT_VERSION)
+    if not isinstance(version, int) or version < 1 or version > FORMAT_VERSION:
+        raise ValueError(f"{where}: unsupported format_version {version!r} (this reader knows <= {FORMAT_VERSION})")
+    problem = meta.get("problem")
+    if problem not in SAMPLE_SIZE:
+        raise ValueError(f"{where}: __meta__ 'problem' must be 'E' or 'F', got {problem!r}")
+    m = meta.setdefault("sample_size", SAMPLE_SIZE[problem])
+    if m != SAMPLE_SIZE[problem]:
+        raise ValueError(f"{where}: sample_size {m!r} does not match problem {problem!r} "
+                         f"(expected {SAMPLE_SIZE[problem]})")
+    norm = meta.setdefault("input_normalization", DEFAULT_NORMALIZATION[problem])
+    if norm not in NORMALIZATIONS:
+        raise ValueError(f"{where}: input_normalization must be one of {NORMALIZATIONS}, got {norm!r}")
+    meta.setdefault("widths", dict(widths))
+    meta["widths"] = {k: int(v) for k, v in dict(meta["widths"]).items()}
+    meta.setdefault("training", {})
+    return meta
+
+
+def save_weights(path: Union[str, os.PathLike], arrays: Mapping[str, Any], meta: Mapping[str, Any]) -> Path:
+    """Write a model in our format (see the module docstring). ``arrays``: the 13 arrays keyed as ARRAY_KEYS
+    (numpy or anything ``np.asarray`` accepts, e.g. ``NeFSACNet.to_arrays()``); ``meta``: at least ``problem``;
+    ``format_version``, ``sample_size``, ``input_normalization`` and ``widths`` are filled in when absent and
+    checked when present. Returns the path written (``.npz`` appended by NumPy if missing)."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        path = path.with_name(path.name + ".npz")
+    checked, widths = _check_arrays(arrays, f"save_weights({path})")
+    full_meta = _normalize_meta(meta, widths, f"save_weights({path})")
+    _check_arrays(checked, f"save_weights({path})", full_meta["widths"])
+    payload = dict(checked)
+    payload["__meta__"] = np.array(json.dumps(full_meta, sort_keys=True))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **payload)
+    os.replace(tmp, path)
+    return path
+
+
+def load_weights(path: Union[str, os.PathLike], problem: Optional[str] = None):
+    """Read and validate a weight file (ours or the authors'); returns ``(arrays, meta)``."""
+    path = Path(path)
+    where = str(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no such model file: {where}")
+    if path.is_dir():
+        raise ValueError(f"{where} is a directory, expected a model .npz file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            raw = {k: z[k] for k in z.files}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
+        raise ValueError(f"{where}: cannot read the model file (truncated or not an .npz?): {e}") from None
+    if problem is not None and problem not in SAMPLE_SIZE:
+        raise ValueError(f"problem must be 'E' or 'F', got {problem!r}")
+    if "__meta__" in raw:
+        try:
+            meta = json.loads(str(raw.pop("__meta__")[()]))
+        except (json.JSONDecodeError, TypeError, ValueError) as e:
+            raise ValueError(f"{where}: __meta__ is not valid JSON: {e}") from None
+        if not isinstance(meta, dict):
+            raise ValueError(f"{where}: __meta__ must be a JSON object")
+        if problem is not None and meta.get("problem") != problem:
+            raise ValueError(f"{where}: the file is a {meta.get('problem')!r} model, problem={problem!r} requested")
+        arrays, widths = _check_arrays(raw, where, meta.get("widths"))
+        meta = _normalize_meta(meta, widths, where)
+    else:
+        # The authors' files: the problem comes from the name nefsac_E_* / nefsac_F_* or from the argument.
+        name = path.name
+        match = re.match(r"nefsac_([EF])_", name)
+        from_name = match.group(1) if match else None
+        if problem is None:
+            problem = from_name
+        elif from_name is not None and from_name != problem:
+            raise ValueError(f"{where}: the file name says problem {from_name!r}, problem={problem!r} requested")
+        if problem is None:
+            raise ValueError(f"{where}: no __meta__ and the problem cannot be told from the file name "
+                             f"(expected nefsac_E_* or nefsac_F_*): pass problem='E' or problem='F'")
+        arrays, widths = _check_arrays(raw, where)
+        meta = {"problem": problem, "source": f"reference model (Cavalli et al., ECCV 2022): {name}"}
+        lic = path.parent / "LICENSE"
+        meta["license"] = lic.read_text() if lic.is_file() else _REFERENCE_LICENSE_FALLBACK
+        meta = _normalize_meta(meta, widths, where)
+    return arrays, meta
+
+
+def _resolve(name_or_path: Union[str, os.PathLike], problem: Optional[str]) -> Path:
+    p = Path(name_or_path)
+    if p.exists():
+        return p
+    name = str(name_or_path)
+    if os.sep not in name and not name.endswith(".npz"):
+        if problem in SAMPLE_SIZE and name in ("driving", "photo"):
+            name = f"{problem}_{name}"
+        shipped = MODELS_DIR / f"{name}.npz"
+        if shipped.is_file():
+            return shipped
+        if name in REFERENCE_MODELS:
+            dirs = _reference_dirs()
+            for d in dirs:
+                if (d / REFERENCE_MODELS[name]).is_file():
+                    return d / REFERENCE_MODELS[name]
+            raise FileNotFoundError(f"reference model {name!r}: {REFERENCE_MODELS[name]} not found in "
+                                    f"{[str(d) for d in dirs]} (set NEFSAC_REFERENCE_DIR)")
+        raise FileNotFoundError(f"unknown model {name!r}: not a file, not a shipped model in {MODELS_DIR}; "
+                                f"available: {available_models()}")
+    raise FileNotFoundError(f"no such model file: {name}")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# SampleFilter
+# ---------------------------------------------------------------------------------------------------------------
+class SampleFilter:
+    """A NeFSAC scoring network with native float32 inference.
+
+    Build with :meth:`load`, or directly from validated ``arrays`` (the 13 arrays) and ``meta`` (at least
+    ``problem``). Attributes: ``problem`` ("E"/"F"), ``sample_size`` (5/7), ``input_normalization``, ``meta``
+    (a copy of the metadata), ``widths``, ``path`` (the file it came from, or None).
+    """
+
+    def __init__(self, arrays: Mapping[str, Any], meta: Mapping[str, Any], path: Optional[Path] = None):
+        checked, widths = _check_arrays(arrays, "SampleFilter")
+        self._meta = _normalize_meta(meta, widths, "SampleFilter")
+        checked, _ = _check_arrays(checked, "SampleFilter", self._meta["widths"])
+        self._arrays = checked
+        self.path = path
+        from nefsac import _core  # the native extension; imported lazily so that the docs import without it
+
+        self._native = _core._NetworkScorer(
+            *(checked[k] for k in ARRAY_KEYS),
+            width1=widths["width1"], width2=widths["width2"], width_head=widths["width_head"],
+            sample_size=self.sample_size,
+        )
+
+    @classmethod
+    def load(cls, name_or_path: Union[str, os.PathLike], problem: Optional[str] = None) -> "SampleFilter":
+        """Load a shipped model by name, a file of ours, or an authors' ``nefsac_{E,F}_*.npz`` (see the module
+        docstring). ``problem`` ("E"/"F") is required only for authors' files whose name does not tell it, and is
+        checked against the file otherwise."""
+        path = _resolve(name_or_path, problem)
+        arrays, meta = load_weights(path, problem)
+        return cls(arrays, meta, path)
+
+    # --- properties -------------------------------------------------------------------------------------------
+    @property
+    def problem(self) -> str:
+        return self._meta["problem"]
+
+    @property
+    def sample_size(self) -> int:
+        return int(self._meta["sample_size"])
+
+    @property
+    def input_normalization(self) -> str:
+        return self._meta["input_normalization"]
+
+    @property
+    def widths(self) -> Dict[str, int]:
+        return dict(self._meta["widths"])
+
+    @property
+    def meta(self) -> Dict[str, Any]:
+        return json.loads(json.dumps(self._meta))
+
+    @property
+    def arrays(self) -> Dict[str, np.ndarray]:
+        """Copies of the 13 float32 weight arrays (reference key names)."""
+        return {k: v.copy() for k, v in self._arrays.items()}
+
+    @property
+    def aggr_weights(self) -> np.ndarray:
+        return self._arrays["aggr_weights"].copy()
+
+    def native_args(self):
+        """``(arrays_tuple, kwargs)`` to construct ``nefsac._core._NetworkScorer(*arrays_tuple, **kwargs)``:
+        the same argument order other native bindings can accept to build per-thread scorers."""
+        w = self._meta["widths"]
+        return tuple(self._arrays[k] for k in ARRAY_KEYS), dict(
+            width1=w["width1"], width2=w["width2"], width_head=w["width_head"], sample_size=self.sample_size)
+
+    def __repr__(self) -> str:
+        src = f", path={str(self.path)!r}" if self.path else ""
+        return f"SampleFilter(problem={self.problem!r}, sample_size={self.sample_size}{src})"
+
+    # --- scoring ----------------------------------------------------------------------------------------------
+    def _samples(self, samples) -> np.ndarray:
+        x = np.asarray(samples)
+        if x.dtype.kind not in "fiu":
+            raise ValueError(f"samples: expected a numeric array, got dtype {x.dtype}")
+        m = self.sample_size
+        if x.ndim != 3 or x.shape[1:] != (m, 4):
+            raise ValueError(f"samples: expected shape (B, {m}, 4) for a {self.problem} model "
+                             f"(sample size {m}), got {x.shape}")
+        x = np.ascontiguousarray(x, dtype=np.float32)
+        if not np.all(np.isfinite(x)):
+            raise ValueError("samples: non-finite coordinates")
+        return x
+
+    def score_and_branches(self, samples) -> Tuple[np.ndarray, np.ndarray]:
+        """samples (B, m, 4) in the input convention -> (log_score (B,) float32, branches (B, 3) float32)."""
+        return self._native.score_samples(self._samples(samples))
+
+    def score(self, samples) -> np.ndarray:
+        """samples (B, m, 4) -> log-score (B,) float32: ``sum_i w_i log_sigmoid(z_i)`` (higher = better)."""
+        return self.score_and_branches(samples)[0]
+
+    def branches(self, samples) -> np.ndarray:
+        """samples (B, m, 4) -> branch probabilities (B, 3) float32: no outliers / accurate pose / motion prior."""
+        return self.score_and_branches(samples)[1]
+
+    def set_points(self, points) -> None:
+        """Cache n correspondences (n, 4) in the input convention for :meth:`score_indices`."""
+        x = np.asarray(points)
+        if x.dtype.kind not in "fiu" or x.ndim != 2 or x.shape[1] != 4:
+            raise ValueError(f"points: expected a numeric (n, 4) array, got shape {x.shape} dtype {x.dtype}")
+        x = np.ascontiguousarray(x, dtype=np.float32)
+        if not np.all(np.isfinite(x)):
+            raise ValueError("points: non-finite coordinates")
+        self._native.set_points(x)
+
+    def score_indices(self, indices, return_branches: bool = False):
+        """indices (B, m) into the points of :meth:`set_points` -> log-score (B,) (and branches (B, 3))."""
+        ix = np.asarray(indices)
+        m = self.sample_size
+        if ix.dtype.kind not in "iu" or ix.ndim != 2 or ix.shape[1] != m:
+            raise ValueError(f"indices: expected an integer (B, {m}) array, got shape {ix.shape} dtype {ix.dtype}")
+        n = self._native.num_points
+        if ix.size and (ix.min() < 0 or ix.max() >= n):
+            raise ValueError(f"indices: values must lie in [0, {n}) (the points given to set_points)")
+        ls, br = self._native.score_indices(np.ascontiguousarray(ix, dtype=np.int32))
+        return (ls, br) if return_branches else ls
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Input conventions
+# ---------------------------------------------------------------------------------------------------------------
+def normalize_points(x, K=None, image_size=None) -> np.ndarray:
+    """Pixel coordinates (n, 2) of one image -> the network's input convention, float64 (n, 2).
+
+    ``K`` (3, 3): camera coordinates ``K^-1 [x, y, 1]^T`` dehomogenised (E models, "camera").
+    ``image_size`` (W, H): ``x' = 2 x / W - 1``, ``y' = 2 y / H - 1`` (F models, "image_unit").
+    Exactly one of the two must be given.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 2:
+        raise ValueError(f"x: expected shape (n, 2), got {x.shape}")
+    if (K is None) == (image_size is None):
+        raise ValueError("give exactly one of K (camera coordinates, E) and image_size=(W, H) (F)")
+    if K is not None:
+        K = np.asarray(K, dtype=np.float64)
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+            raise ValueError(f"K: expected a finite (3, 3) matrix, got shape {K.shape}")
+        try:
+            Kinv = np.linalg.inv(K)
+        except np.linalg.LinAlgError:
+            raise ValueError("K is singular") from None
+        h = np.concatenate([x, np.ones((x.shape[0], 1))], axis=1) @ Kinv.T
+        return h[:, :2] / h[:, 2:3]
+    size = np.asarray(image_size, dtype=np.float64).reshape(-1)
+    if size.shape != (2,) or not np.all(size > 0):
+        raise ValueError(f"image_size: expected (W, H) > 0, got {image_size!r}")
+    return 2.0 * x / size - 1.0
+
+
+def normalize_correspondences(x1, x2, K1=None, K2=None, image_size1=None, image_size2=None) -> np.ndarray:
+    """Pixel correspondences x1, x2 (n, 2) -> (n, 4) float32 ``(x1', y1', x2', y2')`` in the input convention:
+    give ``K1`` and ``K2`` (E) or ``image_size1`` and ``image_size2`` as (W, H) (F)."""
+    a = normalize_points(x1, K=K1, image_size=image_size1)
+    b = normalize_points(x2, K=K2, image_size=image_size2)
+    if a.shape != b.shape:
+        raise ValueError(f"x1 and x2 must have the same shape, got {a.shape} and {b.shape}")
+    return np.ascontiguousarray(np.concatenate([a, b], axis=1), dtype=np.float32)

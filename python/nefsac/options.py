@@ -1,0 +1,182 @@
+"""Typed options of the robust estimator.
+
+`RansacOptions` mirrors the native ``nefsac::RansacOptions`` struct. It takes keywords only, rejects unknown
+keys, validates every value (``ValueError`` naming the option) and converts to the dict the native core reads.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Dict, Optional, Union
+import os
+
+_SAMPLERS = ("uniform", "prosac")
+_SCORES = ("msac", "magsac++")
+_LO = ("none", "lo", "lo+refine")
+_FILTER_MODES = ("fixed", "adaptive")
+
+
+@dataclass(repr=True, eq=True)
+class RansacOptions:
+    """Options of :func:`nefsac.estimate_essential` and :func:`nefsac.estimate_fundamental`.
+
+    Attributes (units in brackets; defaults are the configuration the benchmarks use):
+        threshold: inlier threshold on the Sampson error [pixels]. Default 1.0.
+        confidence: probability of having drawn an all-inlier sample when the run stops, in (0, 1). Default 0.999.
+        min_iterations: minimal samples examined before termination may stop [samples]. Default 50.
+        max_iterations: hard cap on minimal samples examined [samples]. Default 10000.
+        seed: seed of the call's random number generator; same inputs and seed give bit-identical results.
+        sampler: 'prosac' (draws in decreasing ``quality``; without a quality the uniform sampler is used and
+            ``stats['sampler']`` says so) or 'uniform'. Default 'prosac'.
+        score: 'msac' (truncated quadratic) or 'magsac++' (marginalized over the noise scale, threshold =
+            the largest residual an inlier may have). Default 'msac'.
+        sprt: SPRT verification of hypotheses (early rejection of bad models). Default True.
+        local_optimization: 'none', 'lo' (LO-RANSAC: inner non-minimal sampling + iteratively reweighted least
+            squares) or 'lo+refine' (LO followed by a few Levenberg-Marquardt steps). Default 'lo+refine'.
+        lo_iterations: inner RANSAC iterations per LO run. Default 10.
+        lo_sample_size: inner sample size (0: 7 x the minimal sample, capped at half the inliers). Default 0.
+        lo_irls_iterations: reweighted least-squares steps with a shrinking threshold. Default 3.
+        lo_threshold_multiplier: the IRLS threshold starts at this multiple of ``threshold``. Default 3.0.
+        final_refinement: nonlinear refinement on the final inliers (E on (R, t), F keeping rank 2). Default True.
+        refine_iterations: Levenberg-Marquardt iterations of the final refinement. Default 20.
+        degensac: fundamental matrix only: DEGENSAC dominant-plane test and plane-and-parallax. Default True.
+        prosac_growth_max_samples: PROSAC's T_N [samples]. Default 200000.
+        sprt_delta, sprt_epsilon: initial SPRT estimates of the bad-model support rate and of the inlier ratio
+            (both adapted during the run). Defaults 0.05 and 0.1.
+        sprt_time_model: cost of a hypothesis in point verifications (SPRT's t_M). Default 200.
+        filter: NeFSAC sample filter: None, a shipped model name ('driving', 'photo'), a path, or a
+            :class:`nefsac.SampleFilter`. Default None.
+        filter_batch: N, samples drawn and scored per batch [samples]. Default 10000.
+        filter_keep: k, best-scored samples of a batch examined in order [samples]. Default 500.
+        filter_mode: 'fixed' (always N, k) or 'adaptive' (N, k chosen from the run; skips the filter where it
+            cannot pay). Default 'adaptive'.
+    """
+
+    threshold: float = 1.0
+    confidence: float = 0.999
+    min_iterations: int = 50
+    max_iterations: int = 10000
+    seed: int = 0
+    sampler: str = "prosac"
+    score: str = "msac"
+    sprt: bool = True
+    local_optimization: str = "lo+refine"
+    lo_iterations: int = 10
+    lo_sample_size: int = 0
+    lo_irls_iterations: int = 3
+    lo_threshold_multiplier: float = 3.0
+    final_refinement: bool = True
+    refine_iterations: int = 20
+    degensac: bool = True
+    prosac_growth_max_samples: int = 200000
+    sprt_delta: float = 0.05
+    sprt_epsilon: float = 0.1
+    sprt_time_model: float = 200.0
+    filter: Any = None
+    filter_batch: int = 10000
+    filter_keep: int = 500
+    filter_mode: str = "adaptive"
+
+    def __init__(self, **kwargs: Any) -> None:  # keyword-only, strict keys
+        names = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(kwargs) - names)
+        if unknown:
+            raise ValueError(f"unknown option(s) {unknown}; valid options: {sorted(names)}")
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, kwargs.get(f.name, f.default))
+        self.check()
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name not in {f.name for f in dataclasses.fields(self)}:
+            raise ValueError(f"unknown option {name!r}")
+        object.__setattr__(self, name, value)
+
+    def replace(self, **overrides: Any) -> "RansacOptions":
+        """A copy with some options changed (strict keys)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        unknown = sorted(set(overrides) - set(d))
+        if unknown:
+            raise ValueError(f"unknown option(s) {unknown}; valid options: {sorted(d)}")
+        d.update(overrides)
+        return RansacOptions(**d)
+
+    def to_dict(self) -> Dict[str, Any]:
+        """All options as a plain dict (``filter`` as given)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    def check(self) -> None:
+        """Raises ValueError naming the first invalid option."""
+        def num(name: str, lo: Optional[float] = None, hi: Optional[float] = None, lo_open=True, hi_open=True):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"{name} must be a number, got {type(v).__name__}")
+            import math
+            if not math.isfinite(v):
+                raise ValueError(f"{name} must be finite, got {v}")
+            if lo is not None and (v <= lo if lo_open else v < lo):
+                raise ValueError(f"{name} must be {'>' if lo_open else '>='} {lo}, got {v}")
+            if hi is not None and (v >= hi if hi_open else v > hi):
+                raise ValueError(f"{name} must be {'<' if hi_open else '<='} {hi}, got {v}")
+
+        def integer(name: str, lo: int):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                try:
+                    import numpy as np
+                    if isinstance(v, np.integer):
+                        object.__setattr__(self, name, int(v))
+                        v = int(v)
+                    else:
+                        raise TypeError
+                except TypeError:
+                    raise ValueError(f"{name} must be an integer, got {type(v).__name__}") from None
+            if v < lo:
+                raise ValueError(f"{name} must be >= {lo}, got {v}")
+
+        def choice(name: str, values):
+            v = getattr(self, name)
+            if v not in values:
+                raise ValueError(f"{name} must be one of {list(values)}, got {v!r}")
+
+        def boolean(name: str):
+            v = getattr(self, name)
+            if not isinstance(v, bool):
+                raise ValueError(f"{name} must be a bool, got {type(v).__name__}")
+
+        num("threshold", 0.0)
+        num("confidence", 0.0, 1.0)
+        integer("min_iterations", 0)
+        integer("max_iterations", 1)
+        if self.min_iterations > self.max_iterations:
+            raise ValueError("min_iterations must be <= max_iterations")
+        integer("seed", 0)
+        if self.seed >= 2**64:
+            raise ValueError("seed must be < 2**64")
+        choice("sampler", _SAMPLERS)
+        choice("score", _SCORES)
+        boolean("sprt")
+        choice("local_optimization", _LO)
+        integer("lo_iterations", 0)
+        integer("lo_sample_size", 0)
+        integer("lo_irls_iterations", 0)
+        num("lo_threshold_multiplier", 1.0, lo_open=False)
+        boolean("final_refinement")
+        integer("refine_iterations", 0)
+        boolean("degensac")
+        integer("prosac_growth_max_samples", 1)
+        num("sprt_delta", 0.0, 1.0)
+        num("sprt_epsilon", 0.0, 1.0)
+        num("sprt_time_model", 0.0)
+        integer("filter_batch", 1)
+        integer("filter_keep", 1)
+        if self.filter_keep > self.filter_batch:
+            raise ValueError("filter_keep must be <= filter_batch")
+        choice("filter_mode", _FILTER_MODES)
+        f = self.filter
+        if f is not None and not isinstance(f, (str, os.PathLike)) and not hasattr(f, "_native"):
+            raise ValueError("filter must be None, a model name, a path or a nefsac.SampleFilter")
+
+    def _native(self) -> Dict[str, Any]:
+        d = self.to_dict()
+        d.pop("filter")
+        return d

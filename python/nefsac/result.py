@@ -1,0 +1,76 @@
+"""Results of the estimators."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Dict, Optional
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class EssentialResult:
+    """Result of :func:`nefsac.estimate_essential`.
+
+    Attributes:
+        E: (3, 3) essential matrix in normalized coordinates, unit Frobenius norm (x2n^T E x1n = 0).
+        R, t: the relative pose x2 = R x1 + t chosen by cheirality on the inliers; ``t`` has unit norm.
+        F: the model as a fundamental matrix in pixels (K2^-T E K1^-1, unit norm).
+        inliers: (n,) bool, Sampson error under the threshold against the returned model.
+        num_inliers: ``inliers.sum()``.
+        success: whether a model was found; when False, ``reason`` says why.
+        reason: 'converged', 'max_iterations', 'too_few_points', 'degenerate_input', 'no_model' or 'no_motion'.
+        stats: iterations, models_evaluated, samples_rejected, models_rejected, sprt_rejections, lo_runs,
+            samples_scored (NeFSAC), sampler, inlier_ratio and seconds per stage (seconds_total, _sampling,
+            _solver, _scoring, _lo, _refine, _filter).
+    """
+
+    E: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    F: np.ndarray
+    inliers: np.ndarray
+    num_inliers: int
+    success: bool
+    reason: str
+    cost: float
+    stats: Dict[str, Any]
+
+    def __repr__(self) -> str:
+        return (f"EssentialResult(success={self.success}, reason={self.reason!r}, num_inliers={self.num_inliers}/"
+                f"{self.inliers.size}, iterations={self.stats.get('iterations')}, "
+                f"ms={1e3 * self.stats.get('seconds_total', 0.0):.2f})")
+
+
+@dataclass(frozen=True)
+class FundamentalResult:
+    """Result of :func:`nefsac.estimate_fundamental`.
+
+    Attributes:
+        F: (3, 3) fundamental matrix in pixels, rank 2, unit Frobenius norm (x2^T F x1 = 0).
+        inliers, num_inliers, success, reason, stats: as in :class:`EssentialResult`.
+    """
+
+    F: np.ndarray
+    inliers: np.ndarray
+    num_inliers: int
+    success: bool
+    reason: str
+    cost: float
+    stats: Dict[str, Any]
+
+    def __repr__(self) -> str:
+        return (f"FundamentalResult(success={self.success}, reason={self.reason!r}, num_inliers={self.num_inliers}/"
+                f"{self.inliers.size}, iterations={self.stats.get('iterations')}, "
+                f"ms={1e3 * self.stats.get('seconds_total', 0.0):.2f})")
+
+
+def _essential_from_native(d: Dict[str, Any]) -> EssentialResult:
+    return EssentialResult(E=d["model"], R=d["R"], t=d["t"], F=d["F"], inliers=d["inliers"],
+                           num_inliers=int(d["num_inliers"]), success=bool(d["success"]), reason=str(d["reason"]),
+                           cost=float(d["cost"]), stats=dict(d["stats"]))
+
+
+def _fundamental_from_native(d: Dict[str, Any]) -> FundamentalResult:
+    return FundamentalResult(F=d["model"], inliers=d["inliers"], num_inliers=int(d["num_inliers"]),
+                             success=bool(d["success"]), reason=str(d["reason"]), cost=float(d["cost"]),
+                             stats=dict(d["stats"]))

@@ -1,0 +1,351 @@
+"""nefsac.filter: native NeFSAC inference (parity with the authors' models), cached path, invariances, errors."""
+import json
+import os
+import shutil
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nefsac import _core
+from nefsac.filter import (ARRAY_KEYS, SampleFilter, available_models, load_weights, normalize_correspondences,
+                           normalize_points, save_weights)
+
+REF_DIR = Path(os.environ.get("NEFSAC_REFERENCE_DIR", "/work/shared/reference/nefsac-original"))
+REF_MODELS = ["E_kitti", "E_phototourism", "F_kitti", "F_phototourism"]
+needs_ref = pytest.mark.skipif(not (REF_DIR / "nefsac_E_kitti.npz").is_file(),
+                               reason=f"reference models not available in {REF_DIR}")
+
+
+def random_arrays(seed=0, w1=32, w2=64, wh=32):
+    rng = np.random.default_rng(seed)
+    shapes = {
+        "aggr_weights": (3,),
+        "mlp1.layers.0.weight": (w1, 4), "mlp1.layers.0.bias": (w1,),
+        "mlp1.layers.1.weight": (w1, w1), "mlp1.layers.1.bias": (w1,),
+        "mlp2.layers.0.weight": (w2, 2 * w1), "mlp2.layers.0.bias": (w2,),
+        "mlp2.layers.1.weight": (w2, w2), "mlp2.layers.1.bias": (w2,),
+        "mlp_fin.layers.0.weight": (wh, w2), "mlp_fin.layers.0.bias": (wh,),
+        "mlp_fin.layers.1.weight": (3, wh), "mlp_fin.layers.1.bias": (3,),
+    }
+    out = {}
+    for k, s in shapes.items():
+        fan_in = s[1] if len(s) == 2 else 8
+        out[k] = (rng.standard_normal(s) / np.sqrt(fan_in)).astype(np.float32)
+    out["aggr_weights"] = np.array([0.7, 0.85, -0.01], np.float32)
+    return out
+
+
+def make_filter(problem="E", seed=0, **widths):
+    return SampleFilter(random_arrays(seed, **widths), {"problem": problem})
+
+
+def ref_tolerance(branches_ref, aggr):
+    """Relative tolerance for float32 inference vs the float64 reference: 1e-5, widened only where a logit is so
+    large that float32 rounding of the logit itself (~2e-7 |z|, measured for a float32 numpy forward too) exceeds
+    it (E_kitti has branches down to 1e-22, |z| = 51)."""
+    b = np.clip(branches_ref, 1e-300, 1 - 1e-16)
+    z = np.abs(np.log(b) - np.log1p(-b))
+    tol_branch = 1e-5 * np.maximum(1.0, z / 25.0)
+    tol_score = 1e-5 * np.maximum(1.0, (np.abs(aggr) * z).sum(-1) / 25.0)
+    return tol_score, tol_branch
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Parity with the authors' models
+# ---------------------------------------------------------------------------------------------------------------
+@needs_ref
+@pytest.mark.parametrize("name", REF_MODELS)
+def test_reference_parity(name):
+    filt = SampleFilter.load(f"reference_{name}")
+    assert filt.problem == name[0] and filt.sample_size == (5 if name[0] == "E" else 7)
+    assert filt.input_normalization == ("camera" if name[0] == "E" else "image_unit")
+    assert "Luca Cavalli" in filt.meta["license"]
+    cases = np.load(REF_DIR / f"nefsac_{name}_cases.npz")
+    ls, br = filt.score_and_branches(cases["inputs"])
+    assert ls.dtype == np.float32 and ls.shape == (128,) and br.shape == (128, 3)
+    tol_s, tol_b = ref_tolerance(cases["branches"], filt.aggr_weights.astype(np.float64))
+    rel_s = np.abs(np.exp(ls.astype(np.float64)) / cases["score"] - 1)
+    rel_b = np.abs(br.astype(np.float64) / cases["branches"] - 1)
+    assert np.all(rel_s <= tol_s), rel_s.max()
+    assert np.all(rel_b <= tol_b), rel_b.max()
+    # the large majority of cases is well inside the plain 1e-5
+    assert np.mean(rel_s <= 1e-5) > 0.95 and np.mean(rel_b <= 1e-5) > 0.95
+    # cached path on the same samples
+    pts = cases["inputs"].reshape(-1, 4)
+    filt.set_points(pts)
+    ls2, br2 = filt.score_indices(np.arange(len(pts)).reshape(128, -1), return_branches=True)
+    np.testing.assert_array_equal(ls2, ls)
+    np.testing.assert_array_equal(br2, br)
+
+
+@needs_ref
+def test_reference_file_directly_and_problem_argument(tmp_path):
+    filt = SampleFilter.load(REF_DIR / "nefsac_F_kitti.npz")
+    assert filt.problem == "F"
+    anon = tmp_path / "weights.npz"
+    shutil.copy(REF_DIR / "nefsac_E_kitti.npz", anon)
+    with pytest.raises(ValueError, match="problem"):
+        SampleFilter.load(anon)
+    assert SampleFilter.load(anon, problem="E").sample_size == 5
+    with pytest.raises(ValueError, match="problem"):
+        SampleFilter.load(REF_DIR / "nefsac_E_kitti.npz", problem="F")
+    assert "reference_E_kitti" in available_models()
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Native paths and invariances (random weights: no reference files needed)
+# ---------------------------------------------------------------------------------------------------------------
+def numpy_forward(arrays, x):
+    def lr(v):
+        return np.where(v > 0, v, 0.01 * v)
+
+    A = {k: v.astype(np.float64) for k, v in arrays.items()}
+
+    def lin(p, h, i):
+        return h @ A[f"{p}.layers.{i}.weight"].T + A[f"{p}.layers.{i}.bias"]
+
+    def ext(x):
+        f = lr(lin("mlp1", lr(lin("mlp1", x, 0)), 1))
+        h = np.concatenate([f, np.broadcast_to(f.max(1, keepdims=True), f.shape)], -1)
+        return lr(lin("mlp2", lr(lin("mlp2", h, 0)), 1)).max(1)
+
+    x = x.astype(np.float64)
+    z = lin("mlp_fin", lr(lin("mlp_fin", np.maximum(ext(x), ext(x[..., [2, 3, 0, 1]])), 0)), 1)
+    log_sig = np.minimum(z, 0) - np.log1p(np.exp(-np.abs(z)))
+    return log_sig @ A["aggr_weights"], np.exp(log_sig)
+
+
+@pytest.mark.parametrize("problem,widths", [("E", {}), ("F", {}), ("E", dict(w1=17, w2=40, wh=9))])
+def test_matches_numpy_forward(problem, widths):
+    arrays = random_arrays(3, **widths)
+    filt = SampleFilter(arrays, {"problem": problem})
+    m = filt.sample_size
+    x = np.random.default_rng(1).uniform(-1, 1, (53, m, 4)).astype(np.float32)
+    ls, br = filt.score_and_branches(x)
+    rls, rbr = numpy_forward(arrays, x)
+    np.testing.assert_allclose(ls, rls, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(br, rbr, rtol=1e-4, atol=1e-7)
+
+
+@pytest.mark.parametrize("problem", ["E", "F"])
+def test_cached_equals_direct(problem):
+    filt = make_filter(problem, seed=4)
+    m = filt.sample_size
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(-1, 1, (500, 4)).astype(np.float32)
+    idx = rng.integers(0, 500, (1003, m))
+    filt.set_points(pts)
+    ls_c, br_c = filt.score_indices(idx, return_branches=True)
+    ls_d, br_d = filt.score_and_branches(pts[idx])
+    np.testing.assert_array_equal(ls_c, ls_d)
+    np.testing.assert_array_equal(br_c, br_d)
+    np.testing.assert_array_equal(filt.branches(pts[idx]), br_d)
+    assert filt.score(pts[idx[:0]]).shape == (0,)
+    assert filt.score_indices(idx[:0]).shape == (0,)
+
+
+def test_swap_and_permutation_invariance():
+    filt = make_filter("F", seed=5)
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-1, 1, (200, 7, 4)).astype(np.float32)
+    base = filt.score(x)
+    swapped = x[..., [2, 3, 0, 1]]
+    np.testing.assert_allclose(filt.score(swapped), base, rtol=1e-6, atol=1e-6)
+    perm = np.stack([x[b, rng.permutation(7)] for b in range(len(x))])
+    np.testing.assert_allclose(filt.score(perm), base, rtol=1e-6, atol=1e-6)
+
+
+def test_threads_share_a_filter():
+    filt = make_filter("E", seed=6)
+    x = np.random.default_rng(4).uniform(-1, 1, (2000, 5, 4)).astype(np.float32)
+    expected = filt.score(x)
+    results = [None] * 4
+
+    def work(i):
+        results[i] = filt.score(x)
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for r in results:
+        np.testing.assert_array_equal(r, expected)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Input errors
+# ---------------------------------------------------------------------------------------------------------------
+def test_bad_inputs():
+    filt = make_filter("E")
+    good = np.zeros((3, 5, 4), np.float32)
+    with pytest.raises(ValueError, match=r"\(B, 5, 4\)"):
+        filt.score(np.zeros((3, 7, 4), np.float32))  # F-sized sample into an E model
+    with pytest.raises(ValueError):
+        filt.score(np.zeros((3, 5, 3), np.float32))
+    with pytest.raises(ValueError):
+        filt.score(np.zeros((5, 4), np.float32))
+    with pytest.raises(ValueError, match="non-finite"):
+        bad = good.copy()
+        bad[1, 2, 3] = np.nan
+        filt.score(bad)
+    with pytest.raises(ValueError):
+        filt.score(np.array([["a"]]))
+    assert filt.score(good.astype(np.float64)).dtype == np.float32  # converted
+    assert filt.score(good[:, ::-1]).shape == (3,)  # non-contiguous: converted
+    filt.set_points(np.zeros((10, 4)))
+    with pytest.raises(ValueError, match=r"\[0, 10\)"):
+        filt.score_indices(np.full((2, 5), 10))
+    with pytest.raises(ValueError, match=r"\[0, 10\)"):
+        filt.score_indices(np.full((2, 5), -1))
+    with pytest.raises(ValueError):
+        filt.score_indices(np.zeros((2, 5), np.float32))
+    with pytest.raises(ValueError):
+        filt.score_indices(np.zeros((2, 7), np.int32))
+    with pytest.raises(ValueError):
+        filt.set_points(np.zeros((10, 2)))
+
+
+def test_native_binding_validation():
+    filt = make_filter("E")
+    nat = filt._native
+    assert nat.sample_size == 5
+    with pytest.raises(ValueError, match="samples.*float32"):
+        nat.score_samples(np.zeros((2, 5, 4), np.float64))
+    with pytest.raises(ValueError, match="samples.*shape"):
+        nat.score_samples(np.zeros((2, 7, 4), np.float32))
+    with pytest.raises(ValueError, match="samples.*contiguous"):
+        nat.score_samples(np.zeros((2, 5, 8), np.float32)[:, :, ::2])
+    with pytest.raises(ValueError, match="indices.*int32"):
+        nat.score_indices(np.zeros((2, 5), np.int64))
+    with pytest.raises(ValueError, match="points.*shape"):
+        nat.set_points(np.zeros((4, 3), np.float32))
+    nat.set_points(np.zeros((4, 4), np.float32))
+    with pytest.raises(IndexError, match="outside"):
+        nat.score_indices(np.full((1, 5), 4, np.int32))
+    args, kw = filt.native_args()
+    with pytest.raises(ValueError, match="mlp2_w1"):
+        bad = list(args)
+        bad[ARRAY_KEYS.index("mlp2.layers.1.weight")] = np.zeros((64, 63), np.float32)
+        _core._NetworkScorer(*bad, **kw)
+    with pytest.raises(ValueError, match="non-finite"):
+        bad = list(args)
+        bad[1] = bad[1].copy()
+        bad[1][0, 0] = np.inf
+        _core._NetworkScorer(*bad, **kw)
+    ls, br = _core._NetworkScorer(*args, **kw).score_samples(np.zeros((0, 5, 4), np.float32))
+    assert ls.shape == (0,) and br.shape == (0, 3)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Weight files
+# ---------------------------------------------------------------------------------------------------------------
+def test_save_load_roundtrip(tmp_path):
+    arrays = random_arrays(7)
+    meta = {"problem": "F", "training": {"dataset": "synthetic", "epochs": 3}, "license": "test"}
+    path = save_weights(tmp_path / "F_test", arrays, meta)
+    assert path.name == "F_test.npz"
+    with np.load(path, allow_pickle=False) as z:
+        stored = json.loads(str(z["__meta__"][()]))
+    assert stored["format_version"] == 1 and stored["sample_size"] == 7
+    assert stored["input_normalization"] == "image_unit"
+    assert stored["widths"] == {"width1": 32, "width2": 64, "width_head": 32}
+    filt = SampleFilter.load(path)
+    assert filt.problem == "F" and filt.meta["training"]["epochs"] == 3 and filt.meta["license"] == "test"
+    x = np.random.default_rng(0).uniform(-1, 1, (20, 7, 4))
+    np.testing.assert_array_equal(filt.score(x), SampleFilter(arrays, {"problem": "F"}).score(x))
+    for k in ARRAY_KEYS:
+        np.testing.assert_array_equal(filt.arrays[k], arrays[k])
+    # problem= is checked against the meta
+    with pytest.raises(ValueError, match="problem"):
+        SampleFilter.load(path, problem="E")
+    # save_weights validates too
+    with pytest.raises(ValueError, match="sample_size"):
+        save_weights(tmp_path / "bad", arrays, {"problem": "E", "sample_size": 7})
+    with pytest.raises(ValueError, match="problem"):
+        save_weights(tmp_path / "bad", arrays, {"problem": "H"})
+    with pytest.raises(ValueError, match="widths"):
+        save_weights(tmp_path / "bad", arrays, {"problem": "E", "widths": {"width1": 16, "width2": 64,
+                                                                           "width_head": 32}})
+
+
+def _write(path, arrays, meta=None):
+    payload = dict(arrays)
+    if meta is not None:
+        payload["__meta__"] = np.array(meta if isinstance(meta, str) else json.dumps(meta))
+    np.savez(path, **payload)
+    return path
+
+
+def test_load_errors(tmp_path):
+    arrays = random_arrays(8)
+    meta = {"format_version": 1, "problem": "E"}
+    good = _write(tmp_path / "good.npz", arrays, meta)
+    assert SampleFilter.load(good).problem == "E"
+
+    with pytest.raises(FileNotFoundError):
+        SampleFilter.load(tmp_path / "missing.npz")
+    with pytest.raises(FileNotFoundError, match="unknown model"):
+        SampleFilter.load("no_such_model_name")
+    with pytest.raises(ValueError, match="directory"):
+        SampleFilter.load(tmp_path)
+
+    trunc = tmp_path / "trunc.npz"
+    trunc.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(ValueError, match="cannot read"):
+        SampleFilter.load(trunc)
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip file at all")
+    with pytest.raises(ValueError, match="cannot read"):
+        SampleFilter.load(junk)
+
+    missing = {k: v for k, v in arrays.items() if k != "mlp2.layers.1.bias"}
+    with pytest.raises(ValueError, match="missing"):
+        SampleFilter.load(_write(tmp_path / "missing_key.npz", missing, meta))
+
+    shape = dict(arrays, **{"mlp_fin.layers.1.weight": np.zeros((4, 32), np.float32)})
+    with pytest.raises(ValueError, match="shape"):
+        SampleFilter.load(_write(tmp_path / "shape.npz", shape, meta))
+
+    nan = dict(arrays)
+    nan["mlp1.layers.1.weight"] = nan["mlp1.layers.1.weight"].copy()
+    nan["mlp1.layers.1.weight"][3, 4] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        SampleFilter.load(_write(tmp_path / "nan.npz", nan, meta))
+
+    with pytest.raises(ValueError, match="JSON"):
+        SampleFilter.load(_write(tmp_path / "badjson.npz", arrays, "{not json"))
+    with pytest.raises(ValueError, match="format_version"):
+        SampleFilter.load(_write(tmp_path / "future.npz", arrays, {"format_version": 99, "problem": "E"}))
+    with pytest.raises(ValueError, match="problem"):
+        SampleFilter.load(_write(tmp_path / "noproblem.npz", arrays, {"format_version": 1}))
+    with pytest.raises(ValueError, match="widths"):
+        SampleFilter.load(_write(tmp_path / "widths.npz", arrays,
+                                 {"problem": "E", "widths": {"width1": 32, "width2": 32, "width_head": 32}}))
+    # no meta, no nefsac_E_/nefsac_F_ name: the problem must be given
+    with pytest.raises(ValueError, match="problem"):
+        SampleFilter.load(_write(tmp_path / "anon.npz", arrays))
+    assert SampleFilter.load(_write(tmp_path / "nefsac_F_mine.npz", arrays)).problem == "F"
+    arrays_out, meta_out = load_weights(good)
+    assert meta_out["sample_size"] == 5 and set(arrays_out) == set(ARRAY_KEYS)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Input conventions
+# ---------------------------------------------------------------------------------------------------------------
+def test_normalize_points():
+    x = np.array([[0.0, 0.0], [640.0, 480.0], [320.0, 240.0]])
+    np.testing.assert_allclose(normalize_points(x, image_size=(640, 480)), [[-1, -1], [1, 1], [0, 0]])
+    K = np.array([[500.0, 0, 320], [0, 400.0, 240], [0, 0, 1]])
+    np.testing.assert_allclose(normalize_points(x, K=K), [[-0.64, -0.6], [0.64, 0.6], [0, 0]])
+    with pytest.raises(ValueError):
+        normalize_points(x)
+    with pytest.raises(ValueError):
+        normalize_points(x, K=K, image_size=(640, 480))
+    with pytest.raises(ValueError):
+        normalize_points(x[:, :1], K=K)
+    c = normalize_correspondences(x, x[::-1], image_size1=(640, 480), image_size2=(1280, 960))
+    assert c.shape == (3, 4) and c.dtype == np.float32
+    np.testing.assert_allclose(c[0], [-1, -1, -0.75, -0.75])
