@@ -41,14 +41,15 @@ def make_filter(problem="E", seed=0, **widths):
     return SampleFilter(random_arrays(seed, **widths), {"problem": problem})
 
 
-def ref_tolerance(branches_ref, aggr):
-    """Relative tolerance for float32 inference vs the float64 reference: 1e-5, widened only where a logit is so
-    large that float32 rounding of the logit itself (~2e-7 |z|, measured for a float32 numpy forward too) exceeds
-    it (E_kitti has branches down to 1e-22, |z| = 51)."""
+def ref_tolerance(score_ref, branches_ref):
+    """Relative tolerance of float32 inference vs the float64 reference: 1e-5, widened to 1e-6 * |log value| for
+    values below e^-10 (5e-5). There the error is float32 rounding of the logits / log-score themselves (~16 ulps
+    of a magnitude-L log value is 1e-6 L of relative error in exp of it): a float32 numpy forward of the same
+    network shows the same errors (1.2e-5 on E_kitti, whose branches go down to 1e-22, |logit| = 51)."""
     b = np.clip(branches_ref, 1e-300, 1 - 1e-16)
     z = np.abs(np.log(b) - np.log1p(-b))
-    tol_branch = 1e-5 * np.maximum(1.0, z / 25.0)
-    tol_score = 1e-5 * np.maximum(1.0, (np.abs(aggr) * z).sum(-1) / 25.0)
+    tol_branch = 1e-5 * np.maximum(1.0, z / 10.0)
+    tol_score = 1e-5 * np.maximum(1.0, np.abs(np.log(score_ref)) / 10.0)
     return tol_score, tol_branch
 
 
@@ -65,7 +66,7 @@ def test_reference_parity(name):
     cases = np.load(REF_DIR / f"nefsac_{name}_cases.npz")
     ls, br = filt.score_and_branches(cases["inputs"])
     assert ls.dtype == np.float32 and ls.shape == (128,) and br.shape == (128, 3)
-    tol_s, tol_b = ref_tolerance(cases["branches"], filt.aggr_weights.astype(np.float64))
+    tol_s, tol_b = ref_tolerance(cases["score"], cases["branches"])
     rel_s = np.abs(np.exp(ls.astype(np.float64)) / cases["score"] - 1)
     rel_b = np.abs(br.astype(np.float64) / cases["branches"] - 1)
     assert np.all(rel_s <= tol_s), rel_s.max()
@@ -348,4 +349,4 @@ def test_normalize_points():
         normalize_points(x[:, :1], K=K)
     c = normalize_correspondences(x, x[::-1], image_size1=(640, 480), image_size2=(1280, 960))
     assert c.shape == (3, 4) and c.dtype == np.float32
-    np.testing.assert_allclose(c[0], [-1, -1, -0.75, -0.75])
+    np.testing.assert_allclose(c[0], [-1, -1, -0.5, -0.5])  # (320, 240) in a 1280 x 960 image

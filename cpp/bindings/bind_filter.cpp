@@ -51,7 +51,7 @@ const T* checked(const AnyArray& a, const char* name, std::initializer_list<long
     throw nb::value_error((std::string(name) + ": expected shape " + want + ", got " + shape_str(a)).c_str());
   }
   int64_t expect = 1;
-  for (size_t d = a.ndim(); d-- > 0;) {
+  for (size_t d = a.ndim(); a.size() > 0 && d-- > 0;) {
     if (a.shape(d) != 1 && a.stride(d) != expect)
       throw nb::value_error((std::string(name) + ": expected a C-contiguous array").c_str());
     expect *= int64_t(a.shape(d));

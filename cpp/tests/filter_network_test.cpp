@@ -185,6 +185,33 @@ TEST_CASE("swap and permutation invariance") {
   CHECK_MSG(worst <= 1e-5, "invariance violated by %g", worst);
 }
 
+TEST_CASE("log-sigmoid / sigmoid tail over the whole logit range") {
+  // Zero last-layer weights: the logits are exactly the biases, swept over [-100, 100].
+  NetworkWeights w = random_weights(5, 32, 64, 32, 17);
+  std::fill(w.fin_w1.begin(), w.fin_w1.end(), 0.f);
+  const std::vector<float> x = random_points(5, 1);
+  double worst_ls = 0, worst_br = 0;
+  for (double z = -100; z <= 100; z += 0.37) {
+    const float zf[3] = {float(z), float(-0.5 * z), float(0.25 * z)};
+    for (int j = 0; j < 3; ++j) w.fin_b1[j] = zf[j];
+    NetworkScorer sc(w);
+    float ls, br[3];
+    sc.score_samples(x.data(), 1, &ls, br);
+    double ref = 0;
+    for (int j = 0; j < 3; ++j) {
+      const double zj = zf[j];
+      const double lsj = std::min(zj, 0.0) - std::log1p(std::exp(-std::fabs(zj)));
+      ref += w.aggr[j] * lsj;
+      const double s = std::exp(lsj);
+      if (zj >= -87.0) worst_br = std::max(worst_br, std::fabs(br[j] - s) / s);
+      else CHECK(br[j] >= 0.f && br[j] <= 2e-38f);  // clamped at exp(-87)
+    }
+    worst_ls = std::max(worst_ls, std::fabs(ls - ref) / (1.0 + std::fabs(ref)));
+  }
+  CHECK_MSG(worst_ls < 5e-7, "log-score relative error %g", worst_ls);
+  CHECK_MSG(worst_br < 2e-6, "branch relative error %g", worst_br);
+}
+
 TEST_CASE("bad weights and bad indices throw") {
   NetworkWeights w = random_weights(5, 32, 64, 32, 1);
   {

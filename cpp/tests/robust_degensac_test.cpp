@@ -150,11 +150,12 @@ TEST_CASE("conditioned coordinates: the threshold scales with the conditioning")
       p1[i] = T1 * x1[i];
       p2[i] = T2 * x2[i];
     }
-    const Mat3 Fc = T2.inverse().transpose() * s.F * T1.inverse();  // p2^T Fc p1 = 0
+    const Mat3 T1i = T1.inverse(), T2i = T2.inverse();
+    const Mat3 Fc = T2i.transpose() * s.F * T1i;  // p2^T Fc p1 = 0
     const double per_px = T2(0, 0);                                  // conditioned units per pixel, image 2
     Mat3 Hc;
     CHECK(degensac_sample_is_degenerate(Fc, p1, p2, std::pow(kThrPx * per_px, 2), &Hc));
-    CHECK(proj_dist(T2.inverse() * Hc * T1, s.H) < 1e-7);
+    CHECK(proj_dist(T2i * Hc * T1, s.H) < 1e-7);
   }
 }
 

@@ -130,8 +130,10 @@ TEST_CASE("5pt: small baselines and planar scenes") {
     solve_essential_5pt(s.x1.data(), s.x2.data(), &Es);
     CHECK(all_finite_unit(Es));
     const double err = Es.empty() ? 1e300 : best_error(Es, Et);
-    if (!(err < 1e-6)) ++fails;
-    else max_err = std::max(max_err, err);
+    if (!(err < 1e-6)) {
+      ++fails;
+      if (fails <= 10) std::printf("  failure k=%d planar=%d baseline=%g n=%d err=%.3g\n", k, k % 4 == 0, baseline, int(Es.size()), err);
+    } else max_err = std::max(max_err, err);
   }
   std::printf("  5pt small baseline/planar: failures (1e-6) %d / 2000, max err %.3g\n", fails, max_err);
   CHECK(fails <= 2);

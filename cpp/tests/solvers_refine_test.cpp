@@ -20,7 +20,11 @@ void fundamental_retract(const Mat3& U, double s, const Mat3& V, const double de
                          double* s_out, Mat3* V_out);
 }  // namespace nefsac::detail
 
-// Counts heap allocations, to check that the refiners allocate nothing per call.
+// Counts heap allocations, to check that the refiners allocate nothing per call. (GCC's
+// -Wmismatched-new-delete does not know that these replacements pair malloc with free on purpose.)
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+#endif
 static std::atomic<long> g_allocations{0};
 void* operator new(std::size_t n) {
   ++g_allocations;
@@ -409,6 +413,12 @@ TEST_CASE("the refiners do not allocate on the heap") {
   Mat3 F = perturb_f(f.F, g, 1.0, 0.05);
   RefineOptions opt;
   opt.loss_scale = 2e-3;
+  {
+    const long b0 = g_allocations.load();
+    std::vector<int>* v = new std::vector<int>(10);
+    delete v;
+    CHECK(g_allocations.load() >= b0 + 2);  // the counter does see allocations
+  }
   const long before = g_allocations.load();
   refine_essential(s.x1.data(), s.x2.data(), nullptr, 500, opt, &p);
   refine_fundamental(f.x1.data(), f.x2.data(), nullptr, 500, opt, &F);

@@ -75,7 +75,7 @@ Result estimate_essential(const PairInput& in, const RansacOptions& opt, RankerF
   Rng rng(opt.seed);
   Correspondences d;
   prepare_correspondences(in, in.K1.inverse(), in.K2.inverse(), rng, &d);
-  if (input_degenerate(d)) {
+  if (input_degenerate(d, opt.threshold)) {
     res.reason = Reason::DegenerateInput;
     res.inliers.assign(in.n, 0);
     return res;
@@ -106,6 +106,10 @@ Result estimate_essential(const PairInput& in, const RansacOptions& opt, RankerF
   const int in_front = pose_from_essential(res.model, a.data(), b.data(), int(a.size()), &res.pose);
   res.success = res.num_inliers >= EssentialProblem::kMinimal && in_front > 0;
   if (!res.success && res.reason != Reason::NoModel) res.reason = Reason::NoModel;
+  if (res.success && input_degenerate(d, opt.threshold, res.inliers.data())) {
+    res.success = false;
+    res.reason = Reason::DegenerateInput;  // the inliers are collinear in an image: the model is not defined
+  }
   if (!flow.empty()) {
     std::nth_element(flow.begin(), flow.begin() + flow.size() / 2, flow.end());
     if (flow[flow.size() / 2] < opt.threshold) { res.success = false; res.reason = Reason::NoMotion; }

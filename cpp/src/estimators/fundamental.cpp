@@ -94,7 +94,7 @@ Result estimate_fundamental(const PairInput& in, const RansacOptions& opt, Ranke
   Rng rng(opt.seed);
   Correspondences d;
   prepare_correspondences(in, hartley_conditioning(in.x1, in.n), hartley_conditioning(in.x2, in.n), rng, &d);
-  if (input_degenerate(d)) {
+  if (input_degenerate(d, opt.threshold)) {
     res.reason = Reason::DegenerateInput;
     res.inliers.assign(in.n, 0);
     return res;
@@ -120,6 +120,10 @@ Result estimate_fundamental(const PairInput& in, const RansacOptions& opt, Ranke
   std::vector<double> flow;
   for (int i = 0; i < d.n; ++i)
     if (res.inliers[i]) flow.push_back(std::hypot(d.x2[i] - d.x1[i], d.y2[i] - d.y1[i]));
+  if (res.success && input_degenerate(d, opt.threshold, res.inliers.data())) {
+    res.success = false;
+    res.reason = Reason::DegenerateInput;  // the inliers are collinear in an image: the model is not defined
+  }
   if (!flow.empty()) {
     std::nth_element(flow.begin(), flow.begin() + flow.size() / 2, flow.end());
     if (flow[flow.size() / 2] < opt.threshold) { res.success = false; res.reason = Reason::NoMotion; }

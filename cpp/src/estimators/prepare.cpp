@@ -28,13 +28,17 @@ void prepare_correspondences(const PairInput& in, const Mat3& T1, const Mat3& T2
 }
 
 namespace {
-bool image_degenerate(const std::vector<double>& x, const std::vector<double>& y) {
-  const int n = int(x.size());
+// Coincident or collinear within tol pixels (the minor axis' standard deviation under tol).
+bool image_degenerate(const std::vector<double>& x, const std::vector<double>& y, const uint8_t* mask, double tol) {
+  const int n_all = int(x.size());
+  int n = 0;
   double mx = 0, my = 0;
-  for (int i = 0; i < n; ++i) { mx += x[i]; my += y[i]; }
+  for (int i = 0; i < n_all; ++i) if (!mask || mask[i]) { mx += x[i]; my += y[i]; ++n; }
+  if (n < 3) return true;
   mx /= n; my /= n;
   double sxx = 0, syy = 0, sxy = 0;
-  for (int i = 0; i < n; ++i) {
+  for (int i = 0; i < n_all; ++i) {
+    if (mask && !mask[i]) continue;
     const double dx = x[i] - mx, dy = y[i] - my;
     sxx += dx * dx; syy += dy * dy; sxy += dx * dy;
   }
@@ -42,14 +46,12 @@ bool image_degenerate(const std::vector<double>& x, const std::vector<double>& y
   const double tr = sxx + syy, det = sxx * syy - sxy * sxy;
   const double disc = std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
   const double l_max = 0.5 * tr + disc, l_min = std::max(0.0, 0.5 * tr - disc);
-  // Coincident: spread under 1e-3 px. Collinear: the minor axis under 1e-3 px (or 1e-6 of the major).
-  if (l_max < 1e-6) return true;
-  return l_min < std::max(1e-6, 1e-12 * l_max);
+  return l_max < tol * tol || l_min < std::max(tol * tol, 1e-12 * l_max);
 }
 }  // namespace
 
-bool input_degenerate(const Correspondences& d) {
-  return image_degenerate(d.x1, d.y1) || image_degenerate(d.x2, d.y2);
+bool input_degenerate(const Correspondences& d, double tol_px, const uint8_t* mask) {
+  return image_degenerate(d.x1, d.y1, mask, tol_px) || image_degenerate(d.x2, d.y2, mask, tol_px);
 }
 
 Mat3 hartley_conditioning(const double* x, int n) {

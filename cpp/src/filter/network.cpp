@@ -94,6 +94,12 @@ NEFSAC_INLINE V vadd(V a, V b) { return _mm512_add_ps(a, b); }
 NEFSAC_INLINE V vmul(V a, V b) { return _mm512_mul_ps(a, b); }
 NEFSAC_INLINE V vmax(V a, V b) { return _mm512_max_ps(a, b); }
 NEFSAC_INLINE float vsum(V a) { return _mm512_reduce_add_ps(a); }
+NEFSAC_INLINE V vmin(V a, V b) { return _mm512_min_ps(a, b); }
+NEFSAC_INLINE V vdiv(V a, V b) { return _mm512_div_ps(a, b); }
+NEFSAC_INLINE V vabs(V a) { return _mm512_abs_ps(a); }
+NEFSAC_INLINE V vsel_ge0(V z, V a, V b) { return _mm512_mask_blend_ps(_mm512_cmp_ps_mask(z, vzero(), _CMP_GE_OQ), b, a); }
+NEFSAC_INLINE V vround(V a) { return _mm512_roundscale_ps(a, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
+NEFSAC_INLINE V vscale2(V p, V n) { return _mm512_scalef_ps(p, n); }  // p * 2^n, n integral
 #elif defined(__AVX2__) && defined(__FMA__)
 constexpr int L = 8, CBMAX = 2, RMAX = 4;  // 8 accumulators + 2 weights + broadcast + 2 running max (16 ymm)
 using V = __m256;
@@ -111,6 +117,15 @@ NEFSAC_INLINE float vsum(V a) {
   s = _mm_add_ss(s, _mm_movehdup_ps(s));
   return _mm_cvtss_f32(s);
 }
+NEFSAC_INLINE V vmin(V a, V b) { return _mm256_min_ps(a, b); }
+NEFSAC_INLINE V vdiv(V a, V b) { return _mm256_div_ps(a, b); }
+NEFSAC_INLINE V vabs(V a) { return _mm256_andnot_ps(_mm256_set1_ps(-0.f), a); }
+NEFSAC_INLINE V vsel_ge0(V z, V a, V b) { return _mm256_blendv_ps(b, a, _mm256_cmp_ps(z, vzero(), _CMP_GE_OQ)); }
+NEFSAC_INLINE V vround(V a) { return _mm256_round_ps(a, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
+NEFSAC_INLINE V vscale2(V p, V n) {  // p * 2^n for integral n in [-126, 127]
+  const __m256i e = _mm256_slli_epi32(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)), 23);
+  return _mm256_mul_ps(p, _mm256_castsi256_ps(e));
+}
 #else
 // Portable fallback: the compiler vectorises the fixed-length loops with whatever it has.
 constexpr int L = 8, CBMAX = 1, RMAX = 4;
@@ -124,7 +139,16 @@ NEFSAC_INLINE V vadd(V a, V b) { V r; for (int i = 0; i < L; ++i) r.v[i] = a.v[i
 NEFSAC_INLINE V vmul(V a, V b) { V r; for (int i = 0; i < L; ++i) r.v[i] = a.v[i] * b.v[i]; return r; }
 NEFSAC_INLINE V vmax(V a, V b) { V r; for (int i = 0; i < L; ++i) r.v[i] = a.v[i] > b.v[i] ? a.v[i] : b.v[i]; return r; }
 NEFSAC_INLINE float vsum(V a) { float s = 0; for (int i = 0; i < L; ++i) s += a.v[i]; return s; }
+NEFSAC_INLINE V vmin(V a, V b) { V r; for (int i = 0; i < L; ++i) r.v[i] = a.v[i] < b.v[i] ? a.v[i] : b.v[i]; return r; }
+NEFSAC_INLINE V vdiv(V a, V b) { V r; for (int i = 0; i < L; ++i) r.v[i] = a.v[i] / b.v[i]; return r; }
+NEFSAC_INLINE V vabs(V a) { V r; for (int i = 0; i < L; ++i) r.v[i] = std::fabs(a.v[i]); return r; }
+NEFSAC_INLINE V vsel_ge0(V z, V a, V b) { V r; for (int i = 0; i < L; ++i) r.v[i] = z.v[i] >= 0.f ? a.v[i] : b.v[i]; return r; }
+NEFSAC_INLINE V vround(V a) { V r; for (int i = 0; i < L; ++i) r.v[i] = std::nearbyint(a.v[i]); return r; }
+NEFSAC_INLINE V vscale2(V p, V n) { V r; for (int i = 0; i < L; ++i) r.v[i] = std::ldexp(p.v[i], int(n.v[i])); return r; }
 #endif
+
+NEFSAC_INLINE V vsub(V a, V b) { return vfma(b, vset1(-1.f), a); }  // a - b (exact: b * -1 is exact)
+NEFSAC_INLINE V vsub0(V a) { return vmul(a, vset1(-1.f)); }            // -a
 
 constexpr float kSlope = 0.01f;
 // LeakyReLU(x) = max(x, 0.01 x) (exact for slope < 1; monotone, so it commutes with max-pooling).
@@ -132,6 +156,41 @@ NEFSAC_INLINE V lrelu(V x) { return vmax(x, vmul(x, vset1(kSlope))); }
 inline float lrelu(float x) { return x > 0.f ? x : kSlope * x; }
 
 inline int padded(int w) { return (w + L - 1) / L * L; }
+
+// exp(x) for x <= 0, clamped below at exp(-87) (1.6e-38, the float normal range). Cody-Waite reduction
+// x = n ln2 + r, |r| <= ln2/2, and the degree-7 Taylor polynomial of e^r (truncation < 6e-9 relative).
+NEFSAC_INLINE V vexp_nonpos(V x) {
+  x = vmax(x, vset1(-87.f));
+  const V n = vround(vmul(x, vset1(1.44269504088896341f)));
+  V r = vfma(n, vset1(-0.693359375f), x);  // ln2 split in a short high part (exact product) and the rest
+  r = vfma(n, vset1(2.12194440054713772e-4f), r);
+  V p = vset1(1.f / 5040.f);
+  p = vfma(p, r, vset1(1.f / 720.f));
+  p = vfma(p, r, vset1(1.f / 120.f));
+  p = vfma(p, r, vset1(1.f / 24.f));
+  p = vfma(p, r, vset1(1.f / 6.f));
+  p = vfma(p, r, vset1(0.5f));
+  p = vfma(p, r, vset1(1.f));
+  p = vfma(p, r, vset1(1.f));
+  return vscale2(p, n);
+}
+
+// log(1 + t) for t in [0, 1]: degree-9 polynomial in s = 2t - 1 (a Chebyshev least-squares fit of ours),
+// absolute error < 8e-8 in float32 evaluation; absolute accuracy is what the log-score needs.
+NEFSAC_INLINE V vlog1p_unit(V t) {
+  const V s = vfma(t, vset1(2.f), vset1(-1.f));
+  V p = vset1(7.329344147e-06f);
+  p = vfma(p, s, vset1(-2.402918344e-05f));
+  p = vfma(p, s, vset1(6.353888685e-05f));
+  p = vfma(p, s, vset1(-2.240365944e-04f));
+  p = vfma(p, s, vset1(8.238473155e-04f));
+  p = vfma(p, s, vset1(-3.088101146e-03f));
+  p = vfma(p, s, vset1(1.234553332e-02f));
+  p = vfma(p, s, vset1(-5.555534206e-02f));
+  p = vfma(p, s, vset1(3.333333407e-01f));
+  p = vfma(p, s, vset1(4.054651038e-01f));
+  return p;
+}
 
 enum Act { kNone = 0, kLRelu = 1 };
 
@@ -331,6 +390,10 @@ NetworkScorer::NetworkScorer(const NetworkWeights& w) {
   locA_.resize(std::size_t(2) * S * m_ * w2p_);
   locTmp_.resize(std::size_t(kRowBlock) * w1p_);
   std::fill(locTmp_.data(), locTmp_.data() + locTmp_.size(), 0.f);
+  sp_ = (S + L - 1) / L * L;
+  Lg_.resize(std::size_t(3) * sp_);
+  LS_.resize(sp_);
+  BR_.resize(std::size_t(3) * sp_);
   locIdx_.resize(std::size_t(S) * m_);
   for (int i = 0; i < S * m_; ++i) locIdx_[i] = i;
 }
@@ -404,24 +467,38 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* F, const
   }
   // Head.
   dense<kLRelu>(Z, w2p_, S, w2_, wfa_t_.data(), nvh, bfa_.data(), U, whp_);
+  // Logits, stored by branch: Lg[j][s] (padding lanes zero).
   const float* wfb = wfb_.data();
+  const int Sp = sp_;
+  float* Lg = Lg_.data();
   for (int s = 0; s < S; ++s) {
     const float* u = U + std::size_t(s) * whp_;
-    double ls = 0.0;
     for (int j = 0; j < 3; ++j) {
-      V acc = vmul(vload(u), vload(wfb + std::size_t(j) * whp_));
-      for (int v = 1; v < nvh; ++v) acc = vfma(vload(u + v * L), vload(wfb + std::size_t(j) * whp_ + v * L), acc);
-      const float z = vsum(acc) + bfb_.data()[j];
-      // log_sigmoid(z) = min(z, 0) - log1p(exp(-|z|)); sigmoid(z) = exp(log_sigmoid(z)). log(1 + t) instead of
-      // log1p(t) (t in (0, 1]): the absolute error stays below 1e-7, i.e. a relative error of the score that small,
-      // and glibc's logf is several times faster than its log1pf.
-      const float t = std::exp(-std::fabs(z));
-      const float lsj = std::min(z, 0.f) - std::log(1.f + t);
-      ls += double(aggr_[j]) * lsj;
-      if (branches) branches[std::size_t(s) * 3 + j] = z >= 0.f ? 1.f / (1.f + t) : t / (1.f + t);
+      const float* wj = wfb + std::size_t(j) * whp_;
+      V acc = vmul(vload(u), vload(wj));
+      for (int v = 1; v < nvh; ++v) acc = vfma(vload(u + v * L), vload(wj + v * L), acc);
+      Lg[j * Sp + s] = vsum(acc) + bfb_.data()[j];
     }
-    log_score[s] = float(ls);
   }
+  for (int j = 0; j < 3; ++j) std::fill(Lg + j * Sp + S, Lg + (j + 1) * Sp, 0.f);
+  // log_sigmoid(z) = min(z, 0) - log(1 + t), t = exp(-|z|); sigmoid(z) = (z >= 0 ? 1 : t) / (1 + t).
+  float* LS = LS_.data();
+  float* BR = BR_.data();
+  const V one = vset1(1.f);
+  for (int s0 = 0; s0 < S; s0 += L) {
+    V acc = vzero();
+    for (int j = 0; j < 3; ++j) {
+      const V z = vload(Lg + j * Sp + s0);
+      const V t = vexp_nonpos(vsub0(vabs(z)));
+      acc = vfma(vset1(aggr_[j]), vsub(vmin(z, vzero()), vlog1p_unit(t)), acc);
+      if (branches) vstore(BR + j * Sp + s0, vdiv(vsel_ge0(z, one, t), vadd(one, t)));
+    }
+    vstore(LS + s0, acc);
+  }
+  std::copy(LS, LS + S, log_score);
+  if (branches)
+    for (int s = 0; s < S; ++s)
+      for (int j = 0; j < 3; ++j) branches[std::size_t(s) * 3 + j] = BR[j * Sp + s];
 }
 
 void NetworkScorer::set_points(const float* points, int n) {

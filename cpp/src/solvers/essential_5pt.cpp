@@ -8,6 +8,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "nullspace_detail.hpp"
+
 namespace nefsac {
 namespace {
 
@@ -61,7 +63,8 @@ inline void mul_add(const Quad& q, const Lin& l, double* out) {
 }
 
 // p (degree da) * q (degree db) -> r (degree da + db), coefficients by increasing power.
-inline void pmul(const double* p, int da, const double* q, int db, double* r) {
+template <typename T>
+inline void pmul(const T* p, int da, const T* q, int db, T* r) {
   for (int i = 0; i <= da + db; ++i) r[i] = 0.0;
   for (int i = 0; i <= da; ++i)
     for (int j = 0; j <= db; ++j) r[i + j] += p[i] * q[j];
@@ -70,22 +73,38 @@ inline void pmul(const double* p, int da, const double* q, int db, double* r) {
 
 // ---- Real roots of a polynomial (degree <= 10) by Sturm sequences ----------------------------------------
 constexpr int kMaxDeg = 10;
+using Acc = long double;  // elimination and det B accumulate in extended precision
 
 struct Sturm {
   double s[kMaxDeg + 1][kMaxDeg + 1];
   int deg[kMaxDeg + 1];
   int m = 0;
+  // The chain transposed and zero padded (t[d][k]: coefficient of z^d in s_k) so that all of its polynomials
+  // are evaluated together, in SIMD lanes, by one Horner loop.
+  alignas(64) double t[kMaxDeg + 1][16];
+
+  int top = 0;  // the degree of s_0
+
+  void transpose() {
+    for (int d = 0; d <= kMaxDeg; ++d)
+      for (int k = 0; k < 16; ++k) t[d][k] = 0.0;
+    for (int k = 0; k < m && k <= kMaxDeg; ++k)
+      for (int d = 0; d <= deg[k] && d <= kMaxDeg; ++d) t[d][k] = s[k][d];
+    top = std::min(std::max(deg[0], 0), kMaxDeg);
+  }
 
   int changes(double x) const {
+    alignas(64) double v[16];
+    for (int k = 0; k < 16; ++k) v[k] = t[top][k];
+    for (int d = top - 1; d >= 0; --d)
+      for (int k = 0; k < 16; ++k) v[k] = v[k] * x + t[d][k];
     int c = 0;
     double prev = 0.0;
     for (int k = 0; k < m; ++k) {
-      const double* q = s[k];
-      double v = q[deg[k]];
-      for (int d = deg[k] - 1; d >= 0; --d) v = v * x + q[d];
-      if (v != 0.0) {
-        if ((prev < 0.0 && v > 0.0) || (prev > 0.0 && v < 0.0)) ++c;
-        prev = v;
+      const double val = v[k];
+      if (val != 0.0) {
+        if ((prev < 0.0 && val > 0.0) || (prev > 0.0 && val < 0.0)) ++c;
+        prev = val;
       }
     }
     return c;
@@ -104,12 +123,14 @@ double refine_root(const double* p, int n, double a, double b, double fa) {
   double x = 0.5 * (a + b);
   double dx = b - a, dxold = dx;
   for (int it = 0; it < 200; ++it) {
-    double f = p[n], df = 0.0;
+    const double ax = std::abs(x);
+    double f = p[n], df = 0.0, bound = std::abs(p[n]);
     for (int d = n - 1; d >= 0; --d) {
       df = df * x + f;
       f = f * x + p[d];
+      bound = bound * ax + std::abs(p[d]);
     }
-    if (f == 0.0) return x;
+    if (std::abs(f) <= 4e-16 * bound) return x;  // at the rounding level of the evaluation
     if ((f < 0.0) == (fa < 0.0)) {
       a = x;
       fa = f;
@@ -118,6 +139,7 @@ double refine_root(const double* p, int n, double a, double b, double fa) {
     }
     const double xn = x - f / df;
     if (!(xn > a && xn < b) || std::abs(2.0 * f) > std::abs(dxold * df)) {
+      if (std::abs(xn - x) <= 1e-14 * ax) return x;  // converged; the step only left the bracket by rounding
       dxold = dx;
       dx = 0.5 * (b - a);
       x = a + dx;
@@ -126,7 +148,7 @@ double refine_root(const double* p, int n, double a, double b, double fa) {
       dx = xn - x;
       x = xn;
     }
-    if (std::abs(dx) <= 2e-16 * std::abs(x) || b - a <= 2e-16 * std::abs(x) || std::abs(dx) < 1e-300) break;
+    if (std::abs(dx) <= 1e-15 * std::abs(x) || b - a <= 1e-15 * std::abs(x) || std::abs(dx) < 1e-300) break;
   }
   return x;
 }
@@ -159,9 +181,9 @@ int real_roots(const double* p_in, int n, double* roots) {
       r[i] = num[i];
       rscale = std::max(rscale, std::abs(num[i]));
     }
-    const double lead = den[dd];
+    const double ilead = 1.0 / den[dd];
     for (int k = dn - dd; k >= 0; --k) {
-      const double q = r[k + dd] / lead;
+      const double q = r[k + dd] * ilead;
       for (int j = 0; j <= dd; ++j) r[k + j] -= q * den[j];
       rscale = std::max(rscale, std::abs(q));
     }
@@ -171,10 +193,13 @@ int real_roots(const double* p_in, int n, double* roots) {
     if (!(rmax > 1e-14 * rscale)) break;  // (numerically) exact division: the chain ends with a gcd
     while (rd > 0 && std::abs(r[rd]) <= 1e-14 * rmax) --rd;
     double* out = st.s[st.m];
-    for (int i = 0; i <= rd; ++i) out[i] = -r[i] / rmax;
+    const double rinv = -1.0 / rmax;
+    for (int i = 0; i <= rd; ++i) out[i] = r[i] * rinv;
     st.deg[st.m] = rd;
     ++st.m;
   }
+
+  st.transpose();
 
   // Cauchy bound on the magnitude of the roots.
   const double* p = st.s[0];
@@ -217,51 +242,54 @@ int real_roots(const double* p_in, int n, double* roots) {
 
 
 // Gauss-Newton polish of (x, y, z) on the ten cubic constraints M0 * m(x, y, z) = 0: the univariate
-// reduction loses digits when solutions cluster, the original system is better conditioned. Stops once the
-// step is negligible (usually after the first step). Returns the final squared residual.
-double polish(const double (&M0)[10][20], double* v) {
+// reduction loses digits when solutions cluster, the original system is better conditioned. Usually a single
+// step (the polynomial roots are close already). M0T is M0 transposed, rows padded to 16 lanes with zeros.
+// Returns the squared residual at the last evaluated point.
+double polish(const double (&M0T)[20][16], double* v) {
   double r2 = 0.0;
   for (int it = 0; it < 6; ++it) {
     const double x = v[0], y = v[1], z = v[2];
     const double xx = x * x, yy = y * y, zz = z * z, xy = x * y, xz = x * z, yz = y * z;
     const double m[20] = {xx * x, yy * y, xx * y, x * yy, xx * z, xx, yy * z, yy, xy * z, xy,
                           x * zz, xz, x, y * zz, yz, y, zz * z, zz, z, 1.0};
-    const double mx[20] = {3 * xx, 0, 2 * xy, yy, 2 * xz, 2 * x, 0, 0, yz, y, zz, z, 1, 0, 0, 0, 0, 0, 0, 0};
-    const double my[20] = {0, 3 * yy, xx, 2 * xy, 0, 0, 2 * yz, 2 * y, xz, x, 0, 0, 0, zz, z, 1, 0, 0, 0, 0};
-    const double mz[20] = {0, 0, 0, 0, xx, 0, yy, 0, xy, 0, 2 * xz, x, 0, 2 * yz, y, 0, 3 * zz, 2 * z, 1, 0};
-    double JtJ[3][3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}}, Jtr[3] = {0, 0, 0};
+    using V16 = Eigen::Matrix<double, 16, 1>;
+    const Eigen::Map<const Eigen::Matrix<double, 16, 20>, Eigen::Aligned64> A(&M0T[0][0]);
+    V16 f = V16::Zero(), jx = V16::Zero(), jy = V16::Zero(), jz = V16::Zero();
+    for (int c = 0; c < 20; ++c) f.noalias() += A.col(c) * m[c];
+    // Derivatives of the monomials (only the non-zero ones).
+    jx.noalias() += 3 * xx * A.col(0) + 2 * xy * A.col(2) + yy * A.col(3) + 2 * xz * A.col(4) + 2 * x * A.col(5);
+    jx.noalias() += yz * A.col(8) + y * A.col(9) + zz * A.col(10) + z * A.col(11) + A.col(12);
+    jy.noalias() += 3 * yy * A.col(1) + xx * A.col(2) + 2 * xy * A.col(3) + 2 * yz * A.col(6) + 2 * y * A.col(7);
+    jy.noalias() += xz * A.col(8) + x * A.col(9) + zz * A.col(13) + z * A.col(14) + A.col(15);
+    jz.noalias() += xx * A.col(4) + yy * A.col(6) + xy * A.col(8) + 2 * xz * A.col(10) + x * A.col(11);
+    jz.noalias() += 2 * yz * A.col(13) + y * A.col(14) + 3 * zz * A.col(16) + 2 * z * A.col(17) + A.col(18);
+    double a = 0, b = 0, c = 0, d = 0, e = 0, g = 0, g0 = 0, g1 = 0, g2 = 0;
     r2 = 0.0;
-    for (int r = 0; r < 10; ++r) {
-      double f = 0.0, jx = 0.0, jy = 0.0, jz = 0.0;
-      for (int c = 0; c < 20; ++c) {
-        f += M0[r][c] * m[c];
-        jx += M0[r][c] * mx[c];
-        jy += M0[r][c] * my[c];
-        jz += M0[r][c] * mz[c];
-      }
-      r2 += f * f;
-      JtJ[0][0] += jx * jx; JtJ[0][1] += jx * jy; JtJ[0][2] += jx * jz;
-      JtJ[1][1] += jy * jy; JtJ[1][2] += jy * jz; JtJ[2][2] += jz * jz;
-      Jtr[0] += jx * f; Jtr[1] += jy * f; Jtr[2] += jz * f;
+    for (int k = 0; k < 10; ++k) {  // lanes 10..15 are zero padding
+      r2 += f[k] * f[k];
+      a += jx[k] * jx[k]; b += jx[k] * jy[k]; c += jx[k] * jz[k];
+      d += jy[k] * jy[k]; e += jy[k] * jz[k]; g += jz[k] * jz[k];
+      g0 += jx[k] * f[k]; g1 += jy[k] * f[k]; g2 += jz[k] * f[k];
     }
     if (r2 == 0.0) break;
     // 3x3 normal equations by the adjugate (symmetric).
-    const double a = JtJ[0][0], b = JtJ[0][1], c = JtJ[0][2], d = JtJ[1][1], e = JtJ[1][2], f = JtJ[2][2];
-    const double A0 = d * f - e * e, A1 = c * e - b * f, A2 = b * e - c * d;
+    const double A0 = d * g - e * e, A1 = c * e - b * g, A2 = b * e - c * d;
     const double det = a * A0 + b * A1 + c * A2;
     if (!(std::abs(det) > 0.0)) break;
-    const double B1 = a * f - c * c, B2 = b * c - a * e, C2 = a * d - b * b;
+    const double B1 = a * g - c * c, B2 = b * c - a * e, C2 = a * d - b * b;
     const double inv = 1.0 / det;
-    const double d0 = (A0 * Jtr[0] + A1 * Jtr[1] + A2 * Jtr[2]) * inv;
-    const double d1 = (A1 * Jtr[0] + B1 * Jtr[1] + B2 * Jtr[2]) * inv;
-    const double d2 = (A2 * Jtr[0] + B2 * Jtr[1] + C2 * Jtr[2]) * inv;
+    const double d0 = (A0 * g0 + A1 * g1 + A2 * g2) * inv;
+    const double d1 = (A1 * g0 + B1 * g1 + B2 * g2) * inv;
+    const double d2 = (A2 * g0 + B2 * g1 + C2 * g2) * inv;
     const double step = std::abs(d0) + std::abs(d1) + std::abs(d2);
     const double size = 1.0 + std::abs(x) + std::abs(y) + std::abs(z);
     if (!(step < 0.05 * size)) break;  // not a local correction (or non-finite): keep the root as it is
     v[0] = x - d0;
     v[1] = y - d1;
     v[2] = z - d2;
-    if (step < 1e-12 * size) break;
+    // Quadratic convergence: after a step of 1e-8 the error is far below the rounding level; r2 is then
+    // that of the point before the step (an upper bound for the acceptance test of the caller).
+    if (step < 1e-8 * size) break;
   }
   return r2;
 }
@@ -274,20 +302,13 @@ int solve_essential_5pt(const Vec3* x1, const Vec3* x2, std::vector<Mat3>* Es) {
   for (int i = 0; i < 5; ++i)
     if (!x1[i].allFinite() || !x2[i].allFinite()) return 0;
 
-  // Epipolar constraints as the columns of a 9x5 matrix: x2^T E x1 = sum_ij x2_i x1_j E_ij (E row-major).
-  Eigen::Matrix<double, 9, 5> At;
-  for (int k = 0; k < 5; ++k)
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j) At(3 * i + j, k) = x2[k](i) * x1[k](j);
-  Eigen::ColPivHouseholderQR<Eigen::Matrix<double, 9, 5>> qr(At);
-  const auto& R = qr.matrixQR();
-  if (!(std::abs(R(4, 4)) > 1e-10 * std::abs(R(0, 0)))) return 0;  // rank < 5: degenerate sample
-  const Eigen::Matrix<double, 9, 9> Q = qr.householderQ();
-  // Orthonormal null space basis: E = x X + y Y + z Z + W.
+  // Orthonormal basis of the null space of the 5x9 epipolar constraints: E = x X + y Y + z Z + W.
+  double ns[4][9];
+  if (!(detail::epipolar_null_space<5>(x1, x2, ns) > 1e-10)) return 0;  // rank < 5: degenerate sample
   Lin E[3][3];
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j)
-      for (int v = 0; v < 4; ++v) E[i][j].c[v] = Q(3 * i + j, 5 + v);
+      for (int v = 0; v < 4; ++v) E[i][j].c[v] = ns[v][3 * i + j];
 
   // The ten cubic constraints, 10 x 20 coefficient matrix (row-major).
   double M[10][20];
@@ -323,9 +344,11 @@ int solve_essential_5pt(const Vec3* x1, const Vec3* x2, std::vector<Mat3>* Es) {
       }
   }
 
-  double M0[10][20];
-  for (int r = 0; r < 10; ++r)
-    for (int c = 0; c < 20; ++c) M0[r][c] = M[r][c];
+  alignas(64) double M0T[20][16];
+  for (int c = 0; c < 20; ++c) {
+    for (int r = 0; r < 10; ++r) M0T[c][r] = M[r][c];
+    for (int r = 10; r < 16; ++r) M0T[c][r] = 0.0;
+  }
 
   // Gaussian elimination with partial pivoting on the first 10 columns, then back substitution of the
   // rows 4..9 (e..j in Nister's notation), which are all that B(z) needs.
@@ -334,40 +357,43 @@ int solve_essential_5pt(const Vec3* x1, const Vec3* x2, std::vector<Mat3>* Es) {
     for (double c : row) scale = std::max(scale, std::abs(c));
   if (!(scale > 0.0)) return 0;
   const double tiny = 1e-13 * scale;
+  Acc L[10][20];
+  for (int r = 0; r < 10; ++r)
+    for (int c = 0; c < 20; ++c) L[r][c] = M[r][c];
   for (int c = 0; c < 10; ++c) {
     int p = c;
-    double best = std::abs(M[c][c]);
+    Acc best = std::abs(L[c][c]);
     for (int r = c + 1; r < 10; ++r)
-      if (std::abs(M[r][c]) > best) {
-        best = std::abs(M[r][c]);
+      if (std::abs(L[r][c]) > best) {
+        best = std::abs(L[r][c]);
         p = r;
       }
-    if (!(best > tiny)) return 0;
+    if (!(best > Acc(tiny))) return 0;
     if (p != c)
-      for (int k = c; k < 20; ++k) std::swap(M[p][k], M[c][k]);
-    const double inv = 1.0 / M[c][c];
-    for (int k = c + 1; k < 20; ++k) M[c][k] *= inv;
-    M[c][c] = 1.0;
+      for (int k = c; k < 20; ++k) std::swap(L[p][k], L[c][k]);
+    const Acc inv = Acc(1) / L[c][c];
+    for (int k = c + 1; k < 20; ++k) L[c][k] *= inv;
+    L[c][c] = 1.0;
     for (int r = c + 1; r < 10; ++r) {
-      const double f = M[r][c];
+      const Acc f = L[r][c];
       if (f == 0.0) continue;
-      for (int k = c + 1; k < 20; ++k) M[r][k] -= f * M[c][k];
-      M[r][c] = 0.0;
+      for (int k = c + 1; k < 20; ++k) L[r][k] -= f * L[c][k];
+      L[r][c] = 0.0;
     }
   }
   for (int c = 9; c >= 5; --c)
     for (int r = 4; r < c; ++r) {
-      const double f = M[r][c];
+      const Acc f = L[r][c];
       if (f == 0.0) continue;
-      for (int k = 10; k < 20; ++k) M[r][k] -= f * M[c][k];
-      M[r][c] = 0.0;
+      for (int k = 10; k < 20; ++k) L[r][k] -= f * L[c][k];
+      L[r][c] = 0.0;
     }
 
   // B(z): rows <k> = <e> - z<f>, <l> = <g> - z<h>, <m> = <i> - z<j>; columns x (cubic), y (cubic), 1 (quartic).
-  double B[3][3][5];
+  Acc B[3][3][5];
   for (int r = 0; r < 3; ++r) {
-    const double* a = M[4 + 2 * r];
-    const double* b = M[5 + 2 * r];
+    const Acc* a = L[4 + 2 * r];
+    const Acc* b = L[5 + 2 * r];
     // x coefficient: a10 z^2 + a11 z + a12 - z (b10 z^2 + b11 z + b12)
     B[r][0][0] = a[12];
     B[r][0][1] = a[11] - b[12];
@@ -386,9 +412,9 @@ int solve_essential_5pt(const Vec3* x1, const Vec3* x2, std::vector<Mat3>* Es) {
     B[r][2][4] = -b[16];
   }
   // det B = B00 (B11 B22 - B12 B21) - B01 (B10 B22 - B12 B20) + B02 (B10 B21 - B11 B20)
-  double poly[11];
+  Acc polyL[11];
   {
-    double t1[8], t2[8], m0[8], m1[8], m2[8], r[11];
+    Acc t1[8], t2[8], m0[8], m1[8], m2[8], r[11];
     pmul(B[1][1], 3, B[2][2], 4, t1);
     pmul(B[1][2], 4, B[2][1], 3, t2);
     for (int i = 0; i < 8; ++i) m0[i] = t1[i] - t2[i];
@@ -398,12 +424,15 @@ int solve_essential_5pt(const Vec3* x1, const Vec3* x2, std::vector<Mat3>* Es) {
     pmul(B[1][0], 3, B[2][1], 3, t1);
     pmul(B[1][1], 3, B[2][0], 3, t2);
     for (int i = 0; i < 7; ++i) m2[i] = t1[i] - t2[i];
-    pmul(B[0][0], 3, m0, 7, poly);
+    pmul(B[0][0], 3, m0, 7, polyL);
     pmul(B[0][1], 3, m1, 7, r);
-    for (int i = 0; i < 11; ++i) poly[i] -= r[i];
+    for (int i = 0; i < 11; ++i) polyL[i] -= r[i];
     pmul(B[0][2], 4, m2, 6, r);
-    for (int i = 0; i < 11; ++i) poly[i] += r[i];
+    for (int i = 0; i < 11; ++i) polyL[i] += r[i];
   }
+
+  double poly[11];
+  for (int i = 0; i < 11; ++i) poly[i] = double(polyL[i]);
 
   double roots[10];
   const int nroots = real_roots(poly, 10, roots);
@@ -414,8 +443,8 @@ int solve_essential_5pt(const Vec3* x1, const Vec3* x2, std::vector<Mat3>* Es) {
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) {
         const int deg = c == 2 ? 4 : 3;
-        double v = B[r][c][deg];
-        for (int d = deg - 1; d >= 0; --d) v = v * z + B[r][c][d];
+        double v = double(B[r][c][deg]);
+        for (int d = deg - 1; d >= 0; --d) v = v * z + double(B[r][c][d]);
         rows[r](c) = v;
       }
     // Null vector (x, y, 1) of B(z): the largest of the three cross products of its rows.
@@ -427,7 +456,7 @@ int solve_essential_5pt(const Vec3* x1, const Vec3* x2, std::vector<Mat3>* Es) {
     if (c12.squaredNorm() > bn) { best = c12; bn = c12.squaredNorm(); }
     if (!(std::abs(best(2)) > 1e-14 * std::sqrt(bn))) continue;
     double xyz[3] = {best(0) / best(2), best(1) / best(2), z};
-    const double r2 = polish(M0, xyz);
+    const double r2 = polish(M0T, xyz);
     const double x = xyz[0], y = xyz[1];
     // Drop roots the polish could not turn into a solution (spurious roots of an inaccurate polynomial):
     // the constraints are cubic, so the residual of the unit-norm E is |r| / |(x, y, z, 1)|^3.

@@ -5,6 +5,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "nullspace_detail.hpp"
+
 namespace nefsac {
 namespace {
 
@@ -73,19 +75,13 @@ int solve_fundamental_7pt(const Vec3* x1, const Vec3* x2, std::vector<Mat3>* Fs)
   for (int i = 0; i < 7; ++i)
     if (!x1[i].allFinite() || !x2[i].allFinite()) return 0;
 
-  Eigen::Matrix<double, 9, 7> At;
-  for (int k = 0; k < 7; ++k)
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j) At(3 * i + j, k) = x2[k](i) * x1[k](j);
-  Eigen::ColPivHouseholderQR<Eigen::Matrix<double, 9, 7>> qr(At);
-  const auto& R = qr.matrixQR();
-  if (!(std::abs(R(6, 6)) > 1e-10 * std::abs(R(0, 0)))) return 0;  // rank < 7: degenerate sample
-  const Eigen::Matrix<double, 9, 9> Q = qr.householderQ();
+  double ns[2][9];
+  if (!(detail::epipolar_null_space<7>(x1, x2, ns) > 1e-10)) return 0;  // rank < 7: degenerate sample
   Mat3 F1, F2;
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j) {
-      F1(i, j) = Q(3 * i + j, 7);
-      F2(i, j) = Q(3 * i + j, 8);
+      F1(i, j) = ns[0][3 * i + j];
+      F2(i, j) = ns[1][3 * i + j];
     }
 
   // det(l F1 + m F2) = c0 l^3 + c1 l^2 m + c2 l m^2 + c3 m^3.

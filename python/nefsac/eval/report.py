@@ -14,7 +14,7 @@ import numpy as np
 
 from .metrics import DEFAULT_THRESHOLDS, summarize
 
-__all__ = ["summary_table", "plot_cdfs", "write_report"]
+__all__ = ["summary_table", "plot_cdfs", "write_report", "gap_table", "plot_gap_cdfs"]
 
 Results = Mapping[str, Sequence[Mapping]]
 
@@ -121,3 +121,102 @@ def write_report(results: Results, out_dir: Union[str, os.PathLike], title: str 
     path = out_dir / f"{prefix}report.md"
     path.write_text("\n".join(md) + "\n")
     return path
+
+
+# ----------------------------------------------------------------------------------------- by frame gap
+def _gaps_of(results: Results) -> List[int]:
+    gaps = set()
+    for recs in results.values():
+        for r in recs:
+            g = r.get("gap")
+            if g is not None and int(g) > 0:
+                gaps.add(int(g))
+    return sorted(gaps)
+
+
+def gap_table(results: Results, threshold: float = 10.0) -> str:
+    """Markdown table of AUC@threshold (percent) per method (rows) and frame gap (columns); '' without gaps."""
+    from .metrics import pose_auc  # noqa: PLC0415
+    gaps = _gaps_of(results)
+    if not gaps:
+        return ""
+    head = ["method"] + [f"gap {g}" for g in gaps]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] + ["---:"] * len(gaps)) + "|"]
+    for m, recs in results.items():
+        cells = [m]
+        for g in gaps:
+            sub = [r for r in recs if r.get("gap") is not None and int(r["gap"]) == g]
+            if not sub:
+                cells.append("-")
+                continue
+            R = np.array([r.get("R_err", np.inf) for r in sub], float)
+            t = np.array([r.get("t_err", np.inf) for r in sub], float)
+            pose = np.where(np.isnan(t), R, np.fmax(R, np.nan_to_num(t, nan=-np.inf)))
+            cells.append(_fmt(100.0 * pose_auc(pose, [threshold])[0], 1))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _safe_name(s: str) -> str:
+    out = "".join(c if c.isalnum() or c in "-_." else "_" for c in s)
+    return out.strip("._") or "method"
+
+
+def plot_gap_cdfs(results: Results, out_dir: Union[str, os.PathLike], reference: Optional[str] = None,
+                  prefix: str = "", max_err: float = 20.0, title: str = "") -> List[Path]:
+    """CDFs of rotation and translation error split by frame gap (records need ``gap``).
+
+    One figure per method pair: ``reference`` (default: the first method, solid lines) against each other
+    method (dashed), one colour per gap.  With a single method, one figure of that method.  Returns the
+    paths (empty when the records have fewer than two distinct gaps)."""
+    import matplotlib  # noqa: PLC0415
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    from matplotlib.lines import Line2D  # noqa: PLC0415
+
+    gaps = _gaps_of(results)
+    methods = list(results)
+    if len(gaps) < 2 or not methods:
+        return []
+    ref = reference if reference in results else methods[0]
+    others = [m for m in methods if m != ref] or [None]
+    cmap = plt.get_cmap("viridis" if len(gaps) > 2 else "tab10")
+    colours = {g: cmap(0.05 + 0.85 * k / max(1, len(gaps) - 1)) if len(gaps) > 2 else cmap(k)
+               for k, g in enumerate(gaps)}
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for other in others:
+        pair = [(ref, "-")] + ([(other, "--")] if other is not None else [])
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), dpi=110)
+        for ax, (key, xlabel) in zip(axes, (("R_err", "rotation error (deg)"),
+                                            ("t_err", "translation direction error (deg)"))):
+            for m, style in pair:
+                for g in gaps:
+                    vals = [np.inf if r.get(key) is None else float(r[key])
+                            for r in results[m] if r.get("gap") is not None and int(r["gap"]) == g]
+                    x, y = _cdf(vals)
+                    if len(x) == 0:
+                        continue
+                    xs = np.concatenate([[0.0], x])
+                    ys = np.concatenate([[0.0], y])
+                    if xs[-1] < max_err:
+                        xs, ys = np.append(xs, max_err), np.append(ys, ys[-1])
+                    ax.step(xs, ys, where="post", color=colours[g], linestyle=style, linewidth=1.4)
+            ax.set_xlim(0, max_err)
+            ax.set_ylim(0, 1.0)
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel("fraction of pairs")
+            ax.grid(alpha=0.3)
+        handles = [Line2D([], [], color=colours[g], linewidth=2, label=f"gap {g}") for g in gaps]
+        handles += [Line2D([], [], color="black", linestyle=s, label=m) for m, s in pair]
+        axes[1].legend(handles=handles, fontsize=7, loc="lower right", ncol=2 if len(gaps) > 4 else 1)
+        head = f"{ref} (solid) vs {other} (dashed)" if other is not None else ref
+        fig.suptitle(f"{title}: {head}" if title else head, fontsize=10)
+        fig.tight_layout()
+        name = f"{prefix}gap_{_safe_name(ref)}" + (f"_vs_{_safe_name(other)}" if other is not None else "") + ".png"
+        p = out_dir / name
+        fig.savefig(p)
+        plt.close(fig)
+        paths.append(p)
+    return paths

@@ -12,8 +12,9 @@ namespace nefsac {
 // storage order drawn from rng.
 void prepare_correspondences(const PairInput& in, const Mat3& T1, const Mat3& T2, Rng& rng, Correspondences* data);
 
-// True when the points of an image are (nearly) all coincident or collinear.
-bool input_degenerate(const Correspondences& data);
+// True when the points (those with mask[i] != 0 when a mask is given) of either image are all coincident or
+// collinear to within tol_px pixels (the standard deviation across their principal axis).
+bool input_degenerate(const Correspondences& data, double tol_px, const uint8_t* mask = nullptr);
 
 // Hartley's isotropic conditioning of one image's points (centroid to 0, mean distance sqrt 2).
 Mat3 hartley_conditioning(const double* x, int n);

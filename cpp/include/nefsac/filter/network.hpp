@@ -93,6 +93,8 @@ class NetworkScorer {
   detail::FloatBuffer cacheF_, cacheA_, cacheTmp_;
   // Per-chunk scratch.
   detail::FloatBuffer G_, P_, H_, Z_, U_;
+  int sp_ = 0;                              // kChunk rounded up to the vector length
+  detail::FloatBuffer Lg_, LS_, BR_;        // logits / log-scores / branches of a chunk, by branch
   detail::FloatBuffer locF_, locA_, locTmp_;  // direct path: per-chunk point cache
   std::vector<int32_t> locIdx_;
 };

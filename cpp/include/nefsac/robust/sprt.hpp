@@ -9,7 +9,7 @@ namespace nefsac {
 class Sprt {
  public:
   Sprt(double epsilon, double delta, double time_model, double models_per_sample)
-      : eps_(epsilon), delta_(delta), t_m_(time_model), m_s_(models_per_sample) { design(); }
+      : eps_(epsilon), delta_(delta), t_m_(time_model), m_s_(models_per_sample), delta_sum_(delta) { design(); }
 
   // Log-likelihood-ratio increments for a point that fits / does not fit the hypothesis.
   double log_fit() const { return log_fit_; }
@@ -24,7 +24,8 @@ class Sprt {
     eps = std::min(0.999, std::max(eps, 1e-4));
     if (eps > eps_) { eps_ = eps; design(); }
   }
-  // A rejected model had `fits` of `tested` points fitting: running estimate of delta.
+  // A rejected model had `fits` of `tested` points fitting: running mean of delta over the rejected models,
+  // with the initial delta counted as one prior observation.
   void update_delta(int fits, int tested) {
     if (tested <= 0) return;
     delta_sum_ += double(fits) / tested;
@@ -53,7 +54,7 @@ class Sprt {
   }
   double eps_, delta_, t_m_, m_s_;
   double a_ = 1.0, log_a_ = 0.0, log_fit_ = 0.0, log_miss_ = 0.0;
-  double delta_sum_ = 0.0;
-  int delta_count_ = 0;
+  double delta_sum_;
+  int delta_count_ = 1;
 };
 }  // namespace nefsac

@@ -2,8 +2,8 @@
 //  - RANSAC: k = log(1 - c) / log(1 - P), P = eps^m, times SPRT's acceptance probability (1 - 1/A) when the
 //    verifier may reject a good model (Chum & Matas 2008).
 //  - PROSAC (Chum & Matas 2005): the stopping size n* minimizes k_n over the top-n sets whose inlier count
-//    passes the non-randomness test (binomial tail with the bad-model support rate beta, psi = 0.05, normal
-//    approximation) and the run stops once the samples drawn reach k_{n*} (maximality).
+//    passes the non-randomness test (binomial tail with the bad-model support rate beta, psi = 0.05; exact up to 64
+//    points, normal approximation above) and the run stops once the samples drawn reach k_{n*} (maximality).
 #pragma once
 #include <cmath>
 #include <cstdint>
@@ -21,6 +21,23 @@ inline int64_t ransac_needed(double inlier_ratio, int m, double confidence, doub
   return int64_t(std::ceil(k));
 }
 
+// Smallest j with P(Binomial(k, beta) >= j) < 0.05: exact for k <= 64, normal approximation above.
+inline double binomial_quantile(int k, double beta) {
+  if (k <= 64) {
+    // P(X >= j) summed from the top with the pmf recurrence p(j-1) = p(j) * j / (k - j + 1) * (1 - b) / b.
+    const double b = std::min(std::max(beta, 1e-12), 1.0 - 1e-12);
+    double pmf = std::pow(b, k), tail = 0.0;
+    for (int j = k; j >= 0; --j) {
+      tail += pmf;
+      if (tail >= 0.05) return j + 1;
+      pmf *= double(j) / double(k - j + 1) * (1.0 - b) / b;
+    }
+    return 0;
+  }
+  const double mu = k * beta, sd = std::sqrt(std::max(1e-12, k * beta * (1.0 - beta)));
+  return mu + 1.645 * sd;
+}
+
 // PROSAC stopping count given the inlier flags of the best model in quality order.
 // inlier_sorted[i]: is the i-th best-quality point an inlier. beta: chance a point supports a bad model.
 inline int64_t prosac_needed(const std::vector<uint8_t>& inlier_sorted, int m, double confidence, double beta,
@@ -32,8 +49,7 @@ inline int64_t prosac_needed(const std::vector<uint8_t>& inlier_sorted, int m, d
     In += inlier_sorted[n - 1];
     if (n < m + 2) continue;
     // Non-randomness: I_n must exceed what a bad model would get (m + binomial(n - m, beta) at psi = 0.05).
-    const double mu = (n - m) * beta, sd = std::sqrt(std::max(1e-12, (n - m) * beta * (1.0 - beta)));
-    if (In < m + mu + 1.645 * sd) continue;
+    if (In < m + binomial_quantile(n - m, beta)) continue;
     const int64_t k = ransac_needed(double(In) / n, m, confidence, accept);
     if (k < best) best = k;
   }

@@ -1,0 +1,182 @@
+// Unit tests of the robust policy components: RNG, samplers, SPRT, scores, termination. Seeded.
+#include <algorithm>
+#include <cmath>
+#include <set>
+
+#include "check.hpp"
+#include "nefsac/robust/rng.hpp"
+#include "nefsac/robust/sampler.hpp"
+#include "nefsac/robust/score.hpp"
+#include "nefsac/robust/sprt.hpp"
+#include "nefsac/robust/termination.hpp"
+
+using namespace nefsac;
+
+TEST_CASE("rng is deterministic per seed and uniform in range") {
+  Rng a(42), b(42), c(43);
+  bool differ = false;
+  for (int i = 0; i < 1000; ++i) {
+    const uint64_t va = a.next(), vb = b.next(), vc = c.next();
+    CHECK(va == vb);
+    differ |= (va != vc);
+  }
+  CHECK(differ);
+  Rng r(1);
+  std::vector<int> hist(7, 0);
+  for (int i = 0; i < 70000; ++i) {
+    const uint32_t v = r.uniform(7);
+    CHECK(v < 7);
+    ++hist[v];
+  }
+  for (int h : hist) CHECK_MSG(std::abs(h - 10000) < 500, "bin %d", h);
+  for (int i = 0; i < 1000; ++i) { const double u = r.uniform01(); CHECK(u >= 0.0 && u < 1.0); }
+}
+
+TEST_CASE("uniform sampler draws distinct indices covering all points") {
+  Rng rng(3);
+  UniformSampler s(20, 5);
+  std::vector<int> seen(20, 0);
+  int idx[5];
+  for (int it = 0; it < 2000; ++it) {
+    s.next(rng, idx);
+    std::set<int> u(idx, idx + 5);
+    CHECK(u.size() == 5);
+    for (int i : idx) { CHECK(i >= 0 && i < 20); ++seen[i]; }
+  }
+  for (int v : seen) CHECK(v > 300);
+}
+
+TEST_CASE("PROSAC starts from the best points and grows to all") {
+  const int N = 200, m = 5;
+  std::vector<int> order(N);
+  for (int i = 0; i < N; ++i) order[i] = N - 1 - i;  // storage index N-1 is the best
+  ProsacSampler s(order, m, 200000);
+  Rng rng(5);
+  int idx[m];
+  s.next(rng, idx);
+  for (int i : idx) CHECK(i >= N - m);  // the first sample is the top m
+  int max_rank_early = 0;
+  for (int it = 0; it < 50; ++it) {
+    s.next(rng, idx);
+    for (int i : idx) max_rank_early = std::max(max_rank_early, N - 1 - i);
+  }
+  CHECK_MSG(max_rank_early < 60, "early samples reach rank %d", max_rank_early);
+  for (int it = 0; it < 300000; ++it) s.next(rng, idx);
+  CHECK(s.current_n() == N);
+  // Eventually uniform over all: low-quality points appear.
+  int low = 0;
+  for (int it = 0; it < 1000; ++it) { s.next(rng, idx); for (int i : idx) low += (i < N / 2); }
+  CHECK(low > 1500);
+}
+
+namespace {
+struct SumRanker : SampleRanker {
+  int m;
+  explicit SumRanker(int m_) : m(m_) {}
+  void score(const int* idx, int B, float* out) override {
+    for (int b = 0; b < B; ++b) { float s = 0; for (int i = 0; i < m; ++i) s += idx[b * m + i]; out[b] = -s; }
+  }
+};
+}  // namespace
+
+TEST_CASE("ranked sampler hands out the best k of each batch in order; no ranker is a pass-through") {
+  UniformSampler base(100, 5);
+  SumRanker rk(5);
+  RankedSampler rs(&base, &rk, 1000, 50);
+  Rng rng(9);
+  int idx[5];
+  float prev = 1e30f;
+  for (int it = 0; it < 50; ++it) {
+    rs.next(rng, idx);
+    float s = 0; for (int i : idx) s += i;
+    CHECK(-s <= prev);
+    prev = -s;
+  }
+  CHECK(rs.samples_scored() == 1000);
+  CHECK(rs.batches() == 1);
+  rs.next(rng, idx);
+  CHECK(rs.batches() == 2);
+  // The best of 1000 random samples has a small index sum.
+  CHECK(prev > -170.0f);  // mean sum of a random sample is 247.5
+  UniformSampler b1(100, 5), b2(100, 5);
+  RankedSampler pass(&b1, nullptr, 1000, 50);
+  Rng r1(11), r2(11);
+  int a[5], b[5];
+  for (int it = 0; it < 100; ++it) {
+    pass.next(r1, a); b2.next(r2, b);
+    for (int i = 0; i < 5; ++i) CHECK(a[i] == b[i]);
+  }
+}
+
+TEST_CASE("SPRT design and adaptation") {
+  Sprt s(0.5, 0.05, 200, 4);
+  CHECK(s.A() > 1.0);
+  CHECK(s.log_fit() < 0.0);
+  CHECK(s.log_miss() > 0.0);
+  const double a0 = s.A();
+  s.update_epsilon(0.8);
+  CHECK(s.epsilon() == 0.8);
+  CHECK(s.A() != a0);
+  for (int i = 0; i < 19; ++i) s.update_delta(20, 100);
+  CHECK(std::abs(s.delta() - (0.05 + 19 * 0.2) / 20) < 0.02);  // the initial delta counts as one observation
+  CHECK(s.acceptance_probability() > 0.0 && s.acceptance_probability() < 1.0);
+  // A good model (80% fits) survives long streams, a bad one (5%) is rejected quickly.
+  Sprt t(0.5, 0.05, 200, 4);
+  Rng rng(1);
+  double llr = 0; int rejected_at = -1;
+  for (int i = 0; i < 1000; ++i) { llr += (rng.uniform01() < 0.05) ? t.log_fit() : t.log_miss(); if (llr > t.log_threshold()) { rejected_at = i; break; } }
+  CHECK(rejected_at >= 0 && rejected_at < 50);
+  llr = 0; bool good_rejected = false;
+  for (int i = 0; i < 1000; ++i) { llr += (rng.uniform01() < 0.8) ? t.log_fit() : t.log_miss(); good_rejected |= llr > t.log_threshold(); }
+  CHECK(!good_rejected);
+}
+
+TEST_CASE("MSAC and MAGSAC++ costs and weights") {
+  Scorer msac(ScoreKind::Msac, 2.0);
+  CHECK_NEAR(msac.cost(0.0), 0.0, 1e-12);
+  CHECK_NEAR(msac.cost(2.0), 0.5, 1e-12);
+  CHECK_NEAR(msac.cost(4.0), 1.0, 1e-12);
+  CHECK_NEAR(msac.cost(100.0), 1.0, 1e-12);
+  CHECK_NEAR(msac.weight(1.0), 1.0, 1e-12);
+  CHECK_NEAR(msac.weight(5.0), 0.0, 1e-12);
+  Scorer mg(ScoreKind::MagsacPP, 2.0);
+  CHECK_NEAR(mg.cost(0.0), 0.0, 1e-9);
+  CHECK_NEAR(mg.weight(0.0), 1.0, 1e-9);
+  double prev_c = -1, prev_w = 2;
+  for (int i = 0; i <= 100; ++i) {
+    const double r2 = 4.0 * i / 100.0 * 0.999;
+    const double c = mg.cost(r2), w = mg.weight(r2);
+    CHECK(c >= prev_c - 1e-12);
+    CHECK(w <= prev_w + 1e-12);
+    CHECK(c >= 0.0 && c <= 1.0);
+    prev_c = c; prev_w = w;
+  }
+  CHECK(mg.cost(3.99) > 0.95);
+  CHECK(mg.weight(3.99) < 0.05);
+  CHECK_NEAR(mg.cost(4.5), 1.0, 1e-12);
+  // Scale-free: the cost depends on r / threshold only.
+  Scorer mg2(ScoreKind::MagsacPP, 1.0);
+  CHECK_NEAR(mg.cost(1.0), mg2.cost(0.25), 1e-6);
+}
+
+TEST_CASE("termination counts") {
+  // log(0.01) / log(1 - 0.5^5) = 145.05
+  CHECK(ransac_needed(0.5, 5, 0.99) == 146);
+  CHECK(ransac_needed(1.0, 5, 0.99) == 1);
+  CHECK(ransac_needed(0.0, 5, 0.99) > 1000000000LL);
+  CHECK(ransac_needed(0.5, 5, 0.99, 0.5) > ransac_needed(0.5, 5, 0.99));
+  // PROSAC: inliers concentrated among the best-quality points stop much earlier than RANSAC on all.
+  std::vector<uint8_t> mask(1000, 0);
+  for (int i = 0; i < 100; ++i) mask[i] = 1;
+  for (int i = 100; i < 1000; i += 10) mask[i] = 1;
+  const int64_t k_all = ransac_needed(190.0 / 1000, 5, 0.999);
+  const int64_t k_prosac = prosac_needed(mask, 5, 0.999, 0.01);
+  CHECK(k_prosac < k_all / 100);
+  // Non-randomness: a tiny top set does not count on its own when beta is large.
+  std::vector<uint8_t> few(1000, 0);
+  for (int i = 0; i < 8; ++i) few[i] = 1;
+  CHECK(prosac_needed(few, 5, 0.999, 0.5) > 1000000);
+  CHECK(prosac_needed(few, 5, 0.999, 0.01) < 100);
+}
+
+TEST_MAIN()

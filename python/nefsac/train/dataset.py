@@ -1,0 +1,327 @@
+"""Labelled minimal-sample pools for training the NeFSAC filter.
+
+Sources (each yields :class:`PairRecord`: pixel correspondences, intrinsics, image sizes, ground-truth pose):
+
+* ``kitti``: real pairs of the shared KITTI 06 snippet (51 frames) matched with SIFT (cached). ``frames=(a, b)``
+  keeps the pairs with both frames in [a, b] so that the rest can be held out (default: train on 0-30, test on
+  31-50). Matches are computed once with ratio 0.9 and subset for stricter ratios (the ratio test is a threshold
+  on the same nearest-neighbour ratio).
+* ``strecha`` / ``tum``: real pairs of the shared Strecha scenes and TUM fr2/desk frames (SIFT, cached).
+* ``synthetic``: synthetic scenes of the domain (:func:`nefsac.synthetic.make_pair`).
+* ``poses``: real motion, synthetic structure (:mod:`nefsac.data.poses_only`): KITTI trajectories (driving; 02-10
+  without 06, whose frames are our real test set), YFCC and MegaDepth (photo).
+
+Synthetic pairs get a SIFT-like outlier structure (:func:`sift_like_outliers`): besides uniform random matches,
+outliers are near-misses (the true match displaced by 3-40 px), repeated texture (displaced along the image rows by
+a period of 10-90 px) and wrong matches to another keypoint of the image; inlier noise and inlier ratio are drawn
+per pair.
+
+:func:`build_pool` draws ``samples_per_pair`` minimal samples per pair (half uniformly at random, half among the
+ground-truth inliers (Sampson < 2 px) to feed the pose branch, which is supervised on all-inlier samples only;
+``inlier_fraction``), labels them natively (:func:`nefsac.train.labels.label_samples`) and converts them to the
+model's input convention: E: K^-1-normalized (x1, y1, x2, y2); F: each image scaled to [-1, 1] by its width and
+height. A :class:`Pool` holds ``inputs`` (N, m, 4) float32, the raw errors, and the pair id of every sample.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .labels import SAMPLE_SIZE, label_samples
+
+__all__ = ["PairRecord", "Pool", "kitti_pairs", "strecha_pairs", "tum_pairs", "synthetic_pairs", "pose_pairs",
+           "sift_like_outliers", "build_pool", "pair_inputs", "default_sources", "shared_root"]
+
+ERROR_KEYS = ("pose_error", "rot_error", "trans_error", "sampson", "driving_error", "photo_error")
+
+
+@dataclass
+class PairRecord:
+    name: str
+    x1: np.ndarray
+    x2: np.ndarray
+    K1: np.ndarray
+    K2: np.ndarray
+    size1: Tuple[int, int]
+    size2: Tuple[int, int]
+    R: np.ndarray
+    t: np.ndarray
+    source: str = ""
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return int(len(self.x1))
+
+
+@dataclass
+class Pool:
+    problem: str
+    inputs: np.ndarray                    # (N, m, 4) float32, model input convention
+    errors: Dict[str, np.ndarray]         # ERROR_KEYS -> (N,) float64
+    pair_id: np.ndarray                   # (N,) int32 index into names
+    names: List[str]
+    summary: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(len(self.inputs))
+
+    def subset(self, mask) -> "Pool":
+        return Pool(self.problem, self.inputs[mask], {k: v[mask] for k, v in self.errors.items()},
+                    self.pair_id[mask], self.names, dict(self.summary))
+
+    def save(self, path) -> None:
+        np.savez(path, inputs=self.inputs, pair_id=self.pair_id, names=np.array(self.names),
+                 problem=np.array(self.problem), **{f"err_{k}": v for k, v in self.errors.items()})
+
+    @classmethod
+    def load(cls, path) -> "Pool":
+        with np.load(path, allow_pickle=False) as z:
+            errs = {k[4:]: z[k] for k in z.files if k.startswith("err_")}
+            return cls(str(z["problem"]), z["inputs"], errs, z["pair_id"], [str(s) for s in z["names"]])
+
+
+def shared_root() -> Path:
+    env = os.environ.get("NEFSAC_SHARED")
+    return Path(env) if env else Path(__file__).resolve().parents[4] / "shared"
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Real pairs (SIFT, cached)
+# ---------------------------------------------------------------------------------------------------------------
+def _matched(pair, ratio: float, cache, max_features: int = 8000, match_ratio: float = 0.9):
+    from ..data.matching import match_sift, undistort_points  # noqa: PLC0415
+    mt = match_sift(pair.image1, pair.image2, max_features=max_features, ratio=max(match_ratio, ratio),
+                    cache=cache)
+    keep = mt.ratio < ratio
+    x1, x2 = mt.x1[keep], mt.x2[keep]
+    x1 = undistort_points(x1, pair.K1, pair.dist1)
+    x2 = undistort_points(x2, pair.K2, pair.dist2)
+    return x1, x2
+
+
+def _record(pair, x1, x2, source, **meta):
+    return PairRecord(name=pair.name, x1=np.ascontiguousarray(x1), x2=np.ascontiguousarray(x2),
+                      K1=np.asarray(pair.K1, float), K2=np.asarray(pair.K2, float),
+                      size1=tuple(int(v) for v in pair.image_size1), size2=tuple(int(v) for v in pair.image_size2),
+                      R=np.asarray(pair.R, float), t=np.asarray(pair.t, float), source=source,
+                      meta={**pair.meta, **meta})
+
+
+def kitti_pairs(frames: Tuple[int, int] = (0, 30), gaps: Iterable[int] = range(1, 13), ratio: float = 0.8,
+                root: Optional[Path] = None, cache=True, min_matches: int = 20, progress: bool = False
+                ) -> List[PairRecord]:
+    """Real pairs (i, i + gap) of the shared KITTI 06 snippet with both frames in [frames[0], frames[1]]."""
+    from ..data.kitti import load_kitti_pairs  # noqa: PLC0415
+    root = Path(root) if root is not None else shared_root() / "data" / "kitti"
+    lo, hi = frames
+    pairs = [p for p in load_kitti_pairs(root, "06", gaps=list(gaps), stride=1)
+             if p.meta["frame1"] >= lo and p.meta["frame2"] <= hi]
+    out = []
+    for p in _progress(pairs, progress, "kitti SIFT"):
+        x1, x2 = _matched(p, ratio, cache)
+        if len(x1) >= min_matches:
+            out.append(_record(p, x1, x2, "kitti", ratio=ratio))
+    return out
+
+
+def strecha_pairs(gaps: Iterable[int] = (1, 2), ratio: float = 0.8, root: Optional[Path] = None, cache=True,
+                  max_features: int = 8000, progress: bool = False) -> List[PairRecord]:
+    from ..data.strecha import list_scenes, load_strecha_pairs  # noqa: PLC0415
+    root = Path(root) if root is not None else shared_root() / "data" / "strecha"
+    out = []
+    if not root.is_dir():
+        return out
+    pairs = [p for s in list_scenes(root) for p in load_strecha_pairs(s, gaps=list(gaps)) if p.image1]
+    for p in _progress(pairs, progress, "strecha SIFT"):
+        x1, x2 = _matched(p, ratio, cache, max_features)
+        if len(x1) >= 20:
+            out.append(_record(p, x1, x2, "strecha", ratio=ratio))
+    return out
+
+
+def tum_pairs(gaps: Iterable[int] = (2, 4, 6), ratio: float = 0.8, root: Optional[Path] = None, cache=True,
+              progress: bool = False) -> List[PairRecord]:
+    from ..data.tum import load_tum_pairs  # noqa: PLC0415
+    root = Path(root) if root is not None else shared_root() / "data" / "tum-fr2-desk"
+    out = []
+    try:
+        pairs = [p for p in load_tum_pairs(root, gaps=list(gaps), camera="fr2") if p.image1]
+    except (FileNotFoundError, OSError, ValueError):
+        return out
+    for p in _progress(pairs, progress, "tum SIFT"):
+        x1, x2 = _matched(p, ratio, cache)
+        if len(x1) >= 20:
+            out.append(_record(p, x1, x2, "tum", ratio=ratio))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Synthetic pairs with SIFT-like outliers
+# ---------------------------------------------------------------------------------------------------------------
+def sift_like_outliers(rng, x1, x2, n_out, size2, mix=(0.3, 0.2, 0.3, 0.2)):
+    """Replaces the last ``n_out`` matches' x2 by SIFT-like outliers: near-miss (3-40 px off), repeated texture
+    (+-10-90 px along the row), another keypoint's match, uniform. ``mix``: the four fractions."""
+    x2 = x2.copy()
+    n = len(x1)
+    if n_out <= 0:
+        return x2
+    idx = np.arange(n - n_out, n)
+    kind = rng.choice(4, size=n_out, p=np.asarray(mix) / np.sum(mix))
+    w, h = size2
+    for k in range(4):
+        sel = idx[kind == k]
+        if not len(sel):
+            continue
+        if k == 0:
+            r = np.exp(rng.uniform(np.log(3.0), np.log(40.0), len(sel)))
+            a = rng.uniform(0, 2 * np.pi, len(sel))
+            x2[sel] += np.column_stack([r * np.cos(a), r * np.sin(a)])
+        elif k == 1:
+            per = rng.uniform(10.0, 90.0, len(sel)) * rng.choice([-1.0, 1.0], len(sel))
+            x2[sel] += np.column_stack([per, rng.normal(0, 1.5, len(sel))])
+        elif k == 2:
+            x2[sel] = x2[rng.integers(0, n, len(sel))] + rng.normal(0, 1.0, (len(sel), 2))
+        else:
+            x2[sel] = np.column_stack([rng.uniform(0, w, len(sel)), rng.uniform(0, h, len(sel))])
+    x2[:, 0] = np.clip(x2[:, 0], 0, w - 1e-6)
+    x2[:, 1] = np.clip(x2[:, 1], 0, h - 1e-6)
+    return x2
+
+
+def _from_synthetic(sp, rng, inlier_ratio, name, source):
+    """All-inlier SyntheticPair -> record whose last (1 - inlier_ratio) matches become SIFT-like outliers."""
+    n = sp.n
+    n_out = int(round(n * (1.0 - inlier_ratio)))
+    perm = rng.permutation(n)
+    x1, x2 = sp.x1[perm], sp.x2[perm]
+    x2 = sift_like_outliers(rng, x1, x2, n_out, sp.image_size2)
+    return PairRecord(name=name, x1=np.ascontiguousarray(x1), x2=np.ascontiguousarray(x2), K1=sp.K1, K2=sp.K2,
+                      size1=tuple(sp.image_size1), size2=tuple(sp.image_size2), R=sp.R, t=sp.t, source=source,
+                      meta={"inlier_ratio": inlier_ratio})
+
+
+def _pair_settings(rng, domain):
+    if domain == "driving":
+        return dict(n=int(rng.integers(300, 2500)), inlier_ratio=float(rng.uniform(0.25, 0.9)),
+                    noise_px=float(rng.uniform(0.3, 1.2)), planar_fraction=float(rng.uniform(0.0, 0.3)))
+    return dict(n=int(rng.integers(200, 2000)), inlier_ratio=float(rng.uniform(0.15, 0.8)),
+                noise_px=float(rng.uniform(0.4, 1.5)), planar_fraction=float(rng.uniform(0.0, 0.4)))
+
+
+def synthetic_pairs(domain: str, count: int, seed: int = 0) -> List[PairRecord]:
+    from ..synthetic import make_pair  # noqa: PLC0415
+    kind = {"driving": "driving", "photo": "photo"}.get(domain, "generic")
+    rng = np.random.default_rng([seed, 11])
+    out = []
+    for i in range(count):
+        st = _pair_settings(rng, domain)
+        ir = st.pop("inlier_ratio")
+        try:
+            sp = make_pair(kind, inlier_ratio=1.0, seed=int(rng.integers(1 << 31)), **st)
+        except RuntimeError:
+            continue
+        out.append(_from_synthetic(sp, rng, ir, f"synthetic/{kind}/{seed}/{i}", "synthetic"))
+    return out
+
+
+def pose_pairs(domain: str, count: int, seed: int = 0, gaps: Iterable[int] = range(1, 13)) -> List[PairRecord]:
+    """Real motion + synthetic structure: KITTI 02-10 except 06 (driving), YFCC + MegaDepth (photo)."""
+    from ..data.poses_only import load_poses_only, synthetic_from_pose  # noqa: PLC0415
+    rng = np.random.default_rng([seed, 23])
+    if domain == "driving":
+        seqs = [2, 3, 4, 5, 7, 8, 9, 10]
+        poses = list(load_poses_only("kitti", sequences=seqs, gaps=list(gaps), stride=7))
+    else:
+        poses = list(load_poses_only("yfcc")) + list(load_poses_only("megadepth"))
+    if not poses:
+        return []
+    pick = rng.choice(len(poses), size=min(count, len(poses)), replace=False)
+    out = []
+    for i in pick:
+        st = _pair_settings(rng, domain)
+        ir = st.pop("inlier_ratio")
+        try:
+            sp = synthetic_from_pose(poses[i], inlier_ratio=1.0, seed=int(rng.integers(1 << 31)), **st)
+        except (RuntimeError, ValueError):
+            continue
+        if sp.n < 50:
+            continue
+        out.append(_from_synthetic(sp, rng, ir, "poses/" + poses[i].name, "poses"))
+    return out
+
+
+def default_sources(domain: str, scale: float = 1.0, seed: int = 0, kitti_frames=(0, 30), progress=False,
+                    cache=True) -> List[PairRecord]:
+    """The training pairs of a domain. ``scale`` multiplies the number of synthetic pairs."""
+    recs: List[PairRecord] = []
+    if domain == "driving":
+        for ratio in (0.8, 0.9):
+            recs += kitti_pairs(kitti_frames, ratio=ratio, cache=cache, progress=progress)
+        recs += pose_pairs("driving", int(900 * scale), seed)
+        recs += synthetic_pairs("driving", int(300 * scale), seed)
+    else:
+        recs += strecha_pairs(cache=cache, progress=progress)
+        recs += tum_pairs(cache=cache, progress=progress)
+        recs += pose_pairs("photo", int(900 * scale), seed)
+        recs += synthetic_pairs("photo" if domain == "photo" else "generic", int(300 * scale), seed)
+    return recs
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Pools
+# ---------------------------------------------------------------------------------------------------------------
+def pair_inputs(rec: PairRecord, problem: str) -> np.ndarray:
+    """(n, 4) float32 correspondences of a pair in the model's input convention."""
+    from ..filter import normalize_correspondences  # noqa: PLC0415
+    if problem == "E":
+        return normalize_correspondences(rec.x1, rec.x2, K1=rec.K1, K2=rec.K2)
+    return normalize_correspondences(rec.x1, rec.x2, image_size1=rec.size1, image_size2=rec.size2)
+
+
+def build_pool(records: Sequence[PairRecord], problem: str, samples_per_pair: int = 2048, seed: int = 0,
+               inlier_fraction: float = 0.5, threads: int = 0, progress: bool = False) -> Pool:
+    from ..synthetic import fundamental_from_pose, sampson_error  # noqa: PLC0415
+    m = SAMPLE_SIZE[problem]
+    inputs, errs, pids, names = [], {k: [] for k in ERROR_KEYS}, [], []
+    for pi, rec in enumerate(_progress(records, progress, f"labels {problem}")):
+        if rec.n < m:
+            continue
+        rng = np.random.default_rng([seed, pi])
+        n_rand = samples_per_pair
+        samples = []
+        if inlier_fraction > 0:
+            inl = np.flatnonzero(sampson_error(fundamental_from_pose(rec.R, rec.t, rec.K1, rec.K2), rec.x1, rec.x2)
+                                 < 2.0)
+            if len(inl) >= m + 2:
+                k = int(samples_per_pair * inlier_fraction)
+                n_rand -= k
+                samples.append(np.stack([rng.choice(inl, m, replace=False) for _ in range(k)]).astype(np.int32))
+        samples.append(rng.integers(0, rec.n, (n_rand * 2, m)).astype(np.int32))
+        s = np.concatenate(samples)
+        s = s[np.array([len(set(r)) == m for r in s])][: samples_per_pair]
+        lab = label_samples(rec.x1, rec.x2, rec.K1, rec.K2, rec.R, rec.t, problem, samples=s, threads=threads)
+        pts = pair_inputs(rec, problem)
+        inputs.append(pts[lab["indices"]])
+        for k_ in ERROR_KEYS:
+            errs[k_].append(lab[k_])
+        pids.append(np.full(len(s), len(names), np.int32))
+        names.append(rec.name)
+    summary = {"pairs": len(names), "samples": int(sum(len(p) for p in pids)),
+               "sources": {s: int(sum(1 for r in records if r.source == s)) for s in sorted({r.source for r in records})}}
+    return Pool(problem, np.concatenate(inputs).astype(np.float32), {k: np.concatenate(v) for k, v in errs.items()},
+                np.concatenate(pids), names, summary)
+
+
+def _progress(it, enabled, desc):
+    if not enabled:
+        return it
+    try:
+        from tqdm import tqdm  # noqa: PLC0415
+        return tqdm(it, desc=desc, leave=False)
+    except ImportError:
+        return it

@@ -1,0 +1,273 @@
+"""The estimation API: accuracy on synthetic scenes, masks, determinism, threads, bad input, degeneracy."""
+import threading
+
+import numpy as np
+import pytest
+
+import nefsac
+from nefsac import synthetic
+from nefsac.eval.metrics import rotation_error_deg, translation_error_deg
+
+
+def sampson_px(F, x1, x2):
+    h1 = np.c_[x1, np.ones(len(x1))]
+    h2 = np.c_[x2, np.ones(len(x2))]
+    Fx1 = h1 @ F.T
+    Ftx2 = h2 @ F
+    num = np.sum(h2 * Fx1, axis=1)
+    den = Fx1[:, 0] ** 2 + Fx1[:, 1] ** 2 + Ftx2[:, 0] ** 2 + Ftx2[:, 1] ** 2
+    return np.abs(num) / np.sqrt(den)
+
+
+@pytest.mark.parametrize("kind", ["generic", "driving", "photo"])
+@pytest.mark.parametrize("ratio", [0.2, 0.5, 0.8])
+def test_essential_recovers_pose(kind, ratio):
+    errs = []
+    for seed in range(3):
+        p = synthetic.make_pair(kind=kind, n=600, inlier_ratio=ratio, noise_px=0.5, seed=seed)
+        r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality)
+        assert r.success, r
+        errs.append(max(rotation_error_deg(r.R, p.R), translation_error_deg(r.t, p.t)))
+        assert abs(np.linalg.norm(r.t) - 1) < 1e-9
+        assert np.allclose(r.R @ r.R.T, np.eye(3), atol=1e-9) and np.linalg.det(r.R) > 0
+        # the mask is the full mask against the returned model
+        assert r.inliers.dtype == bool and r.inliers.shape == (600,)
+        assert np.array_equal(r.inliers, sampson_px(r.F, p.x1, p.x2) < 1.0)
+        assert r.num_inliers == r.inliers.sum()
+        # E and F are consistent
+        F = np.linalg.inv(p.K2).T @ r.E @ np.linalg.inv(p.K1)
+        assert np.allclose(F / np.linalg.norm(F) * np.sign(F[2, 2] * r.F[2, 2]), r.F, atol=1e-6)
+        # recall of the true inliers
+        assert (r.inliers & p.inliers).sum() >= 0.6 * p.inliers.sum()
+    assert np.median(errs) < 2.0, errs
+
+
+@pytest.mark.parametrize("kind", ["generic", "driving"])
+def test_fundamental_recovers_geometry(kind):
+    for seed in range(3):
+        p = synthetic.make_pair(kind=kind, n=600, inlier_ratio=0.5, noise_px=0.5, seed=seed)
+        r = nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, image_size1=p.image_size1,
+                                        image_size2=p.image_size2)
+        assert r.success
+        assert abs(np.linalg.svd(r.F, compute_uv=False)[2]) < 1e-9  # rank 2
+        assert np.array_equal(r.inliers, sampson_px(r.F, p.x1, p.x2) < 1.0)
+        # the true inliers fit the estimate
+        assert np.median(sampson_px(r.F, p.x1[p.inliers], p.x2[p.inliers])) < 1.0
+        assert (r.inliers & p.inliers).sum() >= 0.7 * p.inliers.sum()
+
+
+def test_float32_and_any_memory_order():
+    p = synthetic.make_pair(kind="driving", n=400, inlier_ratio=0.6, seed=1)
+    r64 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2)
+    x1f = np.asfortranarray(p.x1)
+    x2s = np.zeros((400, 4))
+    x2s[:, ::2] = p.x2
+    r = nefsac.estimate_essential(x1f, x2s[:, ::2], p.K1, p.K2)
+    assert np.array_equal(r.E, r64.E)
+    r32 = nefsac.estimate_essential(p.x1.astype(np.float32), p.x2.astype(np.float32), p.K1, p.K2)
+    assert r32.success and rotation_error_deg(r32.R, p.R) < 1.0
+
+
+def test_determinism_and_seed():
+    p = synthetic.make_pair(kind="generic", n=500, inlier_ratio=0.3, seed=2)
+    a = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform")
+    b = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform")
+    assert np.array_equal(a.E, b.E) and np.array_equal(a.inliers, b.inliers)
+    assert a.stats["iterations"] == b.stats["iterations"]
+    c = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", seed=123)
+    assert not np.array_equal(a.E, c.E) or a.stats["iterations"] != c.stats["iterations"]
+
+
+def test_batch_is_independent_of_thread_count():
+    pairs = []
+    for s in range(12):
+        p = synthetic.make_pair(kind="driving", n=300, inlier_ratio=0.4, seed=s)
+        pairs.append((p.x1, p.x2, p.K1, p.K2, p.quality))
+    one = nefsac.estimate_essential_batch(pairs, threads=1)
+    two = nefsac.estimate_essential_batch(pairs, threads=2)
+    four = nefsac.estimate_essential_batch(pairs, threads=4)
+    single = [nefsac.estimate_essential(*q[:4], quality=q[4]) for q in pairs]
+    for a, b, c, d in zip(one, two, four, single):
+        assert np.array_equal(a.E, b.E) and np.array_equal(a.E, c.E) and np.array_equal(a.E, d.E)
+        assert np.array_equal(a.inliers, c.inliers)
+    fp = [(q[0], q[1], q[4]) for q in pairs]
+    f1 = nefsac.estimate_fundamental_batch(fp, threads=1)
+    f2 = nefsac.estimate_fundamental_batch(fp, threads=3)
+    for a, b in zip(f1, f2):
+        assert np.array_equal(a.F, b.F)
+
+
+def test_python_threads_release_the_gil():
+    p = synthetic.make_pair(kind="driving", n=2000, inlier_ratio=0.3, seed=5)
+    ref = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform")
+    out = [None] * 4
+
+    def work(i):
+        out[i] = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform")
+
+    ts = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+    [t.start() for t in ts]
+    [t.join() for t in ts]
+    for r in out:
+        assert np.array_equal(r.E, ref.E)
+
+
+def test_degenerate_inputs_fail_with_reason():
+    K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
+    x = np.tile([[100.0, 200.0]], (50, 1))
+    r = nefsac.estimate_essential(x, x + 3, K, K)
+    assert not r.success and r.reason == "degenerate_input"
+    t = np.linspace(0, 1, 50)
+    line = np.c_[100 + 300 * t, 50 + 200 * t]
+    r = nefsac.estimate_essential(line, line + np.c_[t, t * 2], K, K)
+    assert not r.success and r.reason == "degenerate_input"
+    r = nefsac.estimate_fundamental(line, line * 1.1)
+    assert not r.success and r.reason == "degenerate_input"
+    rng = np.random.default_rng(0)
+    pts = rng.uniform([0, 0], [640, 480], size=(100, 2))
+    r = nefsac.estimate_essential(pts, pts.copy(), K, K)
+    assert not r.success and r.reason == "no_motion"
+    for deg in ("coincident", "collinear"):
+        p = synthetic.make_pair(kind="generic", n=200, inlier_ratio=1.0, seed=1, degenerate=deg)
+        r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2)
+        assert not r.success and r.reason in ("degenerate_input", "no_model"), (deg, r.reason)
+
+
+def test_too_few_inliers_no_model():
+    rng = np.random.default_rng(3)
+    K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
+    x1 = rng.uniform([0, 0], [640, 480], size=(6, 2))
+    x2 = rng.uniform([0, 0], [640, 480], size=(6, 2))
+    r = nefsac.estimate_essential(x1, x2, K, K)
+    assert isinstance(r.success, bool) and r.reason in ("no_model", "converged", "max_iterations")
+
+
+GOOD = dict(n=50)
+
+
+def _ok_pair():
+    p = synthetic.make_pair(kind="generic", n=50, inlier_ratio=0.8, seed=0)
+    return p
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(x1=np.zeros((50, 3))), "x1 must have shape"),
+    (dict(x2=np.zeros((50,))), "x2 must have shape"),
+    (dict(x1=np.zeros((50, 2), dtype=np.int64)), "x1 must be float"),
+    (dict(x1=np.zeros((50, 2), dtype=np.complex128)), "x1 must be a real"),
+    (dict(x1=np.zeros((50, 2), dtype=object)), "x1 must be a real"),
+    (dict(x1=np.zeros((50, 2), dtype=np.float16)), "x1 must be float64 or float32"),
+    (dict(x2=np.zeros((49, 2))), "same length"),
+    (dict(x1=np.zeros((4, 2)), x2=np.zeros((4, 2))), "fewer than a minimal sample"),
+    (dict(x1=np.zeros((0, 2)), x2=np.zeros((0, 2))), "fewer than a minimal sample"),
+    (dict(nan_x1=True), "x1 contains NaN"),
+    (dict(inf_x2=True), "x2 contains NaN or inf"),
+    (dict(K1=np.zeros((3, 3))), "K1 is singular"),
+    (dict(K2=np.eye(2)), r"K2 must have shape \(3, 3\)"),
+    (dict(K1=np.full((3, 3), np.nan)), "K1 contains NaN"),
+    (dict(quality=np.ones(10)), "quality must have shape"),
+    (dict(quality=np.full(50, np.nan)), "quality contains NaN"),
+    (dict(threshold=0.0), "threshold must be >"),
+    (dict(threshold=-1.0), "threshold must be >"),
+    (dict(threshold=float("nan")), "threshold must be finite"),
+    (dict(confidence=1.0), "confidence must be <"),
+    (dict(confidence=0.0), "confidence must be >"),
+    (dict(max_iterations=0), "max_iterations must be >="),
+    (dict(min_iterations=20000), "min_iterations must be <="),
+    (dict(sampler="random"), "sampler must be one of"),
+    (dict(score="ransac"), "score must be one of"),
+    (dict(local_optimization="gc"), "local_optimization must be one of"),
+    (dict(filter_keep=20000), "filter_keep must be <="),
+    (dict(sprt="yes"), "sprt must be a bool"),
+    (dict(thresh=1.0), "unknown option"),
+])
+def test_bad_input_raises_value_error_naming_the_argument(bad, match):
+    p = _ok_pair()
+    args = dict(x1=p.x1.copy(), x2=p.x2.copy(), K1=p.K1, K2=p.K2)
+    over = {}
+    for k, v in bad.items():
+        if k in args:
+            args[k] = v
+        elif k == "nan_x1":
+            args["x1"][3, 1] = np.nan
+        elif k == "inf_x2":
+            args["x2"][7, 0] = np.inf
+        else:
+            over[k] = v
+    with pytest.raises(ValueError, match=match):
+        nefsac.estimate_essential(args["x1"], args["x2"], args["K1"], args["K2"], **over)
+
+
+def test_fundamental_bad_input():
+    p = _ok_pair()
+    with pytest.raises(ValueError, match="fewer than a minimal sample"):
+        nefsac.estimate_fundamental(p.x1[:6], p.x2[:6])
+    with pytest.raises(ValueError, match="image_size1"):
+        nefsac.estimate_fundamental(p.x1, p.x2, image_size1=(0, 10))
+    with pytest.raises(ValueError, match="image_size2"):
+        nefsac.estimate_fundamental(p.x1, p.x2, image_size2="big")
+    with pytest.raises(ValueError, match="options must be"):
+        nefsac.estimate_fundamental(p.x1, p.x2, options=3)
+    with pytest.raises(ValueError, match=r"pairs\[1\]"):
+        nefsac.estimate_fundamental_batch([(p.x1, p.x2), (p.x1[:3], p.x2[:3])])
+    with pytest.raises(ValueError, match="threads"):
+        nefsac.estimate_fundamental_batch([(p.x1, p.x2)], threads=-1)
+
+
+def test_options_typed_strict_and_documented():
+    o = nefsac.RansacOptions(threshold=2.0, score="magsac++")
+    assert o.threshold == 2.0 and o.score == "magsac++"
+    assert "threshold=2.0" in repr(o)
+    d = o.to_dict()
+    assert d["threshold"] == 2.0 and set(d) >= {"confidence", "sampler", "sprt", "degensac", "seed"}
+    assert nefsac.RansacOptions(**d) == o
+    with pytest.raises(ValueError, match="unknown option"):
+        o.replace(bogus=1)
+    with pytest.raises(ValueError, match="unknown option"):
+        o.bogus = 3
+    with pytest.raises(TypeError):
+        nefsac.RansacOptions(2.0)
+    assert "pixels" in nefsac.RansacOptions.__doc__
+    p = _ok_pair()
+    r1 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, options=o)
+    r2 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, threshold=2.0, score="magsac++")
+    assert np.array_equal(r1.E, r2.E)
+
+
+# Every option changes behaviour: (option, alternative value, problem).
+OPTION_CHANGES = [
+    ("threshold", 2.5, "E"), ("confidence", 0.5, "E"), ("min_iterations", 400, "E"), ("max_iterations", 7, "E"),
+    ("seed", 99, "E"), ("sampler", "uniform", "E"), ("score", "magsac++", "E"), ("sprt", False, "E"),
+    ("local_optimization", "none", "E"), ("local_optimization", "lo", "E"), ("lo_iterations", 0, "E"),
+    ("lo_sample_size", 9, "E"), ("lo_irls_iterations", 0, "E"), ("lo_threshold_multiplier", 1.0, "E"),
+    ("final_refinement", False, "E"), ("refine_iterations", 1, "E"), ("prosac_growth_max_samples", 50, "E"),
+    ("sprt_delta", 0.45, "E"), ("sprt_epsilon", 0.6, "E"), ("sprt_time_model", 5.0, "E"),
+    ("degensac", False, "F"),
+]
+
+
+def _signature(r):
+    s = r.stats
+    return (r.F.round(12).tobytes(), r.num_inliers, s["iterations"], s["models_evaluated"], s["sprt_rejections"],
+            s["lo_runs"], s["degenerate_samples"], s["models_rejected"])
+
+
+@pytest.mark.parametrize("name, value, problem", OPTION_CHANGES)
+def test_every_option_changes_behaviour(name, value, problem):
+    if problem == "E":
+        p = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.35, noise_px=0.8, seed=11)
+        run = lambda **kw: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, **kw)
+    else:
+        p = synthetic.make_pair(kind="generic", n=800, inlier_ratio=0.5, noise_px=0.5, seed=4, planar_fraction=0.8)
+        run = lambda **kw: nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, **kw)
+    base = {"min_iterations": 0} if name not in ("min_iterations",) else {}
+    if name == "max_iterations":
+        base["sampler"] = "uniform"
+    if name == "prosac_growth_max_samples":  # T_N only matters once PROSAC has run for a while
+        q = np.random.default_rng(0).uniform(size=len(p.x1))
+        run = lambda **kw: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=q, **kw)
+    if name == "sprt_delta":  # the initial delta weighs on the tests until it is re-estimated
+        p = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.6, noise_px=0.8, seed=11)
+        run = lambda **kw: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, **kw)
+        base.update(sampler="uniform", sprt_epsilon=0.5)
+    assert _signature(run(**base)) != _signature(run(**{**base, name: value}))
