@@ -10,6 +10,10 @@
 #include <stdexcept>
 #include <string>
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+
 #if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__))
 // GCC 12 reports false -Wmaybe-uninitialized positives from inside its own AVX-512 intrinsic headers.
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
@@ -67,12 +71,21 @@ void NetworkWeights::check() const {
 namespace detail {
 void AlignedFree::operator()(float* p) const noexcept { std::free(p); }
 void FloatBuffer::resize(std::size_t n) {
-  if (n <= n_ && p_) { n_ = n; return; }
-  std::size_t bytes = ((std::max<std::size_t>(n, 1) * sizeof(float) + 63) / 64) * 64;
-  void* p = std::aligned_alloc(64, bytes);
+  if (n <= cap_ && p_) { n_ = n; return; }
+  // Large buffers (the point cache, accessed at random) are 2 MiB aligned and asked to be backed by transparent
+  // huge pages: with 4 KiB pages, random row accesses into a cache of many MiB miss the TLB on every row.
+  constexpr std::size_t kHuge = std::size_t(2) << 20;
+  const std::size_t raw = std::max<std::size_t>(n, 1) * sizeof(float);
+  const std::size_t align = raw >= kHuge ? kHuge : 64;
+  const std::size_t bytes = (raw + align - 1) / align * align;
+  void* p = std::aligned_alloc(align, bytes);
   if (!p) throw std::bad_alloc();
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+  if (align == kHuge) (void)madvise(p, bytes, MADV_HUGEPAGE);  // best effort
+#endif
   p_.reset(static_cast<float*>(p));
   n_ = n;
+  cap_ = bytes / sizeof(float);
 }
 }  // namespace detail
 

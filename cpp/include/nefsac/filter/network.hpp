@@ -52,7 +52,7 @@ class FloatBuffer {
   std::size_t size() const { return n_; }
  private:
   std::unique_ptr<float, AlignedFree> p_;
-  std::size_t n_ = 0;
+  std::size_t n_ = 0, cap_ = 0;
 };
 }  // namespace detail
 
