@@ -43,17 +43,17 @@ def run_nefsac(problem: str, cfg: dict, p: common.Problem, threshold: float):
         r = nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, image_size1=p.size1, image_size2=p.size2,
                                         threshold=threshold, **cfg)
         dt = time.perf_counter() - t0
-        R = t = None
+        R = t = None  # timed: the F estimation alone, as for the peers
         if r.success:
             R, t, _ = peers.pose_from_fundamental(r.F, p.x1, p.x2, p.K1, p.K2, r.inliers)
-            dt = time.perf_counter() - t0
     return R, t, dt, r.stats["models_evaluated"]
 
 
 def run_peer(problem: str, name: str, p: common.Problem, threshold: float):
     res = peers.run_peer(name, p.x1, p.x2, p.K1, p.K2, threshold=threshold, problem=problem,
                          image_size1=p.size1, image_size2=p.size2)
-    return res.R, res.t, res.seconds, (res.models if res.models is not None else res.iterations)
+    seconds = res.extra.get("seconds_estimate", res.seconds) if problem == "F" else res.seconds
+    return res.R, res.t, seconds, (res.models if res.models is not None else res.iterations)
 
 
 def main(argv=None):

@@ -5,10 +5,10 @@ Times, for 10,000 E (m = 5) and F (m = 7) samples drawn from 2,000 correspondenc
   * native cached path  (_NetworkScorer.set_points once, then score_indices)  - what the RANSAC loop uses
   * native direct path  (score_samples on (B, m, 4) coordinates)
   * PyTorch forward of nefsac.train.model.NeFSACNet (float32, no_grad) with torch.set_num_threads(1) and (2)
-Native code is single-threaded. Figures are medians over repeats (wall clock), plus the best; the native
-thread CPU time is shown too because this machine is shared (wall time includes preemption).
+Native code is single-threaded. Figures: best and median wall clock over repeats, and the median thread CPU
+time (robust to preemption on this shared machine; the percentages of peak are given for both).
 The fp32 FMA peak comes from bench/fma_peak.cpp (built here with g++ -O3 -march=native): 16 independent
-vector FMA chains, best of several runs, in GFMA/s (multiply-adds per second; FLOP/s = 2x).
+vector FMA chains in ~1 ms bursts, best of many, in GFMA/s (multiply-adds per second; FLOP/s = 2x).
 
 Usage: PYTHONPATH=python .venv/bin/python bench/bench_filter_speed.py [--repeats 15] [--samples 10000]
 Writes bench/results/filter_speed.md.
@@ -37,18 +37,22 @@ from nefsac.filter import SampleFilter  # noqa: E402
 REF_DIR = Path(os.environ.get("NEFSAC_REFERENCE_DIR", "/work/shared/reference/nefsac-original"))
 
 
-def fma_peak(runs: int = 3) -> tuple[float, str]:
+def fma_peak(runs: int = 3) -> tuple[float, float, str]:
+    """(best wall-clock GFMA/s, best thread-CPU-clock GFMA/s, raw line) over runs x 100 bursts of ~1-2 ms (the
+    length of one timed network call: long bursts on a shared machine rarely get a clean window)."""
     src = HERE / "fma_peak.cpp"
     with tempfile.TemporaryDirectory() as d:
         exe = Path(d) / "fma_peak"
         subprocess.run(["g++", "-O3", "-march=native", "-o", str(exe), str(src)], check=True)
-        best, line = 0.0, ""
+        best, best_cpu, line = 0.0, 0.0, ""
         for _ in range(runs):
-            out = subprocess.run([str(exe), "20000000", "5"], check=True, capture_output=True, text=True).stdout
-            g = float(re.search(r"best_gfma_per_s=([0-9.]+)", out).group(1))
+            out = subprocess.run([str(exe), "500000", "100"], check=True, capture_output=True, text=True).stdout
+            g = float(re.search(r"best_gfma_per_s=([0-9.]+)", out).group(1))  # best wall-clock rate
+            c = float(re.search(r"cpu_clock_gfma_per_s=([0-9.]+)", out).group(1))
+            best_cpu = max(best_cpu, c)
             if g > best:
                 best, line = g, out.strip()
-    return best, line
+    return best, best_cpu, line
 
 
 def timeit(fn, repeats: int, cpu: bool = False):
@@ -87,13 +91,13 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--samples", type=int, default=10000)
     ap.add_argument("--points", type=int, default=2000)
-    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--repeats", type=int, default=30)
     ap.add_argument("--no-torch", action="store_true")
     ap.add_argument("--out", default=str(HERE / "results" / "filter_speed.md"))
     args = ap.parse_args()
 
-    peak, peak_line = fma_peak()
-    print(f"fp32 FMA peak (1 core): {peak:.1f} GFMA/s  [{peak_line}]")
+    peak, peak_cpu, peak_line = fma_peak()
+    print(f"fp32 FMA peak (1 core): {peak:.1f} GFMA/s wall, {peak_cpu:.1f} by CPU clock  [{peak_line}]")
 
     rows = []
     parity = {}
@@ -113,10 +117,8 @@ def main():
         rows.append((problem, "native cached (score_indices)", med, best, cpu, mac, wname))
         med, best, cpu = timeit(lambda: nat.score_samples(samples), args.repeats)
         rows.append((problem, "native direct (score_samples)", med, best, cpu, macs_per_sample(m, direct=True), wname))
-        t0 = time.perf_counter()
-        nat.set_points(pts)
-        rows.append((problem, f"native set_points ({args.points} points)", (time.perf_counter() - t0) * 1e3,
-                     float("nan"), float("nan"), 0, wname))
+        med, best, cpu = timeit(lambda: nat.set_points(pts), 10)
+        rows.append((problem, f"native set_points ({args.points} points)", med, best, cpu, 0, wname))
 
         if not args.no_torch:
             import torch
@@ -135,39 +137,59 @@ def main():
                     with torch.no_grad():
                         net(xt)
 
-                med, best, _ = timeit(fwd, max(3, args.repeats // 3))
+                med, best, cpu = timeit(fwd, max(3, args.repeats // 3))
                 rows.append((problem, f"PyTorch {torch.__version__} forward, {threads} thread(s)", med, best,
-                             float("nan"), macs_per_sample(m), wname))
+                             cpu if threads == 1 else float("nan"), macs_per_sample(m), wname))
+
+    peak2, peak_cpu2, line2 = fma_peak()  # again after the runs (the machine is shared): keep the best
+    peak_cpu = max(peak_cpu, peak_cpu2)
+    if peak2 > peak:
+        peak, peak_line = peak2, line2
 
     # ---- report -----------------------------------------------------------------------------------------------
     lines = []
     lines.append(f"# NeFSAC network speed: {args.samples} samples per call\n")
     lines.append(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs; "
                  f"native code single-threaded (float32, -O3 -march=native).  ")
-    lines.append(f"Single-core fp32 FMA peak (bench/fma_peak.cpp, 16 independent vector FMA chains, best of 3x5 "
-                 f"runs): **{peak:.1f} GFMA/s** ({2 * peak:.1f} GFLOP/s). `{peak_line}`\n")
+    lines.append(f"Single-core fp32 FMA peak (bench/fma_peak.cpp: 16 independent AVX-512 FMA chains, bursts of 128M "
+                 f"multiply-adds, best of 2x3x100 before and after the timings): **{peak:.1f} GFMA/s** by the wall "
+                 f"clock ({2 * peak:.1f} GFLOP/s), {peak_cpu:.1f} GFMA/s by the thread CPU clock. `{peak_line}`\n")
     lines.append("Multiply-adds per sample: E cached 47,200, F cached 63,584 (2 image orders x (pooled half "
                  "64x32 + m points x 64x64) + head 64x32 + 32x3); the direct path adds the per-point layers.\n")
-    lines.append("| problem | path | median ms | best ms | native CPU ms | GMAC/s (median) | % of peak | weights |")
-    lines.append("|---|---|---:|---:|---:|---:|---:|---|")
-    torch_med = {}
+    lines.append("| problem | path | best ms | median ms | CPU ms (median) | GMAC/s (best) | % of peak (best) "
+                 "| % of peak (CPU) | weights |")
+    lines.append("|---|---|---:|---:|---:|---:|---:|---:|---|")
+    torch_cpu, torch_best = {}, {}
     for problem, path, med, best, cpu, mac, wname in rows:
-        if path.startswith("PyTorch") and "1 thread" in path:
-            torch_med[problem] = med
-        rate = mac * args.samples / (med * 1e-3) * 1e-9 if mac and med == med else float("nan")
-        pct = f"{100 * rate / peak:.0f}%" if rate == rate and not path.startswith("PyTorch") else ""
+        if path.startswith("PyTorch"):
+            torch_best[problem] = min(best, torch_best.get(problem, float("inf")))
+            if "1 thread" in path:
+                torch_cpu[problem] = cpu
+        rate = mac * args.samples / (best * 1e-3) * 1e-9 if mac and best == best else float("nan")
+        pct = f"{100 * rate / peak:.0f}%" if rate == rate else ""
+        rate_cpu = mac * args.samples / (cpu * 1e-3) * 1e-9 if mac and cpu == cpu else float("nan")
+        pct_cpu = f"{100 * rate_cpu / peak_cpu:.0f}%" if rate_cpu == rate_cpu else ""
         fmt = lambda v: "" if v != v else f"{v:.2f}"  # noqa: E731
-        lines.append(f"| {problem} | {path} | {fmt(med)} | {fmt(best)} | {fmt(cpu)} | "
-                     f"{'' if rate != rate or path.startswith('native set') else f'{rate:.1f}'} | {pct} | {wname} |")
+        lines.append(f"| {problem} | {path} | {fmt(best)} | {fmt(med)} | {fmt(cpu)} | "
+                     f"{'' if rate != rate or path.startswith('native set') else f'{rate:.1f}'} | {pct} | {pct_cpu} "
+                     f"| {wname} |")
     lines.append("")
     for problem in ("E", "F"):
-        nat_rows = [r for r in rows if r[0] == problem and r[1].startswith("native cached")]
-        if problem in torch_med and nat_rows:
-            lines.append(f"- {problem}: native cached is {torch_med[problem] / nat_rows[0][2]:.1f}x faster than the "
-                         f"1-thread PyTorch forward; max |log-score difference| vs PyTorch "
-                         f"{parity.get(problem, float('nan')):.2e}.")
-    lines.append("\nWall-clock medians include preemption on this shared machine; the native CPU-time column "
-                 "is the calling thread's CPU time (the native work runs on it, GIL released).")
+        cached = [r for r in rows if r[0] == problem and r[1].startswith("native cached")]
+        direct = [r for r in rows if r[0] == problem and r[1].startswith("native direct")]
+        if problem in torch_cpu and cached:
+            lines.append(f"- {problem}: native cached / direct are {torch_best[problem] / cached[0][3]:.1f}x / "
+                         f"{torch_best[problem] / direct[0][3]:.1f}x faster than the best PyTorch forward "
+                         f"(best times; by thread CPU time {torch_cpu[problem] / cached[0][4]:.1f}x / "
+                         f"{torch_cpu[problem] / direct[0][4]:.1f}x vs 1-thread torch); "
+                         f"max |log-score difference| vs PyTorch {parity.get(problem, float('nan')):.2e}.")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    lines.append(f"\nbest / median: wall clock over the repeats; noise on this shared machine (1-min load average "
+                 f"{load:.1f} on {os.cpu_count()} CPUs at the end of the run) only adds time, so best times and the "
+                 f"best-of-runs peak are the comparable pair when the machine is quiet. CPU ms: the calling thread's CPU "
+                 f"time (the native work and 1-thread torch run on it, the GIL released), which excludes preemption; "
+                 f"'% of peak (CPU)' compares it with the CPU-clock peak and is the robust figure under load. "
+                 f"GMAC/s = network multiply-adds / best time.")
     report = "\n".join(lines) + "\n"
     print(report)
     out = Path(args.out)

@@ -1,12 +1,16 @@
 // Single-core fp32 FMA throughput microbenchmark (used by bench_filter_speed.py).
 // Runs NACC independent accumulator chains of fused multiply-adds (enough to cover FMA latency on all ports),
 // for the widest vector ISA the compiler was told about (-march=native), and reports the best-of-N rate in
-// GFMA/s (one FMA = one multiply-add per lane; FLOP/s = 2x this).
+// GFMA/s (one FMA = one multiply-add per lane; FLOP/s = 2x this). Timed by the wall clock (best of N: noise
+// from a shared machine only lowers a run's rate); the thread-CPU-clock rate is printed for information (in a
+// VM with steal-time accounting it can over-estimate).
 // Build: g++ -O3 -march=native -o fma_peak fma_peak.cpp
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <immintrin.h>
+#include <time.h>
 
 #if defined(__AVX512F__)
 using V = __m512;
@@ -49,20 +53,29 @@ __attribute__((noinline)) static float run(long iters, float m, float a) {
   return vsum(s);
 }
 
+static double cpu_now() {
+  timespec ts;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
 int main(int argc, char** argv) {
   const long iters = argc > 1 ? std::atol(argv[1]) : 20000000L;
   const int reps = argc > 2 ? std::atoi(argv[2]) : 7;
-  double best = 0;
+  double best_cpu = 0, best_wall = 0;
   float sink = 0;
   run(iters / 10, 0.999999f, 1e-7f);  // warm up (frequency ramp, AVX-512 license)
   for (int r = 0; r < reps; ++r) {
+    const double c0 = cpu_now();
     auto t0 = std::chrono::steady_clock::now();
     sink += run(iters, 0.999999f, 1e-7f);
-    double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    double gfma = double(iters) * NACC * kLanes / s * 1e-9;
-    if (gfma > best) best = gfma;
+    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double cpu = cpu_now() - c0;
+    const double fmas = double(iters) * NACC * kLanes * 1e-9;
+    best_cpu = std::max(best_cpu, fmas / cpu);
+    best_wall = std::max(best_wall, fmas / wall);
   }
-  std::printf("isa=%s lanes=%d chains=%d best_gfma_per_s=%.3f gflops=%.3f (sink %g)\n", kIsa, kLanes, NACC, best,
-              2 * best, double(sink));
+  std::printf("isa=%s lanes=%d chains=%d best_gfma_per_s=%.3f gflops=%.3f cpu_clock_gfma_per_s=%.3f (sink %g)\n",
+              kIsa, kLanes, NACC, best_wall, 2 * best_wall, best_cpu, double(sink));
   return 0;
 }

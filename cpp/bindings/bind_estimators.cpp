@@ -159,11 +159,11 @@ void bind_estimators(nb::module_& m) {
           in.K1 = mat_in(K1);
           in.K2 = mat_in(K2);
           const RansacOptions opt = parse_options(options);
-          FilterFactory* ff = filter_factory_from(filter, 5);
+          auto ff = filter_factory_from(filter, 5);
           Result r;
           {
             nb::gil_scoped_release release;
-            r = estimate_essential(in, opt, ff);
+            r = estimate_essential(in, opt, ff.get());
           }
           return result_out(r, true);
         },
@@ -175,11 +175,11 @@ void bind_estimators(nb::module_& m) {
           PairInput in = pair_in(x1, x2, quality);
           in.width1 = w1; in.height1 = h1; in.width2 = w2; in.height2 = h2;
           const RansacOptions opt = parse_options(options);
-          FilterFactory* ff = filter_factory_from(filter, 7);
+          auto ff = filter_factory_from(filter, 7);
           Result r;
           {
             nb::gil_scoped_release release;
-            r = estimate_fundamental(in, opt, ff);
+            r = estimate_fundamental(in, opt, ff.get());
           }
           return result_out(r, false);
         },
@@ -197,11 +197,11 @@ void bind_estimators(nb::module_& m) {
             in.K2 = mat_in(nb::cast<Mat3In>(p[3]));
             ins.push_back(in);
           }
-          FilterFactory* ff = filter_factory_from(filter, 5);
+          auto ff = filter_factory_from(filter, 5);
           std::vector<Result> rs;
           {
             nb::gil_scoped_release release;
-            rs = estimate_essential_batch(ins, opt, threads, ff);
+            rs = estimate_essential_batch(ins, opt, threads, ff.get());
           }
           nb::list out;
           for (const auto& r : rs) out.append(result_out(r, true));
@@ -220,11 +220,11 @@ void bind_estimators(nb::module_& m) {
             in.width2 = nb::cast<int>(p[5]); in.height2 = nb::cast<int>(p[6]);
             ins.push_back(in);
           }
-          FilterFactory* ff = filter_factory_from(filter, 7);
+          auto ff = filter_factory_from(filter, 7);
           std::vector<Result> rs;
           {
             nb::gil_scoped_release release;
-            rs = estimate_fundamental_batch(ins, opt, threads, ff);
+            rs = estimate_fundamental_batch(ins, opt, threads, ff.get());
           }
           nb::list out;
           for (const auto& r : rs) out.append(result_out(r, false));

@@ -1,12 +1,22 @@
-// Bridge from a Python-side filter object to the estimator's RankerFactory. Until the native NeFSAC ranker is
-// wired in (issue 6), only None is accepted.
+// Bridge from the Python filter (SampleFilter._native, a nefsac._core._NetworkScorer) to the estimator's
+// RankerFactory: the weights are copied once per call; every estimate builds its own scorer.
 #pragma once
-#include "bindings.hpp"
-#include "nefsac/estimators/estimators.hpp"
+#include <memory>
+#include <stdexcept>
 
-using FilterFactory = nefsac::RankerFactory;
-inline FilterFactory* filter_factory_from(const nb::object& filter, int sample_size) {
-  (void)sample_size;
+#include "bindings.hpp"
+#include "nefsac/estimators/network_ranker.hpp"
+
+const nefsac::NetworkWeights& nefsac_network_weights(nb::handle obj);  // bind_filter.cpp
+
+inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(const nb::object& filter, int sample_size) {
   if (filter.is_none()) return nullptr;
-  throw nb::value_error("filter: not supported by this build yet");
+  const nefsac::NetworkWeights& w = nefsac_network_weights(filter);
+  if (w.sample_size != sample_size)
+    throw nb::value_error("filter: the model's sample size does not match the problem (5 for E, 7 for F)");
+  try {
+    return std::make_unique<nefsac::NetworkRankerFactory>(w, sample_size == 5);
+  } catch (const std::invalid_argument& e) {
+    throw nb::value_error(e.what());
+  }
 }

@@ -107,36 +107,39 @@ TEST_CASE("5pt: noise-free random configurations recover E (1e-8), even count <=
   CHECK(max_trace < 1e-10);
 }
 
+// Harder (but exact) data: smaller baselines (less parallax: the ten solutions cluster, and the univariate
+// polynomial can lose a near-double real pair) and planar scenes. Failure rates are reported and bounded.
 TEST_CASE("5pt: small baselines and planar scenes") {
+  struct Setting { double baseline; bool planar; double max_fail_rate; };
+  const Setting settings[] = {{0.3, false, 0.005}, {0.3, true, 0.005}, {1.0, true, 0.005}, {0.05, false, 0.05}};
   std::mt19937 rng(777);
   std::vector<Mat3> Es;
-  int fails = 0;
-  double max_err = 0.0;
-  for (int k = 0; k < 2000; ++k) {
-    const double baseline = k % 2 ? 0.05 : 0.3;
-    Scene s = random_scene(rng, 5, baseline);
-    if (k % 4 == 0) {
-      // All five points on one plane (the 5-point solver must still work).
-      const Vec3 nrm = Vec3(0.1 * (k % 7), 0.2, 1.0).normalized();
-      for (int i = 0; i < 5; ++i) {
-        const Vec3 ray = s.x1[i];
-        const double d = 5.0 / nrm.dot(ray);  // plane n.X = 5
-        const Vec3 X = d * ray;
-        const Vec3 Y = s.R * X + s.t;
-        s.x2[i] = Y / Y(2);
+  for (const Setting& st : settings) {
+    const int trials = 4000;
+    int fails = 0;
+    double max_err = 0.0;
+    for (int k = 0; k < trials; ++k) {
+      Scene s = random_scene(rng, 5, st.baseline);
+      if (st.planar) {  // all five points on one plane n.X = 5 (the 5-point solver must still work)
+        std::normal_distribution<double> g;
+        const Vec3 nrm = Vec3(0.3 * g(rng), 0.3 * g(rng), 1.0).normalized();
+        for (int i = 0; i < 5; ++i) {
+          const Vec3 X = (5.0 / nrm.dot(s.x1[i])) * s.x1[i];
+          const Vec3 Y = s.R * X + s.t;
+          s.x2[i] = Y / Y(2);
+        }
       }
+      const Mat3 Et = essential_from_pose(s.R, s.t);
+      solve_essential_5pt(s.x1.data(), s.x2.data(), &Es);
+      CHECK(all_finite_unit(Es));
+      const double err = Es.empty() ? 1e300 : best_error(Es, Et);
+      if (!(err < 1e-8)) ++fails;
+      else max_err = std::max(max_err, err);
     }
-    const Mat3 Et = essential_from_pose(s.R, s.t);
-    solve_essential_5pt(s.x1.data(), s.x2.data(), &Es);
-    CHECK(all_finite_unit(Es));
-    const double err = Es.empty() ? 1e300 : best_error(Es, Et);
-    if (!(err < 1e-6)) {
-      ++fails;
-      if (fails <= 10) std::printf("  failure k=%d planar=%d baseline=%g n=%d err=%.3g\n", k, k % 4 == 0, baseline, int(Es.size()), err);
-    } else max_err = std::max(max_err, err);
+    std::printf("  5pt baseline %.2f%s: failures (1e-8) %d / %d, max err of the others %.3g\n", st.baseline,
+                st.planar ? " planar" : "", fails, trials, max_err);
+    CHECK(fails <= st.max_fail_rate * trials);
   }
-  std::printf("  5pt small baseline/planar: failures (1e-6) %d / 2000, max err %.3g\n", fails, max_err);
-  CHECK(fails <= 2);
 }
 
 TEST_CASE("5pt: degenerate samples give no solution and never NaN") {

@@ -13,18 +13,43 @@ from .result import EssentialResult, FundamentalResult, _essential_from_native, 
 __all__ = ["estimate_essential", "estimate_fundamental", "estimate_essential_batch", "estimate_fundamental_batch"]
 
 
+_MAX_POINTS = 2**31 - 1      # the native core indexes points with int
+_MAX_IMAGE_SIDE = 2**31 - 1  # image sizes are C ints
+
+
+def _pairs_list(pairs: Any) -> List[Sequence[Any]]:
+    """The batch argument as a list of tuples, with ValueErrors (not TypeErrors) for what is not a sequence."""
+    if pairs is None or isinstance(pairs, (str, bytes, np.ndarray)):
+        raise ValueError(f"pairs must be an iterable of tuples, got {type(pairs).__name__}")
+    try:
+        items = list(pairs)
+    except TypeError:
+        raise ValueError(f"pairs must be an iterable of tuples, got {type(pairs).__name__}") from None
+    out = []
+    for i, p in enumerate(items):
+        if isinstance(p, (str, bytes, np.ndarray, dict)) or not hasattr(p, "__len__") or not hasattr(p, "__getitem__"):
+            raise ValueError(f"pairs[{i}] must be a tuple, got {type(p).__name__}")
+        out.append(tuple(p))
+    return out
+
+
 def _points(name: str, x: Any) -> np.ndarray:
     if x is None:
         raise ValueError(f"{name} is required: an (n, 2) array of pixel coordinates")
-    a = np.asarray(x)
+    try:
+        a = np.asarray(x)
+    except Exception as e:  # ragged nested lists, objects numpy cannot convert
+        raise ValueError(f"{name} must be an (n, 2) array of pixel coordinates: {e}") from None
     if a.dtype == object or a.dtype.kind not in "fiu" or a.dtype.kind == "c":
         raise ValueError(f"{name} must be a real float array (float64 or float32), got dtype {a.dtype}")
     if a.dtype.kind in "iu":
         raise ValueError(f"{name} must be float64 or float32 pixel coordinates, got integer dtype {a.dtype}")
-    if a.dtype not in (np.float64, np.float32):
+    if a.dtype.itemsize not in (4, 8):  # float16 / longdouble; either byte order of float32/64 is fine
         raise ValueError(f"{name} must be float64 or float32, got {a.dtype}")
     if a.ndim != 2 or a.shape[1] != 2:
         raise ValueError(f"{name} must have shape (n, 2), got {a.shape}")
+    if a.shape[0] > _MAX_POINTS:
+        raise ValueError(f"{name} has {a.shape[0]} points, more than the supported {_MAX_POINTS}")
     a = np.ascontiguousarray(a, dtype=np.float64)
     if not np.isfinite(a).all():
         raise ValueError(f"{name} contains NaN or inf")
@@ -34,7 +59,10 @@ def _points(name: str, x: Any) -> np.ndarray:
 def _intrinsics(name: str, K: Any) -> np.ndarray:
     if K is None:
         raise ValueError(f"{name} is required: a (3, 3) camera matrix")
-    a = np.asarray(K)
+    try:
+        a = np.asarray(K)
+    except Exception as e:
+        raise ValueError(f"{name} must be a real (3, 3) array: {e}") from None
     if a.dtype == object or a.dtype.kind not in "fiu":
         raise ValueError(f"{name} must be a real (3, 3) array, got dtype {a.dtype}")
     if a.shape != (3, 3):
@@ -50,7 +78,10 @@ def _intrinsics(name: str, K: Any) -> np.ndarray:
 def _quality(q: Any, n: int) -> Optional[np.ndarray]:
     if q is None:
         return None
-    a = np.asarray(q)
+    try:
+        a = np.asarray(q)
+    except Exception as e:
+        raise ValueError(f"quality must be a real array of shape ({n},): {e}") from None
     if a.dtype == object or a.dtype.kind not in "fiub":
         raise ValueError(f"quality must be a real array of shape ({n},), got dtype {a.dtype}")
     if a.ndim != 1 or a.shape[0] != n:
@@ -71,6 +102,8 @@ def _image_size(name: str, s: Any) -> Tuple[int, int]:
         raise ValueError(f"{name} must be (width, height) in pixels, got {s!r}") from None
     if w <= 0 or h <= 0:
         raise ValueError(f"{name} must be positive (width, height), got {s!r}")
+    if w > _MAX_IMAGE_SIDE or h > _MAX_IMAGE_SIDE:
+        raise ValueError(f"{name} must be at most {_MAX_IMAGE_SIDE} pixels a side, got {s!r}")
     return (w, h)
 
 
@@ -79,6 +112,9 @@ def _options(options: Optional[RansacOptions], overrides: dict) -> RansacOptions
         return RansacOptions(**overrides)
     if not isinstance(options, RansacOptions):
         if isinstance(options, dict):
+            bad = [k for k in options if not isinstance(k, str)]
+            if bad:
+                raise ValueError(f"options: keys must be option names (str), got {bad[0]!r}")
             return RansacOptions(**{**options, **overrides})
         raise ValueError(f"options must be a nefsac.RansacOptions, a dict or None, got {type(options).__name__}")
     return options.replace(**overrides) if overrides else options
@@ -103,7 +139,7 @@ def _filter(opts: RansacOptions, problem: str):
         f = SampleFilter.load(f, problem=problem)
     if f.problem != problem:
         raise ValueError(f"filter is a model for {f.problem}, not for {problem}")
-    return f._native_factory()
+    return f._native
 
 
 def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, options: Optional[RansacOptions] = None,
@@ -161,7 +197,7 @@ def _threads(threads: Optional[int]) -> int:
         return 0
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
         raise ValueError(f"threads must be a non-negative integer (0 or None: all cores), got {threads!r}")
-    return int(threads)
+    return int(min(threads, 4096))  # the core never uses more threads than pairs; keep it a C int
 
 
 def estimate_essential_batch(pairs: Iterable[Sequence[Any]], options: Optional[RansacOptions] = None,
@@ -173,7 +209,7 @@ def estimate_essential_batch(pairs: Iterable[Sequence[Any]], options: Optional[R
         threads: worker threads (None or 0: all cores).
     """
     prepared = []
-    for i, p in enumerate(pairs):
+    for i, p in enumerate(_pairs_list(pairs)):
         if len(p) not in (4, 5):
             raise ValueError(f"pairs[{i}] must be (x1, x2, K1, K2[, quality])")
         try:
@@ -197,7 +233,7 @@ def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], options: Optional
         pairs: iterable of ``(x1, x2)``, ``(x1, x2, quality)`` or ``(x1, x2, quality, image_size1, image_size2)``.
     """
     prepared = []
-    for i, p in enumerate(pairs):
+    for i, p in enumerate(_pairs_list(pairs)):
         if len(p) not in (2, 3, 5):
             raise ValueError(f"pairs[{i}] must be (x1, x2[, quality[, image_size1, image_size2]])")
         try:

@@ -707,7 +707,7 @@ def _run_method(m: Method, rec, problem: str, threshold: float) -> Dict[str, Any
     if m.kind == "nefsac":
         import nefsac  # noqa: PLC0415
         opts = m.options if "threshold" in m.params else m.options.replace(threshold=threshold)
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         try:
             if problem == "E":
                 r = nefsac.estimate_essential(rec.x1, rec.x2, rec.K1, rec.K2, options=opts, quality=rec.quality)
@@ -719,37 +719,39 @@ def _run_method(m: Method, rec, problem: str, threshold: float) -> Dict[str, Any
                 if r.success:
                     from .eval.peers import pose_from_fundamental  # noqa: PLC0415
                     R, t, _ = pose_from_fundamental(r.F, rec.x1, rec.x2, rec.K1, rec.K2, r.inliers)
-            seconds = time.perf_counter() - t0
+            seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
             models = int(r.stats.get("models_evaluated", 0))
             iterations = int(r.stats.get("iterations", 0))
             inliers = int(r.num_inliers)
             if not r.success:
                 error = r.reason
         except ValueError as e:
-            seconds = time.perf_counter() - t0
+            seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
             error = str(e)
     else:
         kw = dict(m.params)
         kw.setdefault("threshold", threshold)
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         try:
             res = m.fn(rec.x1, rec.x2, rec.K1, rec.K2, image_size1=rec.image_size1, image_size2=rec.image_size2,
                        **kw)
-            R, t, seconds = res.R, res.t, res.seconds
+            seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+            R, t = res.R, res.t
             models, iterations = res.models, res.iterations
             inliers = int(np.count_nonzero(res.inliers))
             error = res.error
             if not res.ok:
                 R = t = None
         except Exception as e:  # noqa: BLE001 - a peer crashing on one pair is a failure of that pair
-            seconds = time.perf_counter() - t0
+            seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
             error = f"{type(e).__name__}: {e}"
     if R is None or t is None:
         R_err = t_err = float("inf")
     else:
         R_err, t_err = rotation_error_deg(R, rec.R), translation_error_deg(t, rec.t)
     return dict(name=rec.name, gap=int(rec.gap), n=int(rec.n), R_err=R_err, t_err=t_err, seconds=float(seconds),
-                models=models, iterations=iterations, inliers=inliers, error=error)
+                wall_seconds=float(seconds), cpu_seconds=float(cpu), models=models, iterations=iterations,
+                inliers=inliers, error=error)
 
 
 # ------------------------------------------------------------------------------------------------ eval
@@ -780,9 +782,46 @@ def _environment() -> Dict[str, Any]:
     return env
 
 
+def _replot(args) -> int:
+    """Rewrite report.md and the plots of an earlier run from its results.json (no estimation)."""
+    d = Path(args.replot)
+    j = d / "results.json" if d.is_dir() else d
+    if not j.exists():
+        raise CLIError(f"--replot: no results.json in {d}")
+    try:
+        payload = json.loads(j.read_text())
+        methods = [Method(label=m["label"], kind="nefsac" if m["base"] == "nefsac" else "peer", base=m["base"],
+                          params=m.get("params") or {}) for m in payload["methods"]]
+        results = {}
+        for label, recs in payload["per_pair"].items():
+            for r in recs:
+                for k in ("R_err", "t_err"):
+                    if r.get(k) is None:
+                        r[k] = float("inf")
+            results[label] = recs
+    except (ValueError, KeyError, TypeError) as e:
+        raise CLIError(f"--replot: {j} is not a results.json of 'nefsac eval' ({e})") from None
+    if args.out is None:
+        args.out = str(j.parent)
+    args.threshold = payload.get("threshold", args.threshold)
+    args.timing = payload.get("timing", "wall")
+    if args.title is None:
+        args.title = payload.get("title")
+    return _write_eval(args, payload.get("problem", "E"), methods, range(int(payload.get("pairs", 0))), results,
+                       payload.get("sets", []), float(payload.get("seconds", 0.0)), env=payload.get("environment"))
+
+
 def cmd_eval(args) -> int:
     from .eval.sets import load_pair_set, load_pair_set_meta  # noqa: PLC0415
 
+    if args.replot:
+        if args.sets:
+            raise CLIError("--replot re-renders an earlier run: give no SET")
+        return _replot(args)
+    if not args.sets:
+        raise CLIError("give at least one correspondence set (SET.npz written by 'nefsac pairs')")
+    if args.out is None:
+        raise CLIError("--out DIR is required")
     problem = args.problem.upper()
     set_paths = []
     for s in args.sets:
@@ -826,7 +865,9 @@ def cmd_eval(args) -> int:
     try:
         for rec in records:
             for m in methods:
-                results[m.label].append(m.run(rec, problem, args.threshold))
+                r = m.run(rec, problem, args.threshold)
+                r["seconds"] = r["cpu_seconds"] if args.timing == "cpu" else r["wall_seconds"]
+                results[m.label].append(r)
             bar.update()
     finally:
         bar.close()
@@ -847,12 +888,12 @@ def _ranges(vals: Sequence[int]) -> str:
     return ",".join(out)
 
 
-def _write_eval(args, problem, methods, records, results, set_info, wall) -> int:
+def _write_eval(args, problem, methods, records, results, set_info, wall, env=None) -> int:
     from .eval.metrics import summarize  # noqa: PLC0415
     from .eval.report import gap_table, plot_gap_cdfs, write_report  # noqa: PLC0415
     out = Path(args.out)
     title = args.title or ("nefsac eval: " + ", ".join(Path(s["path"]).stem for s in set_info) + f" ({problem})")
-    env = _environment()
+    env = env or _environment()
     failures = {}
     for label, recs in results.items():
         errs = [r["error"] for r in recs if r["error"] and not math.isfinite(r["R_err"])]
@@ -871,14 +912,17 @@ def _write_eval(args, problem, methods, records, results, set_info, wall) -> int
                                      for m in methods) + ".",
              "",
              "AUC@T: area under the recall curve of max(rotation error, translation direction error) up to T "
-             "degrees (percent). Errors: median over all pairs, failures counted as infinite. ms: wall time of the "
-             "call (F methods include the pose recovery). models: minimal models evaluated (nefsac; PoseLib "
+             "degrees (percent). Errors: median over all pairs, failures counted as infinite. ms: "
+             + ("CPU time (process_time, robust to other load on the machine; all methods run single-threaded)"
+                if getattr(args, "timing", "cpu") == "cpu" else "wall time")
+             + " of the call including the peers' Python wrappers (F methods include the pose recovery). models: minimal models evaluated (nefsac; PoseLib "
              "reports RANSAC iterations instead, shown in that column; '-' when the peer reports neither). "
              "Versions: " + ", ".join(f"{k} {v}" for k, v in env.items() if k in
                                       ("nefsac", "opencv", "poselib", "pycolmap", "pymagsac")) + "."]
     if failures:
         notes += ["", "Failures: " + "; ".join(f"`{k}`: {v}" for k, v in failures.items()) + "."]
-    report = write_report(results, out, title=title, notes="\n".join(notes))
+    report = write_report(results, out, title=title, notes="\n".join(notes), auto_range=True,
+                          highlight=[m.label for m in methods if m.kind == "nefsac"])
     pngs = [out / f"{stem}_cdf.png" for stem in ("rotation", "translation", "runtime")]
     gap_pngs = plot_gap_cdfs(results, out, reference=args.gap_ref or methods[0].label, title=title.split(":")[-1]
                              .strip())
@@ -889,7 +933,8 @@ def _write_eval(args, problem, methods, records, results, set_info, wall) -> int
             f.write("CDFs by frame gap (colour: gap; solid: reference method, dashed: the other):\n\n")
             f.write("\n".join(f"![{p.stem}]({p.name})" for p in gap_pngs) + "\n")
     summary = {label: summarize(recs) for label, recs in results.items()}
-    payload = dict(title=title, problem=problem, threshold=args.threshold, sets=set_info, pairs=len(records),
+    payload = dict(title=title, problem=problem, threshold=args.threshold, timing=getattr(args, "timing", "cpu"),
+                   sets=set_info, pairs=len(records),
                    environment=env, methods=[dict(label=m.label, base=m.base, params=m.params) for m in methods],
                    summary=summary, seconds=wall, report=str(report), plots=[str(p) for p in pngs + gap_pngs],
                    per_pair=results)
@@ -1143,16 +1188,20 @@ def build_parser(with_train: bool = False) -> Tuple[argparse.ArgumentParser, Opt
                            "pycolmap, pymagsac (E); opencv-FM_RANSAC, opencv-USAC_FM_8PTS, poselib-F, ... (F)\n"
                            "  PEER:key=value              peer keywords, e.g. poselib:max_iters=1000\n"
                            "Default: nefsac and every installed peer."))
-    e.add_argument("sets", nargs="+", metavar="SET", help="correspondence sets written by 'nefsac pairs'")
+    e.add_argument("sets", nargs="*", metavar="SET", help="correspondence sets written by 'nefsac pairs'")
     e.add_argument("--problem", default="E", type=str.upper, choices=("E", "F"))
     e.add_argument("--methods", action="append", default=None, help="estimators (see above)")
     e.add_argument("--threshold", type=_positive_float, default=1.0, help="inlier threshold in pixels (all methods)")
-    e.add_argument("--out", required=True, help="output folder")
+    e.add_argument("--out", default=None, help="output folder (required unless --replot)")
+    e.add_argument("--replot", default=None, metavar="DIR", help="re-render DIR/report.md and the plots from "
+                   "DIR/results.json of an earlier run, without estimating")
     e.add_argument("--title", default=None, help="report title")
     e.add_argument("--stride", type=_positive_int, default=1, help="take every N-th pair of each set")
     e.add_argument("--max-pairs", type=_positive_int, default=None, help="at most this many pairs in all")
     e.add_argument("--gap-ref", default=None, help="reference method of the by-gap plots (default: the first)")
     e.add_argument("--no-warmup", action="store_true", help="do not run each method once before timing")
+    e.add_argument("--timing", choices=("cpu", "wall"), default="cpu", help="run time reported: CPU time of the "
+                   "process (robust to other load; every method runs single-threaded) or wall time")
     e.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_eval)

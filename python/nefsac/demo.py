@@ -36,7 +36,7 @@ def main(argv=None) -> int:
     configs = [("nefsac (no filter)", {})]
     try:
         from nefsac.filter import available_models
-        if "driving" in available_models():
+        if "E_driving" in available_models():
             configs.append(("nefsac + NeFSAC filter 'driving'", {"filter": "driving"}))
     except Exception:  # filter module not available in this build
         pass

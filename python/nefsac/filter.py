@@ -157,8 +157,12 @@ def _check_arrays(arrays: Mapping[str, Any], where: str, widths: Optional[Mappin
         raise ValueError(f"{where}: missing weight arrays {missing}")
     inferred = _infer_widths(arrays, where)
     if widths is not None:
+        if not isinstance(widths, Mapping):
+            raise ValueError(f"{where}: __meta__ widths must be an object {{width1, width2, width_head}}, "
+                             f"got {widths!r}")
         for k in ("width1", "width2", "width_head"):
-            if int(widths.get(k, -1)) != inferred[k]:
+            v = widths.get(k, -1)
+            if isinstance(v, bool) or not isinstance(v, int) or v != inferred[k]:
                 raise ValueError(f"{where}: __meta__ widths {dict(widths)} do not match the weight shapes {inferred}")
     shapes = _expected_shapes(inferred["width1"], inferred["width2"], inferred["width_head"])
     out = {}
@@ -183,7 +187,7 @@ def _normalize_meta(meta: Mapping[str, Any], widths: Mapping[str, int], where: s
     if not isinstance(version, int) or version < 1 or version > FORMAT_VERSION:
         raise ValueError(f"{where}: unsupported format_version {version!r} (this reader knows <= {FORMAT_VERSION})")
     problem = meta.get("problem")
-    if problem not in SAMPLE_SIZE:
+    if not isinstance(problem, str) or problem not in SAMPLE_SIZE:
         raise ValueError(f"{where}: __meta__ 'problem' must be 'E' or 'F', got {problem!r}")
     m = meta.setdefault("sample_size", SAMPLE_SIZE[problem])
     if m != SAMPLE_SIZE[problem]:
@@ -193,6 +197,10 @@ def _normalize_meta(meta: Mapping[str, Any], widths: Mapping[str, int], where: s
     if norm not in NORMALIZATIONS:
         raise ValueError(f"{where}: input_normalization must be one of {NORMALIZATIONS}, got {norm!r}")
     meta.setdefault("widths", dict(widths))
+    if not isinstance(meta["widths"], Mapping) or any(
+            isinstance(v, bool) or not isinstance(v, (int, np.integer)) for v in meta["widths"].values()):
+        raise ValueError(f"{where}: __meta__ widths must map width1, width2, width_head to integers, "
+                         f"got {meta['widths']!r}")
     meta["widths"] = {k: int(v) for k, v in dict(meta["widths"]).items()}
     meta.setdefault("training", {})
     return meta
@@ -227,9 +235,12 @@ def load_weights(path: Union[str, os.PathLike], problem: Optional[str] = None):
     if path.is_dir():
         raise ValueError(f"{where} is a directory, expected a model .npz file")
     try:
-        with np.load(path, allow_pickle=False) as z:
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):  # a bare .npy under an .npz name
+            raise ValueError(f"a single {type(loaded).__name__}, not an .npz archive")
+        with loaded as z:
             raw = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, RecursionError) as e:
         raise ValueError(f"{where}: cannot read the model file (truncated or not an .npz?): {e}") from None
     if problem is not None and problem not in SAMPLE_SIZE:
         raise ValueError(f"problem must be 'E' or 'F', got {problem!r}")

@@ -108,6 +108,10 @@ class RansacOptions:
         """Raises ValueError naming the first invalid option."""
         def num(name: str, lo: Optional[float] = None, hi: Optional[float] = None, lo_open=True, hi_open=True):
             v = getattr(self, name)
+            if type(v).__module__ == "numpy" and hasattr(v, "dtype") and getattr(v, "ndim", 1) == 0 \
+                    and v.dtype.kind in "iuf":  # numpy scalars (np.float32(1.5), np.int64(2)) are numbers too
+                v = float(v)
+                object.__setattr__(self, name, v)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ValueError(f"{name} must be a number, got {type(v).__name__}")
             import math
@@ -118,7 +122,7 @@ class RansacOptions:
             if hi is not None and (v >= hi if hi_open else v > hi):
                 raise ValueError(f"{name} must be {'<' if hi_open else '<='} {hi}, got {v}")
 
-        def integer(name: str, lo: int):
+        def integer(name: str, lo: int, hi: int = 2**31 - 1):  # hi: the native field is a C int (int64: 2**63 - 1)
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int):
                 try:
@@ -132,24 +136,29 @@ class RansacOptions:
                     raise ValueError(f"{name} must be an integer, got {type(v).__name__}") from None
             if v < lo:
                 raise ValueError(f"{name} must be >= {lo}, got {v}")
+            if hi is not None and v > hi:
+                raise ValueError(f"{name} must be <= {hi}, got {v}")
 
         def choice(name: str, values):
             v = getattr(self, name)
-            if v not in values:
+            if not isinstance(v, str) or v not in values:
                 raise ValueError(f"{name} must be one of {list(values)}, got {v!r}")
 
         def boolean(name: str):
             v = getattr(self, name)
+            if type(v).__name__ == "bool" and type(v).__module__ == "numpy":  # np.bool_ (np.True_)
+                v = bool(v)
+                object.__setattr__(self, name, v)
             if not isinstance(v, bool):
                 raise ValueError(f"{name} must be a bool, got {type(v).__name__}")
 
         num("threshold", 0.0)
         num("confidence", 0.0, 1.0)
-        integer("min_iterations", 0)
-        integer("max_iterations", 1)
+        integer("min_iterations", 0, 2**63 - 1)
+        integer("max_iterations", 1, 2**63 - 1)
         if self.min_iterations > self.max_iterations:
             raise ValueError("min_iterations must be <= max_iterations")
-        integer("seed", 0)
+        integer("seed", 0, None)
         if self.seed >= 2**64:
             raise ValueError("seed must be < 2**64")
         choice("sampler", _SAMPLERS)

@@ -80,20 +80,26 @@ Result estimate_essential(const PairInput& in, const RansacOptions& opt, RankerF
     res.inliers.assign(in.n, 0);
     return res;
   }
-  SampleRanker* ranker = filter ? filter->make(d, in) : nullptr;
   SamplerSet samplers;
-  make_samplers(in, d, opt, EssentialProblem::kMinimal, ranker, &samplers);
+  make_samplers(in, d, opt, EssentialProblem::kMinimal, filter != nullptr, &samplers);
   EssentialProblem problem(d);
+  FilterControl fc;
+  if (filter) {
+    fc.ranked = samplers.ranked.get();
+    fc.make = [&]() { return filter->make(d, in); };
+    fc.setup_seconds = filter->setup_seconds(d.n);
+    fc.score_seconds_per_sample = filter->score_seconds_per_sample();
+  }
   Ransac<EssentialProblem> ransac(problem, d, opt, *samplers.sampler, rng,
-                                  samplers.prosac ? &samplers.prosac_order : nullptr, 4.0);
+                                  samplers.prosac ? &samplers.prosac_order : nullptr, 4.0, std::move(fc));
   ransac.run(&res);
   res.stats.sampler_used = samplers.prosac ? 1 : 0;
   if (samplers.ranked) {
     res.stats.samples_scored = samplers.ranked->samples_scored();
     res.stats.filter_batches = samplers.ranked->batches();
-    res.stats.seconds_filter = samplers.ranked->seconds_scoring();
+    res.stats.seconds_filter = samplers.ranked->seconds_scoring() + ransac.filter_setup_seconds();
   }
-  if (filter && ranker) filter->release(ranker);
+  if (ransac.ranker()) filter->release(ransac.ranker());
   if (res.inliers.empty()) { res.inliers.assign(in.n, 0); res.stats.seconds_total = seconds_since(t0); return res; }
   // Pose from all inliers; zero-motion check on their parallax.
   std::vector<Vec3> a, b;

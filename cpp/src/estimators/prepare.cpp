@@ -68,7 +68,7 @@ Mat3 hartley_conditioning(const double* x, int n) {
 }
 
 void make_samplers(const PairInput& in, const Correspondences& d, const RansacOptions& opt, int m,
-                   SampleRanker* ranker, SamplerSet* s) {
+                   bool ranked, SamplerSet* s) {
   s->prosac = opt.sampler == SamplerKind::Prosac && in.quality != nullptr;
   if (s->prosac) {
     s->prosac_order.resize(d.n);
@@ -85,8 +85,8 @@ void make_samplers(const PairInput& in, const Correspondences& d, const RansacOp
     s->base = std::make_unique<UniformSampler>(d.n, m);
   }
   s->sampler = s->base.get();
-  if (ranker) {
-    s->ranked = std::make_unique<RankedSampler>(s->base.get(), ranker, opt.filter_batch, opt.filter_keep);
+  if (ranked) {
+    s->ranked = std::make_unique<RankedSampler>(s->base.get(), nullptr, opt.filter_batch, opt.filter_keep);
     s->sampler = s->ranked.get();
   }
 }

@@ -399,8 +399,8 @@ NetworkScorer::NetworkScorer(const NetworkWeights& w) {
   H_.resize(std::size_t(2) * m_ * w2p_);
   Z_.resize(std::size_t(S) * w2p_);
   U_.resize(std::size_t(S) * whp_);
-  locF_.resize(std::size_t(2) * S * m_ * w1p_);
-  locA_.resize(std::size_t(2) * S * m_ * w2p_);
+  ldc_ = 2 * (w1p_ + w2p_);
+  locCache_.resize(std::size_t(S) * m_ * ldc_);
   locTmp_.resize(std::size_t(kRowBlock) * w1p_);
   std::fill(locTmp_.data(), locTmp_.data() + locTmp_.size(), 0.f);
   sp_ = (S + L - 1) / L * L;
@@ -411,24 +411,25 @@ NetworkScorer::NetworkScorer(const NetworkWeights& w) {
   for (int i = 0; i < S * m_; ++i) locIdx_[i] = i;
 }
 
-// F[o][n][w1p] (mlp1 output) and A[o][n][w2p] (= W2a[:, :w1] f + b2a) for both image orders o.
-void NetworkScorer::compute_point_cache(const float* points, int n, float* F, float* A, float* tmp) const {
+// Point cache C[n][ldc]: per point, for image order o = 0, 1: f (w1p floats, mlp1 output) then
+// A = W2a[:, :w1] f + b2a (w2p floats). One point's data is contiguous (768 bytes at the default widths), so that
+// the random row accesses of the scoring loop touch few pages and whole cache-line pairs.
+void NetworkScorer::compute_point_cache(const float* points, int n, float* C, float* tmp) const {
   const int nv1 = w1p_ / L, nv2 = w2p_ / L;
   for (int o = 0; o < 2; ++o) {
-    float* Fo = F + std::size_t(o) * n * w1p_;
-    float* Ao = A + std::size_t(o) * n * w2p_;
+    float* Fo = C + std::size_t(o) * (w1p_ + w2p_);
+    float* Ao = Fo + w1p_;
     for (int r0 = 0; r0 < n; r0 += kRowBlock) {
       const int rows = std::min(kRowBlock, n - r0);
       dense<kLRelu>(points + std::size_t(r0) * 4, 4, rows, 4, w1a_t_[o].data(), nv1, b1a_.data(), tmp, w1p_);
-      dense<kLRelu>(tmp, w1p_, rows, w1_, w1b_t_.data(), nv1, b1b_.data(), Fo + std::size_t(r0) * w1p_, w1p_);
-      dense<kNone>(Fo + std::size_t(r0) * w1p_, w1p_, rows, w1_, w2a_lt_.data(), nv2, b2a_.data(),
-                   Ao + std::size_t(r0) * w2p_, w2p_);
+      dense<kLRelu>(tmp, w1p_, rows, w1_, w1b_t_.data(), nv1, b1b_.data(), Fo + std::size_t(r0) * ldc_, ldc_);
+      dense<kNone>(Fo + std::size_t(r0) * ldc_, ldc_, rows, w1_, w2a_lt_.data(), nv2, b2a_.data(),
+                   Ao + std::size_t(r0) * ldc_, ldc_);
     }
   }
 }
 
-void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* F, const float* A, int n, float* log_score,
-                                float* branches) {
+void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float* log_score, float* branches) {
   const int m = m_, nv1 = w1p_ / L, nv2 = w2p_ / L, nvh = whp_ / L;
   float* G = G_.data();
   float* P = P_.data();
@@ -436,27 +437,28 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* F, const
   float* Z = Z_.data();
   float* U = U_.data();
   // Rows of the point cache are random accesses: prefetch them a little ahead of use.
-  auto prefetch_rows = [&](const float* base, int ld, int s) {
+  // off/len: the part of a cache row to fetch (floats): F rows for the pooling, A rows for the points.
+  auto prefetch_rows = [&](int off, int len, int s) {
     const int32_t* ix = idx + std::size_t(s) * m;
     for (int o = 0; o < 2; ++o)
       for (int i = 0; i < m; ++i) {
-        const char* a = reinterpret_cast<const char*>(base + (std::size_t(o) * n + ix[i]) * ld);
-        for (int b = 0; b < ld * int(sizeof(float)); b += 64) __builtin_prefetch(a + b);
+        const char* a = reinterpret_cast<const char*>(C + std::size_t(ix[i]) * ldc_ + o * (w1p_ + w2p_) + off);
+        for (int b = 0; b < len * int(sizeof(float)); b += 64) __builtin_prefetch(a + b);
       }
   };
   constexpr int kAhead = 2;
-  for (int s = 0; s < std::min(S, kAhead); ++s) prefetch_rows(F, w1p_, s);
+  for (int s = 0; s < std::min(S, kAhead); ++s) prefetch_rows(0, w1p_, s);
   // Pooled point features g (per sample and image order).
   for (int s = 0; s < S; ++s) {
     const int32_t* ix = idx + std::size_t(s) * m;
-    if (s + kAhead < S) prefetch_rows(F, w1p_, s + kAhead);
-    if (s == S - 1) prefetch_rows(A, w2p_, 0);
+    if (s + kAhead < S) prefetch_rows(0, w1p_, s + kAhead);
+    if (s == S - 1) prefetch_rows(w1p_, w2p_, 0);
     for (int o = 0; o < 2; ++o) {
-      const float* Fo = F + std::size_t(o) * n * w1p_;
+      const float* Fo = C + std::size_t(o) * (w1p_ + w2p_);
       float* g = G + std::size_t(2 * s + o) * w1p_;
       for (int v = 0; v < nv1; ++v) {
-        V acc = vload(Fo + std::size_t(ix[0]) * w1p_ + v * L);
-        for (int i = 1; i < m; ++i) acc = vmax(acc, vload(Fo + std::size_t(ix[i]) * w1p_ + v * L));
+        V acc = vload(Fo + std::size_t(ix[0]) * ldc_ + v * L);
+        for (int i = 1; i < m; ++i) acc = vmax(acc, vload(Fo + std::size_t(ix[i]) * ldc_ + v * L));
         vstore(g + v * L, acc);
       }
     }
@@ -466,12 +468,12 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* F, const
   // Per sample: h = LReLU(A_i + P) on 2m rows, mlp2's second layer, max over points and image orders.
   for (int s = 0; s < S; ++s) {
     const int32_t* ix = idx + std::size_t(s) * m;
-    if (s + 1 < S) prefetch_rows(A, w2p_, s + 1);
+    if (s + 1 < S) prefetch_rows(w1p_, w2p_, s + 1);
     for (int o = 0; o < 2; ++o) {
-      const float* Ao = A + std::size_t(o) * n * w2p_;
+      const float* Ao = C + std::size_t(o) * (w1p_ + w2p_) + w1p_;
       const float* p = P + std::size_t(2 * s + o) * w2p_;
       for (int i = 0; i < m; ++i) {
-        const float* a = Ao + std::size_t(ix[i]) * w2p_;
+        const float* a = Ao + std::size_t(ix[i]) * ldc_;
         float* h = H + std::size_t(o * m + i) * w2p_;
         for (int v = 0; v < nv2; ++v) vstore(h + v * L, lrelu(vadd(vload(a + v * L), vload(p + v * L))));
       }
@@ -517,11 +519,10 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* F, const
 void NetworkScorer::set_points(const float* points, int n) {
   if (n < 0) throw std::invalid_argument("NetworkScorer::set_points: negative number of points");
   if (n > 0 && !points) throw std::invalid_argument("NetworkScorer::set_points: null points");
-  cacheF_.resize(std::size_t(2) * std::max(n, 1) * w1p_);
-  cacheA_.resize(std::size_t(2) * std::max(n, 1) * w2p_);
+  cache_.resize(std::size_t(std::max(n, 1)) * ldc_);
   cacheTmp_.resize(std::size_t(kRowBlock) * w1p_);
   n_ = n;
-  if (n > 0) compute_point_cache(points, n, cacheF_.data(), cacheA_.data(), cacheTmp_.data());
+  if (n > 0) compute_point_cache(points, n, cache_.data(), cacheTmp_.data());
 }
 
 void NetworkScorer::score_indices(const int32_t* idx, int B, float* log_score, float* branches) {
@@ -536,7 +537,7 @@ void NetworkScorer::score_indices(const int32_t* idx, int B, float* log_score, f
                               ") (call set_points first)");
   for (int b0 = 0; b0 < B; b0 += kChunk) {
     const int S = std::min(kChunk, B - b0);
-    score_chunk(idx + std::size_t(b0) * m_, S, cacheF_.data(), cacheA_.data(), n_, log_score + b0,
+    score_chunk(idx + std::size_t(b0) * m_, S, cache_.data(), log_score + b0,
                 branches ? branches + std::size_t(b0) * 3 : nullptr);
   }
 }
@@ -548,8 +549,8 @@ void NetworkScorer::score_samples(const float* samples, int B, float* log_score,
   for (int b0 = 0; b0 < B; b0 += kChunk) {
     const int S = std::min(kChunk, B - b0);
     const int n = S * m_;
-    compute_point_cache(samples + std::size_t(b0) * m_ * 4, n, locF_.data(), locA_.data(), locTmp_.data());
-    score_chunk(locIdx_.data(), S, locF_.data(), locA_.data(), n, log_score + b0,
+    compute_point_cache(samples + std::size_t(b0) * m_ * 4, n, locCache_.data(), locTmp_.data());
+    score_chunk(locIdx_.data(), S, locCache_.data(), log_score + b0,
                 branches ? branches + std::size_t(b0) * 3 : nullptr);
   }
 }

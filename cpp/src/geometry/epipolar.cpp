@@ -51,7 +51,7 @@ bool triangulate_depths(const Mat3& R, const Vec3& t, const Vec3& x1, const Vec3
   const Vec3& b = x2;
   const double aa = a.dot(a), bb = b.dot(b), ab = a.dot(b);
   const double at = a.dot(t), bt = b.dot(t);
-  const double det = aa * bb - ab * ab;  // |a x b|^2
+  const double det = a.cross(b).squaredNorm();  // = aa bb - ab^2, without the cancellation
   if (!(det > 1e-18 * aa * bb)) return false;  // parallel rays (or non-finite input)
   const double inv = 1.0 / det;
   *lambda1 = (ab * bt - bb * at) * inv;

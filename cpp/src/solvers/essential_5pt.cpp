@@ -2,7 +2,10 @@
 // constraints det(E) = 0 and 2 E E^T E - tr(E E^T) E = 0, Gauss-Jordan elimination of the 10x20 coefficient
 // matrix, the 3x3 polynomial matrix B(z) whose determinant is a degree-10 polynomial, real roots by Sturm
 // sequences (isolation by bisection, then safeguarded Newton), and back substitution of x, y from B(z).
-// Everything lives on the stack; the only allocation is the caller's vector (reserved once).
+// Robustness: the elimination is redone in long double when it amplifies errors (ill-conditioned 10x10 block,
+// ~10% of random samples), and every root is polished by Gauss-Newton on the ten original cubics; roots that do
+// not polish into a solution are dropped (no garbage E). Everything lives on the stack; the only allocation is
+// the caller's vector (reserved once).
 #include "nefsac/solvers/essential_5pt.hpp"
 
 #include <algorithm>
@@ -73,7 +76,6 @@ inline void pmul(const T* p, int da, const T* q, int db, T* r) {
 
 // ---- Real roots of a polynomial (degree <= 10) by Sturm sequences ----------------------------------------
 constexpr int kMaxDeg = 10;
-using Acc = long double;  // elimination and det B accumulate in extended precision
 
 struct Sturm {
   double s[kMaxDeg + 1][kMaxDeg + 1];
@@ -294,6 +296,101 @@ double polish(const double (&M0T)[20][16], double* v) {
   return r2;
 }
 
+// Gauss-Jordan elimination of the 10x20 matrix on its first 10 columns (partial pivoting; only the rows
+// 4..9, e..j in Nister's notation, are fully reduced: they are all B(z) needs), then B(z) and det B(z).
+// T = double or long double. growth: the largest entry of the reduced rows (a conditioning indicator).
+template <typename T>
+bool eliminate(const double (&M0)[10][20], double (&Bout)[3][3][5], double (&poly_out)[11], double* growth) {
+  // Gaussian elimination with partial pivoting on the first 10 columns, then back substitution of the
+  // rows 4..9 (e..j in Nister's notation), which are all that B(z) needs.
+  double scale = 0.0;
+  for (auto& row : M0)
+    for (double c : row) scale = std::max(scale, std::abs(c));
+  if (!(scale > 0.0)) return false;
+  const T tiny = T(1e-13 * scale);
+  T M[10][20];
+  for (int r = 0; r < 10; ++r)
+    for (int c = 0; c < 20; ++c) M[r][c] = M0[r][c];
+  for (int c = 0; c < 10; ++c) {
+    int p = c;
+    T best = std::abs(M[c][c]);
+    for (int r = c + 1; r < 10; ++r)
+      if (std::abs(M[r][c]) > best) {
+        best = std::abs(M[r][c]);
+        p = r;
+      }
+    if (!(best > tiny)) return false;
+    if (p != c)
+      for (int k = c; k < 20; ++k) std::swap(M[p][k], M[c][k]);
+    const T inv = T(1) / M[c][c];
+    for (int k = c + 1; k < 20; ++k) M[c][k] *= inv;
+    M[c][c] = 1.0;
+    for (int r = c + 1; r < 10; ++r) {
+      const T f = M[r][c];
+      if (f == 0.0) continue;
+      for (int k = c + 1; k < 20; ++k) M[r][k] -= f * M[c][k];
+      M[r][c] = 0.0;
+    }
+  }
+  for (int c = 9; c >= 5; --c)
+    for (int r = 4; r < c; ++r) {
+      const T f = M[r][c];
+      if (f == 0.0) continue;
+      for (int k = 10; k < 20; ++k) M[r][k] -= f * M[c][k];
+      M[r][c] = 0.0;
+    }
+
+  // B(z): rows <k> = <e> - z<f>, <l> = <g> - z<h>, <m> = <i> - z<j>; columns x (cubic), y (cubic), 1 (quartic).
+  *growth = 0.0;
+  for (int r = 4; r < 10; ++r)
+    for (int c = 10; c < 20; ++c) *growth = std::max(*growth, double(std::abs(M[r][c])));
+  T B[3][3][5];
+  for (int r = 0; r < 3; ++r) {
+    const T* a = M[4 + 2 * r];
+    const T* b = M[5 + 2 * r];
+    // x coefficient: a10 z^2 + a11 z + a12 - z (b10 z^2 + b11 z + b12)
+    B[r][0][0] = a[12];
+    B[r][0][1] = a[11] - b[12];
+    B[r][0][2] = a[10] - b[11];
+    B[r][0][3] = -b[10];
+    B[r][0][4] = 0.0;
+    B[r][1][0] = a[15];
+    B[r][1][1] = a[14] - b[15];
+    B[r][1][2] = a[13] - b[14];
+    B[r][1][3] = -b[13];
+    B[r][1][4] = 0.0;
+    B[r][2][0] = a[19];
+    B[r][2][1] = a[18] - b[19];
+    B[r][2][2] = a[17] - b[18];
+    B[r][2][3] = a[16] - b[17];
+    B[r][2][4] = -b[16];
+  }
+  // det B = B00 (B11 B22 - B12 B21) - B01 (B10 B22 - B12 B20) + B02 (B10 B21 - B11 B20)
+  T poly[11];
+  {
+    T t1[8], t2[8], m0[8], m1[8], m2[8], r[11];
+    pmul(B[1][1], 3, B[2][2], 4, t1);
+    pmul(B[1][2], 4, B[2][1], 3, t2);
+    for (int i = 0; i < 8; ++i) m0[i] = t1[i] - t2[i];
+    pmul(B[1][0], 3, B[2][2], 4, t1);
+    pmul(B[1][2], 4, B[2][0], 3, t2);
+    for (int i = 0; i < 8; ++i) m1[i] = t1[i] - t2[i];
+    pmul(B[1][0], 3, B[2][1], 3, t1);
+    pmul(B[1][1], 3, B[2][0], 3, t2);
+    for (int i = 0; i < 7; ++i) m2[i] = t1[i] - t2[i];
+    pmul(B[0][0], 3, m0, 7, poly);
+    pmul(B[0][1], 3, m1, 7, r);
+    for (int i = 0; i < 11; ++i) poly[i] -= r[i];
+    pmul(B[0][2], 4, m2, 6, r);
+    for (int i = 0; i < 11; ++i) poly[i] += r[i];
+  }
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c)
+      for (int d = 0; d < 5; ++d) Bout[r][c][d] = double(B[r][c][d]);
+  for (int i = 0; i < 11; ++i) poly_out[i] = double(poly[i]);
+  return true;
+}
+
 }  // namespace
 
 int solve_essential_5pt(const Vec3* x1, const Vec3* x2, std::vector<Mat3>* Es) {
@@ -350,89 +447,11 @@ int solve_essential_5pt(const Vec3* x1, const Vec3* x2, std::vector<Mat3>* Es) {
     for (int r = 10; r < 16; ++r) M0T[c][r] = 0.0;
   }
 
-  // Gaussian elimination with partial pivoting on the first 10 columns, then back substitution of the
-  // rows 4..9 (e..j in Nister's notation), which are all that B(z) needs.
-  double scale = 0.0;
-  for (auto& row : M)
-    for (double c : row) scale = std::max(scale, std::abs(c));
-  if (!(scale > 0.0)) return 0;
-  const double tiny = 1e-13 * scale;
-  Acc L[10][20];
-  for (int r = 0; r < 10; ++r)
-    for (int c = 0; c < 20; ++c) L[r][c] = M[r][c];
-  for (int c = 0; c < 10; ++c) {
-    int p = c;
-    Acc best = std::abs(L[c][c]);
-    for (int r = c + 1; r < 10; ++r)
-      if (std::abs(L[r][c]) > best) {
-        best = std::abs(L[r][c]);
-        p = r;
-      }
-    if (!(best > Acc(tiny))) return 0;
-    if (p != c)
-      for (int k = c; k < 20; ++k) std::swap(L[p][k], L[c][k]);
-    const Acc inv = Acc(1) / L[c][c];
-    for (int k = c + 1; k < 20; ++k) L[c][k] *= inv;
-    L[c][c] = 1.0;
-    for (int r = c + 1; r < 10; ++r) {
-      const Acc f = L[r][c];
-      if (f == 0.0) continue;
-      for (int k = c + 1; k < 20; ++k) L[r][k] -= f * L[c][k];
-      L[r][c] = 0.0;
-    }
-  }
-  for (int c = 9; c >= 5; --c)
-    for (int r = 4; r < c; ++r) {
-      const Acc f = L[r][c];
-      if (f == 0.0) continue;
-      for (int k = 10; k < 20; ++k) L[r][k] -= f * L[c][k];
-      L[r][c] = 0.0;
-    }
-
-  // B(z): rows <k> = <e> - z<f>, <l> = <g> - z<h>, <m> = <i> - z<j>; columns x (cubic), y (cubic), 1 (quartic).
-  Acc B[3][3][5];
-  for (int r = 0; r < 3; ++r) {
-    const Acc* a = L[4 + 2 * r];
-    const Acc* b = L[5 + 2 * r];
-    // x coefficient: a10 z^2 + a11 z + a12 - z (b10 z^2 + b11 z + b12)
-    B[r][0][0] = a[12];
-    B[r][0][1] = a[11] - b[12];
-    B[r][0][2] = a[10] - b[11];
-    B[r][0][3] = -b[10];
-    B[r][0][4] = 0.0;
-    B[r][1][0] = a[15];
-    B[r][1][1] = a[14] - b[15];
-    B[r][1][2] = a[13] - b[14];
-    B[r][1][3] = -b[13];
-    B[r][1][4] = 0.0;
-    B[r][2][0] = a[19];
-    B[r][2][1] = a[18] - b[19];
-    B[r][2][2] = a[17] - b[18];
-    B[r][2][3] = a[16] - b[17];
-    B[r][2][4] = -b[16];
-  }
-  // det B = B00 (B11 B22 - B12 B21) - B01 (B10 B22 - B12 B20) + B02 (B10 B21 - B11 B20)
-  Acc polyL[11];
-  {
-    Acc t1[8], t2[8], m0[8], m1[8], m2[8], r[11];
-    pmul(B[1][1], 3, B[2][2], 4, t1);
-    pmul(B[1][2], 4, B[2][1], 3, t2);
-    for (int i = 0; i < 8; ++i) m0[i] = t1[i] - t2[i];
-    pmul(B[1][0], 3, B[2][2], 4, t1);
-    pmul(B[1][2], 4, B[2][0], 3, t2);
-    for (int i = 0; i < 8; ++i) m1[i] = t1[i] - t2[i];
-    pmul(B[1][0], 3, B[2][1], 3, t1);
-    pmul(B[1][1], 3, B[2][0], 3, t2);
-    for (int i = 0; i < 7; ++i) m2[i] = t1[i] - t2[i];
-    pmul(B[0][0], 3, m0, 7, polyL);
-    pmul(B[0][1], 3, m1, 7, r);
-    for (int i = 0; i < 11; ++i) polyL[i] -= r[i];
-    pmul(B[0][2], 4, m2, 6, r);
-    for (int i = 0; i < 11; ++i) polyL[i] += r[i];
-  }
-
-  double poly[11];
-  for (int i = 0; i < 11; ++i) poly[i] = double(polyL[i]);
+  // Elimination in double; when it amplifies much (large entries in the reduced rows, i.e. an ill-conditioned
+  // 10x10 block), again in extended precision: that is where near-double real roots would otherwise be lost.
+  double B[3][3][5], poly[11], growth = 0.0;
+  if (!eliminate<double>(M, B, poly, &growth)) return 0;
+  if (growth > 1e3 && !eliminate<long double>(M, B, poly, &growth)) return 0;
 
   double roots[10];
   const int nroots = real_roots(poly, 10, roots);
@@ -443,8 +462,8 @@ int solve_essential_5pt(const Vec3* x1, const Vec3* x2, std::vector<Mat3>* Es) {
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) {
         const int deg = c == 2 ? 4 : 3;
-        double v = double(B[r][c][deg]);
-        for (int d = deg - 1; d >= 0; --d) v = v * z + double(B[r][c][d]);
+        double v = B[r][c][deg];
+        for (int d = deg - 1; d >= 0; --d) v = v * z + B[r][c][d];
         rows[r](c) = v;
       }
     // Null vector (x, y, 1) of B(z): the largest of the three cross products of its rows.

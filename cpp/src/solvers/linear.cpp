@@ -8,8 +8,46 @@
 namespace nefsac {
 namespace {
 
-using Mat9 = Eigen::Matrix<double, 9, 9>;
-using Vec9 = Eigen::Matrix<double, 9, 1>;
+// Cyclic Jacobi eigen decomposition of a symmetric 9x9 matrix (in place): A becomes diagonal (the
+// eigenvalues), V holds the eigenvectors as columns. Accurate for the small eigenvalues that matter here.
+void jacobi_eigen9(double (&A)[9][9], double (&V)[9][9]) {
+  for (int i = 0; i < 9; ++i)
+    for (int j = 0; j < 9; ++j) V[i][j] = i == j ? 1.0 : 0.0;
+  double norm2 = 0.0;
+  for (int i = 0; i < 9; ++i)
+    for (int j = 0; j < 9; ++j) norm2 += A[i][j] * A[i][j];
+  for (int sweep = 0; sweep < 50; ++sweep) {
+    double off = 0.0;
+    for (int p = 0; p < 9; ++p)
+      for (int q = p + 1; q < 9; ++q) off += A[p][q] * A[p][q];
+    if (!(off > 1e-32 * norm2)) break;
+    for (int p = 0; p < 9; ++p)
+      for (int q = p + 1; q < 9; ++q) {
+        const double apq = A[p][q];
+        if (apq == 0.0) continue;
+        const double theta = (A[q][q] - A[p][p]) / (2.0 * apq);
+        const double at = std::abs(theta);
+        double t = at > 1e150 ? 0.5 / theta : 1.0 / (at + std::sqrt(theta * theta + 1.0));
+        if (theta < 0.0 && at <= 1e150) t = -t;
+        const double c = 1.0 / std::sqrt(t * t + 1.0), sn = t * c;
+        for (int k = 0; k < 9; ++k) {
+          const double akp = A[k][p], akq = A[k][q];
+          A[k][p] = c * akp - sn * akq;
+          A[k][q] = sn * akp + c * akq;
+        }
+        for (int k = 0; k < 9; ++k) {
+          const double apk = A[p][k], aqk = A[q][k];
+          A[p][k] = c * apk - sn * aqk;
+          A[q][k] = sn * apk + c * aqk;
+        }
+        for (int k = 0; k < 9; ++k) {
+          const double vkp = V[k][p], vkq = V[k][q];
+          V[k][p] = c * vkp - sn * vkq;
+          V[k][q] = sn * vkp + c * vkq;
+        }
+      }
+  }
+}
 
 inline double weight(const double* w, int i) { return w ? w[i] : 1.0; }
 
@@ -56,26 +94,37 @@ bool fit_conditioned(const Vec3* x1, const Vec3* x2, const double* w, int n, Mat
   }
   if (npos < 8) return false;
   if (!conditioning(x1, w, n, T1) || !conditioning(x2, w, n, T2)) return false;
-  Mat9 M = Mat9::Zero();
+  double M[9][9] = {};
   for (int i = 0; i < n; ++i) {
     const double wi = weight(w, i);
     if (!(wi > 0.0)) continue;
     const Vec3 a = *T1 * x1[i];
     const Vec3 b = *T2 * x2[i];
-    Vec9 r;
+    double r[9];
     for (int p = 0; p < 3; ++p)
-      for (int q = 0; q < 3; ++q) r(3 * p + q) = b(p) * a(q);
-    M.selfadjointView<Eigen::Lower>().rankUpdate(r, wi);
+      for (int q = 0; q < 3; ++q) r[3 * p + q] = b(p) * a(q);
+    for (int p = 0; p < 9; ++p) {
+      const double wr = wi * r[p];
+      for (int q = 0; q <= p; ++q) M[p][q] += wr * r[q];
+    }
   }
-  M.triangularView<Eigen::StrictlyUpper>() = M.transpose();
-  Eigen::SelfAdjointEigenSolver<Mat9> es(M);
-  if (es.info() != Eigen::Success) return false;
-  const Vec9 ev = es.eigenvalues();
+  for (int p = 0; p < 9; ++p)
+    for (int q = p + 1; q < 9; ++q) M[p][q] = M[q][p];
+  double V[9][9];
+  jacobi_eigen9(M, V);
+  // Order the eigenvalues: the smallest (solution), the second smallest (uniqueness) and the largest (scale).
+  int i0 = 0;
+  for (int i = 1; i < 9; ++i)
+    if (M[i][i] < M[i0][i0]) i0 = i;
+  double second = 1e300, largest = 0.0;
+  for (int i = 0; i < 9; ++i) {
+    if (i != i0) second = std::min(second, M[i][i]);
+    largest = std::max(largest, M[i][i]);
+  }
   // A second (near-)zero eigenvalue: the solution is not unique (e.g. zero translation, repeated points).
-  if (!(ev(1) > 1e-11 * ev(8))) return false;
-  const Vec9 v = es.eigenvectors().col(0);
+  if (!(second > 1e-11 * largest)) return false;
   for (int p = 0; p < 3; ++p)
-    for (int q = 0; q < 3; ++q) (*G)(p, q) = v(3 * p + q);
+    for (int q = 0; q < 3; ++q) (*G)(p, q) = V[3 * p + q][i0];
   return G->allFinite();
 }
 

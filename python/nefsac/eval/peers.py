@@ -162,9 +162,11 @@ def opencv_fundamental(x1, x2, K1=None, K2=None, threshold: float = 1.0, method:
     F = F[:3]
     inl = mask.reshape(-1) > 0 if mask is not None else np.ones(n, bool)
     R = t = None
+    t_estimate = time.perf_counter() - t0  # F estimation alone, before pose recovery
     if K1 is not None and K2 is not None:
         R, t, _ = pose_from_fundamental(F, x1, x2, K1, K2, inl)
-    return PeerResult(name=name, R=R, t=t, model=F, inliers=inl, seconds=time.perf_counter() - t0)
+    return PeerResult(name=name, R=R, t=t, model=F, inliers=inl, seconds=time.perf_counter() - t0,
+                      extra={"seconds_estimate": t_estimate})
 
 
 # ------------------------------------------------------------------------------------------- PoseLib
@@ -229,10 +231,11 @@ def poselib_fundamental(x1, x2, K1=None, K2=None, threshold: float = 1.0, max_it
                           seconds=time.perf_counter() - t0, iterations=int(info.get("iterations", 0)),
                           error="no model")
     R = t = None
+    t_estimate = time.perf_counter() - t0  # F estimation alone, before pose recovery
     if K1 is not None and K2 is not None:
         R, t, _ = pose_from_fundamental(F, x1, x2, K1, K2, inl)
     return PeerResult(name="poselib-F", R=R, t=t, model=F, inliers=inl, seconds=time.perf_counter() - t0,
-                      iterations=int(info.get("iterations", 0)))
+                      iterations=int(info.get("iterations", 0)), extra={"seconds_estimate": t_estimate})
 
 
 # ------------------------------------------------------------------------------------------- pycolmap
@@ -300,9 +303,11 @@ def pycolmap_fundamental(x1, x2, K1=None, K2=None, threshold: float = 1.0, confi
     F = np.asarray(r["F"], float)
     inl = np.asarray(r["inlier_mask"], bool).reshape(-1)
     R = t = None
+    t_estimate = time.perf_counter() - t0  # F estimation alone, before pose recovery
     if K1 is not None and K2 is not None:
         R, t, _ = pose_from_fundamental(F, x1, x2, K1, K2, inl)
-    return PeerResult(name="pycolmap-F", R=R, t=t, model=F, inliers=inl, seconds=time.perf_counter() - t0)
+    return PeerResult(name="pycolmap-F", R=R, t=t, model=F, inliers=inl, seconds=time.perf_counter() - t0,
+                      extra={"seconds_estimate": t_estimate})
 
 
 # ------------------------------------------------------------------------------------------- pymagsac
@@ -371,9 +376,11 @@ def pymagsac_fundamental(x1, x2, K1=None, K2=None, threshold: float = 1.0, image
         return _failed("pymagsac-F", n, time.perf_counter() - t0, "no model")
     F = np.asarray(F, float)
     R = t = None
+    t_estimate = time.perf_counter() - t0  # F estimation alone, before pose recovery
     if K1 is not None and K2 is not None:
         R, t, _ = pose_from_fundamental(F, x1, x2, K1, K2, inl)
-    return PeerResult(name="pymagsac-F", R=R, t=t, model=F, inliers=inl, seconds=time.perf_counter() - t0)
+    return PeerResult(name="pymagsac-F", R=R, t=t, model=F, inliers=inl, seconds=time.perf_counter() - t0,
+                      extra={"seconds_estimate": t_estimate})
 
 
 # ------------------------------------------------------------------------------------------- registry

@@ -14,7 +14,7 @@ import numpy as np
 
 from .metrics import DEFAULT_THRESHOLDS, summarize
 
-__all__ = ["summary_table", "plot_cdfs", "write_report", "gap_table", "plot_gap_cdfs"]
+__all__ = ["summary_table", "plot_cdfs", "write_report", "gap_table", "plot_gap_cdfs", "auto_error_range"]
 
 Results = Mapping[str, Sequence[Mapping]]
 
@@ -58,9 +58,53 @@ def _cdf(values):
     return v[fin], y[fin]
 
 
+def _nice_ceil(v: float) -> float:
+    """Smallest of 1, 2, 2.5, 5 x 10^k that is >= v."""
+    if not (v > 0 and math.isfinite(v)):
+        return 1.0
+    k = math.floor(math.log10(v))
+    for m in (1.0, 2.0, 2.5, 5.0, 10.0):
+        if m * 10 ** k >= v * (1 - 1e-9):
+            return m * 10 ** k
+    return 10.0 ** (k + 1)
+
+
+def auto_error_range(results: Results, key: str, max_err: float = 20.0, quantile: float = 0.9) -> float:
+    """x-axis limit of an error CDF: the largest per-method ``quantile`` of the errors (failures count as
+    infinite, so a method failing on more than 1 - quantile of the pairs does not stretch the axis), rounded
+    up to 1, 2, 2.5 or 5 x 10^k and capped at ``max_err``."""
+    best = 0.0
+    for recs in results.values():
+        v = np.array([np.inf if r.get(key) is None else float(r[key]) for r in recs], dtype=np.float64)
+        v = v[~np.isnan(v)]
+        if len(v) == 0:
+            continue
+        q = float(np.quantile(v, quantile)) if np.isfinite(v).any() else np.inf
+        if not math.isfinite(q):
+            fin = v[np.isfinite(v)]
+            q = float(fin.max()) if len(fin) else 0.0
+        best = max(best, q)
+    return min(float(max_err), _nice_ceil(best * 1.05)) if best > 0 else float(max_err)
+
+
+def _style(k: int, m: str, highlight) -> dict:
+    """Colour by index (tab10, then tab20b); highlighted methods solid and thicker, the others dashed."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    colour = plt.get_cmap("tab10")(k % 10) if k < 10 else plt.get_cmap("tab20b")((k - 10) % 20)
+    if not highlight:
+        return dict(color=colour, linewidth=1.3, linestyle="-")
+    if m in highlight:
+        return dict(color=colour, linewidth=2.0, linestyle="-")
+    return dict(color=colour, linewidth=1.3, linestyle=(0, (4, 2)))
+
+
 def plot_cdfs(results: Results, out_dir: Union[str, os.PathLike], prefix: str = "",
-              max_err: float = 20.0, title: str = "") -> List[Path]:
-    """PNG CDFs of rotation error, translation error and run time per method; returns the paths."""
+              max_err: float = 20.0, title: str = "", *, auto_range: bool = False,
+              highlight: Sequence[str] = ()) -> List[Path]:
+    """PNG CDFs of rotation error, translation error and run time per method; returns the paths.
+
+    ``auto_range``: the error axes end where the curves flatten (:func:`auto_error_range`) instead of at
+    ``max_err``; ``highlight``: methods drawn solid and thicker (the others dashed)."""
     import matplotlib  # noqa: PLC0415
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt  # noqa: PLC0415
@@ -72,8 +116,9 @@ def plot_cdfs(results: Results, out_dir: Union[str, os.PathLike], prefix: str = 
              ("seconds", "run time (ms)", "runtime", True, 1000.0)]
     paths = []
     for key, xlabel, stem, logx, scale in specs:
-        fig, ax = plt.subplots(figsize=(6, 4), dpi=110)
-        for m, recs in results.items():
+        fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
+        xmax = auto_error_range(results, key, max_err) if (auto_range and not logx) else max_err
+        for k, (m, recs) in enumerate(results.items()):
             vals = [r.get(key) for r in recs]
             vals = [np.inf if v is None else float(v) * scale for v in vals]
             if key == "seconds" and all(not np.isfinite(v) for v in vals):
@@ -84,15 +129,15 @@ def plot_cdfs(results: Results, out_dir: Union[str, os.PathLike], prefix: str = 
                 continue
             xs = np.concatenate([[x[0] if logx else 0.0], x])
             ys = np.concatenate([[0.0], y])
-            if not logx and xs[-1] < max_err:
-                xs, ys = np.append(xs, max_err), np.append(ys, ys[-1])
-            ax.step(xs, ys, where="post", label=m)
+            if not logx and xs[-1] < xmax:
+                xs, ys = np.append(xs, xmax), np.append(ys, ys[-1])
+            ax.step(xs, ys, where="post", label=m, **_style(k, m, highlight))
         ax.set_xlabel(xlabel)
         ax.set_ylabel("fraction of pairs")
         if logx:
             ax.set_xscale("log")
         else:
-            ax.set_xlim(0, max_err)
+            ax.set_xlim(0, xmax)
         ax.set_ylim(0, 1.0)
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
@@ -109,10 +154,12 @@ def plot_cdfs(results: Results, out_dir: Union[str, os.PathLike], prefix: str = 
 
 def write_report(results: Results, out_dir: Union[str, os.PathLike], title: str = "Results",
                  thresholds: Sequence[float] = DEFAULT_THRESHOLDS, prefix: str = "",
-                 notes: str = "") -> Path:
-    """``out_dir/<prefix>report.md`` with the summary table and the three CDF plots."""
+                 notes: str = "", *, auto_range: bool = False, highlight: Sequence[str] = ()) -> Path:
+    """``out_dir/<prefix>report.md`` with the summary table and the three CDF plots (``auto_range``,
+    ``highlight``: as in :func:`plot_cdfs`)."""
     out_dir = Path(out_dir)
-    pngs = plot_cdfs(results, out_dir, prefix=prefix, max_err=max(thresholds), title=title)
+    pngs = plot_cdfs(results, out_dir, prefix=prefix, max_err=max(thresholds), title=title, auto_range=auto_range,
+                     highlight=highlight)
     md = [f"# {title}", ""]
     if notes:
         md += [notes, ""]
@@ -163,12 +210,12 @@ def _safe_name(s: str) -> str:
 
 
 def plot_gap_cdfs(results: Results, out_dir: Union[str, os.PathLike], reference: Optional[str] = None,
-                  prefix: str = "", max_err: float = 20.0, title: str = "") -> List[Path]:
+                  prefix: str = "", max_err: float = 20.0, title: str = "", auto_range: bool = True) -> List[Path]:
     """CDFs of rotation and translation error split by frame gap (records need ``gap``).
 
     One figure per method pair: ``reference`` (default: the first method, solid lines) against each other
-    method (dashed), one colour per gap.  With a single method, one figure of that method.  Returns the
-    paths (empty when the records have fewer than two distinct gaps)."""
+    method (dashed), one colour per gap.  With a single method, one figure of that method.  ``auto_range``:
+    the axes end where the pair's curves flatten.  Returns the paths (empty with fewer than two distinct gaps)."""
     import matplotlib  # noqa: PLC0415
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt  # noqa: PLC0415
@@ -191,6 +238,8 @@ def plot_gap_cdfs(results: Results, out_dir: Union[str, os.PathLike], reference:
         fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), dpi=110)
         for ax, (key, xlabel) in zip(axes, (("R_err", "rotation error (deg)"),
                                             ("t_err", "translation direction error (deg)"))):
+            sub = {m: results[m] for m, _ in pair}
+            xmax = auto_error_range(sub, key, max_err) if auto_range else max_err
             for m, style in pair:
                 for g in gaps:
                     vals = [np.inf if r.get(key) is None else float(r[key])
@@ -200,10 +249,10 @@ def plot_gap_cdfs(results: Results, out_dir: Union[str, os.PathLike], reference:
                         continue
                     xs = np.concatenate([[0.0], x])
                     ys = np.concatenate([[0.0], y])
-                    if xs[-1] < max_err:
-                        xs, ys = np.append(xs, max_err), np.append(ys, ys[-1])
+                    if xs[-1] < xmax:
+                        xs, ys = np.append(xs, xmax), np.append(ys, ys[-1])
                     ax.step(xs, ys, where="post", color=colours[g], linestyle=style, linewidth=1.4)
-            ax.set_xlim(0, max_err)
+            ax.set_xlim(0, xmax)
             ax.set_ylim(0, 1.0)
             ax.set_xlabel(xlabel)
             ax.set_ylabel("fraction of pairs")

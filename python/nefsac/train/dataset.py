@@ -93,8 +93,25 @@ def shared_root() -> Path:
 # ---------------------------------------------------------------------------------------------------------------
 # Real pairs (SIFT, cached)
 # ---------------------------------------------------------------------------------------------------------------
+def _cached_only_cache():
+    """A MatchCache that never computes: a missing entry raises LookupError (the pair is skipped)."""
+    from ..data.cache import MatchCache  # noqa: PLC0415
+
+    class _CachedOnly(MatchCache):
+        def get_or_compute(self, key, compute, required=()):
+            got = self.load(key, required)
+            if got is None:
+                raise LookupError(key)
+            return got
+
+    return _CachedOnly()
+
+
 def _matched(pair, ratio: float, cache, max_features: int = 8000, match_ratio: float = 0.9):
+    """SIFT matches of a pair (ratio-test subset of the ratio-0.9 matches). cache="only": cached pairs only."""
     from ..data.matching import match_sift, undistort_points  # noqa: PLC0415
+    if cache == "only":
+        cache = _cached_only_cache()
     mt = match_sift(pair.image1, pair.image2, max_features=max_features, ratio=max(match_ratio, ratio),
                     cache=cache)
     keep = mt.ratio < ratio
@@ -115,7 +132,8 @@ def _record(pair, x1, x2, source, **meta):
 def kitti_pairs(frames: Tuple[int, int] = (0, 30), gaps: Iterable[int] = range(1, 13), ratio: float = 0.8,
                 root: Optional[Path] = None, cache=True, min_matches: int = 20, progress: bool = False
                 ) -> List[PairRecord]:
-    """Real pairs (i, i + gap) of the shared KITTI 06 snippet with both frames in [frames[0], frames[1]]."""
+    """Real pairs (i, i + gap) of the shared KITTI 06 snippet with both frames in [frames[0], frames[1]].
+    ``cache``: True (default folder), a folder / MatchCache, None (no cache) or "only" (skip uncached pairs)."""
     from ..data.kitti import load_kitti_pairs  # noqa: PLC0415
     root = Path(root) if root is not None else shared_root() / "data" / "kitti"
     lo, hi = frames
@@ -123,7 +141,10 @@ def kitti_pairs(frames: Tuple[int, int] = (0, 30), gaps: Iterable[int] = range(1
              if p.meta["frame1"] >= lo and p.meta["frame2"] <= hi]
     out = []
     for p in _progress(pairs, progress, "kitti SIFT"):
-        x1, x2 = _matched(p, ratio, cache)
+        try:
+            x1, x2 = _matched(p, ratio, cache)
+        except LookupError:
+            continue
         if len(x1) >= min_matches:
             out.append(_record(p, x1, x2, "kitti", ratio=ratio))
     return out

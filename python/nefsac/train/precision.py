@@ -48,8 +48,12 @@ def _score(scorer, inputs_points: np.ndarray, indices: np.ndarray) -> np.ndarray
 
 def evaluate_precision(records: Sequence[PairRecord], problem: str, scorers: Mapping[str, Union[object, Callable]],
                        num_samples: int = POOL_SIZE, rates: Sequence[int] = RATES, seed: int = 0, threads: int = 0,
-                       progress: bool = False) -> Dict[str, np.ndarray]:
-    """Per-pair precision curves: {"random": (P, R), name: (P, R), ...} plus "pool_precision" (P,) and names."""
+                       progress: bool = False, labels_cache=None) -> Dict[str, np.ndarray]:
+    """Per-pair precision curves: {"random": (P, R), name: (P, R), ...} and "names".
+
+    ``labels_cache``: optional folder where each pair's labelled pool (indices and good flags) is stored and
+    reused (keyed by pair name, problem, pool size and seed), so that several models are compared on the very
+    same pools."""
     m = SAMPLE_SIZE[problem]
     out = {"random": []}
     for k in scorers:
@@ -65,9 +69,20 @@ def evaluate_precision(records: Sequence[PairRecord], problem: str, scorers: Map
     for pi, rec in enumerate(it):
         if rec.n < m:
             continue
-        lab = label_samples(rec.x1, rec.x2, rec.K1, rec.K2, rec.R, rec.t, problem, num_samples,
-                            seed=seed * 1000003 + pi, threads=threads)
-        good = good_samples(lab)
+        cache_file = None
+        if labels_cache is not None:
+            tag = f"{rec.name}_{rec.n}_{rec.meta.get('ratio', '')}_{problem}_{num_samples}_{seed}_{pi}"
+            cache_file = Path(labels_cache) / (tag.replace("/", "_") + ".npz")
+        if cache_file is not None and cache_file.is_file():
+            with np.load(cache_file) as z:
+                lab, good = {"indices": z["indices"]}, z["good"]
+        else:
+            lab = label_samples(rec.x1, rec.x2, rec.K1, rec.K2, rec.R, rec.t, problem, num_samples,
+                                seed=seed * 1000003 + pi, threads=threads)
+            good = good_samples(lab)
+            if cache_file is not None:
+                cache_file.parent.mkdir(parents=True, exist_ok=True)
+                np.savez(cache_file, indices=lab["indices"], good=good)
         pts = pair_inputs(rec, problem)
         out["random"].append(np.full(len(rates), good.mean()))
         for k, sc in scorers.items():
@@ -145,3 +160,54 @@ def save_summary(summaries, path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(summaries, indent=1))
     return path
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Held-out KITTI 06 evaluation (the shipped models' target) and ablations
+# ---------------------------------------------------------------------------------------------------------------
+KITTI_SETS = {"easy": (range(1, 6), 0.8), "hard": (range(6, 13), 0.9)}
+
+
+def kitti_heldout_sets(frames=(31, 50), sets=("easy", "hard")):
+    from .dataset import kitti_pairs  # noqa: PLC0415
+    return {s: kitti_pairs(frames, gaps=KITTI_SETS[s][0], ratio=KITTI_SETS[s][1]) for s in sets}
+
+
+def main(argv=None) -> int:
+    """python -m nefsac.train.precision --problem E --models ours=E_driving,reference=reference_E_kitti --out DIR"""
+    import argparse  # noqa: PLC0415
+
+    from ..filter import SampleFilter  # noqa: PLC0415
+    ap = argparse.ArgumentParser(description="NeFSAC filter precision on held-out KITTI 06 frames")
+    ap.add_argument("--problem", choices=("E", "F"), required=True)
+    ap.add_argument("--models", required=True, help="name=model,name=model (paths or SampleFilter names)")
+    ap.add_argument("--frames", default="31-50")
+    ap.add_argument("--sets", default="easy,hard")
+    ap.add_argument("--num-samples", type=int, default=POOL_SIZE)
+    ap.add_argument("--out", required=True, help="output folder (JSON summary, PNG plots)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--labels-cache", default=None, help="folder to store/reuse the labelled test pools")
+    a = ap.parse_args(argv)
+    lo, hi = (int(v) for v in a.frames.split("-"))
+    scorers = {}
+    for item in a.models.split(","):
+        name, model = item.split("=", 1)
+        scorers[name] = SampleFilter.load(model, problem=a.problem)
+    sets = kitti_heldout_sets((lo, hi), a.sets.split(","))
+    out = Path(a.out)
+    summaries = {}
+    for s, recs in sets.items():
+        res = evaluate_precision(recs, a.problem, scorers, a.num_samples, seed=a.seed, progress=True,
+                                 labels_cache=a.labels_cache)
+        summ = summarize(res)
+        summaries[f"{a.problem}/{s}"] = summ
+        plot_precision(summ, out / f"precision_{a.problem}_{s}.png",
+                       f"KITTI 06 frames {lo}-{hi}, {s} ({len(recs)} pairs), {a.problem}")
+    save_summary(summaries, out / f"precision_{a.problem}.json")
+    print(format_table(summaries))
+    return 0
+
+
+if __name__ == "__main__":
+    import sys  # noqa: PLC0415
+    sys.exit(main())

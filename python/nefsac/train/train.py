@@ -115,7 +115,7 @@ class _Objective:
                 continue
             li = _class_weighted_bce(logp[:, i], log1mp[:, i], l[:, i], mask[:, i], *self.counts[i])
             total = total + li
-            parts.append(float(li))
+            parts.append(float(li.detach()))
         if self.variant != "no_branching":
             w = net.aggr_weights
             log_s = (logp.detach() * w).sum(-1)
@@ -123,7 +123,7 @@ class _Objective:
                 self.counts[3] += (float(target.sum()), len(target))
             la = _class_weighted_bce(log_s, _log1mexp(log_s), target, torch.ones_like(target), *self.counts[3])
             total = total + la
-            parts.append(float(la))
+            parts.append(float(la.detach()))
         else:
             parts.append(0.0)
         return total, parts

@@ -25,8 +25,11 @@ struct Correspondences;
 class RankerFactory {
  public:
   virtual ~RankerFactory() = default;
-  virtual SampleRanker* make(const Correspondences& data, const PairInput& input) = 0;  // owned by the factory's caller thread
+  // Called lazily (when the loop turns the filter on), possibly from several threads at once.
+  virtual SampleRanker* make(const Correspondences& data, const PairInput& input) = 0;
   virtual void release(SampleRanker* r) = 0;
+  virtual double setup_seconds(int n) const { return 0.0; }          // predicted cost of make()
+  virtual double score_seconds_per_sample() const { return 1e-6; }  // predicted cost of scoring
 };
 
 Result estimate_essential(const PairInput& in, const RansacOptions& opt, RankerFactory* filter = nullptr);

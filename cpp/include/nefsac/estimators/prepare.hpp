@@ -28,8 +28,9 @@ struct SamplerSet {
   Sampler* sampler = nullptr;
   bool prosac = false;
 };
-void make_samplers(const PairInput& in, const Correspondences& data, const RansacOptions& opt, int m,
-                   SampleRanker* ranker, SamplerSet* s);
+// With `ranked`, the base sampler is wrapped by a RankedSampler whose ranker the loop sets (FilterControl).
+void make_samplers(const PairInput& in, const Correspondences& data, const RansacOptions& opt, int m, bool ranked,
+                   SamplerSet* s);
 
 // Maps a result from storage order back to the caller's order.
 void to_caller_order(const Correspondences& data, Result* res);

@@ -18,7 +18,16 @@
 // correspondence only, so NetworkScorer::set_points caches, per correspondence and per image order, f_i and
 // A_i = W2a[:, :width1] f_i + b2a; a sample then costs the pooled half W2a[:, width1:] g, the per-point
 // LReLU(A_i + P), mlp2's second layer on 2m rows, the max-pools and the head (about 47k multiply-adds for
-// m = 5 at the default widths). Kernels are register-blocked float32 FMA loops (AVX-512 / AVX2+FMA / portable).
+// m = 5 at the default widths). Kernels are register-blocked float32 FMA loops (AVX-512 / AVX2+FMA / portable),
+// over chunks of kChunk samples; log_sigmoid / sigmoid are vectorised polynomial approximations (log-score
+// absolute error < 1e-6 beyond float32 rounding of the logits; branch probabilities below exp(-87) ~ 1.6e-38
+// are clamped to about that value, the log-score is not).
+//
+// Precision: float32 throughout; vs a float64 forward the log-score differs by ~1e-6 * |log-score| at worst
+// (float32 rounding of the logits), i.e. the score to ~1e-5 relative.
+// Speed (one core, AVX-512, 2000 cached points): ~6.5 ms per 10,000 E samples, ~9 ms per 10,000 F samples,
+// about 65% of the core's fp32 FMA peak (bench/bench_filter_speed.py). For very large point sets (n >~ 20,000) the cached path becomes memory bound
+// and is no faster than score_samples.
 #pragma once
 #include <cstddef>
 #include <cstdint>
@@ -56,8 +65,11 @@ class FloatBuffer {
 };
 }  // namespace detail
 
-// One per estimate call or per thread: not thread-safe (owns scratch buffers and the point cache).
-// Construction copies and re-lays out the weights; nothing is allocated inside score_* afterwards.
+// One per estimate call or per thread: not thread-safe (owns scratch buffers and the point cache); distinct
+// instances share nothing and may run concurrently. Construction copies and re-lays out the weights (~40 KB) and
+// sizes the scratch; nothing is allocated inside score_* afterwards (set_points allocates the point cache when it
+// grows). Results for a sample do not depend on the batch it is scored in, nor on the path (cached == direct,
+// bit for bit).
 class NetworkScorer {
  public:
   explicit NetworkScorer(const NetworkWeights& w);  // calls w.check()
@@ -79,23 +91,22 @@ class NetworkScorer {
   static constexpr int kChunk = 20;
 
  private:
-  void compute_point_cache(const float* points, int n, float* F, float* A, float* tmp) const;
-  void score_chunk(const int32_t* idx, int S, const float* F, const float* A, int n, float* log_score,
-                   float* branches);
+  void compute_point_cache(const float* points, int n, float* C, float* tmp) const;
+  void score_chunk(const int32_t* idx, int S, const float* C, float* log_score, float* branches);
 
   int m_, w1_, w2_, wh_;      // sample size and true widths
   int w1p_, w2p_, whp_;       // widths padded to the vector length (zero weights / biases in the padding)
   float aggr_[3];
   // Transposed, padded weights: WT[k * ld + out].
   detail::FloatBuffer w1a_t_[2], b1a_, w1b_t_, b1b_, w2a_lt_, w2a_rt_, b2a_, w2b_t_, b2b_, wfa_t_, bfa_, wfb_, bfb_;
-  // Point cache (set_points): F[o][n][w1p], A[o][n][w2p] for the two image orders o.
-  int n_ = 0;
-  detail::FloatBuffer cacheF_, cacheA_, cacheTmp_;
+  // Point cache (set_points): per point [f(o=0) | A(o=0) | f(o=1) | A(o=1)], ldc_ floats.
+  int n_ = 0, ldc_ = 0;
+  detail::FloatBuffer cache_, cacheTmp_;
   // Per-chunk scratch.
   detail::FloatBuffer G_, P_, H_, Z_, U_;
   int sp_ = 0;                              // kChunk rounded up to the vector length
   detail::FloatBuffer Lg_, LS_, BR_;        // logits / log-scores / branches of a chunk, by branch
-  detail::FloatBuffer locF_, locA_, locTmp_;  // direct path: per-chunk point cache
+  detail::FloatBuffer locCache_, locTmp_;  // direct path: per-chunk point cache
   std::vector<int32_t> locIdx_;
 };
 

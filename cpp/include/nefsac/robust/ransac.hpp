@@ -16,6 +16,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <vector>
 
@@ -35,18 +36,37 @@ namespace nefsac {
 using Clock = std::chrono::steady_clock;
 inline double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
+// How the loop drives the NeFSAC ranked sampler (see docs in README "NeFSAC in the loop").
+//  fixed:    the filter is on from the first sample with N = filter_batch, k = filter_keep.
+//  adaptive: the first warm-up samples are drawn unfiltered (easy pairs usually terminate there and never pay
+//            for the network). Between batches the loop compares the predicted cost of the remaining work
+//            unfiltered, rem * c_sample (rem: samples still needed by termination, or the rest of the budget
+//            while no model is found; c_sample: measured cost per examined sample), with the predicted cost
+//            filtered: rem / g0 examined samples (g0 = kFilterPriorGain) plus ceil(rem / g0 / k) batches of N
+//            scored samples (c_score: measured) plus the one-time per-correspondence feature cache, and filters
+//            only when that is cheaper. k = min(filter_keep, max(16, rem / g0)), N = k * filter_batch / filter_keep.
+constexpr double kFilterPriorGain = 4.0;  // assumed precision gain of a trained filter (measured: 3x-60x)
+
+struct FilterControl {
+  RankedSampler* ranked = nullptr;  // null: no filter
+  std::function<SampleRanker*()> make;  // builds the ranker on first use (caches per-point features)
+  double score_seconds_per_sample = 1e-6;  // prior of the network's cost, refined from measurements
+  double setup_seconds = 0.0;              // predicted cost of make()
+};
+
 template <class Problem>
 class Ransac {
  public:
   Ransac(Problem& problem, const Correspondences& data, const RansacOptions& opt, Sampler& sampler, Rng& rng,
-         const std::vector<int>* prosac_order, double models_per_sample)
-      : P_(problem), d_(data), opt_(opt), sampler_(sampler), rng_(rng), scorer_(opt.score, opt.threshold),
+         const std::vector<int>* prosac_order, double models_per_sample, FilterControl filter = {})
+      : filter_(std::move(filter)), P_(problem), d_(data), opt_(opt), sampler_(sampler), rng_(rng), scorer_(opt.score, opt.threshold),
         sprt_(opt.sprt_epsilon, opt.sprt_delta, opt.sprt_time_model, models_per_sample), prosac_order_(prosac_order) {
     const int n = d_.n;
     idx_buf_.resize(n);
     w_buf_.resize(n);
     tmp_idx_.resize(n);
     mask_sorted_.resize(prosac_order_ ? n : 0);
+    best_mask_.assign(n, 0);
     models_.reserve(16);
   }
 
@@ -65,13 +85,23 @@ class Ransac {
     res->reason = Reason::MaxIterations;
 
     for (int64_t it = 0; it < opt_.max_iterations; ++it) {
-      if (have && it >= std::max<int64_t>(needed, opt_.min_iterations)) { res->reason = Reason::Converged; break; }
+      const int64_t need = (have && filtered_samples_ > 0) ? std::min(needed, filtered_needed(it)) : needed;
+      if (have && it >= std::max<int64_t>(need, opt_.min_iterations)) { res->reason = Reason::Converged; break; }
+      if (filter_.ranked && filter_.ranked->exhausted()) steer_filter(it, have, need, st);
       auto t0 = Clock::now();
       sampler_.next(rng_, sample);
       ++st.iterations;
       const bool ok = P_.sample_ok(sample);
       auto t1 = Clock::now();
       st.seconds_sampling += std::chrono::duration<double>(t1 - t0).count();
+      if (filter_.ranked && filter_.ranked->active()) {
+        ++filtered_samples_;
+        if (have) {  // all-inlier with respect to the best model so far?
+          bool all = true;
+          for (int j = 0; j < m; ++j) all &= best_mask_[sample[j]] != 0;
+          filtered_all_inlier_ += all;
+        }
+      }
       if (!ok) { ++st.samples_rejected; continue; }
       const int nsol = P_.solve(sample, &models_);
       int valid = 0;
@@ -149,6 +179,54 @@ class Ransac {
     st.inlier_ratio = double(count) / n;
     st.seconds_total = seconds_since(t_start);
   }
+
+ private:
+  // Switches the ranked sampler on or off between batches (FilterControl documents the rule).
+  void steer_filter(int64_t it, bool have, int64_t needed, const Stats& st) {
+    RankedSampler& rs = *filter_.ranked;
+    const int keep = opt_.filter_keep, batch = opt_.filter_batch;
+    bool on;
+    int k = keep, N = batch;
+    if (opt_.filter_mode == FilterMode::Fixed) {
+      on = true;
+    } else {
+      const int64_t warmup = std::max<int64_t>(20, opt_.min_iterations);
+      if (it < warmup) {
+        on = false;
+      } else {
+        const int64_t rem = have ? std::max<int64_t>(0, std::max<int64_t>(needed, opt_.min_iterations) - it)
+                                 : opt_.max_iterations - it;
+        k = int(std::min<int64_t>(keep, std::max<int64_t>(16, int64_t(double(rem) / kFilterPriorGain))));
+        N = int(std::min<int64_t>(batch, std::max<int64_t>(k, int64_t(k) * batch / keep)));
+        // Measured cost of an examined sample (sampling, solver, scoring, LO) and of scoring one sample.
+        const double c_sample = (st.seconds_sampling + st.seconds_solver + st.seconds_scoring + st.seconds_lo) /
+                                double(std::max<int64_t>(1, it));
+        const double c_score = rs.samples_scored() > 0 ? rs.seconds_scoring() / double(rs.samples_scored())
+                                                       : filter_.score_seconds_per_sample;
+        // With a prior gain g0 of the filter, the remaining work shrinks to rem / g0 examined samples, in
+        // ceil(rem / g0 / k) batches of N scored samples.
+        const double g0 = kFilterPriorGain;
+        const double examined = double(rem) / g0;
+        const double batches = std::ceil(examined / k);
+        const double filtered = batches * N * c_score + examined * c_sample + (ranker_ ? 0.0 : filter_.setup_seconds);
+        on = rem > 0 && filtered < double(rem) * c_sample;
+      }
+    }
+    if (on) {
+      if (!ranker_) {
+        const auto t0 = Clock::now();
+        ranker_ = filter_.make();
+        setup_seconds_ += seconds_since(t0);
+      }
+      if (!ranker_) { filter_.ranked = nullptr; return; }
+      rs.set_batch(N, k);
+    }
+    rs.set_ranker(on ? ranker_ : nullptr);
+  }
+
+ public:
+  SampleRanker* ranker() const { return ranker_; }
+  double filter_setup_seconds() const { return setup_seconds_; }
 
  private:
   struct Eval { double cost = 0; int fits = 0; int tested = 0; bool stopped = false; bool by_sprt = false; };
@@ -254,12 +332,38 @@ class Ransac {
     }
   }
 
+  // Termination with ranked samples (NeFSAC). The samples actually examined are counted: K_u drawn unfiltered,
+  // each all-inlier with probability p_r = eps^m, and K_f from the filter, each all-inlier with probability
+  // p_f, estimated on the examined stream itself (the fraction of filtered samples that were all-inlier for the
+  // best model when examined; Wilson 95% lower bound; never below p_r). The run may stop once
+  // (1 - p_r)^K_u (1 - p_f)^K_f < 1 - confidence. A random filter gives p_f ~ p_r: the RANSAC count.
+  int64_t filtered_needed(int64_t it) const {
+    const int64_t kf = filtered_samples_, ku = it - kf;
+    const double pr = std::min(std::max(p_random_, 1e-12), 1.0 - 1e-12);
+    const double z = 1.96, nf = double(kf), ph = filtered_all_inlier_ / std::max(1.0, nf);
+    const double wilson = nf > 0 ? (ph + z * z / (2 * nf) - z * std::sqrt(ph * (1 - ph) / nf + z * z / (4 * nf * nf))) /
+                                       (1 + z * z / nf)
+                                 : 0.0;
+    const double accept = opt_.sprt ? sprt_.acceptance_probability() : 1.0;
+    const double pf = std::min(std::max(pr, wilson * accept), 1.0 - 1e-12);
+    const double miss = double(ku) * std::log1p(-pr) + nf * std::log1p(-pf);
+    const double target = std::log(1.0 - opt_.confidence);
+    if (miss <= target) return it;
+    const double rem = (target - miss) / std::log1p(-pf);
+    return rem > 9e18 ? opt_.max_iterations : std::min<int64_t>(opt_.max_iterations, it + int64_t(std::ceil(rem)));
+  }
+
   int64_t termination(const Mat3& best) {
     const double accept = opt_.sprt ? sprt_.acceptance_probability() : 1.0;
     const Mat3 F = d_.to_pixels(best);
     const double thr2 = scorer_.threshold_sq();
     int count = 0;
-    for (int i = 0; i < d_.n; ++i) count += sampson_sq(F, d_.x1[i], d_.y1[i], d_.x2[i], d_.y2[i]) < thr2;
+    for (int i = 0; i < d_.n; ++i) {
+      const bool in = sampson_sq(F, d_.x1[i], d_.y1[i], d_.x2[i], d_.y2[i]) < thr2;
+      best_mask_[i] = in;
+      count += in;
+    }
+    p_random_ = std::pow(double(count) / d_.n, Problem::kMinimal) * accept;
     int64_t k = ransac_needed(double(count) / d_.n, Problem::kMinimal, opt_.confidence, accept);
     if (prosac_order_) {
       const auto& ord = *prosac_order_;
@@ -269,6 +373,12 @@ class Ransac {
     return std::min<int64_t>(k, opt_.max_iterations);
   }
 
+  FilterControl filter_;
+  SampleRanker* ranker_ = nullptr;
+  int64_t filtered_samples_ = 0, filtered_all_inlier_ = 0;
+  double p_random_ = 0.0;
+  std::vector<uint8_t> best_mask_;
+  double setup_seconds_ = 0.0;
   Problem& P_;
   const Correspondences& d_;
   const RansacOptions& opt_;

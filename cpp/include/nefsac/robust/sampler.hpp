@@ -72,6 +72,9 @@ class RankedSampler final : public Sampler {
   int sample_size() const override { return m_; }
   void next(Rng& rng, int* idx) override;
   void set_ranker(SampleRanker* r) { ranker_ = r; }
+  bool active() const { return ranker_ != nullptr; }
+  // True between batches (the next sample would draw and score a new batch).
+  bool exhausted() const { return cursor_ >= available_; }
   // Changes N and k for the next batch (the adaptive filter uses this).
   void set_batch(int batch, int keep);
   int64_t samples_scored() const { return scored_; }

@@ -1,0 +1,65 @@
+#include "nefsac/estimators/network_ranker.hpp"
+
+#include <algorithm>
+#include <stdexcept>
+#include <vector>
+
+#include "nefsac/robust/data.hpp"
+
+namespace nefsac {
+namespace {
+class NetworkRanker final : public SampleRanker {
+ public:
+  NetworkRanker(const NetworkWeights& w, const std::vector<float>& points, int n) : scorer_(w) {
+    scorer_.set_points(points.data(), n);
+  }
+  void score(const int* idx, int B, float* scores) override {
+    static_assert(sizeof(int) == sizeof(int32_t), "indices are passed as int32");
+    scorer_.score_indices(reinterpret_cast<const int32_t*>(idx), B, scores, nullptr);
+  }
+
+ private:
+  NetworkScorer scorer_;
+};
+
+// Scale of one image to [-1, 1]: x' = 2 x / W - 1 (bounding box of the points when W, H are unknown).
+void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int W, int H, double* sx, double* sy) {
+  double w = W, h = H;
+  if (W <= 0 || H <= 0) {
+    w = 1.0 + *std::max_element(x.begin(), x.end());
+    h = 1.0 + *std::max_element(y.begin(), y.end());
+  }
+  *sx = 2.0 / std::max(w, 1.0);
+  *sy = 2.0 / std::max(h, 1.0);
+}
+}  // namespace
+
+NetworkRankerFactory::NetworkRankerFactory(const NetworkWeights& weights, bool essential)
+    : weights_(weights), essential_(essential) {
+  weights_.check();
+  if (weights_.sample_size != (essential ? 5 : 7))
+    throw std::invalid_argument("filter: the model's sample size does not match the problem");
+}
+
+SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInput& in) {
+  std::vector<float> pts(size_t(d.n) * 4);
+  if (essential_) {
+    for (int i = 0; i < d.n; ++i) {  // conditioned coordinates of E are K^-1 x
+      pts[4 * i + 0] = float(d.p1[i](0)); pts[4 * i + 1] = float(d.p1[i](1));
+      pts[4 * i + 2] = float(d.p2[i](0)); pts[4 * i + 3] = float(d.p2[i](1));
+    }
+  } else {
+    double sx1, sy1, sx2, sy2;
+    unit_scale(d.x1, d.y1, in.width1, in.height1, &sx1, &sy1);
+    unit_scale(d.x2, d.y2, in.width2, in.height2, &sx2, &sy2);
+    for (int i = 0; i < d.n; ++i) {
+      pts[4 * i + 0] = float(d.x1[i] * sx1 - 1.0); pts[4 * i + 1] = float(d.y1[i] * sy1 - 1.0);
+      pts[4 * i + 2] = float(d.x2[i] * sx2 - 1.0); pts[4 * i + 3] = float(d.y2[i] * sy2 - 1.0);
+    }
+  }
+  return new NetworkRanker(weights_, pts, d.n);
+}
+
+void NetworkRankerFactory::release(SampleRanker* r) { delete r; }
+
+}  // namespace nefsac

@@ -1,0 +1,137 @@
+"""``nefsac train``: build a labelled pool, train a NeFSAC filter and export it.
+
+    nefsac train --problem E --domain driving --data kitti,poses,synthetic --out python/nefsac/models/E_driving.npz
+
+``add_arguments(parser)`` declares the options on an argparse parser; ``run(args) -> int`` executes (0 = success).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["add_arguments", "run", "main", "DATA_SOURCES"]
+
+DATA_SOURCES = ("kitti", "strecha", "tum", "poses", "synthetic")
+DEFAULT_DATA = {"driving": "kitti,poses,synthetic", "photo": "strecha,tum,poses,synthetic",
+                "generic": "poses,synthetic"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    parser.add_argument("--problem", choices=("E", "F"), required=True)
+    parser.add_argument("--domain", choices=("driving", "photo", "generic"), required=True)
+    parser.add_argument("--data", default=None,
+                        help="comma-separated sources among " + ",".join(DATA_SOURCES) +
+                             " (default per domain: driving=kitti,poses,synthetic; photo=strecha,tum,poses,synthetic)"
+                             "; or a pool .npz saved with --save-pool")
+    parser.add_argument("--out", required=True, help="output weight file (.npz)")
+    parser.add_argument("--variant", choices=("expert", "no_expert", "no_branching"), default="expert")
+    parser.add_argument("--kitti-frames", default="0-30", help="KITTI 06 frames used for training (default 0-30)")
+    parser.add_argument("--kitti-gaps", default="1-12", help="KITTI frame gaps a-b or a,b,c (default 1-12)")
+    parser.add_argument("--cached-matches-only", action="store_true",
+                        help="use only real pairs whose SIFT matches are already cached")
+    parser.add_argument("--pairs", type=int, default=900, help="real-motion synthetic-structure pairs")
+    parser.add_argument("--synthetic-pairs", type=int, default=300, help="synthetic-scene pairs")
+    parser.add_argument("--samples-per-pair", type=int, default=2048)
+    parser.add_argument("--minutes", type=float, default=15.0, help="wall-clock training budget")
+    parser.add_argument("--max-steps", type=int, default=None)
+    parser.add_argument("--batch-size", type=int, default=1024)
+    parser.add_argument("--lr", type=float, default=2e-3)
+    parser.add_argument("--eval-every", type=int, default=300)
+    parser.add_argument("--patience", type=int, default=6)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (labelling uses all cores)")
+    parser.add_argument("--save-pool", default=None, help="also save the labelled pool (.npz)")
+    parser.add_argument("--checkpoint", default=None)
+    parser.add_argument("--no-progress", action="store_true")
+    return parser
+
+
+def _frames(s: str):
+    a, b = s.split("-")
+    return int(a), int(b)
+
+
+def _gaps(s: str):
+    if "-" in s:
+        a, b = _frames(s)
+        return list(range(a, b + 1))
+    return [int(v) for v in s.split(",")]
+
+
+def build_records(args):
+    from . import dataset as D  # noqa: PLC0415
+    srcs = (args.data or DEFAULT_DATA[args.domain]).split(",")
+    bad = [s for s in srcs if s not in DATA_SOURCES]
+    if bad:
+        raise ValueError(f"unknown data source(s) {bad}; expected {DATA_SOURCES}")
+    prog = not args.no_progress
+    recs = []
+    for s in srcs:
+        if s == "kitti":
+            for ratio in (0.8, 0.9):
+                recs += D.kitti_pairs(_frames(args.kitti_frames), gaps=_gaps(args.kitti_gaps), ratio=ratio,
+                                      progress=prog, cache="only" if args.cached_matches_only else True)
+        elif s == "strecha":
+            recs += D.strecha_pairs(progress=prog)
+        elif s == "tum":
+            recs += D.tum_pairs(progress=prog)
+        elif s == "poses":
+            recs += D.pose_pairs(args.domain, args.pairs, args.seed)
+        elif s == "synthetic":
+            recs += D.synthetic_pairs(args.domain, args.synthetic_pairs, args.seed)
+    return recs, srcs
+
+
+def run(args) -> int:
+    try:
+        import torch  # noqa: F401,PLC0415
+    except ImportError:
+        print("nefsac train: PyTorch is required (pip install 'nefsac[train]')", file=sys.stderr)
+        return 2
+    from .dataset import Pool, build_pool  # noqa: PLC0415
+    from .train import TrainConfig, export_model, train_model  # noqa: PLC0415
+    t0 = time.time()
+    try:
+        if args.data and args.data.endswith(".npz") and Path(args.data).is_file():
+            pool = Pool.load(args.data)
+            srcs = [args.data]
+        else:
+            recs, srcs = build_records(args)
+            if not recs:
+                print("nefsac train: no training pairs found", file=sys.stderr)
+                return 1
+            pool = build_pool(recs, args.problem, args.samples_per_pair, seed=args.seed,
+                              progress=not args.no_progress)
+            if args.save_pool:
+                pool.save(args.save_pool)
+    except (ValueError, FileNotFoundError, OSError) as e:
+        print(f"nefsac train: {e}", file=sys.stderr)
+        return 1
+    if pool.problem != args.problem:
+        print(f"nefsac train: the pool is for problem {pool.problem}, not {args.problem}", file=sys.stderr)
+        return 1
+    t_data = time.time() - t0
+    print(f"pool: {len(pool)} samples from {len(pool.names)} pairs ({t_data:.0f} s)", file=sys.stderr)
+    cfg = TrainConfig(problem=args.problem, domain=args.domain, variant=args.variant, batch_size=args.batch_size,
+                      lr=args.lr, max_minutes=args.minutes, max_steps=args.max_steps, eval_every=args.eval_every,
+                      patience=args.patience, seed=args.seed, threads=args.threads,
+                      progress=not args.no_progress, checkpoint=args.checkpoint, max_epochs=1000)
+    res = train_model(pool, cfg, log=lambda s: print(s, file=sys.stderr))
+    summary = {"sources": srcs, "kitti_frames": args.kitti_frames, "kitti_gaps": args.kitti_gaps, **pool.summary,
+               "samples_per_pair": args.samples_per_pair, "data_seconds": round(t_data, 1)}
+    path = export_model(res, args.out, summary)
+    print(json.dumps({"out": str(path), "steps": res.steps, "seconds": round(res.seconds, 1),
+                      "best_val_loss": res.best_val_loss, "aggr_weights": res.aggr_weights}))
+    return 0
+
+
+def main(argv=None) -> int:
+    p = add_arguments(argparse.ArgumentParser(prog="nefsac train", description=__doc__.splitlines()[0]))
+    return run(p.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,115 @@
+"""NeFSAC inside the estimator: the ranked sampler, fixed and adaptive filtering, worst case, options, stats."""
+import numpy as np
+import pytest
+
+import nefsac
+from nefsac import synthetic
+from nefsac.eval.metrics import rotation_error_deg, translation_error_deg
+from nefsac.filter import ARRAY_KEYS, SampleFilter
+
+SHAPES = {"aggr_weights": (3,), "mlp1.layers.0.weight": (32, 4), "mlp1.layers.0.bias": (32,),
+          "mlp1.layers.1.weight": (32, 32), "mlp1.layers.1.bias": (32,), "mlp2.layers.0.weight": (64, 64),
+          "mlp2.layers.0.bias": (64,), "mlp2.layers.1.weight": (64, 64), "mlp2.layers.1.bias": (64,),
+          "mlp_fin.layers.0.weight": (32, 64), "mlp_fin.layers.0.bias": (32,), "mlp_fin.layers.1.weight": (3, 32),
+          "mlp_fin.layers.1.bias": (3,)}
+
+
+def random_filter(problem="E", seed=0):
+    rng = np.random.default_rng(seed)
+    arrays = {k: (rng.standard_normal(SHAPES[k]) * (0.5 if k != "aggr_weights" else 0.3) + (1 if k == "aggr_weights" else 0)).astype(np.float32)
+              for k in ARRAY_KEYS}
+    return SampleFilter(arrays, {"problem": problem, "training": {"note": "random, untrained"}})
+
+
+def pose_err(r, p):
+    if not r.success:
+        return 180.0
+    return max(rotation_error_deg(r.R, p.R), translation_error_deg(r.t, p.t))
+
+
+def hard_pairs(count=6, ratio=0.2):
+    return [synthetic.make_pair(kind="driving", n=800, inlier_ratio=ratio, noise_px=0.5, seed=100 + s)
+            for s in range(count)]
+
+
+def test_random_untrained_filter_still_finds_the_model():
+    flt = random_filter()
+    base, filt = [], []
+    for p in hard_pairs():
+        r0 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform")
+        r1 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=flt, filter_mode="fixed")
+        assert r1.success and r1.stats["samples_scored"] > 0
+        base.append(pose_err(r0, p))
+        filt.append(pose_err(r1, p))
+    assert np.median(filt) < 5.0, filt
+    assert np.median(filt) <= np.median(base) * 1.5 + 0.2, (base, filt)
+
+
+def test_fixed_filter_scores_batches_and_reports_stats():
+    p = hard_pairs(1)[0]
+    r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=random_filter(),
+                                  filter_mode="fixed", filter_batch=2000, filter_keep=100)
+    st = r.stats
+    assert st["samples_scored"] == 2000 * st["filter_batches"]
+    assert st["filter_batches"] >= 1 and st["seconds_filter"] > 0
+    r2 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=random_filter(),
+                                   filter_mode="fixed", filter_batch=1000, filter_keep=100)
+    assert r2.stats["samples_scored"] == 1000 * r2.stats["filter_batches"]
+    r3 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=random_filter(),
+                                   filter_mode="fixed", filter_batch=2000, filter_keep=50)
+    assert r3.stats["filter_batches"] != st["filter_batches"] or r3.stats["iterations"] != st["iterations"]
+
+
+def test_adaptive_filter_skips_easy_pairs():
+    p = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.8, noise_px=0.5, seed=3)
+    flt = random_filter()
+    r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, filter=flt)
+    assert r.success and r.stats["samples_scored"] == 0
+    base = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality)
+    assert np.array_equal(r.E, base.E)  # the unfiltered run, exactly
+
+
+def test_adaptive_filter_turns_on_for_hard_pairs():
+    p = hard_pairs(1, ratio=0.15)[0]
+    r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=random_filter())
+    assert r.stats["samples_scored"] > 0
+
+
+def test_filter_for_fundamental_and_problem_mismatch():
+    p = hard_pairs(1, ratio=0.4)[0]
+    r = nefsac.estimate_fundamental(p.x1, p.x2, sampler="uniform", filter=random_filter("F"), filter_mode="fixed",
+                                    image_size1=p.image_size1, image_size2=p.image_size2)
+    assert r.success and r.stats["samples_scored"] > 0
+    with pytest.raises(ValueError, match="filter"):
+        nefsac.estimate_fundamental(p.x1, p.x2, filter=random_filter("E"))
+    with pytest.raises(ValueError, match="filter"):
+        nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter=random_filter("F"))
+    with pytest.raises((ValueError, FileNotFoundError)):
+        nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter="/nonexistent/model.npz")
+
+
+def test_filtered_batch_is_deterministic_across_threads():
+    flt = random_filter()
+    pairs = [(p.x1, p.x2, p.K1, p.K2, p.quality) for p in hard_pairs(6, ratio=0.3)]
+    a = nefsac.estimate_essential_batch(pairs, threads=1, filter=flt, filter_mode="fixed", sampler="uniform")
+    b = nefsac.estimate_essential_batch(pairs, threads=3, filter=flt, filter_mode="fixed", sampler="uniform")
+    for x, y in zip(a, b):
+        assert np.array_equal(x.E, y.E) and x.stats["samples_scored"] == y.stats["samples_scored"]
+
+
+def test_reference_kitti_filter_cuts_models_on_hard_driving_pairs(shared_data):
+    ref = shared_data.parent / "reference" / "nefsac-original" / "nefsac_E_kitti.npz"
+    if not ref.exists():
+        pytest.skip("reference weights absent")
+    flt = SampleFilter.load(ref)
+    m0, m1 = [], []
+    e0, e1 = [], []
+    for p in hard_pairs(6, ratio=0.3):
+        r0 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform")
+        r1 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=flt, filter_mode="fixed")
+        m0.append(r0.stats["models_evaluated"])
+        m1.append(r1.stats["models_evaluated"])
+        e0.append(pose_err(r0, p))
+        e1.append(pose_err(r1, p))
+    assert np.median(m1) < np.median(m0), (m0, m1)
+    assert np.median(e1) < 2.0

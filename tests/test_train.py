@@ -1,0 +1,37 @@
+"""A tiny NeFSAC training run: the loss decreases and the export loads in SampleFilter."""
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from nefsac.filter import SampleFilter  # noqa: E402
+from nefsac.train import dataset as D  # noqa: E402
+from nefsac.train.precision import evaluate_precision, summarize  # noqa: E402
+from nefsac.train.train import TrainConfig, export_model, train_model  # noqa: E402
+
+
+def test_tiny_training_run(tmp_path):
+    recs = D.synthetic_pairs("driving", 6, seed=1)
+    assert len(recs) >= 4
+    pool = D.build_pool(recs, "E", samples_per_pair=512, seed=0)
+    assert pool.inputs.shape[1:] == (5, 4) and len(pool) == 512 * len(recs)
+    cfg = TrainConfig(problem="E", domain="driving", batch_size=256, max_steps=40, eval_every=20, lr=3e-3,
+                      progress=False, threads=1, val_fraction=0.2, patience=100)
+    res = train_model(pool, cfg)
+    assert res.history[-1]["train_loss"] < res.history[0]["train_loss"] * 1.05 or \
+        res.history[-1]["val_loss"] < res.history[0]["val_loss"]
+    path = export_model(res, tmp_path / "tiny_E.npz", {"pairs": len(recs)})
+    filt = SampleFilter.load(path)
+    assert filt.problem == "E" and filt.sample_size == 5
+    assert filt.meta["training"]["domain"] == "driving"
+    ls = filt.score(pool.inputs[:10])
+    assert ls.shape == (10,) and np.all(np.isfinite(ls))
+    # the native scores match the torch model
+    with torch.no_grad():
+        _, ref = res.model(torch.from_numpy(pool.inputs[:10]))
+    np.testing.assert_allclose(ls, ref.numpy(), rtol=1e-3, atol=1e-4)
+    res2 = train_model(pool, cfg)   # deterministic for a seed
+    np.testing.assert_allclose(res2.history[-1]["train_loss"], res.history[-1]["train_loss"], rtol=1e-5)
+    prec = evaluate_precision(recs[:2], "E", {"ours": filt}, num_samples=2048)
+    s = summarize(prec)
+    assert len(s["ours"]["mean"]) == 9 and 0.0 <= s["random"]["mean"][0] <= 1.0
