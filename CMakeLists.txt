@@ -11,7 +11,8 @@ endif()
 option(NEFSAC_BUILD_PYTHON "Build the nanobind extension nefsac._core" OFF)
 option(NEFSAC_BUILD_TESTS "Build the C++ unit tests (ctest)" ON)
 option(NEFSAC_NATIVE "Optimise for the building machine (-march=native)" ON)
-option(NEFSAC_SANITIZE "Sanitizers for the C++ tests, e.g. address,undefined or thread" "")
+# A string, not an option(): its value is the -fsanitize= list (empty: off).
+set(NEFSAC_SANITIZE "" CACHE STRING "Sanitizers for the C++ tests, e.g. address,undefined or thread (empty: none)")
 
 # Eigen: never downloaded. Either cmeel-eigen (PyPI) or a system Eigen (libeigen3-dev).
 if(NOT DEFINED NEFSAC_CMEEL_PREFIX)
@@ -28,7 +29,8 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(Threads REQUIRED)
 
 add_library(nefsac_flags INTERFACE)
-target_compile_options(nefsac_flags INTERFACE $<$<CONFIG:Release>:-O3> -Wall -Wextra -Wno-unused-parameter)
+target_compile_options(nefsac_flags INTERFACE $<$<CONFIG:Release>:-O3> -Wall -Wextra -Wno-unused-parameter
+  $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>)  # GCC 12 false positives inside Eigen with AVX-512
 target_compile_definitions(nefsac_flags INTERFACE EIGEN_MPL2_ONLY)
 if(NEFSAC_NATIVE)
   include(CheckCXXCompilerFlag)

@@ -29,7 +29,14 @@ NEFSAC_E = {
     "nefsac-uniform-msac": {"sampler": "uniform", "score": "msac"},
     "nefsac-magsac++": {"score": "magsac++"},
 }
-NEFSAC_F = NEFSAC_E
+# With --filter: the same estimator with the NeFSAC filter, fixed (N=10000, k=500) and adaptive.
+FILTERED = {
+    "nefsac+filter-fixed": {"filter_mode": "fixed"},
+    "nefsac+filter-adaptive": {"filter_mode": "adaptive"},
+    "nefsac-uniform+filter-fixed": {"sampler": "uniform", "filter_mode": "fixed"},
+    "nefsac-uniform+filter-adaptive": {"sampler": "uniform", "filter_mode": "adaptive"},
+    "nefsac-magsac+++filter-adaptive": {"score": "magsac++", "filter_mode": "adaptive"},
+}
 
 
 def run_nefsac(problem: str, cfg: dict, p: common.Problem, threshold: float):
@@ -65,6 +72,8 @@ def main(argv=None):
     ap.add_argument("--threshold", type=float, default=1.0)
     ap.add_argument("--methods", default="", help="comma list to restrict methods")
     ap.add_argument("--out", default="")
+    ap.add_argument("--filter", default="", help="NeFSAC model (name or path): adds the filtered configurations")
+    ap.add_argument("--no-peers", action="store_true")
     args = ap.parse_args(argv)
     try:
         import cv2
@@ -87,8 +96,12 @@ def main(argv=None):
             sets[s] = common.strecha_set()
         elif s == "tum":
             sets[s] = common.tum_set()
-    ours = NEFSAC_E if args.problem == "E" else NEFSAC_F
-    methods = list(ours) + peers.available_peers(args.problem)
+    ours = dict(NEFSAC_E)
+    if args.filter:
+        flt = nefsac.SampleFilter.load(args.filter, problem=args.problem)
+        for k, v in FILTERED.items():
+            ours[k] = {**v, "filter": flt}
+    methods = list(ours) + ([] if args.no_peers else peers.available_peers(args.problem))
     if args.methods:
         keep = set(args.methods.split(","))
         methods = [m for m in methods if m in keep]
@@ -119,7 +132,8 @@ def main(argv=None):
     table = common.markdown_table(rows, cols)
     common.RESULTS.mkdir(parents=True, exist_ok=True)
     out = Path(args.out) if args.out else common.RESULTS / f"estimators_{args.problem}.md"
-    out.write_text(f"# Estimators, problem {args.problem}, threshold {args.threshold} px, single thread\n\n"
+    out.write_text(f"# Estimators, problem {args.problem}, threshold {args.threshold} px, single thread"
+                   f"{', filter ' + args.filter if args.filter else ''}\n\n"
                    f"AUC in percent.\n\n{table}\n")
     out.with_suffix(".json").write_text(json.dumps(raw, default=float))
     print(table)

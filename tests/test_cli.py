@@ -204,6 +204,13 @@ def test_eval_report_and_plots(tmp_path, capsys):
         assert f"]({png})" in md
     per_pair = json.loads((out / "results.json").read_text())["per_pair"]
     assert len(per_pair["mag"]) == 6 and per_pair["nefsac"][0]["models"] > 0
+    assert per_pair["nefsac"][0]["cpu_seconds"] > 0 and per_pair["nefsac"][0]["wall_seconds"] > 0
+    # --replot re-renders the report and plots from results.json without estimating
+    (out / "report.md").unlink()
+    (out / "rotation_cdf.png").unlink()
+    rc, so, err = run(capsys, "eval", "--replot", out, "--no-progress")
+    assert rc == 0, err
+    assert (out / "report.md").read_text().count("| nefsac | 6 |") == 1 and (out / "rotation_cdf.png").exists()
 
 
 @need_kitti
@@ -241,6 +248,8 @@ def test_errors_one_line(tmp_path, capsys):
     rc, out, err = run(capsys, "eval", tmp_path / "missing.npz", "--out", tmp_path / "o")
     assert rc != 0 and "missing.npz" in one_line_error(err)
     s = _synthetic_set(tmp_path / "syn.npz", gaps=(1,), per_gap=1)
+    rc, out, err = run(capsys, "eval", "--out", tmp_path / "o")
+    assert rc == 2 and "SET" in one_line_error(err)
     rc, out, err = run(capsys, "eval", s, "--methods", "nefsac,ransac9000", "--out", tmp_path / "o")
     assert rc != 0 and "ransac9000" in one_line_error(err)
     rc, out, err = run(capsys, "eval", s, "--methods", "nefsac:bogus=1", "--out", tmp_path / "o")
@@ -286,10 +295,19 @@ def test_train_delegates_or_explains(capsys):
 
 
 def test_module_entry_point_subprocess(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "python") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    import nefsac  # the subprocess imports the same package (the installed one in CI, python/ in development)
+    pkg_parent = str(Path(nefsac.__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=pkg_parent + os.pathsep + os.environ.get("PYTHONPATH", ""))
     p = subprocess.run([sys.executable, "-m", "nefsac", "eval", str(tmp_path / "gone.npz"), "--out",
                         str(tmp_path / "o")], capture_output=True, text=True, env=env, timeout=60)
     assert p.returncode == 2 and "gone.npz" in one_line_error(p.stderr)
     p = subprocess.run([sys.executable, "-m", "nefsac", "--version"], capture_output=True, text=True, env=env,
                        timeout=60)
     assert p.returncode == 0 and "nefsac" in p.stdout
+
+
+def test_progress_without_tqdm(monkeypatch, capsys):
+    from nefsac import cli
+    monkeypatch.setitem(sys.modules, "tqdm", None)          # import tqdm -> ImportError
+    assert list(cli._progress(range(5), desc="work")) == [0, 1, 2, 3, 4]
+    assert "work: 5/5" in capsys.readouterr().err

@@ -192,9 +192,9 @@ def _scene(fdp, payload: bytes):
 
 
 def _mutate_points(fdp, a):
-    if fdp.ConsumeIntInRange(0, 3) == 0:
+    if fdp.ConsumeIntInRange(0, 7) == 0:
         a = _as_dtype(a, _pick(fdp, DTYPES))
-    if fdp.ConsumeIntInRange(0, 3) == 0:
+    if fdp.ConsumeIntInRange(0, 7) == 0:
         a = _inject(fdp, a)
     if fdp.ConsumeIntInRange(0, 7) == 0:
         a = _reshape(a, fdp.ConsumeIntInRange(1, 5))
@@ -208,7 +208,7 @@ def _mutate_points(fdp, a):
 
 
 def _mutate_K(fdp, K):
-    m = fdp.ConsumeIntInRange(0, 15)
+    m = fdp.ConsumeIntInRange(0, 31)
     if m == 1:
         return np.zeros((3, 3))
     if m == 2:
@@ -252,7 +252,7 @@ def _mutate_quality(fdp, q, n):
 def _options(fdp):
     out = {"max_iterations": fdp.ConsumeIntInRange(1, 40), "min_iterations": 0, "filter_batch": 64,
            "filter_keep": 8}
-    for _ in range(fdp.ConsumeIntInRange(0, 3)):
+    for _ in range(max(0, fdp.ConsumeIntInRange(-3, 3))):  # half the runs keep valid options
         name = _pick(fdp, OPTION_NAMES)
         out[name] = _pick(fdp, OPTIONS[name])
     return out
@@ -399,17 +399,20 @@ def _load(fdp, payload):
         path = _TMP / name
         with open(path, "wb") as f:
             np.savez(f, **payload_arrays)
-    return _expect_load(lambda: SampleFilter.load(path, problem=want))
+    return _expect_load(lambda: SampleFilter.load(path, problem=want), finite=mode == 0)
 
 
-def _expect_load(fn):
+def _expect_load(fn, finite=False):
     try:
         f = fn()
     except (ValueError, FileNotFoundError):
         return "ValueError"
-    # A filter that loaded must score.
+    # A filter that loaded must score (finite scores unless its weights were mutated: a finite weight of 3e38
+    # legitimately overflows float32 inference).
     ls = f.score(np.zeros((2, f.sample_size, 4), np.float32))
-    assert ls.shape == (2,) and np.all(np.isfinite(ls))
+    assert ls.shape == (2,) and ls.dtype == np.float32
+    if finite:
+        assert np.all(np.isfinite(ls)), ls
     return "ok"
 
 
@@ -453,6 +456,7 @@ def _score(fdp, payload):
 
 # ------------------------------------------------------------------------------------------------ driver
 _LAST_FILTER_IS_NAME = [False]
+_RUNS = [-1]
 _STATS = {"execs": 0, "max_cpu": 0.0, "max_wall": 0.0, "outcomes": {}}
 MAX_CPU = 1.0
 
@@ -484,12 +488,13 @@ def TestOneInput(data: bytes) -> None:
     st["outcomes"][key] = st["outcomes"].get(key, 0) + 1
     st["max_cpu"] = max(st["max_cpu"], cpu)
     st["max_wall"] = max(st["max_wall"], wall)
+    if st["execs"] % 50000 == 0 or st["execs"] == _RUNS[0]:  # libFuzzer exits from C: no atexit at the end
+        _report()
     if cpu > MAX_CPU:
         raise RuntimeError(f"hang: one execution took {cpu:.2f} s of CPU time (target {target})")
 
 
 def _report():
-    _FILTERS.clear()  # drop the native objects before interpreter shutdown
     st = _STATS
     print(f"[fuzz_estimators] executions={st['execs']} max_cpu_s={st['max_cpu']:.4f} max_wall_s={st['max_wall']:.4f}",
           flush=True)
@@ -524,6 +529,9 @@ def main():
         i = args.index("--max-cpu")
         MAX_CPU = float(args[i + 1])
         del args[i: i + 2]
+    for a in args:
+        if a.startswith("-runs="):
+            _RUNS[0] = int(a.split("=", 1)[1])
     _setup()
     atexit.register(_report)
     atheris.Setup(args, TestOneInput)

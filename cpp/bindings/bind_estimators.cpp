@@ -47,7 +47,7 @@ RansacOptions parse_options(const nb::dict& d) {
   static const char* known[] = {"threshold", "confidence", "min_iterations", "max_iterations", "seed", "sampler",
                                 "score", "sprt", "local_optimization", "lo_iterations", "lo_sample_size",
                                 "lo_irls_iterations", "lo_threshold_multiplier", "final_refinement",
-                                "refine_iterations", "degensac", "prosac_growth_max_samples", "sprt_delta",
+                                "refine_iterations", "refine_threshold_multiplier", "degensac", "prosac_growth_max_samples", "sprt_delta",
                                 "sprt_epsilon", "sprt_time_model", "filter_batch", "filter_keep", "filter_mode"};
   for (auto item : d) {
     const std::string k = nb::cast<std::string>(item.first);
@@ -74,6 +74,7 @@ RansacOptions parse_options(const nb::dict& d) {
   get_d("lo_threshold_multiplier", o.lo_threshold_multiplier);
   get_b("final_refinement", o.final_refinement);
   get_i("refine_iterations", o.refine_iterations);
+  get_d("refine_threshold_multiplier", o.refine_threshold_multiplier);
   get_b("degensac", o.degensac);
   get_i("prosac_growth_max_samples", o.prosac_growth_max_samples);
   get_d("sprt_delta", o.sprt_delta);

@@ -240,7 +240,8 @@ def load_weights(path: Union[str, os.PathLike], problem: Optional[str] = None):
             raise ValueError(f"a single {type(loaded).__name__}, not an .npz archive")
         with loaded as z:
             raw = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, RecursionError) as e:
+    except Exception as e:  # noqa: BLE001 - a damaged archive can raise almost anything (zlib.error,
+        # NotImplementedError for a flipped compression method, struct.error, UnicodeDecodeError, ...)
         raise ValueError(f"{where}: cannot read the model file (truncated or not an .npz?): {e}") from None
     if problem is not None and problem not in SAMPLE_SIZE:
         raise ValueError(f"problem must be 'E' or 'F', got {problem!r}")

@@ -39,6 +39,9 @@ class RansacOptions:
         lo_threshold_multiplier: the IRLS threshold starts at this multiple of ``threshold``. Default 3.0.
         final_refinement: nonlinear refinement on the final inliers (E on (R, t), F keeping rank 2). Default True.
         refine_iterations: Levenberg-Marquardt iterations of the final refinement. Default 20.
+        refine_threshold_multiplier: the final refinement fits the points within this multiple of
+            ``threshold`` with a robust (Cauchy) loss, which avoids the bias of truncating at the threshold.
+            Default 2.0.
         degensac: fundamental matrix only: DEGENSAC dominant-plane test and plane-and-parallax. Default True.
         prosac_growth_max_samples: PROSAC's T_N [samples]. Default 200000.
         sprt_delta, sprt_epsilon: initial SPRT estimates of the bad-model support rate and of the inlier ratio
@@ -67,6 +70,7 @@ class RansacOptions:
     lo_threshold_multiplier: float = 3.0
     final_refinement: bool = True
     refine_iterations: int = 20
+    refine_threshold_multiplier: float = 2.0
     degensac: bool = True
     prosac_growth_max_samples: int = 200000
     sprt_delta: float = 0.05
@@ -152,7 +156,7 @@ class RansacOptions:
             if not isinstance(v, bool):
                 raise ValueError(f"{name} must be a bool, got {type(v).__name__}")
 
-        num("threshold", 0.0)
+        num("threshold", 0.0, 1e300)  # the native check wants its square finite-ish too
         num("confidence", 0.0, 1.0)
         integer("min_iterations", 0, 2**63 - 1)
         integer("max_iterations", 1, 2**63 - 1)
@@ -171,6 +175,7 @@ class RansacOptions:
         num("lo_threshold_multiplier", 1.0, lo_open=False)
         boolean("final_refinement")
         integer("refine_iterations", 0)
+        num("refine_threshold_multiplier", 1.0, 1e6, lo_open=False)
         boolean("degensac")
         integer("prosac_growth_max_samples", 1)
         num("sprt_delta", 0.0, 1.0)

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <numeric>
 
 namespace nefsac {
@@ -69,10 +70,13 @@ void RankedSampler::refill(Rng& rng) {
   const auto t0 = std::chrono::steady_clock::now();
   ranker_->score(pool_.data(), batch_, scores_.data());
   std::iota(order_.begin(), order_.begin() + batch_, 0);
-  // Best k in decreasing score; ties by draw order so the result is deterministic.
+  // Best k in decreasing score; ties by draw order so the result is deterministic. A NaN score (the network
+  // overflowing float32 on extreme coordinates) ranks last: NaN in the comparison breaks the strict weak order.
   const float* s = scores_.data();
-  std::partial_sort(order_.begin(), order_.begin() + keep_, order_.begin() + batch_, [s](int a, int b) {
-    return s[a] > s[b] || (s[a] == s[b] && a < b);
+  auto key = [s](int i) { const float v = s[i]; return v == v ? v : -std::numeric_limits<float>::infinity(); };
+  std::partial_sort(order_.begin(), order_.begin() + keep_, order_.begin() + batch_, [&key](int a, int b) {
+    const float ka = key(a), kb = key(b);
+    return ka > kb || (ka == kb && a < b);
   });
   seconds_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   scored_ += batch_;

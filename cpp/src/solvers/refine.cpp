@@ -18,9 +18,10 @@
 // with weights w_i / (1 + r_i^2/s^2), accumulated point by point (no n x k Jacobian, no heap allocation).
 #include "nefsac/solvers/refine.hpp"
 
-#include <Eigen/Cholesky>
 #include <Eigen/SVD>
+#include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace nefsac {
 namespace detail {
@@ -231,14 +232,42 @@ double fundamental_system(const Mat3& U, double s, const Mat3& V, const Vec3* x1
 }
 
 // Marquardt damping: A = H + lambda * diag(H), with a floor on the diagonal so that flat directions
-// (gauge freedoms, e.g. s = 1 for F) stay solvable.
+// (gauge freedoms, e.g. s = 1 for F) stay solvable. A is solved by an in-place Cholesky factorization
+// (K <= 7); a non-positive pivot yields NaN, which the caller treats as a failed step.
 template <int K>
 Eigen::Matrix<double, K, 1> lm_step(const Eigen::Matrix<double, K, K>& H, const Eigen::Matrix<double, K, 1>& g,
                                     double lambda) {
-  Eigen::Matrix<double, K, K> A = H;
+  double A[K][K];
   const double floor = 1e-12 * (H.diagonal().maxCoeff() + 1e-300);
-  for (int k = 0; k < K; ++k) A(k, k) += lambda * std::max(H(k, k), floor) + 1e-300;
-  return A.ldlt().solve(-g);
+  for (int r = 0; r < K; ++r)
+    for (int c = 0; c <= r; ++c) A[r][c] = H(r, c);
+  for (int k = 0; k < K; ++k) A[k][k] += lambda * std::max(H(k, k), floor) + 1e-300;
+  Eigen::Matrix<double, K, 1> x;
+  for (int j = 0; j < K; ++j) {  // A = L L^T, L stored in the lower triangle of A
+    double d = A[j][j];
+    for (int k = 0; k < j; ++k) d -= A[j][k] * A[j][k];
+    if (!(d > 0.0)) {
+      x.setConstant(std::numeric_limits<double>::quiet_NaN());
+      return x;
+    }
+    A[j][j] = std::sqrt(d);
+    for (int r = j + 1; r < K; ++r) {
+      double v = A[r][j];
+      for (int k = 0; k < j; ++k) v -= A[r][k] * A[j][k];
+      A[r][j] = v / A[j][j];
+    }
+  }
+  for (int r = 0; r < K; ++r) {  // L y = -g
+    double v = -g(r);
+    for (int k = 0; k < r; ++k) v -= A[r][k] * x(k);
+    x(r) = v / A[r][r];
+  }
+  for (int r = K - 1; r >= 0; --r) {  // L^T x = y
+    double v = x(r);
+    for (int k = r + 1; k < K; ++k) v -= A[k][r] * x(k);
+    x(r) = v / A[r][r];
+  }
+  return x;
 }
 
 constexpr double kLambda0 = 1e-4;

@@ -35,7 +35,10 @@ def read_calib(path: Union[str, os.PathLike], camera: int = 0) -> Tuple[np.ndarr
         if ":" in line:
             label, line = line.split(":", 1)
             label = label.strip()
-        vals = [float(v) for v in line.split()]
+        try:
+            vals = [float(v) for v in line.split()]
+        except ValueError as e:
+            raise ValueError(f"{path}: unreadable calibration line {line[:60]!r}: {e}") from None
         if label is not None:
             labelled[label] = vals
         rows.append(vals)
@@ -56,7 +59,12 @@ def read_calib(path: Union[str, os.PathLike], camera: int = 0) -> Tuple[np.ndarr
 
 def read_poses(path: Union[str, os.PathLike]) -> np.ndarray:
     """(N, 4, 4) camera-to-world poses from a KITTI poses file (12 numbers a line)."""
-    data = np.loadtxt(path, dtype=np.float64, ndmin=2)
+    try:
+        data = np.loadtxt(path, dtype=np.float64, ndmin=2)
+    except ValueError as e:
+        raise ValueError(f"{path}: unreadable poses file: {e}") from None
+    if data.size == 0:
+        raise ValueError(f"{path}: no poses")
     if data.shape[1] == 13:          # some copies prefix a timestamp / frame index
         data = data[:, 1:]
     if data.shape[1] != 12:
@@ -99,7 +107,8 @@ class KittiSequence:
         self.images: List[Path] = sorted(p for p in img_dir.iterdir() if p.suffix.lower() in (".png", ".jpg"))
         self.poses: Optional[np.ndarray] = read_poses(poses) if poses.exists() else None
         if self.poses is not None and len(self.poses) < len(self.images):
-            self.images = self.images[: len(self.poses)]
+            raise ValueError(f"{poses}: {len(self.poses)} poses for {len(self.images)} images in {img_dir} "
+                             f"(the trajectory is shorter than the frame list)")
         self.image_size = image_size(self.images[0]) if self.images else None
 
     def __len__(self) -> int:

@@ -45,10 +45,15 @@ def read_groundtruth(path: Union[str, os.PathLike]) -> Tuple[np.ndarray, np.ndar
             line = line.strip()
             if not line or line.startswith("#"):
                 continue
-            vals = [float(v) for v in line.split()]
+            try:
+                vals = [float(v) for v in line.split()]
+            except ValueError as e:
+                raise ValueError(f"{path}: unreadable ground-truth line {line[:60]!r}: {e}") from None
             if len(vals) != 8:
                 raise ValueError(f"{path}: expected 8 numbers per line, got {len(vals)}")
             rows.append(vals)
+    if not rows:
+        raise ValueError(f"{path}: no ground-truth poses")
     data = np.array(rows)
     T = np.tile(np.eye(4), (len(data), 1, 1))
     for k, r in enumerate(data):

@@ -11,9 +11,8 @@ used to derive a pose), a threshold in pixels, and returns a :class:`PeerResult`
     models      minimal-solver models evaluated when known, else None
 
 Threshold semantics are the peers' own (OpenCV: point-to-epipolar-line distance; PoseLib and pycolmap:
-Sampson-type error; MAGSAC++: maximum noise sigma); the same pixel value is passed to all.  For E, points
-are normalised by K and the threshold divided by the mean focal length where the peer works in
-normalised coordinates.  Pose from F: E = K2^T F K1, then cv2.recoverPose on normalised points.
+Sampson-type error; MAGSAC++: maximum noise sigma); the same pixel value is passed to all.  For E, OpenCV gets
+pixels and K (its own normalisation); PoseLib, pycolmap and pymagsac get cameras from K.  Pose from F: E = K2^T F K1, then cv2.recoverPose on normalised points.
 Everything runs single-threaded where the peer allows it (cv2.setNumThreads(1); pycolmap num_threads=1).
 """
 from __future__ import annotations
@@ -116,7 +115,8 @@ _CV_F = {"FM_RANSAC": "FM_RANSAC", "RANSAC": "FM_RANSAC", "USAC_FM_8PTS": "USAC_
 
 def opencv_essential(x1, x2, K1, K2, threshold: float = 1.0, method: str = "RANSAC", confidence: float = 0.999,
                      max_iters: int = 1000, **_) -> PeerResult:
-    """cv2.findEssentialMat on K-normalised points (threshold / mean focal) + cv2.recoverPose."""
+    """cv2.findEssentialMat on pixel points with K (the two-camera overload when K1 != K2), threshold in
+    pixels as OpenCV expects, then cv2.recoverPose."""
     cv2 = _cv2()
     name = f"opencv-{method}"
     x1, x2 = _as_pts(x1), _as_pts(x2)
@@ -124,13 +124,16 @@ def opencv_essential(x1, x2, K1, K2, threshold: float = 1.0, method: str = "RANS
     K1, K2 = np.asarray(K1, float), np.asarray(K2, float)
     x1n, x2n = _normalize(x1, K1), _normalize(x2, K2)
     flag = getattr(cv2, _CV_E[method])
-    thr = threshold / _mean_focal(K1, K2)
     t0 = time.perf_counter()
     try:
         if n < 5:
             raise ValueError("fewer than 5 correspondences")
-        E, mask = cv2.findEssentialMat(x1n, x2n, np.eye(3), method=flag, prob=confidence, threshold=thr,
-                                       maxIters=int(max_iters))
+        if np.allclose(K1, K2):
+            E, mask = cv2.findEssentialMat(x1, x2, K1, method=flag, prob=confidence, threshold=float(threshold),
+                                           maxIters=int(max_iters))
+        else:
+            E, mask = cv2.findEssentialMat(x1, x2, K1, None, K2, None, method=flag, prob=confidence,
+                                           threshold=float(threshold))
     except (cv2.error, ValueError) as e:
         return _failed(name, n, time.perf_counter() - t0, str(e).strip().splitlines()[-1])
     if E is None or E.shape[0] < 3:

@@ -227,8 +227,9 @@ def plot_gap_cdfs(results: Results, out_dir: Union[str, os.PathLike], reference:
         return []
     ref = reference if reference in results else methods[0]
     others = [m for m in methods if m != ref] or [None]
-    cmap = plt.get_cmap("viridis" if len(gaps) > 2 else "tab10")
-    colours = {g: cmap(0.05 + 0.85 * k / max(1, len(gaps) - 1)) if len(gaps) > 2 else cmap(k)
+    # ordinal palette (small gap: dark blue-purple -> large gap: orange), well separated up to ~10 gaps
+    cmap = plt.get_cmap("plasma" if len(gaps) > 2 else "tab10")
+    colours = {g: cmap(0.82 * k / max(1, len(gaps) - 1)) if len(gaps) > 2 else cmap(k)
                for k, g in enumerate(gaps)}
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -45,6 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--threads", type=int, default=1, help="torch threads (labelling uses all cores)")
     parser.add_argument("--save-pool", default=None, help="also save the labelled pool (.npz)")
     parser.add_argument("--checkpoint", default=None)
+    parser.add_argument("--init", default=None, help="fine-tune from a checkpoint of ours (--checkpoint output)")
+    parser.add_argument("--real-weight", type=int, default=1,
+                        help="repeat the samples of real (SIFT) pairs this many times in the pool")
     parser.add_argument("--no-progress", action="store_true")
     return parser
 
@@ -113,15 +116,18 @@ def run(args) -> int:
     if pool.problem != args.problem:
         print(f"nefsac train: the pool is for problem {pool.problem}, not {args.problem}", file=sys.stderr)
         return 1
+    pool = pool.oversample_real(args.real_weight)
     t_data = time.time() - t0
     print(f"pool: {len(pool)} samples from {len(pool.names)} pairs ({t_data:.0f} s)", file=sys.stderr)
     cfg = TrainConfig(problem=args.problem, domain=args.domain, variant=args.variant, batch_size=args.batch_size,
                       lr=args.lr, max_minutes=args.minutes, max_steps=args.max_steps, eval_every=args.eval_every,
                       patience=args.patience, seed=args.seed, threads=args.threads,
-                      progress=not args.no_progress, checkpoint=args.checkpoint, max_epochs=1000)
+                      progress=not args.no_progress, checkpoint=args.checkpoint, max_epochs=1000,
+                      init=args.init)
     res = train_model(pool, cfg, log=lambda s: print(s, file=sys.stderr))
     summary = {"sources": srcs, "kitti_frames": args.kitti_frames, "kitti_gaps": args.kitti_gaps, **pool.summary,
-               "samples_per_pair": args.samples_per_pair, "data_seconds": round(t_data, 1)}
+               "samples_per_pair": args.samples_per_pair, "data_seconds": round(t_data, 1),
+               "real_weight": args.real_weight, "init": args.init}
     path = export_model(res, args.out, summary)
     print(json.dumps({"out": str(path), "steps": res.steps, "seconds": round(res.seconds, 1),
                       "best_val_loss": res.best_val_loss, "aggr_weights": res.aggr_weights}))

@@ -74,6 +74,18 @@ class Pool:
         return Pool(self.problem, self.inputs[mask], {k: v[mask] for k, v in self.errors.items()},
                     self.pair_id[mask], self.names, dict(self.summary))
 
+    def real_mask(self) -> np.ndarray:
+        """Samples of real image pairs (SIFT matches: KITTI, Strecha, TUM)."""
+        real = np.array([n.startswith(("kitti/", "strecha/", "tum/")) for n in self.names])
+        return real[self.pair_id] if len(real) else np.zeros(len(self), bool)
+
+    def oversample_real(self, times: int) -> "Pool":
+        """The pool with the samples of real pairs repeated ``times`` times in all (1: unchanged)."""
+        if times <= 1:
+            return self
+        idx = np.concatenate([np.arange(len(self))] + [np.flatnonzero(self.real_mask())] * (times - 1))
+        return self.subset(idx)
+
     def save(self, path) -> None:
         np.savez(path, inputs=self.inputs, pair_id=self.pair_id, names=np.array(self.names),
                  problem=np.array(self.problem), **{f"err_{k}": v for k, v in self.errors.items()})
@@ -82,7 +94,10 @@ class Pool:
     def load(cls, path) -> "Pool":
         with np.load(path, allow_pickle=False) as z:
             errs = {k[4:]: z[k] for k in z.files if k.startswith("err_")}
-            return cls(str(z["problem"]), z["inputs"], errs, z["pair_id"], [str(s) for s in z["names"]])
+            names = [str(s) for s in z["names"]]
+            return cls(str(z["problem"]), z["inputs"], errs, z["pair_id"], names,
+                       {"pairs": len(names), "samples": int(len(z["inputs"])), "pool_file": str(path),
+                        "real_pairs": int(sum(n.startswith(("kitti/", "strecha/", "tum/")) for n in names))})
 
 
 def shared_root() -> Path:

@@ -57,6 +57,7 @@ class TrainConfig:
     threads: int = 2
     progress: bool = True
     checkpoint: Optional[str] = None  # path of the best-model checkpoint (torch state dict)
+    init: Optional[str] = None        # start from this checkpoint of ours (fine-tuning); None: from scratch
 
 
 @dataclass
@@ -174,6 +175,8 @@ def train_model(pool: Pool, config: TrainConfig, val_pool: Optional[Pool] = None
             net.aggr_weights.copy_(torch.tensor([1.0, 0.0, 0.0]))
         elif config.variant == "no_expert" or not has_expert:
             net.aggr_weights.copy_(torch.tensor([1.0, 1.0, 0.0]))
+    if config.init:
+        net.load_state_dict(torch.load(config.init, weights_only=False)["state_dict"])
     freeze_w = config.variant == "no_branching"
     w_mask = torch.tensor([1.0, 1.0, 1.0 if (has_expert and config.variant == "expert") else 0.0])
     opt = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
@@ -212,7 +215,7 @@ def train_model(pool: Pool, config: TrainConfig, val_pool: Optional[Pool] = None
             with torch.no_grad():
                 net.aggr_weights.clamp_(min=0.0)
                 net.aggr_weights.mul_(w_mask if not freeze_w else 1.0)
-            running.append(float(loss))
+            running.append(float(loss.detach()))
             step += 1
             if bar is not None:
                 bar.update(1)

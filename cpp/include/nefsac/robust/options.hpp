@@ -26,6 +26,7 @@ struct RansacOptions {
   double lo_threshold_multiplier = 3.0;  // IRLS starts at this multiple of the threshold
   bool final_refinement = true;  // nonlinear refinement on the final inliers (E: on (R, t); F: rank 2)
   int refine_iterations = 20;    // LM iterations of the final refinement
+  double refine_threshold_multiplier = 2.0;  // the final refinement uses points within this x threshold
   bool degensac = true;          // F only: DEGENSAC homography test + plane-and-parallax
   int prosac_growth_max_samples = 200000;  // PROSAC's T_N
   double sprt_delta = 0.05;      // initial SPRT delta (probability a point fits a bad model), adapted
@@ -48,6 +49,7 @@ struct RansacOptions {
     if (lo_irls_iterations < 0) return "lo_irls_iterations must be >= 0";
     if (!(lo_threshold_multiplier >= 1.0)) return "lo_threshold_multiplier must be >= 1";
     if (refine_iterations < 0) return "refine_iterations must be >= 0";
+    if (!(refine_threshold_multiplier >= 1.0 && refine_threshold_multiplier < 1e6)) return "refine_threshold_multiplier must be >= 1";
     if (prosac_growth_max_samples < 1) return "prosac_growth_max_samples must be >= 1";
     if (!(sprt_delta > 0.0 && sprt_delta < 1.0)) return "sprt_delta must be in (0, 1)";
     if (!(sprt_epsilon > 0.0 && sprt_epsilon < 1.0)) return "sprt_epsilon must be in (0, 1)";

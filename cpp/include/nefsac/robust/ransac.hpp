@@ -149,16 +149,20 @@ class Ransac {
       st.seconds_total = seconds_since(t_start);
       return;
     }
-    // Final refinement on the inliers, kept only when it lowers the cost.
+    // Final refinement: LM (robust Cauchy loss at the threshold) on the points within
+    // refine_threshold_multiplier x threshold, twice (re-selecting the points). The truncation at exactly the
+    // threshold would bias the fit towards the points it already explains; the wider selection with the
+    // robust loss does not. A result is kept unless it loses more than 5% of the inliers.
     const auto t_ref = Clock::now();
     if (opt_.final_refinement && best_inliers >= Problem::kNonMinimal) {
+      const double mult = opt_.refine_threshold_multiplier;
       for (int round = 0; round < 2; ++round) {
-        const int k = collect(d_.to_pixels(best), scorer_.threshold_sq(), true);
+        const int k = collect(d_.to_pixels(best), scorer_.threshold_sq() * mult * mult, true);
         if (k < Problem::kNonMinimal) break;
         Mat3 M = best;
         if (!P_.refine(idx_buf_.data(), w_buf_.data(), k, opt_.refine_iterations, loss_scale(), &M)) break;
         const Eval ev = evaluate(d_.to_pixels(M), std::numeric_limits<double>::infinity(), false);
-        if (!(ev.cost < best_cost)) break;
+        if (ev.fits < 0.95 * best_inliers) break;
         best = M; best_cost = ev.cost; best_inliers = ev.fits;
       }
     }
