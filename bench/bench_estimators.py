@@ -41,15 +41,15 @@ FILTERED = {
 
 def run_nefsac(problem: str, cfg: dict, p: common.Problem, threshold: float):
     if problem == "E":
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, threshold=threshold, **cfg)
-        dt = time.perf_counter() - t0
+        dt = time.process_time() - t0
         R, t = (r.R, r.t) if r.success else (None, None)
     else:
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         r = nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, image_size1=p.size1, image_size2=p.size2,
                                         threshold=threshold, **cfg)
-        dt = time.perf_counter() - t0
+        dt = time.process_time() - t0
         R = t = None  # timed: the F estimation alone, as for the peers
         if r.success:
             R, t, _ = peers.pose_from_fundamental(r.F, p.x1, p.x2, p.K1, p.K2, r.inliers)
@@ -75,6 +75,8 @@ def main(argv=None):
     ap.add_argument("--filter", default="", help="NeFSAC model (name or path): adds the filtered configurations")
     ap.add_argument("--no-peers", action="store_true")
     args = ap.parse_args(argv)
+    # CPU time of the process (all its threads): robust to a loaded machine, and it would count helper threads.
+    peers._clock = time.process_time
     try:
         import cv2
         cv2.setNumThreads(1)

@@ -33,15 +33,18 @@ def main(argv=None) -> int:
     print(f"Synthetic driving pair: {args.n} matches, inlier ratio {args.inlier_ratio}, noise 0.7 px")
     with np.printoptions(precision=4, suppress=True):
         print("true R:\n", pair.R, "\ntrue t:", pair.t)
-    configs = [("nefsac (no filter)", {})]
+    configs = [("nefsac, PROSAC on match quality, no filter", {}, True),
+               ("nefsac, uniform sampling (no match quality), no filter", {}, False)]
     try:
         from nefsac.filter import available_models
         if "E_driving" in available_models():
-            configs.append(("nefsac + NeFSAC filter 'driving'", {"filter": "driving"}))
+            configs.insert(1, ("nefsac, PROSAC + NeFSAC filter 'driving' (adaptive)", {"filter": "driving"}, True))
+            configs.append(("nefsac, uniform + NeFSAC filter 'driving' (adaptive)", {"filter": "driving"}, False))
     except Exception:  # filter module not available in this build
         pass
-    for name, ov in configs:
-        res = nefsac.estimate_essential(pair.x1, pair.x2, pair.K1, pair.K2, quality=pair.quality, **ov)
+    for name, ov, use_quality in configs:
+        res = nefsac.estimate_essential(pair.x1, pair.x2, pair.K1, pair.K2,
+                                        quality=pair.quality if use_quality else None, **ov)
         st = res.stats
         print(f"\n{name}: success={res.success} ({res.reason})")
         with np.printoptions(precision=4, suppress=True):

@@ -23,6 +23,9 @@ from typing import Callable, Dict, Optional
 
 import numpy as np
 
+#: the clock of the wrappers' ``seconds`` (benchmarks on a loaded machine may set time.process_time)
+_clock = time.perf_counter
+
 __all__ = ["PeerResult", "ESSENTIAL_PEERS", "FUNDAMENTAL_PEERS", "run_peer", "available_peers",
            "opencv_essential", "opencv_fundamental", "poselib_essential", "poselib_fundamental",
            "pycolmap_essential", "pycolmap_fundamental", "pymagsac_essential", "pymagsac_fundamental",
@@ -124,7 +127,7 @@ def opencv_essential(x1, x2, K1, K2, threshold: float = 1.0, method: str = "RANS
     K1, K2 = np.asarray(K1, float), np.asarray(K2, float)
     x1n, x2n = _normalize(x1, K1), _normalize(x2, K2)
     flag = getattr(cv2, _CV_E[method])
-    t0 = time.perf_counter()
+    t0 = _clock()
     try:
         if n < 5:
             raise ValueError("fewer than 5 correspondences")
@@ -135,13 +138,13 @@ def opencv_essential(x1, x2, K1, K2, threshold: float = 1.0, method: str = "RANS
             E, mask = cv2.findEssentialMat(x1, x2, K1, None, K2, None, method=flag, prob=confidence,
                                            threshold=float(threshold))
     except (cv2.error, ValueError) as e:
-        return _failed(name, n, time.perf_counter() - t0, str(e).strip().splitlines()[-1])
+        return _failed(name, n, _clock() - t0, str(e).strip().splitlines()[-1])
     if E is None or E.shape[0] < 3:
-        return _failed(name, n, time.perf_counter() - t0, "no model")
+        return _failed(name, n, _clock() - t0, "no model")
     E = E[:3]
     inl = mask.reshape(-1) > 0 if mask is not None else np.ones(n, bool)
     R, t, _ = pose_from_essential(E, x1n, x2n, inl)
-    sec = time.perf_counter() - t0
+    sec = _clock() - t0
     return PeerResult(name=name, R=R, t=t, model=E, inliers=inl, seconds=sec)
 
 
@@ -152,23 +155,23 @@ def opencv_fundamental(x1, x2, K1=None, K2=None, threshold: float = 1.0, method:
     x1, x2 = _as_pts(x1), _as_pts(x2)
     n = len(x1)
     flag = getattr(cv2, _CV_F[method])
-    t0 = time.perf_counter()
+    t0 = _clock()
     try:
         if n < 8:
             raise ValueError("fewer than 8 correspondences")
         F, mask = cv2.findFundamentalMat(x1, x2, method=flag, ransacReprojThreshold=threshold,
                                          confidence=confidence, maxIters=int(max_iters))
     except (cv2.error, ValueError) as e:
-        return _failed(name, n, time.perf_counter() - t0, str(e).strip().splitlines()[-1])
+        return _failed(name, n, _clock() - t0, str(e).strip().splitlines()[-1])
     if F is None or F.shape[0] < 3:
-        return _failed(name, n, time.perf_counter() - t0, "no model")
+        return _failed(name, n, _clock() - t0, "no model")
     F = F[:3]
     inl = mask.reshape(-1) > 0 if mask is not None else np.ones(n, bool)
     R = t = None
-    t_estimate = time.perf_counter() - t0  # F estimation alone, before pose recovery
+    t_estimate = _clock() - t0  # F estimation alone, before pose recovery
     if K1 is not None and K2 is not None:
         R, t, _ = pose_from_fundamental(F, x1, x2, K1, K2, inl)
-    return PeerResult(name=name, R=R, t=t, model=F, inliers=inl, seconds=time.perf_counter() - t0,
+    return PeerResult(name=name, R=R, t=t, model=F, inliers=inl, seconds=_clock() - t0,
                       extra={"seconds_estimate": t_estimate})
 
 
@@ -188,15 +191,15 @@ def poselib_essential(x1, x2, K1, K2, threshold: float = 1.0, image_size1=None, 
     n = len(x1)
     opt = {"max_epipolar_error": float(threshold), "max_iterations": int(max_iters),
            "min_iterations": int(min_iters), "success_prob": float(confidence), "seed": int(seed)}
-    t0 = time.perf_counter()
+    t0 = _clock()
     try:
         if n < 5:
             raise ValueError("fewer than 5 correspondences")
         pose, info = poselib.estimate_relative_pose(x1, x2, _poselib_camera(K1, image_size1),
                                                     _poselib_camera(K2, image_size2), opt, {})
     except (RuntimeError, ValueError) as e:
-        return _failed("poselib", n, time.perf_counter() - t0, str(e))
-    sec = time.perf_counter() - t0
+        return _failed("poselib", n, _clock() - t0, str(e))
+    sec = _clock() - t0
     inl = np.asarray(info.get("inliers", []), bool).reshape(-1)
     if inl.size != n:
         inl = np.zeros(n, bool)
@@ -218,26 +221,26 @@ def poselib_fundamental(x1, x2, K1=None, K2=None, threshold: float = 1.0, max_it
     n = len(x1)
     opt = {"max_epipolar_error": float(threshold), "max_iterations": int(max_iters),
            "min_iterations": int(min_iters), "success_prob": float(confidence), "seed": int(seed)}
-    t0 = time.perf_counter()
+    t0 = _clock()
     try:
         if n < 7:
             raise ValueError("fewer than 7 correspondences")
         F, info = poselib.estimate_fundamental(x1, x2, opt, {})
     except (RuntimeError, ValueError) as e:
-        return _failed("poselib-F", n, time.perf_counter() - t0, str(e))
+        return _failed("poselib-F", n, _clock() - t0, str(e))
     F = np.asarray(F, float)
     inl = np.asarray(info.get("inliers", []), bool).reshape(-1)
     if inl.size != n:
         inl = np.zeros(n, bool)
     if info.get("num_inliers", 0) == 0:
         return PeerResult(name="poselib-F", R=None, t=None, model=None, inliers=inl,
-                          seconds=time.perf_counter() - t0, iterations=int(info.get("iterations", 0)),
+                          seconds=_clock() - t0, iterations=int(info.get("iterations", 0)),
                           error="no model")
     R = t = None
-    t_estimate = time.perf_counter() - t0  # F estimation alone, before pose recovery
+    t_estimate = _clock() - t0  # F estimation alone, before pose recovery
     if K1 is not None and K2 is not None:
         R, t, _ = pose_from_fundamental(F, x1, x2, K1, K2, inl)
-    return PeerResult(name="poselib-F", R=R, t=t, model=F, inliers=inl, seconds=time.perf_counter() - t0,
+    return PeerResult(name="poselib-F", R=R, t=t, model=F, inliers=inl, seconds=_clock() - t0,
                       iterations=int(info.get("iterations", 0)), extra={"seconds_estimate": t_estimate})
 
 
@@ -269,7 +272,7 @@ def pycolmap_essential(x1, x2, K1, K2, threshold: float = 1.0, image_size1=None,
     import pycolmap  # noqa: PLC0415
     x1, x2 = _as_pts(x1), _as_pts(x2)
     n = len(x1)
-    t0 = time.perf_counter()
+    t0 = _clock()
     try:
         if n < 5:
             raise ValueError("fewer than 5 correspondences")
@@ -277,8 +280,8 @@ def pycolmap_essential(x1, x2, K1, K2, threshold: float = 1.0, image_size1=None,
                                                _colmap_camera(K2, image_size2),
                                                _colmap_options(threshold, confidence, max_iters, min_iters, seed))
     except (RuntimeError, ValueError) as e:
-        return _failed("pycolmap", n, time.perf_counter() - t0, str(e))
-    sec = time.perf_counter() - t0
+        return _failed("pycolmap", n, _clock() - t0, str(e))
+    sec = _clock() - t0
     if r is None:
         return _failed("pycolmap", n, sec, "no model")
     rig = r["cam2_from_cam1"]
@@ -293,23 +296,23 @@ def pycolmap_fundamental(x1, x2, K1=None, K2=None, threshold: float = 1.0, confi
     import pycolmap  # noqa: PLC0415
     x1, x2 = _as_pts(x1), _as_pts(x2)
     n = len(x1)
-    t0 = time.perf_counter()
+    t0 = _clock()
     try:
         if n < 7:
             raise ValueError("fewer than 7 correspondences")
         r = pycolmap.estimate_fundamental_matrix(x1, x2,
                                                  _colmap_options(threshold, confidence, max_iters, min_iters, seed))
     except (RuntimeError, ValueError) as e:
-        return _failed("pycolmap-F", n, time.perf_counter() - t0, str(e))
+        return _failed("pycolmap-F", n, _clock() - t0, str(e))
     if r is None:
-        return _failed("pycolmap-F", n, time.perf_counter() - t0, "no model")
+        return _failed("pycolmap-F", n, _clock() - t0, "no model")
     F = np.asarray(r["F"], float)
     inl = np.asarray(r["inlier_mask"], bool).reshape(-1)
     R = t = None
-    t_estimate = time.perf_counter() - t0  # F estimation alone, before pose recovery
+    t_estimate = _clock() - t0  # F estimation alone, before pose recovery
     if K1 is not None and K2 is not None:
         R, t, _ = pose_from_fundamental(F, x1, x2, K1, K2, inl)
-    return PeerResult(name="pycolmap-F", R=R, t=t, model=F, inliers=inl, seconds=time.perf_counter() - t0,
+    return PeerResult(name="pycolmap-F", R=R, t=t, model=F, inliers=inl, seconds=_clock() - t0,
                       extra={"seconds_estimate": t_estimate})
 
 
@@ -332,7 +335,7 @@ def pymagsac_essential(x1, x2, K1, K2, threshold: float = 1.0, image_size1=None,
     corr = np.ascontiguousarray(np.hstack([x1, x2]))
     probs = np.zeros(0) if probabilities is None else np.ascontiguousarray(probabilities, dtype=np.float64)
     sampler = 0 if probabilities is None else 4
-    t0 = time.perf_counter()
+    t0 = _clock()
     try:
         if n < 5:
             raise ValueError("fewer than 5 correspondences")
@@ -341,13 +344,13 @@ def pymagsac_essential(x1, x2, K1, K2, threshold: float = 1.0, image_size1=None,
                                                conf=float(confidence), min_iters=int(min_iters),
                                                max_iters=int(max_iters))
     except (RuntimeError, ValueError) as e:
-        return _failed("pymagsac", n, time.perf_counter() - t0, str(e))
+        return _failed("pymagsac", n, _clock() - t0, str(e))
     inl = np.asarray(mask, bool).reshape(-1)
     if E is None or np.asarray(E).shape != (3, 3) or inl.sum() < 5:
-        return _failed("pymagsac", n, time.perf_counter() - t0, "no model")
+        return _failed("pymagsac", n, _clock() - t0, "no model")
     E = np.asarray(E, float)
     R, t, _ = pose_from_essential(E, _normalize(x1, K1), _normalize(x2, K2), inl)
-    return PeerResult(name="pymagsac", R=R, t=t, model=E, inliers=inl, seconds=time.perf_counter() - t0)
+    return PeerResult(name="pymagsac", R=R, t=t, model=E, inliers=inl, seconds=_clock() - t0)
 
 
 def pymagsac_fundamental(x1, x2, K1=None, K2=None, threshold: float = 1.0, image_size1=None, image_size2=None,
@@ -364,7 +367,7 @@ def pymagsac_fundamental(x1, x2, K1=None, K2=None, threshold: float = 1.0, image
     corr = np.ascontiguousarray(np.hstack([x1, x2]))
     probs = np.zeros(0) if probabilities is None else np.ascontiguousarray(probabilities, dtype=np.float64)
     sampler = 0 if probabilities is None else 4
-    t0 = time.perf_counter()
+    t0 = _clock()
     try:
         if n < 7:
             raise ValueError("fewer than 7 correspondences")
@@ -373,16 +376,16 @@ def pymagsac_fundamental(x1, x2, K1=None, K2=None, threshold: float = 1.0, image
                                                  conf=float(confidence), min_iters=int(min_iters),
                                                  max_iters=int(max_iters))
     except (RuntimeError, ValueError) as e:
-        return _failed("pymagsac-F", n, time.perf_counter() - t0, str(e))
+        return _failed("pymagsac-F", n, _clock() - t0, str(e))
     inl = np.asarray(mask, bool).reshape(-1)
     if F is None or np.asarray(F).shape != (3, 3) or inl.sum() < 7:
-        return _failed("pymagsac-F", n, time.perf_counter() - t0, "no model")
+        return _failed("pymagsac-F", n, _clock() - t0, "no model")
     F = np.asarray(F, float)
     R = t = None
-    t_estimate = time.perf_counter() - t0  # F estimation alone, before pose recovery
+    t_estimate = _clock() - t0  # F estimation alone, before pose recovery
     if K1 is not None and K2 is not None:
         R, t, _ = pose_from_fundamental(F, x1, x2, K1, K2, inl)
-    return PeerResult(name="pymagsac-F", R=R, t=t, model=F, inliers=inl, seconds=time.perf_counter() - t0,
+    return PeerResult(name="pymagsac-F", R=R, t=t, model=F, inliers=inl, seconds=_clock() - t0,
                       extra={"seconds_estimate": t_estimate})
 
 
