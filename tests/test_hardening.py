@@ -367,6 +367,15 @@ def test_unknown_option_keys(pair, problem, batch):
         _core.estimate_fundamental(pair.x1, pair.x2, None, {"sampler": "nope"})
     with pytest.raises(ValueError, match="options.threshold"):
         _core.estimate_fundamental(pair.x1, pair.x2, None, {"threshold": -1.0})
+    # ... and values of the wrong type or range (were std::bad_cast RuntimeErrors, or silently truncated)
+    for opts, match in [({"lo_iterations": 2**40}, "options.lo_iterations: out of range"),
+                        ({"filter_batch": 2**31}, "options.filter_batch: out of range"),
+                        ({"max_iterations": 2**63}, "options.max_iterations: expected an integer"),
+                        ({"threshold": "x"}, "options.threshold: expected a number"),
+                        ({"sprt": "yes"}, "options.sprt: expected a bool"),
+                        ({"seed": -1}, "options.seed: expected an integer")]:
+        with pytest.raises(ValueError, match=match):
+            _core.estimate_fundamental(pair.x1, pair.x2, None, opts)
 
 
 def test_numpy_scalars_are_valid_option_values(pair):

@@ -5,6 +5,8 @@
 #include <nanobind/stl/vector.h>
 
 #include <cstring>
+#include <limits>
+#include <type_traits>
 #include <stdexcept>
 #include <string>
 
@@ -55,14 +57,35 @@ RansacOptions parse_options(const nb::dict& d) {
     for (const char* kk : known) ok |= (k == kk);
     if (!ok) throw nb::value_error(("unknown option '" + k + "'").c_str());
   }
-  auto get_d = [&](const char* k, double& v) { if (d.contains(k)) v = nb::cast<double>(d[k]); };
-  auto get_i = [&](const char* k, auto& v) { if (d.contains(k)) v = nb::cast<int64_t>(d[k]); };
-  auto get_b = [&](const char* k, bool& v) { if (d.contains(k)) v = nb::cast<bool>(d[k]); };
+  // A value of the wrong type or out of the field's range is a ValueError naming the option (not
+  // std::bad_cast, not a silent truncation of e.g. 2**40 into an int field).
+  auto bad = [](const char* k, const char* what) {
+    return nb::value_error((std::string("options.") + k + ": " + what).c_str());
+  };
+  auto get_d = [&](const char* k, double& v) {
+    if (!d.contains(k)) return;
+    try { v = nb::cast<double>(d[k]); } catch (const nb::cast_error&) { throw bad(k, "expected a number"); }
+  };
+  auto get_i = [&](const char* k, auto& v) {
+    if (!d.contains(k)) return;
+    using T = std::decay_t<decltype(v)>;
+    int64_t x;
+    try { x = nb::cast<int64_t>(d[k]); } catch (const nb::cast_error&) { throw bad(k, "expected an integer within int64"); }
+    if (x < int64_t(std::numeric_limits<T>::min()) || x > int64_t(std::numeric_limits<T>::max()))
+      throw bad(k, "out of range of the native field");
+    v = T(x);
+  };
+  auto get_b = [&](const char* k, bool& v) {
+    if (!d.contains(k)) return;
+    try { v = nb::cast<bool>(d[k]); } catch (const nb::cast_error&) { throw bad(k, "expected a bool"); }
+  };
   get_d("threshold", o.threshold);
   get_d("confidence", o.confidence);
   get_i("min_iterations", o.min_iterations);
   get_i("max_iterations", o.max_iterations);
-  if (d.contains("seed")) o.seed = nb::cast<uint64_t>(d["seed"]);
+  if (d.contains("seed")) {
+    try { o.seed = nb::cast<uint64_t>(d["seed"]); } catch (const nb::cast_error&) { throw bad("seed", "expected an integer in [0, 2**64)"); }
+  }
   o.sampler = parse_enum(d, "sampler", {{"uniform", SamplerKind::Uniform}, {"prosac", SamplerKind::Prosac}}, o.sampler);
   o.score = parse_enum(d, "score", {{"msac", ScoreKind::Msac}, {"magsac++", ScoreKind::MagsacPP}}, o.score);
   get_b("sprt", o.sprt);

@@ -101,15 +101,18 @@ Result estimate_essential(const PairInput& in, const RansacOptions& opt, RankerF
   }
   if (ransac.ranker()) filter->release(ransac.ranker());
   if (res.inliers.empty()) { res.inliers.assign(in.n, 0); res.stats.seconds_total = seconds_since(t0); return res; }
-  // Pose from all inliers; zero-motion check on their parallax.
-  std::vector<Vec3> a, b;
+  // Pose from all inliers; zero-motion check on their parallax. The inliers' normalized points are compacted
+  // to the front of d.p1 / d.p2 (nothing reads them after the loop) instead of being copied: at n = 10^6 the
+  // copies (grown by push_back) were the estimate's peak memory.
   std::vector<double> flow;
+  flow.reserve(size_t(res.num_inliers));
+  int k = 0;
   for (int i = 0; i < d.n; ++i)
     if (res.inliers[i]) {
-      a.push_back(d.p1[i]); b.push_back(d.p2[i]);
+      d.p1[k] = d.p1[i]; d.p2[k] = d.p2[i]; ++k;
       flow.push_back(std::hypot(d.x2[i] - d.x1[i], d.y2[i] - d.y1[i]));
     }
-  const int in_front = pose_from_essential(res.model, a.data(), b.data(), int(a.size()), &res.pose);
+  const int in_front = pose_from_essential(res.model, d.p1.data(), d.p2.data(), k, &res.pose);
   res.success = res.num_inliers >= EssentialProblem::kMinimal && in_front > 0;
   if (!res.success && res.reason != Reason::NoModel) res.reason = Reason::NoModel;
   if (res.success && input_degenerate(d, opt.threshold, res.inliers.data())) {

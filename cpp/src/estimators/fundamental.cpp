@@ -124,6 +124,7 @@ Result estimate_fundamental(const PairInput& in, const RansacOptions& opt, Ranke
   res.success = res.num_inliers >= FundamentalProblem::kMinimal + 1;
   if (!res.success) res.reason = Reason::NoModel;
   std::vector<double> flow;
+  flow.reserve(size_t(res.num_inliers));
   for (int i = 0; i < d.n; ++i)
     if (res.inliers[i]) flow.push_back(std::hypot(d.x2[i] - d.x1[i], d.y2[i] - d.y1[i]));
   if (res.success && input_degenerate(d, opt.threshold, res.inliers.data())) {

@@ -44,8 +44,10 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            while no model is found; c_sample: measured cost per examined sample), with the predicted cost
 //            filtered: rem / g0 examined samples (g0 = kFilterPriorGain) plus ceil(rem / g0 / k) batches of N
 //            scored samples (c_score: measured) plus the one-time per-correspondence feature cache, and filters
-//            only when that is cheaper. k = min(filter_keep, max(16, rem / g0)), N = k * filter_batch / filter_keep.
-constexpr double kFilterPriorGain = 4.0;  // assumed precision gain of a trained filter (measured: 3x-60x)
+//            only when that is cheaper. k = min(filter_keep, max(16, rem / 16)) (64, doubling per batch, while no
+//            model is known), N = k * filter_batch / filter_keep.
+constexpr double kFilterPriorGain = 4.0;   // assumed precision gain of a trained filter (measured: 3x-60x)
+constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
 
 struct FilterControl {
   RankedSampler* ranked = nullptr;  // null: no filter
@@ -200,7 +202,10 @@ class Ransac {
       } else {
         const int64_t rem = have ? std::max<int64_t>(0, std::max<int64_t>(needed, opt_.min_iterations) - it)
                                  : opt_.max_iterations - it;
-        k = int(std::min<int64_t>(keep, std::max<int64_t>(16, int64_t(double(rem) / kFilterPriorGain))));
+        // Batches are sized for an optimistic gain (a batch too small only means drawing another one); while
+        // no model is known they start at k = 64 and double with each batch.
+        const int64_t want = have ? int64_t(double(rem) / kFilterBatchGain) : (int64_t(64) << std::min<int64_t>(20, rs.batches()));
+        k = int(std::min<int64_t>(keep, std::max<int64_t>(16, want)));
         N = int(std::min<int64_t>(batch, std::max<int64_t>(k, int64_t(k) * batch / keep)));
         // Measured cost of an examined sample (sampling, solver, scoring, LO) and of scoring one sample.
         const double c_sample = (st.seconds_sampling + st.seconds_solver + st.seconds_scoring + st.seconds_lo) /
