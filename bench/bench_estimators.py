@@ -111,19 +111,21 @@ def main(argv=None):
     for set_name, problems in sets.items():
         print(f"== {set_name}: {len(problems)} pairs, median {int(np.median([len(p.x1) for p in problems]))} matches",
               flush=True)
-        for m in methods:
-            recs = []
-            for p in problems:
+        # Pairs outer, methods inner: every method meets the same machine load (the machine is noisy).
+        recs = {m: [] for m in methods}
+        for p in problems:
+            for m in methods:
                 if m in ours:
                     R, t, dt, models = run_nefsac(args.problem, ours[m], p, args.threshold)
                 else:
                     R, t, dt, models = run_peer(args.problem, m, p, args.threshold)
                 re, te = common.errors(R, t, p)
-                recs.append({"R_err": re, "t_err": te, "seconds": dt, "models": models})
-            s = summarize(recs)
+                recs[m].append({"R_err": re, "t_err": te, "seconds": dt, "models": models})
+        for m in methods:
+            s = summarize(recs[m])
             row = {"set": set_name, "method": m, **s}
             rows.append(row)
-            raw.setdefault(set_name, {})[m] = recs
+            raw.setdefault(set_name, {})[m] = recs[m]
             print(f"  {m:24s} AUC@10 {s['auc@10']:6.2f}  medR {s['median_R_err']:.3f}  medt {s['median_t_err']:.3f}"
                   f"  med {s['median_ms']:7.2f} ms  mean {s['mean_ms']:7.2f} ms  models {s['mean_models']:.0f}",
                   flush=True)

@@ -154,7 +154,8 @@ class Ransac {
     // Final refinement: LM (robust Cauchy loss at the threshold) on the points within
     // refine_threshold_multiplier x threshold, twice (re-selecting the points). The truncation at exactly the
     // threshold would bias the fit towards the points it already explains; the wider selection with the
-    // robust loss does not. A result is kept unless it loses more than 5% of the inliers.
+    // robust loss does not. A result is kept unless it loses more than 5% of the inliers; the second round runs
+    // only when the first changed the inlier count by more than 0.5%.
     const auto t_ref = Clock::now();
     if (opt_.final_refinement && best_inliers >= Problem::kNonMinimal) {
       const double mult = opt_.refine_threshold_multiplier;
@@ -165,7 +166,9 @@ class Ransac {
         if (!P_.refine(idx_buf_.data(), w_buf_.data(), k, opt_.refine_iterations, loss_scale(), &M)) break;
         const Eval ev = evaluate(d_.to_pixels(M), std::numeric_limits<double>::infinity(), false);
         if (ev.fits < 0.95 * best_inliers) break;
+        const bool settled = std::abs(ev.fits - best_inliers) <= best_inliers / 200;  // inlier set kept: done
         best = M; best_cost = ev.cost; best_inliers = ev.fits;
+        if (settled) break;
       }
     }
     st.seconds_refine = seconds_since(t_ref);
