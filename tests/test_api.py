@@ -127,6 +127,11 @@ def test_degenerate_inputs_fail_with_reason():
     pts = rng.uniform([0, 0], [640, 480], size=(100, 2))
     r = nefsac.estimate_essential(pts, pts.copy(), K, K)
     assert not r.success and r.reason == "no_motion"
+    # pure rotation (t = 0, R != I): no parallax, t undefined
+    p = synthetic.make_pair(kind="generic", n=300, inlier_ratio=0.8, seed=2, degenerate="no_motion")
+    assert not np.allclose(p.R, np.eye(3))
+    r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2)
+    assert not r.success and r.reason == "no_motion", r
     for deg in ("coincident", "collinear"):
         p = synthetic.make_pair(kind="generic", n=200, inlier_ratio=1.0, seed=1, degenerate=deg)
         r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2)

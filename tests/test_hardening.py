@@ -259,10 +259,12 @@ def test_coincident_duplicate_collinear_and_no_motion(pair, problem, batch):
     # zero motion: x2 == x1 (F: every skew-symmetric matrix fits, the 7-point samples give no usable model)
     r = run(problem, pair.x1, pair.x1.copy(), pair, batch=batch)
     assert not r.success and r.reason in ("no_motion", "degenerate_input", "no_model"), r.reason
-    # synthetic no_motion is t = 0 with a rotation: the flow is not small, so only well formed is asserted (a
-    # pure rotation is a homography; the E estimator does not detect it: see the hardening report)
+    # synthetic no_motion is t = 0 with a rotation: E flags it (the rotation alone explains the points)
     p = synthetic.make_pair(kind="generic", n=100, inlier_ratio=1.0, seed=2, degenerate="no_motion")
-    well_formed(run(problem, p.x1, p.x2, p, batch=batch), 100)
+    r = run(problem, p.x1, p.x2, p, batch=batch)
+    well_formed(r, 100)
+    if problem == "E":
+        assert not r.success and r.reason == "no_motion", r.reason
     # synthetic degeneracies
     for deg in ("coincident", "collinear"):
         p = synthetic.make_pair(kind="generic", n=100, inlier_ratio=1.0, seed=2, degenerate=deg)

@@ -7,6 +7,7 @@
 #include "nefsac/geometry/epipolar.hpp"
 #include "nefsac/robust/ransac.hpp"
 #include "nefsac/solvers/essential_5pt.hpp"
+#include "nefsac/solvers/homography.hpp"
 #include "nefsac/solvers/linear.hpp"
 #include "nefsac/solvers/refine.hpp"
 
@@ -101,17 +102,11 @@ Result estimate_essential(const PairInput& in, const RansacOptions& opt, RankerF
   }
   if (ransac.ranker()) filter->release(ransac.ranker());
   if (res.inliers.empty()) { res.inliers.assign(in.n, 0); res.stats.seconds_total = seconds_since(t0); return res; }
-  // Pose from all inliers; zero-motion check on their parallax. The inliers' normalized points are compacted
-  // to the front of d.p1 / d.p2 (nothing reads them after the loop) instead of being copied: at n = 10^6 the
-  // copies (grown by push_back) were the estimate's peak memory.
-  std::vector<double> flow;
-  flow.reserve(size_t(res.num_inliers));
+  // Pose from all inliers. The inliers' normalized points are compacted to the front of d.p1 / d.p2 (nothing
+  // reads them after the loop) instead of being copied: at n = 10^6 copies were the estimate's peak memory.
   int k = 0;
   for (int i = 0; i < d.n; ++i)
-    if (res.inliers[i]) {
-      d.p1[k] = d.p1[i]; d.p2[k] = d.p2[i]; ++k;
-      flow.push_back(std::hypot(d.x2[i] - d.x1[i], d.y2[i] - d.y1[i]));
-    }
+    if (res.inliers[i]) { d.p1[k] = d.p1[i]; d.p2[k] = d.p2[i]; ++k; }
   const int in_front = pose_from_essential(res.model, d.p1.data(), d.p2.data(), k, &res.pose);
   res.success = res.num_inliers >= EssentialProblem::kMinimal && in_front > 0;
   if (!res.success && res.reason != Reason::NoModel) res.reason = Reason::NoModel;
@@ -119,9 +114,27 @@ Result estimate_essential(const PairInput& in, const RansacOptions& opt, RankerF
     res.success = false;
     res.reason = Reason::DegenerateInput;  // the inliers are collinear in an image: the model is not defined
   }
-  if (!flow.empty()) {
-    std::nth_element(flow.begin(), flow.begin() + flow.size() / 2, flow.end());
-    if (flow[flow.size() / 2] < opt.threshold) { res.success = false; res.reason = Reason::NoMotion; }
+  // No motion: the inliers show no parallax: the identity (x2 = x1, zero motion) or a rotation alone
+  // (H = K2 R K1^-1 for either rotation of the decomposition of E: pure rotation, t undefined) maps them to
+  // within the threshold (twice the threshold for a rotation).
+  {
+    std::vector<Mat3> Hs{Mat3::Identity()};
+    Mat3 Rs[4];
+    Vec3 ts[4];
+    if (res.success && decompose_essential(res.model, Rs, ts))
+      for (const Mat3& R : Rs) Hs.push_back(in.K2 * R * in.K1.inverse());
+    std::vector<double> parallax;
+    parallax.reserve(size_t(res.num_inliers));
+    for (const Mat3& H : Hs) {
+      parallax.clear();
+      for (int i = 0; i < d.n; ++i)
+        if (res.inliers[i]) parallax.push_back(std::sqrt(homography_transfer_sq(H, d.x1[i], d.y1[i], d.x2[i], d.y2[i])));
+      if (parallax.empty()) break;
+      std::nth_element(parallax.begin(), parallax.begin() + parallax.size() / 2, parallax.end());
+      // the rotation's estimate carries the noise of both images: allow twice the threshold for it
+      const double tol = (&H == &Hs[0]) ? opt.threshold : 2.0 * opt.threshold;
+      if (parallax[parallax.size() / 2] < tol) { res.success = false; res.reason = Reason::NoMotion; break; }
+    }
   }
   to_caller_order(d, &res);
   res.stats.seconds_total = seconds_since(t0);
