@@ -4,6 +4,7 @@
 
 #include "nefsac/estimators/estimators.hpp"
 #include "nefsac/estimators/prepare.hpp"
+#include "nefsac/estimators/run.hpp"
 #include "nefsac/geometry/epipolar.hpp"
 #include "nefsac/robust/ransac.hpp"
 #include "nefsac/solvers/essential_5pt.hpp"
@@ -81,26 +82,8 @@ Result estimate_essential(const PairInput& in, const RansacOptions& opt, RankerF
     res.inliers.assign(in.n, 0);
     return res;
   }
-  SamplerSet samplers;
-  make_samplers(in, d, opt, EssentialProblem::kMinimal, filter != nullptr, &samplers);
   EssentialProblem problem(d);
-  FilterControl fc;
-  if (filter) {
-    fc.ranked = samplers.ranked.get();
-    fc.make = [&]() { return filter->make(d, in); };
-    fc.setup_seconds = filter->setup_seconds(d.n);
-    fc.score_seconds_per_sample = filter->score_seconds_per_sample();
-  }
-  Ransac<EssentialProblem> ransac(problem, d, opt, *samplers.sampler, rng,
-                                  samplers.prosac ? &samplers.prosac_order : nullptr, 4.0, std::move(fc));
-  ransac.run(&res);
-  res.stats.sampler_used = samplers.prosac ? 1 : 0;
-  if (samplers.ranked) {
-    res.stats.samples_scored = samplers.ranked->samples_scored();
-    res.stats.filter_batches = samplers.ranked->batches();
-    res.stats.seconds_filter = samplers.ranked->seconds_scoring() + ransac.filter_setup_seconds();
-  }
-  if (ransac.ranker()) filter->release(ransac.ranker());
+  run_robust(problem, in, d, opt, rng, filter, 4.0, &res);
   if (res.inliers.empty()) { res.inliers.assign(in.n, 0); res.stats.seconds_total = seconds_since(t0); return res; }
   // Pose from all inliers. The inliers' normalized points are compacted to the front of d.p1 / d.p2 (nothing
   // reads them after the loop) instead of being copied: at n = 10^6 copies were the estimate's peak memory.

@@ -5,6 +5,7 @@
 
 #include "nefsac/estimators/estimators.hpp"
 #include "nefsac/estimators/prepare.hpp"
+#include "nefsac/estimators/run.hpp"
 #include "nefsac/geometry/epipolar.hpp"
 #include "nefsac/robust/degensac.hpp"
 #include "nefsac/robust/ransac.hpp"
@@ -99,26 +100,8 @@ Result estimate_fundamental(const PairInput& in, const RansacOptions& opt, Ranke
     res.inliers.assign(in.n, 0);
     return res;
   }
-  SamplerSet samplers;
-  make_samplers(in, d, opt, FundamentalProblem::kMinimal, filter != nullptr, &samplers);
   FundamentalProblem problem(d, opt.threshold * d.cond_per_px);
-  FilterControl fc;
-  if (filter) {
-    fc.ranked = samplers.ranked.get();
-    fc.make = [&]() { return filter->make(d, in); };
-    fc.setup_seconds = filter->setup_seconds(d.n);
-    fc.score_seconds_per_sample = filter->score_seconds_per_sample();
-  }
-  Ransac<FundamentalProblem> ransac(problem, d, opt, *samplers.sampler, rng,
-                                  samplers.prosac ? &samplers.prosac_order : nullptr, 1.5, std::move(fc));
-  ransac.run(&res);
-  res.stats.sampler_used = samplers.prosac ? 1 : 0;
-  if (samplers.ranked) {
-    res.stats.samples_scored = samplers.ranked->samples_scored();
-    res.stats.filter_batches = samplers.ranked->batches();
-    res.stats.seconds_filter = samplers.ranked->seconds_scoring() + ransac.filter_setup_seconds();
-  }
-  if (ransac.ranker()) filter->release(ransac.ranker());
+  run_robust(problem, in, d, opt, rng, filter, 1.5, &res);
   if (res.inliers.empty()) { res.inliers.assign(in.n, 0); res.stats.seconds_total = seconds_since(t0); return res; }
   res.model = res.F;  // F is reported in pixels
   res.success = res.num_inliers >= FundamentalProblem::kMinimal + 1;
