@@ -173,6 +173,22 @@ PairInput pair_in(const Points& x1, const Points& x2, const nb::object& quality)
   }
   return in;
 }
+
+// Runs a batch with the GIL released and converts the results (shared by the E and F batch bindings).
+template <class Fn>
+nb::list run_batch_out(const std::vector<PairInput>& ins, const nb::dict& options, int threads, const nb::object& filter,
+                       int sample_size, Fn&& estimate_batch) {
+  const RansacOptions opt = parse_options(options);
+  auto ff = filter_factory_from(filter, sample_size);
+  std::vector<Result> rs;
+  {
+    nb::gil_scoped_release release;
+    rs = estimate_batch(ins, opt, threads, ff.get());
+  }
+  nb::list out;
+  for (const auto& r : rs) out.append(result_out(r, sample_size == 5));
+  return out;
+}
 }  // namespace
 
 void bind_estimators(nb::module_& m) {
@@ -211,7 +227,6 @@ void bind_estimators(nb::module_& m) {
         nb::arg("height1") = 0, nb::arg("width2") = 0, nb::arg("height2") = 0, nb::arg("filter").none() = nb::none());
   m.def("estimate_essential_batch",
         [](const std::vector<nb::tuple>& pairs, const nb::dict& options, int threads, nb::object filter) {
-          const RansacOptions opt = parse_options(options);
           std::vector<PairInput> ins;
           ins.reserve(pairs.size());
           for (const auto& p : pairs) {
@@ -221,20 +236,11 @@ void bind_estimators(nb::module_& m) {
             in.K2 = mat_in(nb::cast<Mat3In>(p[3]));
             ins.push_back(in);
           }
-          auto ff = filter_factory_from(filter, 5);
-          std::vector<Result> rs;
-          {
-            nb::gil_scoped_release release;
-            rs = estimate_essential_batch(ins, opt, threads, ff.get());
-          }
-          nb::list out;
-          for (const auto& r : rs) out.append(result_out(r, true));
-          return out;
+          return run_batch_out(ins, options, threads, filter, 5, estimate_essential_batch);
         },
         nb::arg("pairs"), nb::arg("options"), nb::arg("threads") = 0, nb::arg("filter").none() = nb::none());
   m.def("estimate_fundamental_batch",
         [](const std::vector<nb::tuple>& pairs, const nb::dict& options, int threads, nb::object filter) {
-          const RansacOptions opt = parse_options(options);
           std::vector<PairInput> ins;
           ins.reserve(pairs.size());
           for (const auto& p : pairs) {
@@ -244,15 +250,7 @@ void bind_estimators(nb::module_& m) {
             in.width2 = nb::cast<int>(p[5]); in.height2 = nb::cast<int>(p[6]);
             ins.push_back(in);
           }
-          auto ff = filter_factory_from(filter, 7);
-          std::vector<Result> rs;
-          {
-            nb::gil_scoped_release release;
-            rs = estimate_fundamental_batch(ins, opt, threads, ff.get());
-          }
-          nb::list out;
-          for (const auto& r : rs) out.append(result_out(r, false));
-          return out;
+          return run_batch_out(ins, options, threads, filter, 7, estimate_fundamental_batch);
         },
         nb::arg("pairs"), nb::arg("options"), nb::arg("threads") = 0, nb::arg("filter").none() = nb::none());
 }

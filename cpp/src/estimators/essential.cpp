@@ -4,6 +4,7 @@
 
 #include "nefsac/estimators/estimators.hpp"
 #include "nefsac/estimators/prepare.hpp"
+#include "nefsac/estimators/problem_base.hpp"
 #include "nefsac/estimators/run.hpp"
 #include "nefsac/geometry/epipolar.hpp"
 #include "nefsac/robust/ransac.hpp"
@@ -15,22 +16,15 @@
 namespace nefsac {
 namespace {
 
-class EssentialProblem {
+class EssentialProblem : ProblemBase {
  public:
   static constexpr int kMinimal = 5;
   static constexpr int kNonMinimal = 8;
   static constexpr bool kDegeneracy = false;
 
-  explicit EssentialProblem(const Correspondences& d) : d_(d), g1_(d.n), g2_(d.n) {}
+  explicit EssentialProblem(const Correspondences& d) : ProblemBase(d) {}
 
-  bool sample_ok(const int* idx) const {
-    for (int i = 0; i < kMinimal; ++i)
-      for (int j = 0; j < i; ++j) {
-        if ((d_.p1[idx[i]] - d_.p1[idx[j]]).squaredNorm() < 1e-16) return false;
-        if ((d_.p2[idx[i]] - d_.p2[idx[j]]).squaredNorm() < 1e-16) return false;
-      }
-    return true;
-  }
+  bool sample_ok(const int* idx) const { return distinct(idx, kMinimal); }
   int solve(const int* idx, std::vector<Mat3>* out) {
     gather(idx, kMinimal);
     return solve_essential_5pt(g1_.data(), g2_.data(), out);
@@ -59,13 +53,6 @@ class EssentialProblem {
   }
   bool degenerate(const Mat3&, const int*, Mat3*) { return false; }
   bool from_homography(const Mat3&, int, int, Mat3*) { return false; }
-
- private:
-  void gather(const int* idx, int n) {
-    for (int i = 0; i < n; ++i) { g1_[i] = d_.p1[idx[i]]; g2_[i] = d_.p2[idx[i]]; }
-  }
-  const Correspondences& d_;
-  std::vector<Vec3> g1_, g2_;
 };
 
 }  // namespace

@@ -5,6 +5,7 @@
 
 #include "nefsac/estimators/estimators.hpp"
 #include "nefsac/estimators/prepare.hpp"
+#include "nefsac/estimators/problem_base.hpp"
 #include "nefsac/estimators/run.hpp"
 #include "nefsac/geometry/epipolar.hpp"
 #include "nefsac/robust/degensac.hpp"
@@ -17,23 +18,16 @@
 namespace nefsac {
 namespace {
 
-class FundamentalProblem {
+class FundamentalProblem : ProblemBase {
  public:
   static constexpr int kMinimal = 7;
   static constexpr int kNonMinimal = 8;
   static constexpr bool kDegeneracy = true;
 
   FundamentalProblem(const Correspondences& d, double h_threshold_cond)
-      : d_(d), g1_(d.n), g2_(d.n), h_thr_sq_(h_threshold_cond * h_threshold_cond) {}
+      : ProblemBase(d), h_thr_sq_(h_threshold_cond * h_threshold_cond) {}
 
-  bool sample_ok(const int* idx) const {
-    for (int i = 0; i < kMinimal; ++i)
-      for (int j = 0; j < i; ++j) {
-        if ((d_.p1[idx[i]] - d_.p1[idx[j]]).squaredNorm() < 1e-16) return false;
-        if ((d_.p2[idx[i]] - d_.p2[idx[j]]).squaredNorm() < 1e-16) return false;
-      }
-    return true;
-  }
+  bool sample_ok(const int* idx) const { return distinct(idx, kMinimal); }
   int solve(const int* idx, std::vector<Mat3>* out) {
     gather(idx, kMinimal);
     return solve_fundamental_7pt(g1_.data(), g2_.data(), out);
@@ -78,11 +72,6 @@ class FundamentalProblem {
   }
 
  private:
-  void gather(const int* idx, int n) {
-    for (int i = 0; i < n; ++i) { g1_[i] = d_.p1[idx[i]]; g2_[i] = d_.p2[idx[i]]; }
-  }
-  const Correspondences& d_;
-  std::vector<Vec3> g1_, g2_;
   double h_thr_sq_;
 };
 
