@@ -67,12 +67,13 @@ print(json.dumps(dict(problem=problem, n=n, seconds=best, success=r.success, inl
 """
 
 
-def run_one(problem: str, n: int, iters: int, repeats: int) -> dict:
-    env_path = str(ROOT / "python")
+def run_one(problem: str, n: int, iters: int, repeats: int, pythonpath: "str | None" = str(ROOT / "python")) -> dict:
+    """One fresh process; ``pythonpath=None`` uses the installed package (the tests), else the source tree."""
+    env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
+    if pythonpath:
+        env["PYTHONPATH"] = pythonpath
     out = subprocess.run([sys.executable, "-c", CHILD, problem, str(n), str(iters), str(repeats)],
-                         capture_output=True, text=True, check=True,
-                         env={"PYTHONPATH": env_path, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-                              "PATH": "/usr/bin:/bin"})
+                         capture_output=True, text=True, check=True, env=env)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

@@ -3,6 +3,7 @@ wrong; odd but valid input (views, byte orders, degeneracies, a million points) 
 tests/test_api.py (the basic bad-input table), tests/test_filter.py (weight-file errors) and
 tests/test_data_loaders.py (the cache through match_sift)."""
 import json
+import os
 import time
 from pathlib import Path
 
@@ -167,6 +168,21 @@ def test_a_million_points(problem):
     assert r.stats["iterations"] <= 25
     assert elapsed < 120.0, elapsed  # seconds on a single, possibly shared, core: 2-10 s measured
 
+
+
+@pytest.mark.parametrize("problem", ["E", "F"])
+def test_a_million_points_peak_memory(problem):
+    """Peak RSS of a fresh process estimating on 10^6 correspondences stays under 200 MB (the bench's child)."""
+    import importlib.util  # noqa: PLC0415
+    path = Path(__file__).resolve().parents[1] / "bench" / "bench_scale.py"
+    spec = importlib.util.spec_from_file_location("bench_scale", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    row = mod.run_one(problem, 10**6, 20, 1, pythonpath=os.environ.get("PYTHONPATH"))  # as this process imports
+    assert row["success"]
+    assert row["peak_mb"] < mod.LIMIT_MB, row
+    # the estimator's own share, net of the interpreter and the input arrays: about 85 bytes per point
+    assert row["peak_mb"] - row["data_mb"] < 120.0, row
 
 # ------------------------------------------------------------------------------------------------ NaN, inf
 @pytest.mark.parametrize("problem, batch", MODES, ids=mode_ids)

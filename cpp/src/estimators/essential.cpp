@@ -52,6 +52,11 @@ class EssentialProblem : ProblemBase {
     return E->allFinite();
   }
   bool degenerate(const Mat3&, const int*, Mat3*) { return false; }
+  // Cheirality of E on every point under mask: how many lie in front of both cameras of the chosen pose.
+  int pose_from_inliers(const Mat3& E, const std::vector<uint8_t>& mask, Pose* pose) {
+    const int k = gather_mask(mask);
+    return pose_from_essential(E, g1_.data(), g2_.data(), k, pose);
+  }
   bool from_homography(const Mat3&, int, int, Mat3*) { return false; }
 };
 
@@ -72,12 +77,8 @@ Result estimate_essential(const PairInput& in, const RansacOptions& opt, RankerF
   EssentialProblem problem(d);
   run_robust(problem, in, d, opt, rng, filter, 4.0, &res);
   if (res.inliers.empty()) { res.inliers.assign(in.n, 0); res.stats.seconds_total = seconds_since(t0); return res; }
-  // Pose from all inliers. The inliers' normalized points are compacted to the front of d.p1 / d.p2 (nothing
-  // reads them after the loop) instead of being copied: at n = 10^6 copies were the estimate's peak memory.
-  int k = 0;
-  for (int i = 0; i < d.n; ++i)
-    if (res.inliers[i]) { d.p1[k] = d.p1[i]; d.p2[k] = d.p2[i]; ++k; }
-  const int in_front = pose_from_essential(res.model, d.p1.data(), d.p2.data(), k, &res.pose);
+  // Pose from all inliers, gathered into the problem's buffers (no copy of the data: peak memory at n = 10^6).
+  const int in_front = problem.pose_from_inliers(res.model, res.inliers, &res.pose);
   res.success = res.num_inliers >= EssentialProblem::kMinimal && in_front > 0;
   if (!res.success && res.reason != Reason::NoModel) res.reason = Reason::NoModel;
   if (res.success && input_degenerate(d, opt.threshold, res.inliers.data())) {

@@ -42,8 +42,8 @@ class FundamentalProblem : ProblemBase {
     if (e.squaredNorm() < 1e-30) return false;
     double sign0 = 0.0;
     for (int i = 0; i < kMinimal; ++i) {
-      const Vec3& a = d_.p1[idx[i]];
-      const Vec3& b = d_.p2[idx[i]];
+      const Vec3 a = d_.c1(idx[i]);
+      const Vec3 b = d_.c2(idx[i]);
       const double s = e.cross(b).dot(F * a);
       if (i == 0) sign0 = s;
       else if (s * sign0 < 0.0) return false;
@@ -67,7 +67,7 @@ class FundamentalProblem : ProblemBase {
     return degensac_sample_is_degenerate(F, g1_.data(), g2_.data(), h_thr_sq_, H);
   }
   bool from_homography(const Mat3& H, int i, int j, Mat3* F) {
-    const Vec3 a[2] = {d_.p1[i], d_.p1[j]}, b[2] = {d_.p2[i], d_.p2[j]};
+    const Vec3 a[2] = {d_.c1(i), d_.c1(j)}, b[2] = {d_.c2(i), d_.c2(j)};
     return fundamental_from_homography_2pt(H, a, b, F) && F->allFinite();
   }
 

@@ -45,8 +45,9 @@ SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInp
   std::vector<float> pts(size_t(d.n) * 4);
   if (essential_) {
     for (int i = 0; i < d.n; ++i) {  // conditioned coordinates of E are K^-1 x
-      pts[4 * i + 0] = float(d.p1[i](0)); pts[4 * i + 1] = float(d.p1[i](1));
-      pts[4 * i + 2] = float(d.p2[i](0)); pts[4 * i + 3] = float(d.p2[i](1));
+      const Vec3 a = d.c1(i), b = d.c2(i);
+      pts[4 * i + 0] = float(a(0)); pts[4 * i + 1] = float(a(1));
+      pts[4 * i + 2] = float(b(0)); pts[4 * i + 3] = float(b(1));
     }
   } else {
     double sx1, sy1, sx2, sy2;

@@ -14,15 +14,10 @@ void prepare_correspondences(const PairInput& in, const Mat3& T1, const Mat3& T2
   std::iota(d->original.begin(), d->original.end(), 0);
   for (int i = n - 1; i > 0; --i) std::swap(d->original[i], d->original[rng.uniform(uint32_t(i + 1))]);
   d->x1.resize(n); d->y1.resize(n); d->x2.resize(n); d->y2.resize(n);
-  d->p1.resize(n); d->p2.resize(n);
   for (int i = 0; i < n; ++i) {
     const int o = d->original[i];
     d->x1[i] = in.x1[2 * o]; d->y1[i] = in.x1[2 * o + 1];
     d->x2[i] = in.x2[2 * o]; d->y2[i] = in.x2[2 * o + 1];
-    d->p1[i] = T1 * Vec3(d->x1[i], d->y1[i], 1.0);
-    d->p2[i] = T2 * Vec3(d->x2[i], d->y2[i], 1.0);
-    d->p1[i] /= d->p1[i](2);
-    d->p2[i] /= d->p2[i](2);
   }
   d->cond_per_px = 0.25 * (std::abs(T1(0, 0)) + std::abs(T1(1, 1)) + std::abs(T2(0, 0)) + std::abs(T2(1, 1)));
 }

@@ -6,6 +6,7 @@ match; ``quality = 1 - ratio`` (higher is better).
 from __future__ import annotations
 
 import os
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Optional, Union
 
@@ -73,10 +74,31 @@ def _detect(img: np.ndarray, max_features: int, rootsift: bool):
     return pts, desc
 
 
+_FEATURES: "OrderedDict[tuple, tuple]" = OrderedDict()   # in-process LRU of detections on image files
+_FEATURES_MAX = 64
+
+
+def _features(image: ImageLike, max_features: int, rootsift: bool):
+    """Keypoints and descriptors of one image; detections on files are memoised by content hash, so matching
+    one frame against many (a sequence at several gaps and ratios) detects it once."""
+    if isinstance(image, np.ndarray):
+        return _detect(load_gray(image), max_features, rootsift)
+    key = (file_hash(image), int(max_features), bool(rootsift))
+    hit = _FEATURES.get(key)
+    if hit is not None:
+        _FEATURES.move_to_end(key)
+        return hit
+    out = _detect(load_gray(image), max_features, rootsift)
+    _FEATURES[key] = out
+    while len(_FEATURES) > _FEATURES_MAX:
+        _FEATURES.popitem(last=False)
+    return out
+
+
 def _compute(img1, img2, max_features, ratio, rootsift, mutual) -> dict:
     import cv2  # noqa: PLC0415
-    p1, d1 = _detect(load_gray(img1), max_features, rootsift)
-    p2, d2 = _detect(load_gray(img2), max_features, rootsift)
+    p1, d1 = _features(img1, max_features, rootsift)
+    p2, d2 = _features(img2, max_features, rootsift)
     empty = dict(x1=np.zeros((0, 2)), x2=np.zeros((0, 2)), ratio=np.zeros(0), nk=np.array([len(p1), len(p2)]))
     if len(p1) < 2 or len(p2) < 2:
         return empty
