@@ -1,11 +1,15 @@
 """Benchmark of nefsac against the peers on the same correspondences, single thread.
 
-Sets: synthetic (generic and driving scenes, inlier ratio 0.1-0.7), KITTI 06 easy (gaps 1-5, ratio 0.8),
+Sets: synthetic (generic, driving and photo-collection scenes, inlier ratio 0.1-0.7), KITTI 06 easy (gaps 1-5, ratio 0.8),
 KITTI 06 hard (gaps 6-12, ratio 0.9), Strecha (fountain-P11 and Herz-Jesus-P8, consecutive and next-but-one
-views, half resolution). Reports AUC@5/10/20 of max(R, t) error, median errors, median and mean ms, models
+views, half resolution), TUM fr2/desk (gaps 1-3). Reports AUC@5/10/20 of max(R, t) error, median errors, median and mean ms, models
 evaluated; writes bench/results/estimators_<problem>.md and .json.
 
-    python bench/bench_estimators.py --problem E [--sets synthetic,kitti-easy,kitti-hard,strecha] [--stride 1]
+    python bench/bench_estimators.py --problem E [--sets synthetic,kitti-easy,kitti-hard,strecha,tum] [--stride 1]
+        [--filter auto | NAME | PATH]
+
+``--filter auto`` uses the shipped model of each set's domain: driving for KITTI and synthetic driving scenes,
+photo for Strecha, TUM and synthetic photo and generic scenes.
 """
 from __future__ import annotations
 
@@ -66,14 +70,19 @@ def run_peer(problem: str, name: str, p: common.Problem, threshold: float):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--problem", default="E", choices=["E", "F"])
-    ap.add_argument("--sets", default="synthetic,kitti-easy,kitti-hard,strecha")
+    ap.add_argument("--sets", default="synthetic,kitti-easy,kitti-hard,strecha,tum")
     ap.add_argument("--stride", type=int, default=1, help="KITTI frame stride")
     ap.add_argument("--synthetic-count", type=int, default=20)
+    ap.add_argument("--synthetic-kinds", default="generic,driving,photo")
+    ap.add_argument("--synthetic-ratios", default="0.1,0.3,0.5,0.7")
     ap.add_argument("--threshold", type=float, default=1.0)
     ap.add_argument("--methods", default="", help="comma list to restrict methods")
     ap.add_argument("--out", default="")
-    ap.add_argument("--filter", default="", help="NeFSAC model (name or path): adds the filtered configurations")
+    ap.add_argument("--filter", default="", help="NeFSAC model (name or path, or 'auto': each set's domain): "
+                                                 "adds the filtered configurations")
     ap.add_argument("--no-peers", action="store_true")
+    ap.add_argument("--plots", default=None, help="folder for the per-set CDF PNGs (default: "
+                                                   "bench/results/estimators_<problem>_cdf; 'none' to skip)")
     args = ap.parse_args(argv)
     # CPU time of the process (all its threads): robust to a loaded machine, and it would count helper threads.
     peers._clock = time.process_time
@@ -85,8 +94,8 @@ def main(argv=None):
     sets = {}
     for s in args.sets.split(","):
         if s == "synthetic":
-            for kind in ("generic", "driving"):
-                for ratio in (0.1, 0.3, 0.5, 0.7):
+            for kind in args.synthetic_kinds.split(","):
+                for ratio in (float(r) for r in args.synthetic_ratios.split(",")):
                     sets[f"synth-{kind}-{ratio}"] = common.synthetic_set(kind, ratio, args.synthetic_count)
         elif not common.have_shared():
             print(f"skipping {s}: ../shared/data not found", file=sys.stderr)
@@ -99,10 +108,19 @@ def main(argv=None):
         elif s == "tum":
             sets[s] = common.tum_set()
     ours = dict(NEFSAC_E)
+    loaded = {}
+
+    def filter_for(set_name: str):
+        name = args.filter
+        if name == "auto":
+            name = "driving" if set_name.startswith(("kitti", "synth-driving")) else "photo"
+        if name not in loaded:
+            loaded[name] = nefsac.SampleFilter.load(name, problem=args.problem)
+        return loaded[name]
+
     if args.filter:
-        flt = nefsac.SampleFilter.load(args.filter, problem=args.problem)
         for k, v in FILTERED.items():
-            ours[k] = {**v, "filter": flt}
+            ours[k] = dict(v)
     methods = list(ours) + ([] if args.no_peers else peers.available_peers(args.problem))
     if args.methods:
         keep = set(args.methods.split(","))
@@ -113,10 +131,12 @@ def main(argv=None):
               flush=True)
         # Pairs outer, methods inner: every method meets the same machine load (the machine is noisy).
         recs = {m: [] for m in methods}
+        flt = filter_for(set_name) if args.filter else None
         for p in problems:
             for m in methods:
                 if m in ours:
-                    R, t, dt, models = run_nefsac(args.problem, ours[m], p, args.threshold)
+                    cfg = {**ours[m], "filter": flt} if m in FILTERED else ours[m]
+                    R, t, dt, models = run_nefsac(args.problem, cfg, p, args.threshold)
                 else:
                     R, t, dt, models = run_peer(args.problem, m, p, args.threshold)
                 re, te = common.errors(R, t, p)
@@ -132,7 +152,8 @@ def main(argv=None):
     cols = [("set", "set", ""), ("method", "method", ""), ("AUC@5", "auc@5", "{:.2f}"), ("AUC@10", "auc@10", "{:.2f}"),
             ("AUC@20", "auc@20", "{:.2f}"), ("med R err", "median_R_err", "{:.3f}"),
             ("med t err", "median_t_err", "{:.3f}"), ("med ms", "median_ms", "{:.2f}"), ("mean ms", "mean_ms", "{:.2f}"),
-            ("models", "mean_models", "{:.0f}"), ("fail", "failure_rate", "{:.3f}")]
+            ("med models", "median_models", "{:.0f}"), ("models", "mean_models", "{:.0f}"),
+            ("fail", "failure_rate", "{:.3f}")]
     table = common.markdown_table(rows, cols)
     common.RESULTS.mkdir(parents=True, exist_ok=True)
     out = Path(args.out) if args.out else common.RESULTS / f"estimators_{args.problem}.md"
@@ -140,6 +161,12 @@ def main(argv=None):
                    f"{', filter ' + args.filter if args.filter else ''}\n\n"
                    f"AUC in percent.\n\n{table}\n")
     out.with_suffix(".json").write_text(json.dumps(raw, default=float))
+    plots = args.plots or str(common.RESULTS / f"estimators_{args.problem}_cdf")
+    if plots != "none":
+        from nefsac.eval.report import plot_cdfs  # noqa: PLC0415
+        for set_name, res in raw.items():
+            plot_cdfs(res, plots, prefix=f"{set_name}_", auto_range=True, title=f"{args.problem}, {set_name}",
+                      highlight=[m for m in res if m.startswith("nefsac")])
     print(table)
 
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Time and peak memory against the number of correspondences n (10^3 .. 10^6), E and F.
 
-Each (problem, n) runs in a fresh subprocess (so that the peak resident set size, ``ru_maxrss``, which also
+Each (problem, n) runs in a fresh subprocess (so that the peak resident set size, VmHWM (``ru_maxrss`` off Linux), which also
 counts native allocations that tracemalloc cannot see, belongs to that n alone). The child builds the
 correspondences (vectorized, 60% inliers), records its peak RSS with the data in memory, runs the estimator with
 a fixed number of iterations (min_iterations = max_iterations, so the work per hypothesis is what scales) and
@@ -33,6 +33,14 @@ import nefsac
 from nefsac import synthetic
 
 def peak_mb():
+    # VmHWM: this process's own high-water mark (ru_maxrss can carry the forking parent's over exec)
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kilobytes
 
 base = peak_mb()
@@ -94,7 +102,7 @@ def main() -> int:
         "",
         f"`bench/bench_scale.py --iterations {args.iterations}`: one fresh process per row, "
         f"{args.iterations} hypotheses exactly (min = max iterations), 60% inliers, default options otherwise "
-        "(SPRT, LO+refine, final refinement). Peak RSS from `getrusage(RUSAGE_SELF).ru_maxrss` (native memory "
+        "(SPRT, LO+refine, final refinement). Peak RSS from the child's VmHWM (`/proc/self/status`; `ru_maxrss` elsewhere) (native memory "
         "included); 'estimator' is the peak after the call minus the peak with the data built. "
         f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, single thread "
         "(timings on a shared machine: compare within a table only).",

@@ -44,8 +44,8 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            while no model is found; c_sample: measured cost per examined sample), with the predicted cost
 //            filtered: rem / g0 examined samples (g0 = kFilterPriorGain) plus ceil(rem / g0 / k) batches of N
 //            scored samples (c_score: measured) plus the one-time per-correspondence feature cache, and filters
-//            only when that is cheaper. k = min(filter_keep, max(16, rem / 16)) (64, doubling per batch, while no
-//            model is known), N = k * filter_batch / filter_keep.
+//            only when that is cheaper. k = min(filter_keep, max(16, min(rem / 16, 64 * 2^b))) after b batches
+//            (64 * 2^b while no model is known), N = k * filter_batch / filter_keep (the same rate N / k).
 constexpr double kFilterPriorGain = 4.0;   // assumed precision gain of a trained filter (measured: 3x-60x)
 constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
 
@@ -205,9 +205,11 @@ class Ransac {
       } else {
         const int64_t rem = have ? std::max<int64_t>(0, std::max<int64_t>(needed, opt_.min_iterations) - it)
                                  : opt_.max_iterations - it;
-        // Batches are sized for an optimistic gain (a batch too small only means drawing another one); while
-        // no model is known they start at k = 64 and double with each batch.
-        const int64_t want = have ? int64_t(double(rem) / kFilterBatchGain) : (int64_t(64) << std::min<int64_t>(20, rs.batches()));
+        // Batches are sized for an optimistic gain (a batch too small only means drawing another one: the
+        // precision of the top k of N depends on the rate N / k, not on N), start at k = 64 and at most double
+        // with each batch, so that a pair the filter solves in one small batch never pays for 10,000 scores.
+        const int64_t grow = int64_t(64) << std::min<int64_t>(20, rs.batches());
+        const int64_t want = have ? std::min<int64_t>(grow, int64_t(double(rem) / kFilterBatchGain)) : grow;
         k = int(std::min<int64_t>(keep, std::max<int64_t>(16, want)));
         N = int(std::min<int64_t>(batch, std::max<int64_t>(k, int64_t(k) * batch / keep)));
         // Measured cost of an examined sample (sampling, solver, scoring, LO) and of scoring one sample.
