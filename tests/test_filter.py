@@ -350,3 +350,42 @@ def test_normalize_points():
     c = normalize_correspondences(x, x[::-1], image_size1=(640, 480), image_size2=(1280, 960))
     assert c.shape == (3, 4) and c.dtype == np.float32
     np.testing.assert_allclose(c[0], [-1, -1, -0.5, -0.5])  # (320, 240) in a 1280 x 960 image
+
+
+@needs_ref
+@pytest.mark.filterwarnings("ignore")
+@pytest.mark.parametrize("name", ["E_kitti", "F_phototourism"])
+def test_torchscript_import(tmp_path, name):
+    """An authors'-style TorchScript archive (a traced model holding the 13 tensors under the reference names,
+    here nested one level as a wrapper would) loads like their npz and scores identically."""
+    torch = pytest.importorskip("torch")
+    from nefsac.train.model import NeFSACNet
+
+    ref = SampleFilter.load(f"reference_{name}")
+    net = NeFSACNet.from_arrays(ref.arrays, sample_size=ref.sample_size).eval()
+
+    class Wrapper(torch.nn.Module):
+        def __init__(self, inner):
+            super().__init__()
+            self.model = inner
+
+        def forward(self, x):
+            return self.model(x)[0]
+
+    x = torch.zeros(2, ref.sample_size, 4)
+    path = tmp_path / f"nefsac_{name}.pt"
+    torch.jit.trace(Wrapper(net), x).save(str(path))
+    loaded = SampleFilter.load(path)
+    assert loaded.problem == ref.problem and "TorchScript" in loaded.meta["source"]
+    assert "BSD" in loaded.meta["license"] or "Redistribution" in loaded.meta["license"]
+    samples = np.random.default_rng(0).normal(0, 0.5, (64, ref.sample_size, 4)).astype(np.float32)
+    np.testing.assert_array_equal(loaded.score(samples), ref.score(samples))
+    # a TorchScript file without the tensors, or a damaged one: a ValueError naming the file
+    bad = tmp_path / "nefsac_E_bad.pt"
+    torch.jit.trace(torch.nn.Linear(4, 2), torch.zeros(1, 4)).save(str(bad))
+    with pytest.raises(ValueError, match="nefsac_E_bad.pt.*no tensor"):
+        SampleFilter.load(bad)
+    broken = tmp_path / "nefsac_E_broken.pt"
+    broken.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
+    with pytest.raises(ValueError, match="nefsac_E_broken.pt"):
+        SampleFilter.load(broken)

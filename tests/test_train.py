@@ -35,3 +35,30 @@ def test_tiny_training_run(tmp_path):
     prec = evaluate_precision(recs[:2], "E", {"ours": filt}, num_samples=2048)
     s = summarize(prec)
     assert len(s["ours"]["mean"]) == 9 and 0.0 <= s["random"]["mean"][0] <= 1.0
+
+
+def test_device_selection():
+    """"auto" trains on a CUDA GPU when torch sees one, else on the CPU; an unavailable device is a ValueError
+    before any work. (This project's CI has no GPU: the CUDA path itself runs only where one is present.)"""
+    from nefsac.train.train import resolve_device
+    expected = "cuda" if torch.cuda.is_available() else "cpu"
+    assert resolve_device("auto").type == expected
+    assert resolve_device("cpu").type == "cpu"
+    with pytest.raises(ValueError, match="device"):
+        resolve_device("not-a-device")
+    if not torch.cuda.is_available():
+        recs = D.synthetic_pairs("driving", 2, seed=1)
+        pool = D.build_pool(recs, "E", samples_per_pair=64, seed=0)
+        with pytest.raises(ValueError, match="no CUDA GPU"):
+            train_model(pool, TrainConfig(problem="E", domain="driving", max_steps=2, progress=False,
+                                          device="cuda"))
+    # the CPU path named explicitly gives the same run as "auto" on a CPU-only machine
+    recs = D.synthetic_pairs("driving", 4, seed=2)
+    pool = D.build_pool(recs, "E", samples_per_pair=128, seed=0)
+    cfg = dict(problem="E", domain="driving", batch_size=64, max_steps=6, eval_every=3, progress=False, threads=1,
+               patience=100)
+    a = train_model(pool, TrainConfig(device="cpu", **cfg))
+    assert next(a.model.parameters()).device.type == "cpu"
+    if not torch.cuda.is_available():
+        b = train_model(pool, TrainConfig(device="auto", **cfg))
+        assert a.history[-1]["train_loss"] == b.history[-1]["train_loss"]

@@ -24,7 +24,8 @@ Model names accepted by :meth:`SampleFilter.load`
 -------------------------------------------------
 ``load(name_or_path, problem=None)`` resolves, in this order:
 
-1. an existing file path (either format below);
+1. an existing file path (either format below, or an authors' TorchScript ``.pt`` from their
+   ``pretrained_models/`` when PyTorch is installed: its state dict is read by the reference key names);
 2. a shipped model: ``python/nefsac/models/<name>.npz``. Our models are named ``<problem>_<domain>``:
    ``E_driving``, ``E_photo``, ``F_driving``, ``F_photo`` (driving = KITTI-like forward motion, photo = internet
    photo collections). ``load("driving", problem="E")`` is shorthand for ``E_driving``.
@@ -226,14 +227,52 @@ def save_weights(path: Union[str, os.PathLike], arrays: Mapping[str, Any], meta:
     return path
 
 
+def _is_torchscript(path: Path) -> bool:
+    """A TorchScript archive: a zip holding ``<name>/data.pkl`` and ``<name>/code/`` (an .npz holds .npy files)."""
+    try:
+        if not zipfile.is_zipfile(path):
+            return False
+        with zipfile.ZipFile(path) as zf:
+            names = zf.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return False
+    return any(n.endswith("/data.pkl") for n in names) and any("/code/" in n for n in names)
+
+
+def _torchscript_arrays(path: Path, where: str) -> Dict[str, np.ndarray]:
+    """The 13 arrays of an authors' TorchScript model (their ``pretrained_models/*.pt``), by state-dict name."""
+    try:
+        import torch  # noqa: PLC0415
+    except ImportError:
+        raise ValueError(f"{where}: reading a TorchScript model needs PyTorch (pip install 'nefsac[train]'); "
+                         "or convert it once to .npz") from None
+    try:
+        state = torch.jit.load(str(path), map_location="cpu").state_dict()
+    except Exception as e:  # noqa: BLE001 - torch raises RuntimeError and others for damaged archives
+        raise ValueError(f"{where}: cannot read the TorchScript model: {e}") from None
+    raw = {}
+    for key in ARRAY_KEYS:
+        hits = [k for k in state if k == key or k.endswith("." + key)]
+        if len(hits) != 1:
+            raise ValueError(f"{where}: the TorchScript model has {'no' if not hits else 'several'} tensor(s) "
+                             f"named {key!r} (has: {sorted(state)[:16]})")
+        raw[key] = state[hits[0]].detach().to(torch.float32).cpu().numpy()
+    return raw
+
+
 def load_weights(path: Union[str, os.PathLike], problem: Optional[str] = None):
-    """Read and validate a weight file (ours or the authors'); returns ``(arrays, meta)``."""
+    """Read and validate a weight file (ours or the authors' .npz, or the authors' TorchScript ``.pt`` when torch
+    is installed); returns ``(arrays, meta)``."""
     path = Path(path)
     where = str(path)
     if not path.exists():
         raise FileNotFoundError(f"no such model file: {where}")
     if path.is_dir():
         raise ValueError(f"{where} is a directory, expected a model .npz file")
+    if _is_torchscript(path):
+        if problem is not None and problem not in SAMPLE_SIZE:
+            raise ValueError(f"problem must be 'E' or 'F', got {problem!r}")
+        return _reference_meta(_torchscript_arrays(path, where), path, problem, where, "TorchScript")
     try:
         loaded = np.load(path, allow_pickle=False)
         if not isinstance(loaded, np.lib.npyio.NpzFile):  # a bare .npy under an .npz name
@@ -257,23 +296,28 @@ def load_weights(path: Union[str, os.PathLike], problem: Optional[str] = None):
         arrays, widths = _check_arrays(raw, where, meta.get("widths"))
         meta = _normalize_meta(meta, widths, where)
     else:
-        # The authors' files: the problem comes from the name nefsac_E_* / nefsac_F_* or from the argument.
-        name = path.name
-        match = re.match(r"nefsac_([EF])_", name)
-        from_name = match.group(1) if match else None
-        if problem is None:
-            problem = from_name
-        elif from_name is not None and from_name != problem:
-            raise ValueError(f"{where}: the file name says problem {from_name!r}, problem={problem!r} requested")
-        if problem is None:
-            raise ValueError(f"{where}: no __meta__ and the problem cannot be told from the file name "
-                             f"(expected nefsac_E_* or nefsac_F_*): pass problem='E' or problem='F'")
-        arrays, widths = _check_arrays(raw, where)
-        meta = {"problem": problem, "source": f"reference model (Cavalli et al., ECCV 2022): {name}"}
-        lic = path.parent / "LICENSE"
-        meta["license"] = lic.read_text() if lic.is_file() else _REFERENCE_LICENSE_FALLBACK
-        meta = _normalize_meta(meta, widths, where)
+        return _reference_meta(raw, path, problem, where, "npz")
     return arrays, meta
+
+
+def _reference_meta(raw, path: Path, problem: Optional[str], where: str, kind: str):
+    """The authors' files carry no metadata: the problem comes from the name nefsac_E_* / nefsac_F_* or from the
+    argument; the BSD-3 notice is attached."""
+    name = path.name
+    match = re.match(r"nefsac_([EF])_", name)
+    from_name = match.group(1) if match else None
+    if problem is None:
+        problem = from_name
+    elif from_name is not None and from_name != problem:
+        raise ValueError(f"{where}: the file name says problem {from_name!r}, problem={problem!r} requested")
+    if problem is None:
+        raise ValueError(f"{where}: no __meta__ and the problem cannot be told from the file name "
+                         f"(expected nefsac_E_* or nefsac_F_*): pass problem='E' or problem='F'")
+    arrays, widths = _check_arrays(raw, where)
+    meta = {"problem": problem, "source": f"reference model (Cavalli et al., ECCV 2022, {kind}): {name}"}
+    lic = path.parent / "LICENSE"
+    meta["license"] = lic.read_text() if lic.is_file() else _REFERENCE_LICENSE_FALLBACK
+    return arrays, _normalize_meta(meta, widths, where)
 
 
 def _resolve(name_or_path: Union[str, os.PathLike], problem: Optional[str]) -> Path:

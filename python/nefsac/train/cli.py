@@ -43,6 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--patience", type=int, default=6)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (labelling uses all cores)")
+    parser.add_argument("--device", default="auto",
+                        help="torch device: auto (a CUDA GPU when present, else the CPU), cpu, cuda, cuda:N")
     parser.add_argument("--save-pool", default=None, help="also save the labelled pool (.npz)")
     parser.add_argument("--checkpoint", default=None)
     parser.add_argument("--init", default=None, help="fine-tune from a checkpoint of ours (--checkpoint output)")
@@ -121,7 +123,7 @@ def run(args) -> int:
     print(f"pool: {len(pool)} samples from {len(pool.names)} pairs ({t_data:.0f} s)", file=sys.stderr)
     cfg = TrainConfig(problem=args.problem, domain=args.domain, variant=args.variant, batch_size=args.batch_size,
                       lr=args.lr, max_minutes=args.minutes, max_steps=args.max_steps, eval_every=args.eval_every,
-                      patience=args.patience, seed=args.seed, threads=args.threads,
+                      patience=args.patience, seed=args.seed, threads=args.threads, device=args.device,
                       progress=not args.no_progress, checkpoint=args.checkpoint, max_epochs=1000,
                       init=args.init)
     res = train_model(pool, cfg, log=lambda s: print(s, file=sys.stderr))

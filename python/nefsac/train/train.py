@@ -58,6 +58,7 @@ class TrainConfig:
     progress: bool = True
     checkpoint: Optional[str] = None  # path of the best-model checkpoint (torch state dict)
     init: Optional[str] = None        # start from this checkpoint of ours (fine-tuning); None: from scratch
+    device: str = "auto"              # "auto": a CUDA GPU when torch sees one, else the CPU; or "cpu", "cuda:0"
 
 
 @dataclass
@@ -106,8 +107,8 @@ class _Objective:
             mask = mask.clone()
             mask[:, 2] = 0.0
         if update_counts:
-            self.counts[:3, 0] += (l * mask).sum(0).detach().numpy()
-            self.counts[:3, 1] += mask.sum(0).detach().numpy()
+            self.counts[:3, 0] += (l * mask).sum(0).detach().cpu().numpy()
+            self.counts[:3, 1] += mask.sum(0).detach().cpu().numpy()
         total = 0.0
         parts = []
         for i in range(3):
@@ -176,9 +177,11 @@ def train_model(pool: Pool, config: TrainConfig, val_pool: Optional[Pool] = None
         elif config.variant == "no_expert" or not has_expert:
             net.aggr_weights.copy_(torch.tensor([1.0, 1.0, 0.0]))
     if config.init:
-        net.load_state_dict(torch.load(config.init, weights_only=False)["state_dict"])
+        net.load_state_dict(torch.load(config.init, weights_only=False, map_location="cpu")["state_dict"])
+    dev = resolve_device(config.device)
+    net.to(dev)
     freeze_w = config.variant == "no_branching"
-    w_mask = torch.tensor([1.0, 1.0, 1.0 if (has_expert and config.variant == "expert") else 0.0])
+    w_mask = torch.tensor([1.0, 1.0, 1.0 if (has_expert and config.variant == "expert") else 0.0], device=dev)
     opt = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     obj = _Objective(config.variant, has_expert)
     gen = torch.Generator().manual_seed(config.seed)
@@ -204,7 +207,8 @@ def train_model(pool: Pool, config: TrainConfig, val_pool: Optional[Pool] = None
         for k in range(steps_per_epoch):
             idx = perm[k * config.batch_size:(k + 1) * config.batch_size]
             net.train()
-            loss, parts = obj(net, xt[idx], lt[idx], mt[idx], tt[idx], update_counts=True)
+            loss, parts = obj(net, *(a[idx].to(dev, non_blocking=True) for a in (xt, lt, mt, tt)),
+                              update_counts=True)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if freeze_w:
@@ -221,7 +225,7 @@ def train_model(pool: Pool, config: TrainConfig, val_pool: Optional[Pool] = None
                 bar.update(1)
             last = step >= max_steps or (time.time() - t0) > 60.0 * config.max_minutes
             if step % config.eval_every == 0 or last:
-                vl = _validate(net, obj, xv, lv, mv, tv) if xv is not None and len(xv) else float(np.mean(running))
+                vl = _validate(net, obj, xv, lv, mv, tv, device=dev) if xv is not None and len(xv) else float(np.mean(running))
                 rec = {"step": step, "train_loss": float(np.mean(running)), "val_loss": vl,
                        "seconds": round(time.time() - t0, 1), "lr": opt.param_groups[0]["lr"],
                        "aggr_weights": [round(float(v), 4) for v in net.aggr_weights.detach()]}
@@ -254,19 +258,33 @@ def train_model(pool: Pool, config: TrainConfig, val_pool: Optional[Pool] = None
         bar.close()
     if best_state is not None:
         net.load_state_dict(best_state)
+    net.to("cpu")
     return TrainResult(model=net, history=history, best_val_loss=float(best), steps=step,
                        seconds=time.time() - t0, config=asdict(config),
                        aggr_weights=[float(v) for v in net.aggr_weights.detach()])
 
 
-def _validate(net, obj, xv, lv, mv, tv, batch=16384):
+def resolve_device(device: str = "auto"):
+    """The torch device to train on: "auto" picks a CUDA GPU when torch sees one, else the CPU."""
+    import torch  # noqa: PLC0415
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError) as e:
+        raise ValueError(f"device: {e}") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r}: torch sees no CUDA GPU")
+    return dev
+
+
+def _validate(net, obj, xv, lv, mv, tv, batch=16384, device="cpu"):
     import torch  # noqa: PLC0415
     net.eval()
     tot, n = 0.0, 0
     with torch.no_grad():
         for s in range(0, len(xv), batch):
-            loss, _ = obj(net, xv[s:s + batch], lv[s:s + batch], mv[s:s + batch], tv[s:s + batch],
-                          update_counts=False)
+            loss, _ = obj(net, *(a[s:s + batch].to(device) for a in (xv, lv, mv, tv)), update_counts=False)
             b = len(xv[s:s + batch])
             tot += float(loss) * b
             n += b
