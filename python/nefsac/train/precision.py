@@ -19,8 +19,8 @@ import numpy as np
 from .dataset import PairRecord, pair_inputs
 from .labels import SAMPLE_SIZE, label_samples
 
-__all__ = ["RATES", "good_samples", "pool_precision", "evaluate_precision", "summarize", "plot_precision",
-           "format_table"]
+__all__ = ["RATES", "good_samples", "pool_precision", "evaluate_precision", "precision_metric", "summarize",
+           "plot_precision", "format_table"]
 
 RATES = (1, 2, 4, 8, 16, 32, 64, 128, 256)
 POOL_SIZE = 1 << 16
@@ -91,6 +91,37 @@ def evaluate_precision(records: Sequence[PairRecord], problem: str, scorers: Map
     res = {k: np.array(v).reshape(-1, len(rates)) for k, v in out.items()}
     res["names"] = np.array(names)
     return res
+
+
+def precision_metric(records: Sequence[PairRecord], problem: str, num_samples: int = 1 << 14, rate: int = 64,
+                     seed: int = 1, threads: int = 0) -> Callable[[object], float]:
+    """A model-selection metric for :func:`nefsac.train.train.train_model`: ``metric(net) ->`` the mean over
+    ``records`` of the precision of the top ``num_samples / rate`` of a random pool of ``num_samples`` minimal
+    samples per pair, scored by a torch ``NeFSACNet``. The pools are labelled once, here. Use pairs that are
+    not in the training pool and not in any test set (e.g. a slice of the training sequence)."""
+    import torch  # noqa: PLC0415
+    pools = []
+    for pi, rec in enumerate(records):
+        if rec.n < SAMPLE_SIZE[problem]:
+            continue
+        lab = label_samples(rec.x1, rec.x2, rec.K1, rec.K2, rec.R, rec.t, problem, num_samples,
+                            seed=seed * 1000003 + pi, threads=threads)
+        good = good_samples(lab)
+        if good.any():
+            pools.append((torch.from_numpy(pair_inputs(rec, problem)[lab["indices"]]), good))
+    if not pools:
+        raise ValueError("precision_metric: no pair with a good sample in its pool")
+
+    def metric(net) -> float:
+        vals = []
+        with torch.no_grad():
+            for x, good in pools:
+                _, log_score = net(x)
+                vals.append(pool_precision(log_score.numpy(), good, (rate,))[0])
+        return float(np.mean(vals))
+
+    metric.pairs = len(pools)
+    return metric
 
 
 def summarize(res: Mapping[str, np.ndarray], rates: Sequence[int] = RATES) -> Dict[str, dict]:

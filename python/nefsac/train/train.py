@@ -147,8 +147,13 @@ def _split(pool: Pool, val_fraction: float, seed: int):
 
 
 def train_model(pool: Pool, config: TrainConfig, val_pool: Optional[Pool] = None,
-                log: Optional[Callable[[str], None]] = None) -> TrainResult:
-    """Train a NeFSACNet on a labelled pool (split by pairs into train/validation unless ``val_pool`` is given)."""
+                log: Optional[Callable[[str], None]] = None,
+                val_metric: Optional[Callable[[object], float]] = None) -> TrainResult:
+    """Train a NeFSACNet on a labelled pool (split by pairs into train/validation unless ``val_pool`` is given).
+
+    ``val_metric(net) -> float`` (higher is better; the net on the CPU in eval mode), when given, selects the
+    checkpoint and drives early stopping instead of the validation loss (e.g. the filter precision on held-out
+    training pairs: :func:`nefsac.train.precision.precision_metric`)."""
     import torch  # noqa: PLC0415
 
     from .model import NeFSACNet  # noqa: PLC0415
@@ -226,9 +231,17 @@ def train_model(pool: Pool, config: TrainConfig, val_pool: Optional[Pool] = None
             last = step >= max_steps or (time.time() - t0) > 60.0 * config.max_minutes
             if step % config.eval_every == 0 or last:
                 vl = _validate(net, obj, xv, lv, mv, tv, device=dev) if xv is not None and len(xv) else float(np.mean(running))
-                rec = {"step": step, "train_loss": float(np.mean(running)), "val_loss": vl,
+                rec = {"step": step, "train_loss": float(np.mean(running)), "val_loss": vl}
+                if val_metric is not None:
+                    net.to("cpu")
+                    net.eval()
+                    metric = float(val_metric(net))
+                    net.to(dev)
+                    rec["val_metric"] = metric
+                    vl = -metric   # selection below: lower is better
+                rec.update({
                        "seconds": round(time.time() - t0, 1), "lr": opt.param_groups[0]["lr"],
-                       "aggr_weights": [round(float(v), 4) for v in net.aggr_weights.detach()]}
+                       "aggr_weights": [round(float(v), 4) for v in net.aggr_weights.detach()]})
                 history.append(rec)
                 running = []
                 log(json.dumps(rec))

@@ -38,16 +38,23 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 
 // How the loop drives the NeFSAC ranked sampler (see docs in README "NeFSAC in the loop").
 //  fixed:    the filter is on from the first sample with N = filter_batch, k = filter_keep.
-//  adaptive: the first warm-up samples are drawn unfiltered (easy pairs usually terminate there and never pay
-//            for the network). Between batches the loop compares the predicted cost of the remaining work
-//            unfiltered, rem * c_sample (rem: samples still needed by termination, or the rest of the budget
-//            while no model is found; c_sample: measured cost per examined sample), with the predicted cost
-//            filtered: rem / g0 examined samples (g0 = kFilterPriorGain) plus ceil(rem / g0 / k) batches of N
+//  adaptive: the first kFilterWarmup samples are drawn unfiltered. Then, and between batches, the loop compares
+//            the predicted cost of the remaining work unfiltered, rem * c_sample (rem: samples still needed by
+//            termination, at least min_iterations in all, or the rest of the budget while no model is found;
+//            c_sample: measured cost per examined sample), with the predicted cost filtered:
+//            max(min_iterations - it, rem / g0) examined samples (g0 = kFilterPriorGain) plus ceil(rem / g0 / k) batches of N
 //            scored samples (c_score: measured) plus the one-time per-correspondence feature cache, and filters
 //            only when that is cheaper. k = min(filter_keep, max(16, min(rem / 16, 64 * 2^b))) after b batches
-//            (64 * 2^b while no model is known), N = k * filter_batch / filter_keep (the same rate N / k).
+//            (64 * 2^b while no model is known), N = min(filter_batch, 40 k) (kAdaptiveRate).
 constexpr double kFilterPriorGain = 4.0;   // assumed precision gain of a trained filter (measured: 3x-60x)
 constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
+// Adaptive batches keep the top 1/40 of what they score: small batches need a higher rate than the paper's
+// 500 of 10,000 to put as many good samples at the front (measured on KITTI 06 hard, uniform base: rate 20 gave
+// 3.9x fewer models, 40 gave 6.5x, at the same time; 80 and up made the batches too costly to switch on).
+constexpr int64_t kAdaptiveRate = 40;
+// Samples drawn unfiltered before the first decision. The prediction below never filters when the remaining
+// work is only the min_iterations floor, so easy pairs stay unfiltered however early the decision comes.
+constexpr int64_t kFilterWarmup = 20;
 
 struct FilterControl {
   RankedSampler* ranked = nullptr;  // null: no filter
@@ -199,8 +206,7 @@ class Ransac {
     if (opt_.filter_mode == FilterMode::Fixed) {
       on = true;
     } else {
-      const int64_t warmup = std::max<int64_t>(20, opt_.min_iterations);
-      if (it < warmup) {
+      if (it < kFilterWarmup) {
         on = false;
       } else {
         const int64_t rem = have ? std::max<int64_t>(0, std::max<int64_t>(needed, opt_.min_iterations) - it)
@@ -211,7 +217,7 @@ class Ransac {
         const int64_t grow = int64_t(64) << std::min<int64_t>(20, rs.batches());
         const int64_t want = have ? std::min<int64_t>(grow, int64_t(double(rem) / kFilterBatchGain)) : grow;
         k = int(std::min<int64_t>(keep, std::max<int64_t>(16, want)));
-        N = int(std::min<int64_t>(batch, std::max<int64_t>(k, int64_t(k) * batch / keep)));
+        N = int(std::min<int64_t>(batch, std::max<int64_t>(k, int64_t(k) * kAdaptiveRate)));
         // Measured cost of an examined sample (sampling, solver, scoring, LO) and of scoring one sample.
         const double c_sample = (st.seconds_sampling + st.seconds_solver + st.seconds_scoring + st.seconds_lo) /
                                 double(std::max<int64_t>(1, it));
@@ -219,8 +225,10 @@ class Ransac {
                                                        : filter_.score_seconds_per_sample;
         // With a prior gain g0 of the filter, the remaining work shrinks to rem / g0 examined samples, in
         // ceil(rem / g0 / k) batches of N scored samples.
+        // The filter cannot shorten the run below min_iterations: those samples are examined either way.
         const double g0 = kFilterPriorGain;
-        const double examined = double(rem) / g0;
+        const double floor_left = double(std::max<int64_t>(0, opt_.min_iterations - it));
+        const double examined = std::max(floor_left, double(rem) / g0);
         const double batches = std::ceil(examined / k);
         const double filtered = batches * N * c_score + examined * c_sample + (ranker_ ? 0.0 : filter_.setup_seconds);
         on = rem > 0 && filtered < double(rem) * c_sample;
