@@ -3,32 +3,13 @@
 #include <random>
 
 #include "check.hpp"
+#include "fixtures.hpp"
 #include "nefsac/solvers/homography.hpp"
 
 using namespace nefsac;
+using namespace nefsac_test;
 
 namespace {
-constexpr double kDeg = 3.14159265358979323846 / 180.0;
-
-Mat3 skew(const Vec3& v) {
-  Mat3 S;
-  S << 0, -v(2), v(1), v(2), 0, -v(0), -v(1), v(0), 0;
-  return S;
-}
-Mat3 rot(const Vec3& w) {
-  const double a = w.norm();
-  return a == 0 ? Mat3::Identity() : Mat3(Eigen::AngleAxisd(a, w / a));
-}
-Vec3 rand_unit(std::mt19937& g) {
-  std::normal_distribution<double> N(0, 1);
-  return Vec3(N(g), N(g), N(g)).normalized();
-}
-// |A - c B| minimized over the scalar c, relative to |A| (projective equality test).
-double proj_dist(const Mat3& A, const Mat3& B) {
-  const double c = A.cwiseProduct(B).sum() / B.squaredNorm();
-  return (A - c * B).norm() / A.norm();
-}
-Vec3 dehom(const Vec3& x) { return x / x(2); }
 
 // Two calibrated cameras (x2 = R x1 + t) with intrinsics K1, K2 (pixels), a plane n^T X = d in camera 1.
 struct PlaneScene {

@@ -8,6 +8,7 @@
 #include <random>
 
 #include "check.hpp"
+#include "fixtures.hpp"
 #include "nefsac/solvers/refine.hpp"
 
 namespace nefsac::detail {
@@ -35,24 +36,9 @@ void operator delete(void* p) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 
 using namespace nefsac;
+using namespace nefsac_test;
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
-constexpr double kDeg = kPi / 180.0;
-
-Mat3 skew(const Vec3& v) {
-  Mat3 S;
-  S << 0, -v(2), v(1), v(2), 0, -v(0), -v(1), v(0), 0;
-  return S;
-}
-Mat3 rot(const Vec3& w) {
-  const double a = w.norm();
-  return a == 0 ? Mat3::Identity() : Mat3(Eigen::AngleAxisd(a, w / a));
-}
-Vec3 rand_unit(std::mt19937& g) {
-  std::normal_distribution<double> N(0, 1);
-  return Vec3(N(g), N(g), N(g)).normalized();
-}
 double sampson(const Mat3& E, const Vec3& x1, const Vec3& x2) {
   const Vec3 a = E * x1, b = E.transpose() * x2;
   return x2.dot(a) / std::sqrt(a(0) * a(0) + a(1) * a(1) + b(0) * b(0) + b(1) * b(1));
