@@ -36,9 +36,7 @@ class EssentialResult:
     stats: Dict[str, Any]
 
     def __repr__(self) -> str:
-        return (f"EssentialResult(success={self.success}, reason={self.reason!r}, num_inliers={self.num_inliers}/"
-                f"{self.inliers.size}, iterations={self.stats.get('iterations')}, "
-                f"ms={1e3 * self.stats.get('seconds_total', 0.0):.2f})")
+        return _repr(self)
 
 
 @dataclass(frozen=True)
@@ -59,9 +57,14 @@ class FundamentalResult:
     stats: Dict[str, Any]
 
     def __repr__(self) -> str:
-        return (f"FundamentalResult(success={self.success}, reason={self.reason!r}, num_inliers={self.num_inliers}/"
-                f"{self.inliers.size}, iterations={self.stats.get('iterations')}, "
-                f"ms={1e3 * self.stats.get('seconds_total', 0.0):.2f})")
+        return _repr(self)
+
+
+def _repr(r) -> str:
+    """One line: success, reason, inliers, iterations and milliseconds (the arrays are left out)."""
+    return (f"{type(r).__name__}(success={r.success}, reason={r.reason!r}, num_inliers={r.num_inliers}/"
+            f"{r.inliers.size}, iterations={r.stats.get('iterations')}, "
+            f"ms={1e3 * r.stats.get('seconds_total', 0.0):.2f})")
 
 
 def _essential_from_native(d: Dict[str, Any]) -> EssentialResult:

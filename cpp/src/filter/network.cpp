@@ -208,10 +208,10 @@ NEFSAC_INLINE V vlog1p_unit(V t) {
 enum Act { kNone = 0, kLRelu = 1 };
 
 // out[r][0 : CB*L] = act(bias + sum_k in[r][k] * wt[k][0 : CB*L]) for r < R.
-template <int R, int CB, int ACT>
-NEFSAC_INLINE void dense_tile(const float* __restrict in, int ldi, int K, const float* __restrict wt, int ldw,
-                              const float* __restrict bias, float* __restrict out, int ldo) {
-  V acc[R][CB];
+// acc[r][0 : CB*L] = bias + sum_k in[r][k] * wt[k][0 : CB*L] for r < R (bias null: zero), in registers.
+template <int R, int CB>
+NEFSAC_INLINE void fma_tile(const float* __restrict in, int ldi, int K, const float* __restrict wt, int ldw,
+                            const float* __restrict bias, V (&acc)[R][CB]) {
 #pragma GCC unroll 4
   for (int c = 0; c < CB; ++c) {
     const V b = bias ? vload(bias + c * L) : vzero();
@@ -230,6 +230,13 @@ NEFSAC_INLINE void dense_tile(const float* __restrict in, int ldi, int K, const 
       for (int c = 0; c < CB; ++c) acc[r][c] = vfma(x, wv[c], acc[r][c]);
     }
   }
+}
+
+template <int R, int CB, int ACT>
+NEFSAC_INLINE void dense_tile(const float* __restrict in, int ldi, int K, const float* __restrict wt, int ldw,
+                              const float* __restrict bias, float* __restrict out, int ldo) {
+  V acc[R][CB];
+  fma_tile<R, CB>(in, ldi, K, wt, ldw, bias, acc);
 #pragma GCC unroll 8
   for (int r = 0; r < R; ++r)
 #pragma GCC unroll 4
@@ -280,24 +287,7 @@ template <int R, int CB>
 NEFSAC_INLINE void maxpool_tile(const float* __restrict in, int ldi, int K, const float* __restrict wt, int ldw,
                                 const float* __restrict bias, V (&run)[CB]) {
   V acc[R][CB];
-#pragma GCC unroll 4
-  for (int c = 0; c < CB; ++c) {
-    const V b = vload(bias + c * L);
-#pragma GCC unroll 8
-    for (int r = 0; r < R; ++r) acc[r][c] = b;
-  }
-  for (int k = 0; k < K; ++k) {
-    const float* w = wt + std::size_t(k) * ldw;
-    V wv[CB];
-#pragma GCC unroll 4
-    for (int c = 0; c < CB; ++c) wv[c] = vload(w + c * L);
-#pragma GCC unroll 8
-    for (int r = 0; r < R; ++r) {
-      const V x = vset1(in[std::size_t(r) * ldi + k]);
-#pragma GCC unroll 4
-      for (int c = 0; c < CB; ++c) acc[r][c] = vfma(x, wv[c], acc[r][c]);
-    }
-  }
+  fma_tile<R, CB>(in, ldi, K, wt, ldw, bias, acc);
 #pragma GCC unroll 4
   for (int c = 0; c < CB; ++c) {
     V m = acc[0][c];
