@@ -42,15 +42,17 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            the predicted cost of the remaining work unfiltered, rem * c_sample (rem: samples still needed by
 //            termination, at least min_iterations in all, or the rest of the budget while no model is found;
 //            c_sample: measured cost per examined sample), with the predicted cost filtered:
-//            max(min_iterations - it, rem / g0) examined samples (g0 = kFilterPriorGain) plus ceil(rem / g0 / k) batches of N
-//            scored samples (c_score: measured) plus the one-time per-correspondence feature cache, and filters
+//            max(min_iterations - it, rem / g0) examined samples (g0 = kFilterPriorGain) plus
+//            ceil(rem / g0 / k) batches of N scored samples (c_score: measured) plus the one-time
+//            per-correspondence feature cache, and filters
 //            only when that is cheaper. k = min(filter_keep, max(16, min(rem / 16, 64 * 2^b))) after b batches
 //            (64 * 2^b while no model is known), N = min(filter_batch, 40 k) (kAdaptiveRate).
 constexpr double kFilterPriorGain = 4.0;   // assumed precision gain of a trained filter (measured: 3x-60x)
 constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
 // Adaptive batches keep the top 1/40 of what they score: small batches need a higher rate than the paper's
-// 500 of 10,000 to put as many good samples at the front (measured on KITTI 06 hard, uniform base: rate 20 gave
-// 3.9x fewer models, 40 gave 6.5x, at the same time; 80 and up made the batches too costly to switch on).
+// 500 of 10,000 to put as many good samples at the front (measured on a fifth of the KITTI 06 hard pairs, uniform
+// base, before the warm-up became 20: rate 20 gave 3.9x fewer models, 40 gave 6.5x, at the same time; 80 and up
+// made the batches too costly to switch on).
 constexpr int64_t kAdaptiveRate = 40;
 // Samples drawn unfiltered before the first decision. The prediction below never filters when the remaining
 // work is only the min_iterations floor, so easy pairs stay unfiltered however early the decision comes.
@@ -224,8 +226,7 @@ class Ransac {
         const double c_score = rs.samples_scored() > 0 ? rs.seconds_scoring() / double(rs.samples_scored())
                                                        : filter_.score_seconds_per_sample;
         // With a prior gain g0 of the filter, the remaining work shrinks to rem / g0 examined samples, in
-        // ceil(rem / g0 / k) batches of N scored samples.
-        // The filter cannot shorten the run below min_iterations: those samples are examined either way.
+        // ceil(rem / g0 / k) batches of N scored samples; never below min_iterations, examined either way.
         const double g0 = kFilterPriorGain;
         const double floor_left = double(std::max<int64_t>(0, opt_.min_iterations - it));
         const double examined = std::max(floor_left, double(rem) / g0);
