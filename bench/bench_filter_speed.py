@@ -32,6 +32,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT / "python"))
 
+from nefsac import _core  # noqa: E402
 from nefsac.filter import SampleFilter  # noqa: E402
 
 REF_DIR = Path(os.environ.get("NEFSAC_REFERENCE_DIR", "/work/shared/reference/nefsac-original"))
@@ -87,12 +88,39 @@ def load_filter(problem: str) -> tuple[SampleFilter, str]:
     return SampleFilter(arrays, {"problem": problem}), "random weights"
 
 
+def precision_curves(out_dir: Path) -> list:
+    """Precision of the top N/r samples, shipped driving models, float32 vs bf16, held-out KITTI 06 pools."""
+    from nefsac.train.precision import (evaluate_precision, format_table, kitti_heldout_sets, plot_precision,
+                                        summarize)
+    if not _core.bfloat16_supported():
+        return ["", "(precision curves: no AMX-BF16 on this machine)"]
+    sets = kitti_heldout_sets()
+    summ = {}
+    for problem in ("E", "F"):
+        scorers = {"fp32": SampleFilter.load(f"{problem}_driving"),
+                   "bf16": SampleFilter.load(f"{problem}_driving", precision="bf16")}
+        for name, recs in sets.items():
+            summ[f"{problem}/{name}"] = summarize(evaluate_precision(recs, problem, scorers))
+    lines = ["", "## Ranking in bf16 vs float32: filter precision on held-out KITTI 06 pairs (frames 31-50)", "",
+             "Shipped driving models; pools of 2^16 random minimal samples per pair (as in the models' cards).", "",
+             format_table(summ)]
+    for key, s in summ.items():
+        png = plot_precision(s, out_dir / f"filter_precision_bf16_{key.replace('/', '_')}.png",
+                             title=f"{key}: float32 vs bf16 ranking")
+        if png:
+            lines.append(f"- plot: {png.relative_to(out_dir.parent.parent)}")
+    return lines
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--samples", type=int, default=10000)
     ap.add_argument("--points", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=30)
     ap.add_argument("--no-torch", action="store_true")
+    ap.add_argument("--precision-curves", action="store_true",
+                    help="also compare the filter precision of the shipped driving models in float32 and bf16 on the "
+                         "held-out KITTI 06 pools (needs ../shared; a few minutes)")
     ap.add_argument("--out", default=str(HERE / "results" / "filter_speed.md"))
     args = ap.parse_args()
 
@@ -101,6 +129,7 @@ def main():
 
     rows = []
     parity = {}
+    bf16_agree = {}
     for problem in ("E", "F"):
         filt, wname = load_filter(problem)
         m = filt.sample_size
@@ -119,6 +148,18 @@ def main():
         rows.append((problem, "native direct (score_samples)", med, best, cpu, macs_per_sample(m, direct=True), wname))
         med, best, cpu = timeit(lambda: nat.set_points(pts), 10)
         rows.append((problem, f"native set_points ({args.points} points)", med, best, cpu, 0, wname))
+        if _core.bfloat16_supported():  # mlp2's second layer in bf16 on the AMX tile unit
+            f16 = SampleFilter(filt.arrays, filt.meta, precision="bf16")
+            n16 = f16._native
+            n16.set_points(pts)
+            med, best, cpu = timeit(lambda: n16.score_indices(idx), args.repeats)
+            rows.append((problem, "native cached, bf16 (AMX)", med, best, cpu, mac, wname))
+            med, best, cpu = timeit(lambda: n16.score_samples(samples), args.repeats)
+            rows.append((problem, "native direct, bf16 (AMX)", med, best, cpu, macs_per_sample(m, direct=True), wname))
+            a, b = nat.score_indices(idx)[0], n16.score_indices(idx)[0]
+            top = max(1, B // 64)
+            bf16_agree[problem] = (float(np.median(np.abs(a - b) / (1 + np.abs(a)))),
+                                   len(set(np.argsort(-a)[:top]) & set(np.argsort(-b)[:top])) / top)
 
         if not args.no_torch:
             import torch
@@ -183,6 +224,16 @@ def main():
                          f"(best times; by thread CPU time {torch_cpu[problem] / cached[0][4]:.1f}x / "
                          f"{torch_cpu[problem] / direct[0][4]:.1f}x vs 1-thread torch); "
                          f"max |log-score difference| vs PyTorch {parity.get(problem, float('nan')):.2e}.")
+    for problem, (rel, overlap) in bf16_agree.items():
+        c32 = [r for r in rows if r[0] == problem and r[1].startswith("native cached (")][0]
+        c16 = [r for r in rows if r[0] == problem and r[1].startswith("native cached, bf16")][0]
+        lines.append(f"- {problem} bf16 (AMX-BF16 tiles for the per-sample matrix products, the rest float32): cached path "
+                     f"{c32[3] / c16[3]:.2f}x faster than float32 (best times; {c32[4] / c16[4]:.2f}x by CPU time); "
+                     f"median |log-score difference| {rel:.1e} relative; top 1/64 of the {args.samples} samples "
+                     f"{100 * overlap:.1f}% the same as in float32. The % of peak of these rows is against the "
+                     f"float32 FMA peak (the tile unit's own bf16 peak is ~12x higher: the float32 rest dominates).")
+    if args.precision_curves:
+        lines += precision_curves(HERE / "results")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     lines.append(f"\nbest / median: wall clock over the repeats; noise on this shared machine (1-min load average "
                  f"{load:.1f} on {os.cpu_count()} CPUs at the end of the run) only adds time, so best times and the "

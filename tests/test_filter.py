@@ -389,3 +389,29 @@ def test_torchscript_import(tmp_path, name):
     broken.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
     with pytest.raises(ValueError, match="nefsac_E_broken.pt"):
         SampleFilter.load(broken)
+
+
+def test_bf16_precision_ranks_like_fp32():
+    with pytest.raises(ValueError, match="precision"):
+        SampleFilter.load("E_driving", precision="fp16")
+    assert SampleFilter.load("E_driving").precision == "fp32"
+    if not _core.bfloat16_supported():
+        with pytest.raises(ValueError, match="AMX"):
+            SampleFilter.load("E_driving", precision="bf16")
+        assert SampleFilter.load("E_driving", precision="auto").precision == "fp32"
+        pytest.skip("no AMX-BF16 on this machine: the fallback is what runs")
+    rng = np.random.default_rng(5)
+    for problem, m in (("E", 5), ("F", 7)):
+        f32 = SampleFilter.load(f"{problem}_driving")
+        f16 = SampleFilter.load(f"{problem}_driving", precision="bf16")
+        assert f16.precision == "bf16" and SampleFilter.load(f"{problem}_driving", precision="auto").precision == "bf16"
+        pts = (rng.standard_normal((1500, 4)) * 0.4).astype(np.float32)
+        idx = rng.integers(0, len(pts), (6400, m)).astype(np.int32)
+        a, b = f32.score(pts[idx]), f16.score(pts[idx])
+        assert not np.array_equal(a, b)  # the bf16 path really runs
+        assert np.median(np.abs(a - b) / (1 + np.abs(a))) < 2e-3
+        top = 6400 // 64
+        overlap = len(set(np.argsort(-a)[:top]) & set(np.argsort(-b)[:top])) / top
+        assert overlap >= 0.9, overlap
+        f16.set_points(pts)
+        assert np.array_equal(f16.score_indices(idx[:100]), b[:100])  # cached == direct in bf16 too

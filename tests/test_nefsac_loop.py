@@ -113,3 +113,26 @@ def test_reference_kitti_filter_cuts_models_on_hard_driving_pairs(shared_data):
         e1.append(pose_err(r1, p))
     assert np.median(m1) < np.median(m0), (m0, m1)
     assert np.median(e1) < 2.0
+
+
+def test_filter_precision_option():
+    pairs = hard_pairs(3, ratio=0.25)
+    kw = dict(sampler="uniform", filter="driving", filter_mode="fixed", filter_batch=4000, filter_keep=200)
+    with pytest.raises(ValueError, match="filter_precision"):
+        nefsac.estimate_essential(pairs[0].x1, pairs[0].x2, pairs[0].K1, pairs[0].K2, filter_precision="fp16", **kw)
+    runs = {}
+    precisions = ("fp32", "auto") + (("bf16",) if nefsac._core.bfloat16_supported() else ())
+    if not nefsac._core.bfloat16_supported():
+        with pytest.raises(ValueError, match="filter_precision"):
+            nefsac.estimate_essential(pairs[0].x1, pairs[0].x2, pairs[0].K1, pairs[0].K2, filter_precision="bf16", **kw)
+    for prec in precisions:
+        runs[prec] = [nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter_precision=prec, **kw) for p in pairs]
+        for r, p in zip(runs[prec], pairs):
+            assert r.success and r.stats["samples_scored"] > 0 and pose_err(r, p) < 3.0
+    same = "bf16" if "bf16" in runs else "fp32"  # 'auto' is bf16 where supported, else fp32
+    for x, y in zip(runs["auto"], runs[same]):
+        assert np.array_equal(x.E, y.E) and x.stats["iterations"] == y.stats["iterations"]
+    assert all(r.stats["filter_precision"] == "fp32" for r in runs["fp32"])
+    assert all(r.stats["filter_precision"] == same for r in runs["auto"])
+    r0 = nefsac.estimate_essential(pairs[0].x1, pairs[0].x2, pairs[0].K1, pairs[0].K2)
+    assert r0.stats["filter_precision"] == "none"

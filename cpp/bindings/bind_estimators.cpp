@@ -50,7 +50,7 @@ RansacOptions parse_options(const nb::dict& d) {
                                 "score", "sprt", "local_optimization", "lo_iterations", "lo_sample_size",
                                 "lo_irls_iterations", "lo_threshold_multiplier", "final_refinement",
                                 "refine_iterations", "refine_threshold_multiplier", "degensac", "prosac_growth_max_samples", "sprt_delta",
-                                "sprt_epsilon", "sprt_time_model", "filter_batch", "filter_keep", "filter_mode"};
+                                "sprt_epsilon", "sprt_time_model", "filter_batch", "filter_keep", "filter_mode", "filter_precision"};
   for (auto item : d) {
     const std::string k = nb::cast<std::string>(item.first);
     bool ok = false;
@@ -106,12 +106,21 @@ RansacOptions parse_options(const nb::dict& d) {
   get_i("filter_batch", o.filter_batch);
   get_i("filter_keep", o.filter_keep);
   o.filter_mode = parse_enum(d, "filter_mode", {{"fixed", FilterMode::Fixed}, {"adaptive", FilterMode::Adaptive}}, o.filter_mode);
+  o.filter_precision = parse_enum(d, "filter_precision", {{"auto", FilterPrecision::Auto}, {"fp32", FilterPrecision::Float32},
+                                  {"bf16", FilterPrecision::BFloat16}}, o.filter_precision);
   const std::string err = o.check();
   if (!err.empty()) throw nb::value_error(("options." + err).c_str());
   return o;
 }
 
-nb::dict result_out(const Result& r, bool essential) {
+// The arithmetic the filter's scorers ran in ("none" without a filter).
+const char* filter_precision_name(const RankerFactory* ff) {
+  const auto* nf = dynamic_cast<const NetworkRankerFactory*>(ff);
+  if (!nf) return ff ? "custom" : "none";
+  return nf->precision() == NetworkPrecision::BFloat16 ? "bf16" : "fp32";
+}
+
+nb::dict result_out(const Result& r, bool essential, const RankerFactory* ff) {
   nb::dict out;
   out["success"] = r.success;
   out["reason"] = reason_name(r.reason);
@@ -149,6 +158,7 @@ nb::dict result_out(const Result& r, bool essential) {
   s["seconds_lo"] = st.seconds_lo;
   s["seconds_refine"] = st.seconds_refine;
   s["seconds_filter"] = st.seconds_filter;
+  s["filter_precision"] = filter_precision_name(ff);
   out["stats"] = s;
   return out;
 }
@@ -179,14 +189,14 @@ template <class Fn>
 nb::list run_batch_out(const std::vector<PairInput>& ins, const nb::dict& options, int threads, const nb::object& filter,
                        int sample_size, Fn&& estimate_batch) {
   const RansacOptions opt = parse_options(options);
-  auto ff = filter_factory_from(filter, sample_size);
+  auto ff = filter_factory_from(filter, sample_size, opt.filter_precision);
   std::vector<Result> rs;
   {
     nb::gil_scoped_release release;
     rs = estimate_batch(ins, opt, threads, ff.get());
   }
   nb::list out;
-  for (const auto& r : rs) out.append(result_out(r, sample_size == 5));
+  for (const auto& r : rs) out.append(result_out(r, sample_size == 5, ff.get()));
   return out;
 }
 }  // namespace
@@ -199,13 +209,13 @@ void bind_estimators(nb::module_& m) {
           in.K1 = mat_in(K1);
           in.K2 = mat_in(K2);
           const RansacOptions opt = parse_options(options);
-          auto ff = filter_factory_from(filter, 5);
+          auto ff = filter_factory_from(filter, 5, opt.filter_precision);
           Result r;
           {
             nb::gil_scoped_release release;
             r = estimate_essential(in, opt, ff.get());
           }
-          return result_out(r, true);
+          return result_out(r, true, ff.get());
         },
         nb::arg("x1"), nb::arg("x2"), nb::arg("K1"), nb::arg("K2"), nb::arg("quality").none(), nb::arg("options"),
         nb::arg("filter").none() = nb::none());
@@ -215,13 +225,13 @@ void bind_estimators(nb::module_& m) {
           PairInput in = pair_in(x1, x2, quality);
           in.width1 = w1; in.height1 = h1; in.width2 = w2; in.height2 = h2;
           const RansacOptions opt = parse_options(options);
-          auto ff = filter_factory_from(filter, 7);
+          auto ff = filter_factory_from(filter, 7, opt.filter_precision);
           Result r;
           {
             nb::gil_scoped_release release;
             r = estimate_fundamental(in, opt, ff.get());
           }
-          return result_out(r, false);
+          return result_out(r, false, ff.get());
         },
         nb::arg("x1"), nb::arg("x2"), nb::arg("quality").none(), nb::arg("options"), nb::arg("width1") = 0,
         nb::arg("height1") = 0, nb::arg("width2") = 0, nb::arg("height2") = 0, nb::arg("filter").none() = nb::none());

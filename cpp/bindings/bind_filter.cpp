@@ -87,6 +87,8 @@ const nefsac::NetworkWeights& nefsac_network_weights(nb::handle obj) {
 }
 
 void bind_filter(nb::module_& m) {
+  m.def("bfloat16_supported", &nefsac::NetworkScorer::bfloat16_supported,
+        "True when the native network can run its bf16 (AMX) path on this machine.");
   nb::class_<PyNetworkScorer>(m, "_NetworkScorer",
                               "Native float32 NeFSAC network (see nefsac/filter/network.hpp). Not for direct use: "
                               "nefsac.filter.SampleFilter wraps it.")
@@ -96,7 +98,9 @@ void bind_filter(nb::module_& m) {
              const AnyArray& mlp1_w1, const AnyArray& mlp1_b1, const AnyArray& mlp2_w0, const AnyArray& mlp2_b0,
              const AnyArray& mlp2_w1, const AnyArray& mlp2_b1, const AnyArray& fin_w0, const AnyArray& fin_b0,
              const AnyArray& fin_w1, const AnyArray& fin_b1, int width1, int width2, int width_head,
-             int sample_size) {
+             int sample_size, const std::string& precision) {
+            if (precision != "fp32" && precision != "bf16")
+              throw nb::value_error(("precision must be 'fp32' or 'bf16', got '" + precision + "'").c_str());
             nefsac::NetworkWeights w;
             w.sample_size = sample_size;
             w.width1 = width1, w.width2 = width2, w.width_head = width_head;
@@ -120,7 +124,8 @@ void bind_filter(nb::module_& m) {
             new (self) PyNetworkScorer();
             try {
               self->weights = w;
-              self->scorer = std::make_unique<nefsac::NetworkScorer>(w);  // NetworkWeights::check -> ValueError
+              self->scorer = std::make_unique<nefsac::NetworkScorer>(  // NetworkWeights::check -> ValueError
+                  w, precision == "bf16" ? nefsac::NetworkPrecision::BFloat16 : nefsac::NetworkPrecision::Float32);
             } catch (...) {
               self->~PyNetworkScorer();
               throw;
@@ -129,9 +134,12 @@ void bind_filter(nb::module_& m) {
           nb::arg("aggr"), nb::arg("mlp1_w0"), nb::arg("mlp1_b0"), nb::arg("mlp1_w1"), nb::arg("mlp1_b1"),
           nb::arg("mlp2_w0"), nb::arg("mlp2_b0"), nb::arg("mlp2_w1"), nb::arg("mlp2_b1"), nb::arg("fin_w0"),
           nb::arg("fin_b0"), nb::arg("fin_w1"), nb::arg("fin_b1"), nb::arg("width1") = 32, nb::arg("width2") = 64,
-          nb::arg("width_head") = 32, nb::arg("sample_size") = 5,
+          nb::arg("width_head") = 32, nb::arg("sample_size") = 5, nb::arg("precision") = "fp32",
           "Weights in torch layout (W is [out, in]), float32 C-contiguous.")
       .def_prop_ro("sample_size", [](PyNetworkScorer& s) { return s.scorer->sample_size(); })
+      .def_prop_ro("precision", [](PyNetworkScorer& s) {
+        return s.scorer->precision() == nefsac::NetworkPrecision::BFloat16 ? "bf16" : "fp32";
+      })
       .def_prop_ro("num_points", [](PyNetworkScorer& s) { return s.scorer->num_points(); })
       .def(
           "score_samples",

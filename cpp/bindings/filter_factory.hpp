@@ -9,13 +9,17 @@
 
 const nefsac::NetworkWeights& nefsac_network_weights(nb::handle obj);  // bind_filter.cpp
 
-inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(const nb::object& filter, int sample_size) {
+inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(
+    const nb::object& filter, int sample_size, nefsac::FilterPrecision precision = nefsac::FilterPrecision::Auto) {
   if (filter.is_none()) return nullptr;
   const nefsac::NetworkWeights& w = nefsac_network_weights(filter);
   if (w.sample_size != sample_size)
     throw nb::value_error("filter: the model's sample size does not match the problem (5 for E, 7 for F)");
   try {
-    return std::make_unique<nefsac::NetworkRankerFactory>(w, sample_size == 5);
+    if (precision == nefsac::FilterPrecision::BFloat16 && !nefsac::NetworkScorer::bfloat16_supported())
+      throw nb::value_error("options.filter_precision: 'bf16' needs the AMX-BF16 tile unit, which this build or "
+                            "machine lacks; use 'auto' or 'fp32'");
+    return std::make_unique<nefsac::NetworkRankerFactory>(w, sample_size == 5, precision);
   } catch (const std::invalid_argument& e) {
     throw nb::value_error(e.what());
   }

@@ -9,6 +9,7 @@
 #include "nefsac/filter/network.hpp"
 
 using nefsac::NetworkScorer;
+using nefsac::NetworkPrecision;
 using nefsac::NetworkWeights;
 
 namespace {
@@ -103,9 +104,10 @@ std::vector<float> gather(const std::vector<float>& pts, const std::vector<int32
   return s;
 }
 
-void check_parity(int m, int w1, int w2, int wh, int B) {
+double check_parity(int m, int w1, int w2, int wh, int B, NetworkPrecision prec = NetworkPrecision::Float32,
+                    double tol = 1e-4) {
   const NetworkWeights w = random_weights(m, w1, w2, wh, 7u + m + w1 + w2 + wh);
-  NetworkScorer sc(w);
+  NetworkScorer sc(w, prec);
   CHECK(sc.sample_size() == m);
   const std::vector<float> x = random_points(B * m, 11);
   std::vector<float> ls(B), br(std::size_t(B) * 3);
@@ -117,7 +119,8 @@ void check_parity(int m, int w1, int w2, int wh, int B) {
     worst = std::max(worst, std::fabs(ls[b] - rls) / (1.0 + std::fabs(rls)));
     for (int j = 0; j < 3; ++j) worst = std::max(worst, std::fabs(br[b * 3 + j] - rbr[j]) / std::max(rbr[j], 1e-30));
   }
-  CHECK_MSG(worst < 1e-4, "m=%d widths=%d/%d/%d worst relative error %g", m, w1, w2, wh, worst);
+  CHECK_MSG(worst < tol, "m=%d widths=%d/%d/%d worst relative error %g", m, w1, w2, wh, worst);
+  return worst;
 }
 
 }  // namespace
@@ -159,6 +162,49 @@ TEST_CASE("cached path equals direct path exactly") {
     std::vector<float> ls3(B);
     sc.score_indices(idx.data(), B, ls3.data(), nullptr);
     CHECK(std::equal(ls1.begin(), ls1.end(), ls3.begin()));
+  }
+}
+
+TEST_CASE("bfloat16 path: close to the double forward, cached == direct, fp32 fallback where unsupported") {
+  if (!NetworkScorer::bfloat16_supported()) {
+    const NetworkWeights w = random_weights(5, 32, 64, 32, 1);
+    CHECK(NetworkScorer(w, NetworkPrecision::BFloat16).precision() == NetworkPrecision::Float32);
+    std::printf("  (no AMX-BF16 here: only the fallback is tested)\n");
+    return;
+  }
+  {
+    const NetworkWeights w = random_weights(5, 32, 64, 32, 1);
+    CHECK(NetworkScorer(w, NetworkPrecision::BFloat16).precision() == NetworkPrecision::BFloat16);
+    CHECK(NetworkScorer(w).precision() == NetworkPrecision::Float32);
+    // width2 = 80 pads to 96 > 64: beyond the tile kernel, computed in float32
+    const NetworkWeights wide = random_weights(9, 40, 80, 48, 2);
+    CHECK(NetworkScorer(wide, NetworkPrecision::BFloat16).precision() == NetworkPrecision::Float32);
+  }
+  // 8 significant bits in one layer: a few 1e-3 relative on these random weights; and it must differ from fp32
+  // (the path is really taken).
+  const double e1 = check_parity(5, 32, 64, 32, 45, NetworkPrecision::BFloat16, 5e-3);
+  const double e2 = check_parity(7, 32, 64, 32, 23, NetworkPrecision::BFloat16, 5e-3);
+  const double e3 = check_parity(4, 17, 33, 19, 41, NetworkPrecision::BFloat16, 5e-3);  // width2 48: k padded to 64
+  CHECK(e1 > 1e-6 && e2 > 1e-6 && e3 > 1e-6);
+  std::printf("  bf16 worst relative errors %.2g %.2g %.2g\n", e1, e2, e3);
+  for (int m : {5, 7}) {
+    const NetworkWeights w = random_weights(m, 32, 64, 32, 3u + m);
+    NetworkScorer sc(w, NetworkPrecision::BFloat16);
+    const int n = 300, B = 77;  // 77 = 3 chunks + a tail: partial row blocks
+    const std::vector<float> pts = random_points(n, 5);
+    std::mt19937 rng(9);
+    std::uniform_int_distribution<int> ud(0, n - 1);
+    std::vector<int32_t> idx(std::size_t(B) * m);
+    for (auto& i : idx) i = ud(rng);
+    const std::vector<float> samples = gather(pts, idx);
+    std::vector<float> ls1(B), ls2(B), ls3(B);
+    sc.set_points(pts.data(), n);
+    sc.score_indices(idx.data(), B, ls1.data(), nullptr);
+    sc.score_samples(samples.data(), B, ls2.data(), nullptr);
+    CHECK_MSG(std::equal(ls1.begin(), ls1.end(), ls2.begin()), "m=%d bf16 cached and direct differ", m);
+    // a sample's score does not depend on its batch
+    sc.score_indices(idx.data() + std::size_t(30) * m, 1, ls3.data(), nullptr);
+    CHECK(ls3[0] == ls1[30]);
   }
 }
 

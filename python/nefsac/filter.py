@@ -354,7 +354,8 @@ class SampleFilter:
     (a copy of the metadata), ``widths``, ``path`` (the file it came from, or None).
     """
 
-    def __init__(self, arrays: Mapping[str, Any], meta: Mapping[str, Any], path: Optional[Path] = None):
+    def __init__(self, arrays: Mapping[str, Any], meta: Mapping[str, Any], path: Optional[Path] = None,
+                 precision: str = "fp32"):
         checked, widths = _check_arrays(arrays, "SampleFilter")
         self._meta = _normalize_meta(meta, widths, "SampleFilter")
         checked, _ = _check_arrays(checked, "SampleFilter", self._meta["widths"])
@@ -362,20 +363,29 @@ class SampleFilter:
         self.path = path
         from nefsac import _core  # the native extension; imported lazily so that the docs import without it
 
+        if precision not in ("fp32", "bf16", "auto"):
+            raise ValueError(f"precision must be 'fp32', 'bf16' or 'auto', got {precision!r}")
+        if precision == "bf16" and not _core.bfloat16_supported():
+            raise ValueError("precision='bf16' needs the AMX-BF16 tile unit, which this build or machine lacks; "
+                             "use 'auto' or 'fp32'")
         self._native = _core._NetworkScorer(
             *(checked[k] for k in ARRAY_KEYS),
             width1=widths["width1"], width2=widths["width2"], width_head=widths["width_head"],
-            sample_size=self.sample_size,
+            sample_size=self.sample_size, precision="fp32" if precision == "fp32" else "bf16",
         )
 
     @classmethod
-    def load(cls, name_or_path: Union[str, os.PathLike], problem: Optional[str] = None) -> "SampleFilter":
+    def load(cls, name_or_path: Union[str, os.PathLike], problem: Optional[str] = None,
+             precision: str = "fp32") -> "SampleFilter":
         """Load a shipped model by name, a file of ours, or an authors' ``nefsac_{E,F}_*.npz`` (see the module
         docstring). ``problem`` ("E"/"F") is required only for authors' files whose name does not tell it, and is
-        checked against the file otherwise."""
+        checked against the file otherwise. ``precision`` of :meth:`score` / :meth:`branches`: 'fp32' (default;
+        parity with PyTorch to 1e-5), 'bf16' (the per-sample matrix products in bfloat16 on the AMX tile unit, ~2x
+        faster, log-scores within ~1e-3 relative; ValueError where unsupported) or 'auto' (bf16 where supported). The
+        estimator's own scorers follow its ``filter_precision`` option instead."""
         path = _resolve(name_or_path, problem)
         arrays, meta = load_weights(path, problem)
-        return cls(arrays, meta, path)
+        return cls(arrays, meta, path, precision=precision)
 
     # --- properties -------------------------------------------------------------------------------------------
     @property
@@ -385,6 +395,11 @@ class SampleFilter:
     @property
     def sample_size(self) -> int:
         return int(self._meta["sample_size"])
+
+    @property
+    def precision(self) -> str:
+        """The arithmetic :meth:`score` runs in: 'fp32' or 'bf16'."""
+        return self._native.precision
 
     @property
     def input_normalization(self) -> str:

@@ -14,6 +14,7 @@ _SAMPLERS = ("uniform", "prosac")
 _SCORES = ("msac", "magsac++")
 _LO = ("none", "lo", "lo+refine")
 _FILTER_MODES = ("fixed", "adaptive")
+_FILTER_PRECISIONS = ("auto", "fp32", "bf16")
 
 
 @dataclass(repr=True, eq=True)
@@ -53,6 +54,9 @@ class RansacOptions:
         filter_keep: k, best-scored samples of a batch examined in order [samples]. Default 500.
         filter_mode: 'fixed' (always N, k) or 'adaptive' (N, k chosen from the run; skips the filter where it
             cannot pay). Default 'adaptive'.
+        filter_precision: arithmetic of the network's bulk layer inside the estimator: 'fp32', 'bf16' (bfloat16
+            inputs, float32 sums, on the AMX tile unit; ~2x faster scoring, the same ranking within noise;
+            ValueError where the machine lacks AMX-BF16) or 'auto' (bf16 where available). Default 'auto'.
     """
 
     threshold: float = 1.0
@@ -80,6 +84,7 @@ class RansacOptions:
     filter_batch: int = 10000
     filter_keep: int = 500
     filter_mode: str = "adaptive"
+    filter_precision: str = "auto"
 
     def __init__(self, **kwargs: Any) -> None:  # keyword-only, strict keys
         names = {f.name for f in dataclasses.fields(self)}
@@ -186,6 +191,7 @@ class RansacOptions:
         if self.filter_keep > self.filter_batch:
             raise ValueError("filter_keep must be <= filter_batch")
         choice("filter_mode", _FILTER_MODES)
+        choice("filter_precision", _FILTER_PRECISIONS)
         f = self.filter
         if f is not None and not isinstance(f, (str, os.PathLike)) and not hasattr(f, "_native"):
             raise ValueError("filter must be None, a model name, a path or a nefsac.SampleFilter")

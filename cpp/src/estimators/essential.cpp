@@ -32,8 +32,7 @@ class EssentialProblem : ProblemBase {
   // Cheirality: some decomposition of E puts all five points in front of both cameras.
   bool check(const Mat3& E, const int* idx) {
     gather(idx, kMinimal);
-    Pose p;
-    return pose_from_essential(E, g1_.data(), g2_.data(), kMinimal, &p) == kMinimal;
+    return essential_cheirality(E, g1_.data(), g2_.data(), kMinimal);
   }
   bool fit(const int* idx, const double* w, int n, Mat3* E) {
     gather(idx, n);

@@ -90,43 +90,6 @@ Mat3 rot_z(double deg) {
   return R;
 }
 
-// Pose of an essential matrix without an SVD: t spans the left null space of E (t^T E = 0, the largest cross
-// product of two columns), and with E scaled to singular values (1, 1, 0) the twisted pair of rotations is
-// R = cof(E) -/+ [t]_x E  (from cof([t]_x R) = t t^T R and [t]_x [t]_x = t t^T - I). The candidate with the most
-// sample points in front of both cameras is kept, as pose_from_essential does. Returns that count (0: none).
-int fast_pose_from_essential(const Mat3& E_in, const Vec3* x1, const Vec3* x2, int n, Pose* pose) {
-  const double fn = E_in.norm();
-  if (!(fn > 0.0) || !std::isfinite(fn)) return 0;
-  const Mat3 E = E_in * (std::sqrt(2.0) / fn);
-  const Vec3 a = E.col(0).cross(E.col(1)), b = E.col(0).cross(E.col(2)), c = E.col(1).cross(E.col(2));
-  const double na = a.squaredNorm(), nb = b.squaredNorm(), nc = c.squaredNorm();
-  Vec3 t = na >= nb && na >= nc ? a : (nb >= nc ? b : c);
-  const double nt = t.norm();
-  if (!(nt > 1e-12)) return 0;
-  t /= nt;
-  Mat3 cof;
-  cof.row(0) = E.row(1).cross(E.row(2));
-  cof.row(1) = E.row(2).cross(E.row(0));
-  cof.row(2) = E.row(0).cross(E.row(1));
-  const Mat3 tE = skew(t) * E;
-  const Mat3 Rs[2] = {cof - tE, cof + tE};
-  int best = 0;
-  for (int r = 0; r < 2; ++r)
-    for (int sgn = -1; sgn <= 1; sgn += 2) {
-      const Vec3 ts = double(sgn) * t;
-      int cnt = 0;
-      for (int i = 0; i < n; ++i) {
-        double l1, l2;
-        if (triangulate_depths(Rs[r], ts, x1[i], x2[i], &l1, &l2) && l1 > 0.0 && l2 > 0.0) ++cnt;
-      }
-      if (cnt > best) {
-        best = cnt;
-        pose->R = Rs[r];
-        pose->t = ts;
-      }
-    }
-  return best;
-}
 
 }  // namespace
 
@@ -248,7 +211,7 @@ void label_minimal_samples(const LabelPair& pair, LabelProblem problem, const in
         Pose p;
         // 5-point solutions are exact essential matrices (SVD-free decomposition); K2^T F K1 of a 7-point F is not, so
         // it goes through the SVD-based projection of pose_from_essential.
-        const int in_front = problem == LabelProblem::Essential ? fast_pose_from_essential(E, s1, s2, m, &p)
+        const int in_front = problem == LabelProblem::Essential ? pose_from_essential_fast(E, s1, s2, m, &p)
                                                                 : pose_from_essential(E, s1, s2, m, &p);
         if (in_front == 0) continue;
         ++usable;

@@ -10,7 +10,8 @@ namespace nefsac {
 namespace {
 class NetworkRanker final : public SampleRanker {
  public:
-  NetworkRanker(const NetworkWeights& w, const std::vector<float>& points, int n) : scorer_(w) {
+  NetworkRanker(const NetworkWeights& w, NetworkPrecision p, const std::vector<float>& points, int n)
+      : scorer_(w, p) {
     scorer_.set_points(points.data(), n);
   }
   void score(const int* idx, int B, float* scores) override {
@@ -34,8 +35,11 @@ void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int 
 }
 }  // namespace
 
-NetworkRankerFactory::NetworkRankerFactory(const NetworkWeights& weights, bool essential)
+NetworkRankerFactory::NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision)
     : weights_(weights), essential_(essential) {
+  const bool bf16 = precision == FilterPrecision::BFloat16 ||
+                    (precision == FilterPrecision::Auto && NetworkScorer::bfloat16_supported());
+  precision_ = bf16 ? NetworkPrecision::BFloat16 : NetworkPrecision::Float32;
   weights_.check();
   if (weights_.sample_size != (essential ? 5 : 7))
     throw std::invalid_argument("filter: the model's sample size does not match the problem");
@@ -58,7 +62,7 @@ SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInp
       pts[4 * i + 2] = float(d.x2[i] * sx2 - 1.0); pts[4 * i + 3] = float(d.y2[i] * sy2 - 1.0);
     }
   }
-  return new NetworkRanker(weights_, pts, d.n);
+  return new NetworkRanker(weights_, precision_, pts, d.n);
 }
 
 void NetworkRankerFactory::release(SampleRanker* r) { delete r; }

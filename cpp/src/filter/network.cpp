@@ -12,6 +12,13 @@
 
 #if defined(__linux__)
 #include <sys/mman.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+#endif
+
+#if defined(__AMX_TILE__) && defined(__AMX_BF16__) && defined(__AVX512BF16__) && defined(__AVX512F__) && \
+    defined(__linux__) && defined(SYS_arch_prctl)
+#define NEFSAC_HAVE_AMX 1
 #endif
 
 #if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__))
@@ -353,12 +360,105 @@ void copy_pad(const std::vector<float>& src, int n, int np, detail::FloatBuffer&
 }
 
 constexpr int kRowBlock = 256;  // rows of the mlp1 hidden layer computed at a time (scratch size)
+
+// float -> bfloat16, round to nearest even (finite inputs).
+inline uint16_t to_bf16(float x) {
+  uint32_t u;
+  std::memcpy(&u, &x, 4);
+  return uint16_t((u + 0x7FFFu + ((u >> 16) & 1u)) >> 16);
+}
+
+#if defined(NEFSAC_HAVE_AMX)
+// Linux hands out the AMX tile state only on request (once per process; ARCH_REQ_XCOMP_PERM, XTILEDATA).
+bool amx_permitted() {
+  static const bool ok = syscall(SYS_arch_prctl, 0x1023 /* ARCH_REQ_XCOMP_PERM */, 18 /* XFEATURE_XTILEDATA */) == 0;
+  return ok;
+}
+
+struct alignas(64) TileConfig {
+  uint8_t palette = 1, start_row = 0;
+  uint8_t reserved[14] = {};
+  uint16_t colsb[16] = {};
+  uint8_t rows[16] = {};
+};
+
+// Tile configuration for the products below (eight 16 x 64-byte tiles), loaded for the lifetime of the scope
+// (the tile state is per thread) and released after it.
+struct AmxScope {
+  explicit AmxScope(bool on) : on_(on) {
+    if (!on_) return;
+    TileConfig cfg;
+    for (int t = 0; t < 8; ++t) {
+      cfg.rows[t] = 16;
+      cfg.colsb[t] = 64;
+    }
+    _tile_loadconfig(&cfg);
+  }
+  ~AmxScope() {
+    if (on_) _tile_release();
+  }
+  AmxScope(const AmxScope&) = delete;
+  AmxScope& operator=(const AmxScope&) = delete;
+  bool on_;
+};
+
+// C[rows x n] (float32, ldc = n) = A[rows x kp] (bf16, row-major) @ B, B given pair-interleaved as
+// Bv[kp / 2][n][2] (bf16). rows % 16 == 0, n % 16 == 0, kp in {32, 64}; inside an AmxScope. Tiles: 0, 1
+// accumulators (two column blocks), 2, 3 the A blocks of the two k halves, 4-7 the B blocks (resident across rows).
+void amx_gemm_bf16(const uint16_t* A, int rows, int kp, const uint16_t* Bv, int n, float* C) {
+  const int nblocks = n / 16, lda = kp * 2, ldb = n * 4, ldc = n * 4;
+  const bool two_k = kp == 64;
+  for (int nb = 0; nb < nblocks; nb += 2) {
+    const bool two_n = nb + 1 < nblocks;
+    const uint16_t* b0 = Bv + std::size_t(nb) * 32;                     // k pairs 0..15
+    const uint16_t* b1 = Bv + std::size_t(16) * n * 2 + std::size_t(nb) * 32;  // k pairs 16..31
+    _tile_loadd(4, b0, ldb);
+    if (two_n) _tile_loadd(5, b0 + 32, ldb);
+    if (two_k) {
+      _tile_loadd(6, b1, ldb);
+      if (two_n) _tile_loadd(7, b1 + 32, ldb);
+    }
+    for (int r0 = 0; r0 < rows; r0 += 16) {
+      const uint16_t* a = A + std::size_t(r0) * kp;
+      float* c = C + std::size_t(r0) * n + nb * 16;
+      _tile_zero(0);
+      _tile_loadd(2, a, lda);
+      _tile_dpbf16ps(0, 2, 4);
+      if (two_k) {
+        _tile_loadd(3, a + 32, lda);
+        _tile_dpbf16ps(0, 3, 6);
+      }
+      _tile_stored(0, c, ldc);
+      if (two_n) {
+        _tile_zero(1);
+        _tile_dpbf16ps(1, 2, 5);
+        if (two_k) _tile_dpbf16ps(1, 3, 7);
+        _tile_stored(1, c + 16, ldc);
+      }
+    }
+  }
+}
+
+// bf16 row of v vectors of 16 floats (h[0 .. 16 v)) at dst (zero padding of an odd last pair).
+NEFSAC_INLINE void store_bf16_pair(uint16_t* dst, V lo, V hi) {
+  const __m512bh b = _mm512_cvtne2ps_pbh(hi, lo);
+  _mm512_storeu_si512(dst, (__m512i)b);
+}
+#endif
 }  // namespace
+
+bool NetworkScorer::bfloat16_supported() {
+#if defined(NEFSAC_HAVE_AMX)
+  return amx_permitted();
+#else
+  return false;
+#endif
+}
 
 // ---------------------------------------------------------------------------------------------------------------
 // NetworkScorer
 // ---------------------------------------------------------------------------------------------------------------
-NetworkScorer::NetworkScorer(const NetworkWeights& w) {
+NetworkScorer::NetworkScorer(const NetworkWeights& w, NetworkPrecision precision) {
   w.check();
   m_ = w.sample_size;
   w1_ = w.width1, w2_ = w.width2, wh_ = w.width_head;
@@ -399,6 +499,40 @@ NetworkScorer::NetworkScorer(const NetworkWeights& w) {
   BR_.resize(std::size_t(3) * sp_);
   locIdx_.resize(std::size_t(S) * m_);
   for (int i = 0; i < S * m_; ++i) locIdx_[i] = i;
+
+  kp_ = (w2p_ + 31) / 32 * 32;
+  kp1_ = (w1p_ + 31) / 32 * 32;
+  bf16_ = precision == NetworkPrecision::BFloat16 && bfloat16_supported() && L == 16 && kp_ <= 64 && kp1_ <= 64;
+  if (bf16_) {
+    rows_ = (S * 2 * m_ + 15) / 16 * 16;
+    rowsG_ = (2 * S + 15) / 16 * 16;
+    rowsZ_ = (S + 15) / 16 * 16;
+    // Weights (torch layout W[out][in_total], columns col0 .. col0 + K) transposed to k x out and pair-interleaved
+    // for the tile unit: element (k, j) at ((k / 2) * np + j) * 2 + k % 2; zero padding to kp x np.
+    auto pack = [](const std::vector<float>& W, int out, int in_total, int col0, int K, int kp, int np,
+                   detail::FloatBuffer& dst) {
+      dst.resize(std::size_t(kp) * np / 2);
+      uint16_t* bv = reinterpret_cast<uint16_t*>(dst.data());
+      std::fill(bv, bv + std::size_t(kp) * np, uint16_t(0));
+      for (int k = 0; k < K; ++k)
+        for (int j = 0; j < out; ++j)
+          bv[(std::size_t(k / 2) * np + j) * 2 + k % 2] = to_bf16(W[std::size_t(j) * in_total + col0 + k]);
+    };
+    pack(w.mlp2_w1, w2_, w2_, 0, w2_, kp_, w2p_, w2b_bf16_);
+    pack(w.mlp2_w0, w2_, 2 * w1_, w1_, w1_, kp1_, w2p_, w2a_rt_bf16_);  // pooled half
+    pack(w.fin_w0, wh_, w2_, 0, w2_, kp_, whp_, wfa_bf16_);             // head
+    // bf16 activations (padding rows and columns stay zero) and float32 products.
+    auto zeroed = [](detail::FloatBuffer& b, std::size_t n) {
+      b.resize(n);
+      std::fill(b.data(), b.data() + n, 0.f);
+    };
+    zeroed(Hb_, std::size_t(rows_) * kp_ / 2);
+    zeroed(Gb_, std::size_t(rowsG_) * kp1_ / 2);
+    zeroed(Zb_, std::size_t(rowsZ_) * kp_ / 2);
+    Y_.resize(std::size_t(rows_) * w2p_);
+    P_.resize(std::size_t(rowsG_) * w2p_);
+    Uf_.resize(std::size_t(rowsZ_) * whp_);
+  }
 }
 
 // Point cache C[n][ldc]: per point, for image order o = 0, 1: f (w1p floats, mlp1 output) then
@@ -421,6 +555,9 @@ void NetworkScorer::compute_point_cache(const float* points, int n, float* C, fl
 
 void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float* log_score, float* branches) {
   const int m = m_, nv1 = w1p_ / L, nv2 = w2p_ / L, nvh = whp_ / L;
+#if defined(NEFSAC_HAVE_AMX)
+  const AmxScope amx(bf16_);
+#endif
   float* G = G_.data();
   float* P = P_.data();
   float* H = H_.data();
@@ -436,13 +573,15 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
         for (int b = 0; b < len * int(sizeof(float)); b += 64) __builtin_prefetch(a + b);
       }
   };
-  constexpr int kAhead = 2;
+  // Distances (samples): a cache of a few thousand points lives in L2 / L3, whose latency is longer than one
+  // sample's work in the second loop.
+  constexpr int kAhead = 4, kAheadA = 3;
   for (int s = 0; s < std::min(S, kAhead); ++s) prefetch_rows(0, w1p_, s);
   // Pooled point features g (per sample and image order).
   for (int s = 0; s < S; ++s) {
     const int32_t* ix = idx + std::size_t(s) * m;
     if (s + kAhead < S) prefetch_rows(0, w1p_, s + kAhead);
-    if (s == S - 1) prefetch_rows(w1p_, w2p_, 0);
+    if (const int t = s - (S - kAheadA); t >= 0 && t < S) prefetch_rows(w1p_, w2p_, t);
     for (int o = 0; o < 2; ++o) {
       const float* Fo = C + std::size_t(o) * (w1p_ + w2p_);
       float* g = G + std::size_t(2 * s + o) * w1p_;
@@ -451,14 +590,28 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
         for (int i = 1; i < m; ++i) acc = vmax(acc, vload(Fo + std::size_t(ix[i]) * ldc_ + v * L));
         vstore(g + v * L, acc);
       }
+#if defined(NEFSAC_HAVE_AMX)
+      if (bf16_) {
+        uint16_t* gb = reinterpret_cast<uint16_t*>(Gb_.data()) + std::size_t(2 * s + o) * kp1_;
+        int v = 0;
+        for (; v + 1 < nv1; v += 2) store_bf16_pair(gb + v * L, vload(g + v * L), vload(g + (v + 1) * L));
+        if (v < nv1) store_bf16_pair(gb + v * L, vload(g + v * L), vzero());
+      }
+#endif
     }
   }
   // Pooled half of mlp2's first layer: P = g @ W2a[:, w1:]^T.
-  dense<kNone>(G, w1p_, 2 * S, w1_, w2a_rt_.data(), nv2, nullptr, P, w2p_);
+#if defined(NEFSAC_HAVE_AMX)
+  if (bf16_)
+    amx_gemm_bf16(reinterpret_cast<const uint16_t*>(Gb_.data()), (2 * S + 15) / 16 * 16, kp1_,
+                  reinterpret_cast<const uint16_t*>(w2a_rt_bf16_.data()), w2p_, P);
+  else
+#endif
+    dense<kNone>(G, w1p_, 2 * S, w1_, w2a_rt_.data(), nv2, nullptr, P, w2p_);
   // Per sample: h = LReLU(A_i + P) on 2m rows, mlp2's second layer, max over points and image orders.
   for (int s = 0; s < S; ++s) {
     const int32_t* ix = idx + std::size_t(s) * m;
-    if (s + 1 < S) prefetch_rows(w1p_, w2p_, s + 1);
+    if (s + kAheadA < S) prefetch_rows(w1p_, w2p_, s + kAheadA);
     for (int o = 0; o < 2; ++o) {
       const float* Ao = C + std::size_t(o) * (w1p_ + w2p_) + w1p_;
       const float* p = P + std::size_t(2 * s + o) * w2p_;
@@ -468,10 +621,52 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
         for (int v = 0; v < nv2; ++v) vstore(h + v * L, lrelu(vadd(vload(a + v * L), vload(p + v * L))));
       }
     }
+#if defined(NEFSAC_HAVE_AMX)
+    if (bf16_) {  // the 2m rows in bf16 for one tile product over the chunk
+      uint16_t* hb = reinterpret_cast<uint16_t*>(Hb_.data()) + std::size_t(s) * 2 * m * kp_;
+      for (int r = 0; r < 2 * m; ++r) {
+        const float* h = H + std::size_t(r) * w2p_;
+        int v = 0;
+        for (; v + 1 < nv2; v += 2) store_bf16_pair(hb + std::size_t(r) * kp_ + v * L, vload(h + v * L), vload(h + (v + 1) * L));
+        if (v < nv2) store_bf16_pair(hb + std::size_t(r) * kp_ + v * L, vload(h + v * L), vzero());
+      }
+      continue;
+    }
+#endif
     dense_maxpool_lrelu(H, w2p_, 2 * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z + std::size_t(s) * w2p_);
   }
+#if defined(NEFSAC_HAVE_AMX)
+  if (bf16_) {
+    const int rows = (S * 2 * m + 15) / 16 * 16;
+    float* Y = Y_.data();
+    amx_gemm_bf16(reinterpret_cast<const uint16_t*>(Hb_.data()), rows, kp_,
+                  reinterpret_cast<const uint16_t*>(w2b_bf16_.data()), w2p_, Y);
+    // max over the 2m rows of a sample, then bias and LReLU (both commute with the max).
+    for (int s = 0; s < S; ++s) {
+      const float* y = Y + std::size_t(s) * 2 * m * w2p_;
+      float* z = Z + std::size_t(s) * w2p_;
+      for (int v = 0; v < nv2; ++v) {
+        V acc = vload(y + v * L);
+        for (int r = 1; r < 2 * m; ++r) acc = vmax(acc, vload(y + std::size_t(r) * w2p_ + v * L));
+        vstore(z + v * L, lrelu(vadd(acc, vload(b2b_.data() + v * L))));
+      }
+      uint16_t* zb = reinterpret_cast<uint16_t*>(Zb_.data()) + std::size_t(s) * kp_;
+      int v = 0;
+      for (; v + 1 < nv2; v += 2) store_bf16_pair(zb + v * L, vload(z + v * L), vload(z + (v + 1) * L));
+      if (v < nv2) store_bf16_pair(zb + v * L, vload(z + v * L), vzero());
+    }
+    // Head's first layer on the tile unit too: U = LReLU(Z @ Wfa^T + bfa).
+    float* Uf = Uf_.data();
+    amx_gemm_bf16(reinterpret_cast<const uint16_t*>(Zb_.data()), (S + 15) / 16 * 16, kp_,
+                  reinterpret_cast<const uint16_t*>(wfa_bf16_.data()), whp_, Uf);
+    for (int s = 0; s < S; ++s)
+      for (int v = 0; v < nvh; ++v)
+        vstore(U + std::size_t(s) * whp_ + v * L,
+               lrelu(vadd(vload(Uf + std::size_t(s) * whp_ + v * L), vload(bfa_.data() + v * L))));
+  }
+#endif
   // Head.
-  dense<kLRelu>(Z, w2p_, S, w2_, wfa_t_.data(), nvh, bfa_.data(), U, whp_);
+  if (!bf16_) dense<kLRelu>(Z, w2p_, S, w2_, wfa_t_.data(), nvh, bfa_.data(), U, whp_);
   // Logits, stored by branch: Lg[j][s] (padding lanes zero).
   const float* wfb = wfb_.data();
   const int Sp = sp_;

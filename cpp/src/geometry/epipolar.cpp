@@ -88,6 +88,68 @@ int pose_from_essential(const Mat3& E, const Vec3* x1, const Vec3* x2, int n, Po
   return best;
 }
 
+namespace {
+// Pose of an essential matrix without an SVD: t spans the left null space of E (t^T E = 0, the largest cross
+// product of two columns), and with E scaled to singular values (1, 1, 0) the twisted pair of rotations is
+// R = cof(E) -/+ [t]_x E  (from cof([t]_x R) = t t^T R and [t]_x [t]_x = t t^T - I).
+bool twisted_pair(const Mat3& E_in, Mat3 Rs[2], Vec3* t_out) {
+  const double fn = E_in.norm();
+  if (!(fn > 0.0) || !std::isfinite(fn)) return false;
+  const Mat3 E = E_in * (std::sqrt(2.0) / fn);
+  const Vec3 a = E.col(0).cross(E.col(1)), b = E.col(0).cross(E.col(2)), c = E.col(1).cross(E.col(2));
+  const double na = a.squaredNorm(), nb = b.squaredNorm(), nc = c.squaredNorm();
+  Vec3 t = na >= nb && na >= nc ? a : (nb >= nc ? b : c);
+  const double nt = t.norm();
+  if (!(nt > 1e-12)) return false;
+  t /= nt;
+  Mat3 cof;
+  cof.row(0) = E.row(1).cross(E.row(2));
+  cof.row(1) = E.row(2).cross(E.row(0));
+  cof.row(2) = E.row(0).cross(E.row(1));
+  const Mat3 tE = skew(t) * E;
+  Rs[0] = cof - tE;
+  Rs[1] = cof + tE;
+  *t_out = t;
+  return true;
+}
+}  // namespace
+
+// The candidate with the most points in front of both cameras is kept, as pose_from_essential does.
+int pose_from_essential_fast(const Mat3& E, const Vec3* x1, const Vec3* x2, int n, Pose* pose) {
+  Mat3 Rs[2];
+  Vec3 t;
+  if (n <= 0 || !twisted_pair(E, Rs, &t)) return 0;
+  int best = 0;
+  for (int r = 0; r < 2; ++r)
+    for (int sgn = -1; sgn <= 1; sgn += 2) {
+      const Vec3 ts = double(sgn) * t;
+      const int cnt = count_in_front(Rs[r], ts, x1, x2, n);
+      if (cnt > best) {
+        best = cnt;
+        pose->R = Rs[r];
+        pose->t = ts;
+      }
+    }
+  return best;
+}
+
+bool essential_cheirality(const Mat3& E, const Vec3* x1, const Vec3* x2, int n) {
+  Mat3 Rs[2];
+  Vec3 t;
+  if (n <= 0 || !twisted_pair(E, Rs, &t)) return false;
+  for (int r = 0; r < 2; ++r)
+    for (int sgn = -1; sgn <= 1; sgn += 2) {
+      const Vec3 ts = double(sgn) * t;
+      int i = 0;
+      for (; i < n; ++i) {
+        double l1, l2;
+        if (!triangulate_depths(Rs[r], ts, x1[i], x2[i], &l1, &l2) || !(l1 > 0.0) || !(l2 > 0.0)) break;
+      }
+      if (i == n) return true;
+    }
+  return false;
+}
+
 bool all_in_front(const Pose& pose, const Vec3* x1, const Vec3* x2, int n) {
   for (int i = 0; i < n; ++i) {
     double l1, l2;

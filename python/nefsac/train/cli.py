@@ -47,6 +47,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="torch device: auto (a CUDA GPU when present, else the CPU), cpu, cuda, cuda:N")
     parser.add_argument("--save-pool", default=None, help="also save the labelled pool (.npz)")
     parser.add_argument("--checkpoint", default=None)
+    parser.add_argument("--inlier-fraction", type=float, default=0.5,
+                        help="fraction of each pair's samples drawn among its ground-truth inliers")
+    parser.add_argument("--near-fraction", type=float, default=0.0,
+                        help="fraction of hard negatives: m - 1 ground-truth inliers and one other match")
     parser.add_argument("--init", default=None, help="fine-tune from a checkpoint of ours (--checkpoint output)")
     parser.add_argument("--real-weight", type=int, default=1,
                         help="repeat the samples of real (SIFT) pairs this many times in the pool")
@@ -109,6 +113,7 @@ def run(args) -> int:
                 print("nefsac train: no training pairs found", file=sys.stderr)
                 return 1
             pool = build_pool(recs, args.problem, args.samples_per_pair, seed=args.seed,
+                              inlier_fraction=args.inlier_fraction, near_fraction=args.near_fraction,
                               progress=not args.no_progress)
             if args.save_pool:
                 pool.save(args.save_pool)
@@ -129,7 +134,8 @@ def run(args) -> int:
     res = train_model(pool, cfg, log=lambda s: print(s, file=sys.stderr))
     summary = {"sources": srcs, "kitti_frames": args.kitti_frames, "kitti_gaps": args.kitti_gaps, **pool.summary,
                "samples_per_pair": args.samples_per_pair, "data_seconds": round(t_data, 1),
-               "real_weight": args.real_weight, "init": args.init}
+               "real_weight": args.real_weight, "init": args.init,
+               "inlier_fraction": args.inlier_fraction, "near_fraction": args.near_fraction}
     path = export_model(res, args.out, summary)
     print(json.dumps({"out": str(path), "steps": res.steps, "seconds": round(res.seconds, 1),
                       "best_val_loss": res.best_val_loss, "aggr_weights": res.aggr_weights}))

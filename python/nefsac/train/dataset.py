@@ -86,6 +86,19 @@ class Pool:
         idx = np.concatenate([np.arange(len(self))] + [np.flatnonzero(self.real_mask())] * (times - 1))
         return self.subset(idx)
 
+    @classmethod
+    def concat(cls, pools: Sequence["Pool"]) -> "Pool":
+        """One pool of several (same problem); pair ids are renumbered."""
+        if not pools or len({p.problem for p in pools}) != 1:
+            raise ValueError("concat needs at least one pool, all of the same problem")
+        offs = np.cumsum([0] + [len(p.names) for p in pools[:-1]])
+        return cls(pools[0].problem, np.concatenate([p.inputs for p in pools]),
+                   {k: np.concatenate([p.errors[k] for p in pools]) for k in pools[0].errors},
+                   np.concatenate([p.pair_id + o for p, o in zip(pools, offs)]).astype(np.int32),
+                   [n for p in pools for n in p.names],
+                   {"pairs": sum(len(p.names) for p in pools), "samples": sum(len(p) for p in pools),
+                    "parts": [p.summary for p in pools]})
+
     def save(self, path) -> None:
         np.savez(path, inputs=self.inputs, pair_id=self.pair_id, names=np.array(self.names),
                  problem=np.array(self.problem), **{f"err_{k}": v for k, v in self.errors.items()})
@@ -320,8 +333,15 @@ def pair_inputs(rec: PairRecord, problem: str) -> np.ndarray:
 
 
 def build_pool(records: Sequence[PairRecord], problem: str, samples_per_pair: int = 2048, seed: int = 0,
-               inlier_fraction: float = 0.5, threads: int = 0, progress: bool = False) -> Pool:
+               inlier_fraction: float = 0.5, threads: int = 0, progress: bool = False,
+               near_fraction: float = 0.0) -> Pool:
+    """Labelled minimal samples of ``records``: per pair ``samples_per_pair`` of them, ``inlier_fraction`` drawn
+    among the ground-truth inliers (Sampson < 2 px against the true F), ``near_fraction`` hard negatives (m - 1
+    ground-truth inliers and one other match: the samples a filter must tell apart at the top of its ranking on
+    low-inlier pairs), the rest uniformly at random. Pairs with fewer than m + 2 inliers get uniform samples only."""
     from ..synthetic import fundamental_from_pose, sampson_error  # noqa: PLC0415
+    if not (0.0 <= inlier_fraction and 0.0 <= near_fraction and inlier_fraction + near_fraction <= 1.0):
+        raise ValueError("inlier_fraction and near_fraction must be >= 0 and sum to at most 1")
     m = SAMPLE_SIZE[problem]
     inputs, errs, pids, names = [], {k: [] for k in ERROR_KEYS}, [], []
     for pi, rec in enumerate(_progress(records, progress, f"labels {problem}")):
@@ -330,13 +350,20 @@ def build_pool(records: Sequence[PairRecord], problem: str, samples_per_pair: in
         rng = np.random.default_rng([seed, pi])
         n_rand = samples_per_pair
         samples = []
-        if inlier_fraction > 0:
-            inl = np.flatnonzero(sampson_error(fundamental_from_pose(rec.R, rec.t, rec.K1, rec.K2), rec.x1, rec.x2)
-                                 < 2.0)
+        if inlier_fraction > 0 or near_fraction > 0:
+            is_in = sampson_error(fundamental_from_pose(rec.R, rec.t, rec.K1, rec.K2), rec.x1, rec.x2) < 2.0
+            inl, out = np.flatnonzero(is_in), np.flatnonzero(~is_in)
             if len(inl) >= m + 2:
                 k = int(samples_per_pair * inlier_fraction)
                 n_rand -= k
-                samples.append(np.stack([rng.choice(inl, m, replace=False) for _ in range(k)]).astype(np.int32))
+                if k:
+                    samples.append(np.stack([rng.choice(inl, m, replace=False) for _ in range(k)]).astype(np.int32))
+                kn = int(samples_per_pair * near_fraction) if len(out) else 0
+                if kn:
+                    n_rand -= kn
+                    near = np.stack([rng.choice(inl, m, replace=False) for _ in range(kn)])
+                    near[np.arange(kn), rng.integers(0, m, kn)] = rng.choice(out, kn)
+                    samples.append(near.astype(np.int32))
         samples.append(rng.integers(0, rec.n, (n_rand * 2, m)).astype(np.int32))
         s = np.concatenate(samples)
         s = s[np.array([len(set(r)) == m for r in s])][: samples_per_pair]

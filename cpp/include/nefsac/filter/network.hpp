@@ -65,6 +65,15 @@ class FloatBuffer {
 };
 }  // namespace detail
 
+// Arithmetic of the per-sample matrix products of the cached path (the pooled half of mlp2's first layer, mlp2's
+// second layer on the 2m rows, the head's first layer: 47k of a cached E sample's 47.2k multiply-adds): Float32, or
+// BFloat16 inputs and weights with float32 accumulation on the AMX tile unit (Intel AMX-BF16, Sapphire Rapids and
+// later; Linux grants the tile state on request). The point cache, biases, activations, max-pools and the output
+// layer stay float32. BFloat16 keeps 8 significant bits of those products' inputs: log-scores move by ~1e-3
+// relative, the ranking (what the filter needs) hardly at all (bench/results/filter_speed.md: precision curves of
+// the shipped models in fp32 and bf16 on held-out KITTI pools). About 2x faster per sample.
+enum class NetworkPrecision { Float32, BFloat16 };
+
 // One per estimate call or per thread: not thread-safe (owns scratch buffers and the point cache); distinct
 // instances share nothing and may run concurrently. Construction copies and re-lays out the weights (~40 KB) and
 // sizes the scratch; nothing is allocated inside score_* afterwards (set_points allocates the point cache when it
@@ -72,8 +81,13 @@ class FloatBuffer {
 // bit for bit).
 class NetworkScorer {
  public:
-  explicit NetworkScorer(const NetworkWeights& w);  // calls w.check()
+  // calls w.check(). BFloat16 where unsupported (no AMX-BF16, or width2 > 64) computes in Float32: precision()
+  // tells which one is used.
+  explicit NetworkScorer(const NetworkWeights& w, NetworkPrecision precision = NetworkPrecision::Float32);
   int sample_size() const { return m_; }
+  NetworkPrecision precision() const { return bf16_ ? NetworkPrecision::BFloat16 : NetworkPrecision::Float32; }
+  // True when this build and this machine run the BFloat16 path (AMX-BF16 compiled in, the OS grants it).
+  static bool bfloat16_supported();
 
   // samples: (B, m, 4) float32, C order, in the model's input convention.
   // log_score (B): sum_i aggr_i * log_sigmoid(z_i), computed stably. branches (B, 3): sigmoid(z_i), may be nullptr.
@@ -108,6 +122,12 @@ class NetworkScorer {
   detail::FloatBuffer Lg_, LS_, BR_;        // logits / log-scores / branches of a chunk, by branch
   detail::FloatBuffer locCache_, locTmp_;  // direct path: per-chunk point cache
   std::vector<int32_t> locIdx_;
+  // BFloat16 path: the weights in the tile unit's pair-interleaved layout, a chunk's activations in bf16 (rows
+  // padded to 16) and the products' float32 outputs. kp_: width2 padded to 32 (one tile row).
+  // The pooled half of mlp2's first layer and the head's first layer run there too (kp1_: width1 padded to 32).
+  bool bf16_ = false;
+  int kp_ = 0, kp1_ = 0, rows_ = 0, rowsG_ = 0, rowsZ_ = 0;
+  detail::FloatBuffer w2b_bf16_, w2a_rt_bf16_, wfa_bf16_, Hb_, Gb_, Zb_, Y_, Uf_;
 };
 
 }  // namespace nefsac

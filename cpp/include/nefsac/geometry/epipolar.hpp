@@ -34,6 +34,14 @@ bool triangulate_depths(const Mat3& R, const Vec3& t, const Vec3& x1, const Vec3
 // x1, x2: n normalized homogeneous points (z = 1). Returns the number of points in front (0 on failure).
 int pose_from_essential(const Mat3& E, const Vec3* x1, const Vec3* x2, int n, Pose* pose);
 
+// The same choice without an SVD (closed-form twisted pair, see epipolar.cpp): for the solver's nearly exact
+// essential matrices in the hot loop (cheirality of a minimal sample, labelling). The rotation is exact only for
+// an exact E (singular values s, s, 0); pose_from_essential projects a noisy E properly.
+int pose_from_essential_fast(const Mat3& E, const Vec3* x1, const Vec3* x2, int n, Pose* pose);
+
+// True when some decomposition of E puts all n points in front of both cameras (early exit; no SVD).
+bool essential_cheirality(const Mat3& E, const Vec3* x1, const Vec3* x2, int n);
+
 // True when all n points triangulate in front of both cameras under pose.
 bool all_in_front(const Pose& pose, const Vec3* x1, const Vec3* x2, int n);
 

@@ -9,6 +9,8 @@ enum class SamplerKind { Uniform, Prosac };
 enum class ScoreKind { Msac, MagsacPP };
 enum class LocalOptKind { None, Lo, LoRefine };  // none | LO-RANSAC (inner LS + IRLS) | LO + nonlinear step
 enum class FilterMode { Fixed, Adaptive };
+// Arithmetic of the network's bulk layer (nefsac::NetworkPrecision): Auto = BFloat16 where the machine runs it.
+enum class FilterPrecision { Auto, Float32, BFloat16 };
 
 struct RansacOptions {
   double threshold = 1.0;        // inlier threshold on the Sampson error, pixels
@@ -36,6 +38,7 @@ struct RansacOptions {
   int filter_batch = 10000;      // N: samples drawn and scored per batch
   int filter_keep = 500;         // k: best samples of a batch that are examined, in order
   FilterMode filter_mode = FilterMode::Adaptive;
+  FilterPrecision filter_precision = FilterPrecision::Auto;  // read by the NetworkRankerFactory of the bindings
 
   // Empty when valid, else the name of the first bad option and why.
   std::string check() const {
