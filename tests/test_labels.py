@@ -61,3 +61,28 @@ def test_soft_labels():
     np.testing.assert_allclose(bl["l"][:, 2], [0, 1, 0.5])
     np.testing.assert_allclose(bl["target"], [1, 0.5, 0])
     assert np.all(branch_labels(errs, "generic")["mask"][:, 2] == 0)
+
+
+def test_pool_samples_hard_negatives_and_concat():
+    from nefsac.train import dataset as D
+    recs = D.synthetic_pairs("driving", 3, seed=2)
+    rec = recs[0]
+    gt = D.ground_truth_inliers(rec)
+    rng = np.random.default_rng(0)
+    s = D.draw_pool_samples(rec, 5, 400, rng, inlier_fraction=0.25, near_fraction=0.5)
+    assert s.shape == (400, 5) and all(len(set(r)) == 5 for r in s)
+    n_in = gt[s].sum(axis=1)
+    assert np.all(n_in[:100] == 5)   # among the ground-truth inliers
+    assert np.all(n_in[100:300] == 4)  # hard negatives: exactly one outlier
+    uniform = D.draw_pool_samples(rec, 5, 400, np.random.default_rng(0), inlier_fraction=0.0)
+    assert (gt[uniform].sum(axis=1) == 4).mean() < 0.5  # the option changes the draw
+    with pytest.raises(ValueError, match="near_fraction"):
+        D.build_pool(recs, "E", 64, inlier_fraction=0.6, near_fraction=0.6)
+    a = D.build_pool(recs[:2], "E", 64, seed=0, near_fraction=0.3)
+    b = D.build_pool(recs[2:], "E", 64, seed=0)
+    c = D.Pool.concat([a, b])
+    assert len(c) == len(a) + len(b) and c.names == a.names + b.names
+    assert np.array_equal(c.pair_id[len(a):], b.pair_id + len(a.names))
+    assert np.array_equal(c.inputs[:len(a)], a.inputs)
+    with pytest.raises(ValueError):
+        D.Pool.concat([])

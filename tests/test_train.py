@@ -62,3 +62,20 @@ def test_device_selection():
     if not torch.cuda.is_available():
         b = train_model(pool, TrainConfig(device="auto", **cfg))
         assert a.history[-1]["train_loss"] == b.history[-1]["train_loss"]
+
+
+def test_train_cli_sample_mix(tmp_path):
+    """`nefsac train --inlier-fraction --near-fraction` reach the pool and are recorded in the model's metadata."""
+    from nefsac.train.cli import main
+    out = tmp_path / "m.npz"
+    rc = main(["--problem", "E", "--domain", "driving", "--data", "synthetic", "--synthetic-pairs", "3",
+               "--pairs", "0", "--samples-per-pair", "64", "--max-steps", "3", "--eval-every", "2",
+               "--inlier-fraction", "0.25", "--near-fraction", "0.4", "--threads", "1", "--no-progress",
+               "--out", str(out)])
+    assert rc == 0
+    meta = SampleFilter.load(out).meta
+    data = meta["training"].get("data", meta["training"])
+    flat = str(meta)
+    assert "'near_fraction': 0.4" in flat and "'inlier_fraction': 0.25" in flat, data
+    with pytest.raises(SystemExit):
+        main(["--problem", "E", "--domain", "driving", "--near-fraction", "x", "--out", str(out)])

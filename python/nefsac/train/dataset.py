@@ -18,7 +18,8 @@ per pair.
 
 :func:`build_pool` draws ``samples_per_pair`` minimal samples per pair (half uniformly at random, half among the
 ground-truth inliers (Sampson < 2 px) to feed the pose branch, which is supervised on all-inlier samples only;
-``inlier_fraction``), labels them natively (:func:`nefsac.train.labels.label_samples`) and converts them to the
+``inlier_fraction``; optionally ``near_fraction`` hard negatives: m - 1 ground-truth inliers and one outlier, the
+samples a filter has to push down at the top of its ranking on hard pairs), labels them natively (:func:`nefsac.train.labels.label_samples`) and converts them to the
 model's input convention: E: K^-1-normalized (x1, y1, x2, y2); F: each image scaled to [-1, 1] by its width and
 height. A :class:`Pool` holds ``inputs`` (N, m, 4) float32, the raw errors, and the pair id of every sample.
 """
@@ -332,6 +333,38 @@ def pair_inputs(rec: PairRecord, problem: str) -> np.ndarray:
     return normalize_correspondences(rec.x1, rec.x2, image_size1=rec.size1, image_size2=rec.size2)
 
 
+def ground_truth_inliers(rec: PairRecord, max_sampson: float = 2.0) -> np.ndarray:
+    """(n,) bool: Sampson error against the ground-truth F below ``max_sampson`` pixels."""
+    from ..synthetic import fundamental_from_pose, sampson_error  # noqa: PLC0415
+    return sampson_error(fundamental_from_pose(rec.R, rec.t, rec.K1, rec.K2), rec.x1, rec.x2) < max_sampson
+
+
+def draw_pool_samples(rec: PairRecord, m: int, count: int, rng, inlier_fraction: float = 0.5,
+                      near_fraction: float = 0.0) -> np.ndarray:
+    """(<= count, m) int32 distinct-index minimal samples of a pair, in three groups: ``inlier_fraction`` among the
+    ground-truth inliers, ``near_fraction`` hard negatives (m - 1 of them and one ground-truth outlier), the rest
+    uniform (pairs with fewer than m + 2 inliers: all uniform)."""
+    n_rand = count
+    samples = []
+    if inlier_fraction > 0 or near_fraction > 0:
+        is_in = ground_truth_inliers(rec)
+        inl, out = np.flatnonzero(is_in), np.flatnonzero(~is_in)
+        if len(inl) >= m + 2:
+            k = int(count * inlier_fraction)
+            n_rand -= k
+            if k:
+                samples.append(np.stack([rng.choice(inl, m, replace=False) for _ in range(k)]).astype(np.int32))
+            kn = int(count * near_fraction) if len(out) else 0
+            if kn:
+                n_rand -= kn
+                near = np.stack([rng.choice(inl, m, replace=False) for _ in range(kn)])
+                near[np.arange(kn), rng.integers(0, m, kn)] = rng.choice(out, kn)
+                samples.append(near.astype(np.int32))
+    samples.append(rng.integers(0, rec.n, (n_rand * 2, m)).astype(np.int32))
+    s = np.concatenate(samples)
+    return s[np.array([len(set(r)) == m for r in s])][:count]
+
+
 def build_pool(records: Sequence[PairRecord], problem: str, samples_per_pair: int = 2048, seed: int = 0,
                inlier_fraction: float = 0.5, threads: int = 0, progress: bool = False,
                near_fraction: float = 0.0) -> Pool:
@@ -339,7 +372,6 @@ def build_pool(records: Sequence[PairRecord], problem: str, samples_per_pair: in
     among the ground-truth inliers (Sampson < 2 px against the true F), ``near_fraction`` hard negatives (m - 1
     ground-truth inliers and one other match: the samples a filter must tell apart at the top of its ranking on
     low-inlier pairs), the rest uniformly at random. Pairs with fewer than m + 2 inliers get uniform samples only."""
-    from ..synthetic import fundamental_from_pose, sampson_error  # noqa: PLC0415
     if not (0.0 <= inlier_fraction and 0.0 <= near_fraction and inlier_fraction + near_fraction <= 1.0):
         raise ValueError("inlier_fraction and near_fraction must be >= 0 and sum to at most 1")
     m = SAMPLE_SIZE[problem]
@@ -348,25 +380,7 @@ def build_pool(records: Sequence[PairRecord], problem: str, samples_per_pair: in
         if rec.n < m:
             continue
         rng = np.random.default_rng([seed, pi])
-        n_rand = samples_per_pair
-        samples = []
-        if inlier_fraction > 0 or near_fraction > 0:
-            is_in = sampson_error(fundamental_from_pose(rec.R, rec.t, rec.K1, rec.K2), rec.x1, rec.x2) < 2.0
-            inl, out = np.flatnonzero(is_in), np.flatnonzero(~is_in)
-            if len(inl) >= m + 2:
-                k = int(samples_per_pair * inlier_fraction)
-                n_rand -= k
-                if k:
-                    samples.append(np.stack([rng.choice(inl, m, replace=False) for _ in range(k)]).astype(np.int32))
-                kn = int(samples_per_pair * near_fraction) if len(out) else 0
-                if kn:
-                    n_rand -= kn
-                    near = np.stack([rng.choice(inl, m, replace=False) for _ in range(kn)])
-                    near[np.arange(kn), rng.integers(0, m, kn)] = rng.choice(out, kn)
-                    samples.append(near.astype(np.int32))
-        samples.append(rng.integers(0, rec.n, (n_rand * 2, m)).astype(np.int32))
-        s = np.concatenate(samples)
-        s = s[np.array([len(set(r)) == m for r in s])][: samples_per_pair]
+        s = draw_pool_samples(rec, m, samples_per_pair, rng, inlier_fraction, near_fraction)
         lab = label_samples(rec.x1, rec.x2, rec.K1, rec.K2, rec.R, rec.t, problem, samples=s, threads=threads)
         pts = pair_inputs(rec, problem)
         inputs.append(pts[lab["indices"]])
