@@ -4,6 +4,8 @@
 #include <random>
 #include <vector>
 
+#include <Eigen/Geometry>
+
 #include "check.hpp"
 #include "nefsac/geometry/epipolar.hpp"
 
@@ -202,6 +204,36 @@ TEST_CASE("pose_from_essential chooses the right pose by cheirality; all_in_fron
   Pose p;
   std::vector<Vec3> x(3, Vec3(0, 0, 1));
   CHECK(pose_from_essential(Mat3::Zero(), x.data(), x.data(), 3, &p) == 0);
+}
+
+TEST_CASE("closed-form decomposition (no SVD): pose_from_essential_fast and essential_cheirality") {
+  std::mt19937 rng(16);
+  std::normal_distribution<double> N(0, 1);
+  const int trials = 1000;
+  int same = 0, agree = 0;
+  for (int k = 0; k < trials; ++k) {
+    Scene s = random_scene(rng, 5);
+    const Mat3 E = (k % 3 ? 1.0 : -3.0) * essential_from_pose(s.R, s.t);
+    Pose fast, ref;
+    CHECK(pose_from_essential_fast(E, s.x1.data(), s.x2.data(), 5, &fast) == 5);
+    CHECK(pose_from_essential(E, s.x1.data(), s.x2.data(), 5, &ref) == 5);
+    if ((fast.R - ref.R).norm() < 1e-9 && (fast.t - ref.t).norm() < 1e-9) ++same;
+    CHECK(essential_cheirality(E, s.x1.data(), s.x2.data(), 5));
+    // Against the SVD-based test on a wrong essential matrix (random pose): the same verdict.
+    const Vec3 w(N(rng), N(rng), N(rng));
+    const Mat3 Rw = Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix();
+    const Mat3 Ew = essential_from_pose(Rw, Vec3(N(rng), N(rng), N(rng)));
+    Pose pb;
+    const bool by_svd = pose_from_essential(Ew, s.x1.data(), s.x2.data(), 5, &pb) == 5;
+    if (essential_cheirality(Ew, s.x1.data(), s.x2.data(), 5) == by_svd) ++agree;
+  }
+  CHECK(same == trials);
+  CHECK(agree == trials);
+  std::vector<Vec3> x(3, Vec3(0, 0, 1));
+  Pose p;
+  CHECK(pose_from_essential_fast(Mat3::Zero(), x.data(), x.data(), 3, &p) == 0);
+  CHECK(!essential_cheirality(Mat3::Zero(), x.data(), x.data(), 3));
+  CHECK(!essential_cheirality(Mat3::Constant(std::nan("")), x.data(), x.data(), 3));
 }
 
 TEST_MAIN()
