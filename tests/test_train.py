@@ -79,3 +79,24 @@ def test_train_cli_sample_mix(tmp_path):
     assert "'near_fraction': 0.4" in flat and "'inlier_fraction': 0.25" in flat, data
     with pytest.raises(SystemExit):
         main(["--problem", "E", "--domain", "driving", "--near-fraction", "x", "--out", str(out)])
+
+
+def test_hard_motion_curriculum(tmp_path, shared_data):
+    """The curriculum's hard pools have the requested inlier ratios; two tiny rounds chain their checkpoints."""
+    from nefsac.train import recipes
+    pool = recipes.hard_motion_pool("E", 4, (0.1, 0.2), samples_per_pair=64)
+    recs = D.pose_pairs("driving", 4, seed=5, gaps=range(3, 15), inlier_ratio=(0.1, 0.2), points=(500, 3000))
+    assert all(0.1 <= r.meta["inlier_ratio"] <= 0.2 and 500 <= r.n <= 3000 for r in recs)
+    assert len(pool) == 64 * len(recs)
+    base_recs = D.synthetic_pairs("driving", 3, seed=1)
+    base = D.build_pool(base_recs, "E", samples_per_pair=64, seed=0)
+    base.save(tmp_path / "base.npz")
+    cfg = TrainConfig(problem="E", domain="driving", batch_size=64, max_steps=3, eval_every=2, progress=False,
+                      threads=1, checkpoint=str(tmp_path / "ck0.pt"))
+    train_model(base, cfg)
+    hist = recipes.curriculum("E", str(tmp_path / "ck0.pt"), str(tmp_path / "base.npz"),
+                              [(3, (0.2, 0.4)), (3, (0.1, 0.3))], [0.05, 0.05], str(tmp_path / "out.npz"),
+                              str(tmp_path / "work"), log=lambda s: None)
+    assert len(hist) == 2 and (tmp_path / "work" / "ckpt_E_round1.pt").is_file()
+    meta = SampleFilter.load(tmp_path / "out.npz").meta
+    assert "recipes.curriculum" in str(meta)

@@ -255,12 +255,20 @@ def _from_synthetic(sp, rng, inlier_ratio, name, source):
                       meta={"inlier_ratio": inlier_ratio})
 
 
-def _pair_settings(rng, domain):
+def _pair_settings(rng, domain, inlier_ratio=None, points=None):
+    """Random scene settings of the domain; ``inlier_ratio`` / ``points`` ((lo, hi) ranges) override the domain's
+    (drawn after the defaults, so that the default stream is unchanged)."""
     if domain == "driving":
-        return dict(n=int(rng.integers(300, 2500)), inlier_ratio=float(rng.uniform(0.25, 0.9)),
-                    noise_px=float(rng.uniform(0.3, 1.2)), planar_fraction=float(rng.uniform(0.0, 0.3)))
-    return dict(n=int(rng.integers(200, 2000)), inlier_ratio=float(rng.uniform(0.15, 0.8)),
-                noise_px=float(rng.uniform(0.4, 1.5)), planar_fraction=float(rng.uniform(0.0, 0.4)))
+        st = dict(n=int(rng.integers(300, 2500)), inlier_ratio=float(rng.uniform(0.25, 0.9)),
+                  noise_px=float(rng.uniform(0.3, 1.2)), planar_fraction=float(rng.uniform(0.0, 0.3)))
+    else:
+        st = dict(n=int(rng.integers(200, 2000)), inlier_ratio=float(rng.uniform(0.15, 0.8)),
+                  noise_px=float(rng.uniform(0.4, 1.5)), planar_fraction=float(rng.uniform(0.0, 0.4)))
+    if inlier_ratio is not None:
+        st["inlier_ratio"] = float(rng.uniform(*inlier_ratio))
+    if points is not None:
+        st["n"] = int(rng.integers(*points))
+    return st
 
 
 def synthetic_pairs(domain: str, count: int, seed: int = 0) -> List[PairRecord]:
@@ -279,8 +287,11 @@ def synthetic_pairs(domain: str, count: int, seed: int = 0) -> List[PairRecord]:
     return out
 
 
-def pose_pairs(domain: str, count: int, seed: int = 0, gaps: Iterable[int] = range(1, 13)) -> List[PairRecord]:
-    """Real motion + synthetic structure: KITTI 02-10 except 06 (driving), YFCC + MegaDepth (photo)."""
+def pose_pairs(domain: str, count: int, seed: int = 0, gaps: Iterable[int] = range(1, 13),
+               inlier_ratio: Optional[Tuple[float, float]] = None,
+               points: Optional[Tuple[int, int]] = None) -> List[PairRecord]:
+    """Real motion + synthetic structure: KITTI 02-10 except 06 (driving), YFCC + MegaDepth (photo).
+    ``inlier_ratio`` / ``points``: (lo, hi) ranges instead of the domain's (e.g. hard, low-inlier pairs)."""
     from ..data.poses_only import load_poses_only, synthetic_from_pose  # noqa: PLC0415
     rng = np.random.default_rng([seed, 23])
     if domain == "driving":
@@ -293,7 +304,7 @@ def pose_pairs(domain: str, count: int, seed: int = 0, gaps: Iterable[int] = ran
     pick = rng.choice(len(poses), size=min(count, len(poses)), replace=False)
     out = []
     for i in pick:
-        st = _pair_settings(rng, domain)
+        st = _pair_settings(rng, domain, inlier_ratio, points)
         ir = st.pop("inlier_ratio")
         try:
             sp = synthetic_from_pose(poses[i], inlier_ratio=1.0, seed=int(rng.integers(1 << 31)), **st)
