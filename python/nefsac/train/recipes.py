@@ -52,11 +52,12 @@ def hard_motion_pool(problem: str, pairs: int, inlier_ratio: Tuple[float, float]
 
 
 def curriculum(problem: str, init: str, base_pool: str, rounds: Sequence[Tuple[int, Tuple[float, float]]],
-               minutes: Sequence[float], out: str, workdir: str, extra_pools: Sequence[str] = (), lr: float = 5e-4,
+               minutes: Sequence[float], out: str, workdir: str, extra_pools: Sequence[str] = (), lr=5e-4,
                domain: str = "driving", threads: int = 1, log=print, real_kitti_from: Optional[int] = None
                ) -> List[dict]:
     """Runs the rounds; writes each round's checkpoint and export to ``workdir`` and the last export to ``out``.
-    ``real_kitti_from``: from that round on, :func:`real_kitti_pool` joins the pool."""
+    ``real_kitti_from``: from that round on, :func:`real_kitti_pool` joins the pool. ``lr``: one learning rate, or
+    one per round."""
     from .dataset import Pool  # noqa: PLC0415
     from .train import TrainConfig, export_model, train_model  # noqa: PLC0415
     work = Path(workdir)
@@ -72,12 +73,13 @@ def curriculum(problem: str, init: str, base_pool: str, rounds: Sequence[Tuple[i
         pool = Pool.concat([base, hard] + extra + ([real] if real is not None else []))
         log(f"round {r}: {pairs} pairs, inlier ratio {ir[0]}-{ir[1]}: pool {len(pool)} samples ({time.time() - t0:.0f} s)")
         nxt = str(work / f"ckpt_{problem}_round{r}.pt")
-        cfg = TrainConfig(problem=problem, domain=domain, lr=lr, max_minutes=mins, max_epochs=1000, threads=threads,
+        lr_r = lr[r] if isinstance(lr, (list, tuple)) else lr
+        cfg = TrainConfig(problem=problem, domain=domain, lr=lr_r, max_minutes=mins, max_epochs=1000, threads=threads,
                           progress=False, checkpoint=nxt, init=ckpt, eval_every=200, patience=8, batch_size=2048)
         res = train_model(pool, cfg, log=lambda s: log(s))
         summary = {"recipe": "nefsac.train.recipes.curriculum", "round": r, "rounds": [[p, list(i)] for p, i in rounds],
                    "minutes": list(minutes), "init": init, "base_pool": base.summary, "hard_pool": hard.summary,
-                   "extra_pools": [p.summary for p in extra], "lr": lr, "samples": len(pool),
+                   "extra_pools": [p.summary for p in extra], "lr": lr_r, "samples": len(pool),
                    "real_kitti_pool": real.summary if real is not None else None,
                    "near_fraction": 0.3, "inlier_fraction": 0.35}
         export_model(res, work / f"{problem}_round{r}.npz", summary)
@@ -107,7 +109,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--extra-pool", default="", help="saved pools added to every round, comma-separated")
     ap.add_argument("--real-kitti-from", type=int, default=None,
                     help="from this round on, add the real KITTI 06 frames 0-30 pairs (cached matches)")
-    ap.add_argument("--lr", type=float, default=5e-4)
+    ap.add_argument("--lr", default="5e-4", help="learning rate, or one per round (comma-separated)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--workdir", default="nefsac-curriculum")
     ap.add_argument("--out", required=True)
@@ -116,8 +118,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     mins = [float(v) for v in a.minutes.split(",")]
     if len(mins) != len(rounds):
         ap.error("--minutes needs one value per round")
+    lrs = [float(v) for v in a.lr.split(",")]
+    if len(lrs) not in (1, len(rounds)):
+        ap.error("--lr needs one value or one per round")
     hist = curriculum(a.problem, a.init, a.base_pool, rounds, mins, a.out, a.workdir,
-                      [p for p in a.extra_pool.split(",") if p], a.lr, a.domain, a.threads,
+                      [p for p in a.extra_pool.split(",") if p], lrs if len(lrs) > 1 else lrs[0], a.domain, a.threads,
                       log=lambda s: print(s, file=sys.stderr, flush=True), real_kitti_from=a.real_kitti_from)
     print(json.dumps(hist))
     return 0
