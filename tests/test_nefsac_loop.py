@@ -136,3 +136,19 @@ def test_filter_precision_option():
     assert all(r.stats["filter_precision"] == same for r in runs["auto"])
     r0 = nefsac.estimate_essential(pairs[0].x1, pairs[0].x2, pairs[0].K1, pairs[0].K2)
     assert r0.stats["filter_precision"] == "none"
+
+
+def test_adaptive_filter_turns_on_when_the_budget_cannot_reach_the_confidence():
+    # F at inlier ratio 0.3: the 7-point count for 0.999 confidence is ~31,000 samples, beyond max_iterations
+    # (10,000): unfiltered, the run would stop short of the confidence, so the adaptive rule filters whatever the
+    # cost; an easy pair of the same scene type still never pays for the network.
+    p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=4)
+    kw = dict(sampler="uniform", image_size1=p.image_size1, image_size2=p.image_size2)
+    r = nefsac.estimate_fundamental(p.x1, p.x2, filter="photo", **kw)
+    assert r.success and r.stats["samples_scored"] > 0
+    r0 = nefsac.estimate_fundamental(p.x1, p.x2, **kw)
+    assert r0.reason == "max_iterations"
+    easy = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.95, noise_px=0.7, seed=4)
+    re = nefsac.estimate_fundamental(easy.x1, easy.x2, filter="photo", sampler="uniform",
+                                     image_size1=easy.image_size1, image_size2=easy.image_size2)
+    assert re.success and re.stats["samples_scored"] == 0

@@ -45,7 +45,8 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            max(min_iterations - it, rem / g0) examined samples (g0 = kFilterPriorGain) plus
 //            ceil(rem / g0 / k) batches of N scored samples (c_score: measured) plus the one-time
 //            per-correspondence feature cache, and filters
-//            only when that is cheaper. k = min(filter_keep, max(16, min(rem / 16, 64 * 2^b))) after b batches
+//            only when that is cheaper, or, past min_iterations, when the best model's termination count exceeds
+//            max_iterations (unfiltered, the run would end short of the confidence). k = min(filter_keep, max(16, min(rem / 16, 64 * 2^b))) after b batches
 //            (64 * 2^b while no model is known), N = min(filter_batch, 40 k) (kAdaptiveRate).
 constexpr double kFilterPriorGain = 4.0;   // assumed precision gain of a trained filter (measured: 3x-60x)
 constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
@@ -233,6 +234,10 @@ class Ransac {
         const double batches = std::ceil(examined / k);
         const double filtered = batches * N * c_score + examined * c_sample + (ranker_ ? 0.0 : filter_.setup_seconds);
         on = rem > 0 && filtered < double(rem) * c_sample;
+        // Past the min_iterations floor (easy pairs have stopped there), a count that the remaining budget
+        // cannot reach means the unfiltered run would end at max_iterations short of the confidence: the
+        // filter is then the only way to reach it, whatever it costs within the same budget.
+        if (have && it >= opt_.min_iterations && uncapped_needed_ > opt_.max_iterations) on = true;
       }
     }
     if (on) {
@@ -393,12 +398,14 @@ class Ransac {
       for (size_t i = 0; i < ord.size(); ++i) mask_sorted_[i] = sampson_sq(F, d_.x1[ord[i]], d_.y1[ord[i]], d_.x2[ord[i]], d_.y2[ord[i]]) < thr2;
       k = std::min(k, prosac_needed(mask_sorted_, Problem::kMinimal, opt_.confidence, sprt_.delta(), accept));
     }
+    uncapped_needed_ = k;
     return std::min<int64_t>(k, opt_.max_iterations);
   }
 
   FilterControl filter_;
   SampleRanker* ranker_ = nullptr;
   int64_t filtered_samples_ = 0, filtered_all_inlier_ = 0;
+  int64_t uncapped_needed_ = 0;  // the termination count of the best model before the max_iterations cap
   double p_random_ = 0.0;
   std::vector<uint8_t> best_mask_;
   double setup_seconds_ = 0.0;
