@@ -44,9 +44,9 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            c_sample: measured cost per examined sample), with the predicted cost filtered:
 //            max(min_iterations - it, rem / g0) examined samples (g0 = kFilterPriorGain) plus
 //            ceil(rem / g0 / k) batches of N scored samples (c_score: measured) plus the one-time
-//            per-correspondence feature cache, and filters
-//            only when that is cheaper, or, past min_iterations, when the best model's termination count exceeds
-//            max_iterations (unfiltered, the run would end short of the confidence). k = min(filter_keep, max(16, min(rem / 16, 64 * 2^b))) after b batches
+//            per-correspondence feature cache, and filters only when that is cheaper, or, past min_iterations,
+//            when the best model's termination count exceeds max_iterations (unfiltered, the run would end short
+//            of the confidence). k = min(filter_keep, max(16, min(rem / 16, 64 * 2^b))) after b batches
 //            (64 * 2^b while no model is known), N = min(filter_batch, 40 k) (kAdaptiveRate).
 constexpr double kFilterPriorGain = 4.0;   // assumed precision gain of a trained filter (measured: 3x-60x)
 constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
