@@ -1,0 +1,39 @@
+"""Controlled easy-pair cost of the adaptive NeFSAC filter: per pair, the unfiltered estimator and the same call with
+filter=<domain model> (filter_mode 'adaptive', the default) alternate, 5 rounds with the order swapped every round,
+process CPU time, single thread; median per arm and their ratio (target: at most 1.10).
+
+    PYTHONPATH=python .venv/bin/python bench/bench_easy_overhead.py E|F   (appends to bench/results/easy_overhead.md)
+
+The bench_estimators tables run many configurations in a fixed order per pair, so a row's time also depends on the
+row before it (caches): this interleaved A/B is the clean measurement for easy pairs."""
+import sys, time, numpy as np
+from pathlib import Path
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common, nefsac
+P = sys.argv[1]
+rows = []
+sets = {"kitti-easy": common.kitti_set(False, 1), "strecha": common.strecha_set(), "tum": common.tum_set()}
+for name, probs in sets.items():
+    flt = nefsac.SampleFilter.load("driving" if name.startswith("kitti") else "photo", problem=P)
+    for sampler in ("prosac", "uniform"):
+        a, b = [], []
+        for rep in range(5):
+            for p in probs:
+                for which in ((0, 1) if rep % 2 == 0 else (1, 0)):
+                    kw = dict(sampler=sampler, threshold=1.0)
+                    if which: kw["filter"] = flt
+                    t0 = time.process_time()
+                    if P == "E":
+                        r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, **kw)
+                    else:
+                        r = nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, image_size1=p.size1, image_size2=p.size2, **kw)
+                    (b if which else a).append(time.process_time() - t0)
+        line = (f"| {P} | {name} | {sampler} | {len(probs)} | {np.median(a)*1e3:.3f} | {np.median(b)*1e3:.3f} | "
+                f"{np.median(b)/np.median(a):.3f} |")
+        print(line, flush=True)
+        rows.append(line)
+out = common.RESULTS / "easy_overhead.md"
+head = ("# Easy pairs: cost of passing the adaptive filter (interleaved A/B, median ms)\n\n"
+        "| problem | set | sampler | pairs | unfiltered | adaptive filter | ratio |\n|---|---|---|---|---|---|---|\n")
+old = out.read_text() if out.exists() else head
+out.write_text(old + "\n".join(rows) + "\n")
