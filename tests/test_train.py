@@ -81,9 +81,10 @@ def test_train_cli_sample_mix(tmp_path):
         main(["--problem", "E", "--domain", "driving", "--near-fraction", "x", "--out", str(out)])
 
 
-def test_hard_motion_curriculum(tmp_path, shared_data):
+def test_hard_motion_curriculum(tmp_path, shared_data, monkeypatch):
     """The curriculum's hard pools have the requested inlier ratios; two tiny rounds chain their checkpoints."""
     from nefsac.train import recipes
+    monkeypatch.setenv("NEFSAC_SHARED", str(shared_data.parent))  # the installed package is not next to ../shared
     pool = recipes.hard_motion_pool("E", 4, (0.1, 0.2), samples_per_pair=64)
     recs = D.pose_pairs("driving", 4, seed=5, gaps=range(3, 15), inlier_ratio=(0.1, 0.2), points=(500, 3000))
     assert all(0.1 <= r.meta["inlier_ratio"] <= 0.2 and 500 <= r.n <= 3000 for r in recs)
