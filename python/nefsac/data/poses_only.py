@@ -42,10 +42,13 @@ _FILES = {
 
 
 def default_root() -> Path:
-    """``<repo>/../shared/data/poses-only`` (or $NEFSAC_POSES_ONLY)."""
+    """``<repo>/../shared/data/poses-only`` (or $NEFSAC_POSES_ONLY, or $NEFSAC_SHARED/data/poses-only)."""
     env = os.environ.get("NEFSAC_POSES_ONLY")
     if env:
         return Path(env)
+    shared = os.environ.get("NEFSAC_SHARED")
+    if shared:
+        return Path(shared) / "data" / "poses-only"
     return Path(__file__).resolve().parents[3].parent / "shared" / "data" / "poses-only"
 
 
