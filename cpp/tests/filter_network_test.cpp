@@ -104,6 +104,15 @@ std::vector<float> gather(const std::vector<float>& pts, const std::vector<int32
   return s;
 }
 
+// B index tuples of size m into n points (seeded).
+std::vector<int32_t> random_indices(int n, int B, int m, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_int_distribution<int> ud(0, n - 1);
+  std::vector<int32_t> idx(std::size_t(B) * m);
+  for (auto& i : idx) i = ud(rng);
+  return idx;
+}
+
 double check_parity(int m, int w1, int w2, int wh, int B, NetworkPrecision prec = NetworkPrecision::Float32,
                     double tol = 1e-4) {
   const NetworkWeights w = random_weights(m, w1, w2, wh, 7u + m + w1 + w2 + wh);
@@ -142,10 +151,7 @@ TEST_CASE("cached path equals direct path exactly") {
     NetworkScorer sc(w);
     const int n = 300, B = 77;
     const std::vector<float> pts = random_points(n, 5);
-    std::mt19937 rng(9);
-    std::uniform_int_distribution<int> ud(0, n - 1);
-    std::vector<int32_t> idx(std::size_t(B) * m);
-    for (auto& i : idx) i = ud(rng);
+    const std::vector<int32_t> idx = random_indices(n, B, m, 9);
     const std::vector<float> samples = gather(pts, idx);
     std::vector<float> ls1(B), ls2(B), br1(std::size_t(B) * 3), br2(std::size_t(B) * 3);
     sc.set_points(pts.data(), n);
@@ -192,10 +198,7 @@ TEST_CASE("bfloat16 path: close to the double forward, cached == direct, fp32 fa
     NetworkScorer sc(w, NetworkPrecision::BFloat16);
     const int n = 300, B = 77;  // 77 = 3 chunks + a tail: partial row blocks
     const std::vector<float> pts = random_points(n, 5);
-    std::mt19937 rng(9);
-    std::uniform_int_distribution<int> ud(0, n - 1);
-    std::vector<int32_t> idx(std::size_t(B) * m);
-    for (auto& i : idx) i = ud(rng);
+    const std::vector<int32_t> idx = random_indices(n, B, m, 9);
     const std::vector<float> samples = gather(pts, idx);
     std::vector<float> ls1(B), ls2(B), ls3(B);
     sc.set_points(pts.data(), n);
