@@ -439,10 +439,12 @@ void amx_gemm_bf16(const uint16_t* A, int rows, int kp, const uint16_t* Bv, int 
   }
 }
 
-// bf16 row of v vectors of 16 floats (h[0 .. 16 v)) at dst (zero padding of an odd last pair).
-NEFSAC_INLINE void store_bf16_pair(uint16_t* dst, V lo, V hi) {
-  const __m512bh b = _mm512_cvtne2ps_pbh(hi, lo);
-  _mm512_storeu_si512(dst, (__m512i)b);
+// dst[0 .. 16 nv) = bf16(src[0 .. 16 nv)), in pairs of vectors (an odd last vector is padded with zeros).
+NEFSAC_INLINE void store_bf16_row(uint16_t* dst, const float* src, int nv) {
+  for (int v = 0; v < nv; v += 2) {
+    const V lo = vload(src + v * L), hi = v + 1 < nv ? vload(src + (v + 1) * L) : vzero();
+    _mm512_storeu_si512(dst + v * L, (__m512i)_mm512_cvtne2ps_pbh(hi, lo));
+  }
 }
 #endif
 }  // namespace
@@ -591,12 +593,7 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
         vstore(g + v * L, acc);
       }
 #if defined(NEFSAC_HAVE_AMX)
-      if (bf16_) {
-        uint16_t* gb = reinterpret_cast<uint16_t*>(Gb_.data()) + std::size_t(2 * s + o) * kp1_;
-        int v = 0;
-        for (; v + 1 < nv1; v += 2) store_bf16_pair(gb + v * L, vload(g + v * L), vload(g + (v + 1) * L));
-        if (v < nv1) store_bf16_pair(gb + v * L, vload(g + v * L), vzero());
-      }
+      if (bf16_) store_bf16_row(reinterpret_cast<uint16_t*>(Gb_.data()) + std::size_t(2 * s + o) * kp1_, g, nv1);
 #endif
     }
   }
@@ -624,12 +621,7 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
 #if defined(NEFSAC_HAVE_AMX)
     if (bf16_) {  // the 2m rows in bf16 for one tile product over the chunk
       uint16_t* hb = reinterpret_cast<uint16_t*>(Hb_.data()) + std::size_t(s) * 2 * m * kp_;
-      for (int r = 0; r < 2 * m; ++r) {
-        const float* h = H + std::size_t(r) * w2p_;
-        int v = 0;
-        for (; v + 1 < nv2; v += 2) store_bf16_pair(hb + std::size_t(r) * kp_ + v * L, vload(h + v * L), vload(h + (v + 1) * L));
-        if (v < nv2) store_bf16_pair(hb + std::size_t(r) * kp_ + v * L, vload(h + v * L), vzero());
-      }
+      for (int r = 0; r < 2 * m; ++r) store_bf16_row(hb + std::size_t(r) * kp_, H + std::size_t(r) * w2p_, nv2);
       continue;
     }
 #endif
@@ -650,10 +642,7 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
         for (int r = 1; r < 2 * m; ++r) acc = vmax(acc, vload(y + std::size_t(r) * w2p_ + v * L));
         vstore(z + v * L, lrelu(vadd(acc, vload(b2b_.data() + v * L))));
       }
-      uint16_t* zb = reinterpret_cast<uint16_t*>(Zb_.data()) + std::size_t(s) * kp_;
-      int v = 0;
-      for (; v + 1 < nv2; v += 2) store_bf16_pair(zb + v * L, vload(z + v * L), vload(z + (v + 1) * L));
-      if (v < nv2) store_bf16_pair(zb + v * L, vload(z + v * L), vzero());
+      store_bf16_row(reinterpret_cast<uint16_t*>(Zb_.data()) + std::size_t(s) * kp_, z, nv2);
     }
     // Head's first layer on the tile unit too: U = LReLU(Z @ Wfa^T + bfa).
     float* Uf = Uf_.data();
