@@ -152,3 +152,35 @@ def test_adaptive_filter_turns_on_when_the_budget_cannot_reach_the_confidence():
     re = nefsac.estimate_fundamental(easy.x1, easy.x2, filter="photo", sampler="uniform",
                                      image_size1=easy.image_size1, image_size2=easy.image_size2)
     assert re.success and re.stats["samples_scored"] == 0
+
+
+def test_adaptive_filter_spends_max_iterations_in_time():
+    # The same hard F pair: unfiltered, the run stops at max_iterations short of the confidence; the adaptive
+    # filter takes over (the budget rule) but spends max_iterations as time (max_iterations unfiltered samples at
+    # their measured cost), so it costs about what the unfiltered run costs (it used to score up to 10,000
+    # batches' worth: ~9x the time). Best of three runs each against the noise of a shared machine.
+    p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=4)
+    kw = dict(sampler="uniform", image_size1=p.image_size1, image_size2=p.image_size2)
+    runs = [nefsac.estimate_fundamental(p.x1, p.x2, filter="photo", **kw) for _ in range(3)]
+    base = [nefsac.estimate_fundamental(p.x1, p.x2, **kw) for _ in range(3)]
+    assert all(r.success and r.stats["samples_scored"] > 0 for r in runs)
+    t_filtered = min(r.stats["seconds_total"] for r in runs)
+    t_base = min(r.stats["seconds_total"] for r in base)
+    assert t_filtered < 2.5 * t_base + 2e-3, (t_filtered, t_base)
+
+
+def test_adaptive_filter_stays_off_when_no_batch_fits_the_budget():
+    # Inlier ratio 0.5, max_iterations = 200: the 7-point count for the confidence (~1,500) is beyond the cap, so the
+    # budget rule alone would switch the filter on as soon as a model is found; but the whole budget is 200
+    # samples' time, less than the feature cache plus the smallest batch (16 examined samples of 640 scored ones):
+    # the filter never runs, and the run ends at its cap as the unfiltered one does.
+    p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.5, noise_px=0.7, seed=4)
+    kw = dict(sampler="uniform", image_size1=p.image_size1, image_size2=p.image_size2, max_iterations=200)
+    r0 = nefsac.estimate_fundamental(p.x1, p.x2, **kw)
+    assert r0.success and r0.reason == "max_iterations"
+    r = nefsac.estimate_fundamental(p.x1, p.x2, filter="photo", **kw)
+    assert r.success and r.stats["samples_scored"] == 0 and r.reason == "max_iterations"
+    assert r.stats["iterations"] == 200
+    # The fixed mode has no time budget: it filters from the first sample.
+    rf = nefsac.estimate_fundamental(p.x1, p.x2, filter="photo", filter_mode="fixed", **kw)
+    assert rf.stats["samples_scored"] > 0

@@ -39,15 +39,19 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 // How the loop drives the NeFSAC ranked sampler (see docs in README "NeFSAC in the loop").
 //  fixed:    the filter is on from the first sample with N = filter_batch, k = filter_keep.
 //  adaptive: the first kFilterWarmup samples are drawn unfiltered. Then, and between batches, the loop compares
-//            the predicted cost of the remaining work unfiltered, rem * c_sample (rem: samples still needed by
-//            termination, at least min_iterations in all, or the rest of the budget while no model is found;
-//            c_sample: measured cost per examined sample), with the predicted cost filtered:
-//            max(min_iterations - it, rem / g0) examined samples (g0 = kFilterPriorGain) plus
-//            ceil(rem / g0 / k) batches of N scored samples (c_score: measured) plus the one-time
-//            per-correspondence feature cache, and filters only when that is cheaper, or, past min_iterations,
-//            when the best model's termination count exceeds max_iterations (unfiltered, the run would end short
-//            of the confidence). k = min(filter_keep, max(16, min(rem / 16, 64 * 2^b))) after b batches
-//            (64 * 2^b while no model is known), N = min(filter_batch, 40 k) (kAdaptiveRate).
+//            the predicted cost of the remaining work unfiltered, rem_u * c_sample (rem_u: samples still needed
+//            by termination if they come unfiltered, at least min_iterations in all, or the rest of the budget
+//            while no model is found; c_sample: measured cost per examined sample), with the predicted cost
+//            filtered: rem_f examined samples (the same count if they come from the filter, at the predicted
+//            rate (hits + 1) / (K_f + 1 / (g0 p_r)), g0 = kFilterPriorGain) plus ceil(rem_f / k) batches of N
+//            scored samples (c_score: measured) plus the one-time per-correspondence feature cache, and filters
+//            only when that is cheaper, or, past min_iterations, when the best model's termination count exceeds
+//            max_iterations (unfiltered, the run would end short of the confidence). k = min(filter_keep,
+//            max(16, min(rem_u / 16, 64 * 2^b))) after b batches (64 * 2^b while no model is known),
+//            N = min(filter_batch, 40 k) (kAdaptiveRate). Budget: max_iterations is spent in time, as
+//            max_iterations unfiltered samples at their measured cost (LO apart): a batch shrinks to fit what is
+//            left, and the run stops when it is spent, so the filter never makes a run slower than the unfiltered
+//            one at its cap.
 constexpr double kFilterPriorGain = 4.0;   // assumed precision gain of a trained filter (measured: 3x-60x)
 constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
 // Adaptive batches keep the top 1/40 of what they score: small batches need a higher rate than the paper's
@@ -96,17 +100,28 @@ class Ransac {
     int64_t needed = opt_.max_iterations;
     res->reason = Reason::MaxIterations;
 
+    const bool adaptive = opt_.filter_mode == FilterMode::Adaptive;
     for (int64_t it = 0; it < opt_.max_iterations; ++it) {
       const int64_t need = (have && filtered_samples_ > 0) ? std::min(needed, filtered_needed(it)) : needed;
       if (have && it >= std::max<int64_t>(need, opt_.min_iterations)) { res->reason = Reason::Converged; break; }
-      if (filter_.ranked && filter_.ranked->exhausted()) steer_filter(it, have, need, st);
+      // Adaptive filtering spends max_iterations in time: once the network has been used, the run ends when it
+      // has taken as long as max_iterations unfiltered samples would (steer_filter documents the budget).
+      if (adaptive && ranker_ && seconds_since(t_start) - st.seconds_lo >= budget_seconds()) break;
+      if (filter_.ranked && filter_.ranked->exhausted())
+        steer_filter(it, have, needed, st, seconds_since(t_start) - st.seconds_lo);
       auto t0 = Clock::now();
       sampler_.next(rng_, sample);
       ++st.iterations;
       const bool ok = P_.sample_ok(sample);
       auto t1 = Clock::now();
       st.seconds_sampling += std::chrono::duration<double>(t1 - t0).count();
-      if (filter_.ranked && filter_.ranked->active()) {
+      const bool filtered = filter_.ranked && filter_.ranked->active();
+      // Cost of the examined unfiltered samples (everything from drawing to LO), the unit of the time budget.
+      double lo_seconds = 0.0;  // LO is paid per new best, not per sample: the budget counts it apart
+      auto count_unfiltered = [&] {
+        if (!filtered) { unfiltered_seconds_ += seconds_since(t0) - lo_seconds; ++unfiltered_count_; }
+      };
+      if (filtered) {
         ++filtered_samples_;
         if (have) {  // all-inlier with respect to the best model so far?
           bool all = true;
@@ -114,7 +129,7 @@ class Ransac {
           filtered_all_inlier_ += all;
         }
       }
-      if (!ok) { ++st.samples_rejected; continue; }
+      if (!ok) { ++st.samples_rejected; count_unfiltered(); continue; }
       const int nsol = P_.solve(sample, &models_);
       int valid = 0;
       for (int s = 0; s < nsol; ++s) {
@@ -153,8 +168,10 @@ class Ransac {
         }
         sprt_.update_epsilon(double(best_inliers) / n);
         needed = termination(best);
-        st.seconds_lo += seconds_since(t3);
+        lo_seconds = seconds_since(t3);
+        st.seconds_lo += lo_seconds;
       }
+      count_unfiltered();
     }
     if (!have) {
       res->reason = Reason::NoModel;
@@ -200,8 +217,14 @@ class Ransac {
   }
 
  private:
+  // The adaptive run's time budget, LO apart: max_iterations unfiltered samples at their measured mean cost.
+  double budget_seconds() const {
+    return unfiltered_count_ > 0 ? double(opt_.max_iterations) * unfiltered_seconds_ / double(unfiltered_count_)
+                                 : std::numeric_limits<double>::infinity();
+  }
+
   // Switches the ranked sampler on or off between batches (FilterControl documents the rule).
-  void steer_filter(int64_t it, bool have, int64_t needed, const Stats& st) {
+  void steer_filter(int64_t it, bool have, int64_t needed, const Stats& st, double elapsed) {
     RankedSampler& rs = *filter_.ranked;
     const int keep = opt_.filter_keep, batch = opt_.filter_batch;
     bool on;
@@ -212,32 +235,61 @@ class Ransac {
       if (it < kFilterWarmup) {
         on = false;
       } else {
-        const int64_t rem = have ? std::max<int64_t>(0, std::max<int64_t>(needed, opt_.min_iterations) - it)
-                                 : opt_.max_iterations - it;
+        // Remaining examined samples: rem_u if they come unfiltered (all-inlier with probability p_r each), rem_f
+        // if they come from the filter, with p_f predicted as (hits + 1) / (K_f + 1 / (g0 p_r)): the prior gain
+        // g0 worth one all-inlier sample, then the measured rate of the examined filtered samples. Both from the
+        // miss probability of what was examined so far (filtered_needed), never below the min_iterations floor.
+        // Without a model yet: the rest of the budget unfiltered, a g0-th of it filtered.
+        const double g0 = kFilterPriorGain;
+        const double floor_left = double(std::max<int64_t>(0, opt_.min_iterations - it));
+        double rem_u, rem_f;
+        if (have) {
+          const double pr = clamp_p(p_random_);
+          const double pf = clamp_p(std::max(pr, (filtered_all_inlier_ + 1.0) / (filtered_samples_ + 1.0 / (g0 * pr))));
+          rem_u = std::max(floor_left, std::min(double(needed - it), remaining(it, pr)));
+          rem_f = std::max(floor_left, std::min(rem_u, remaining(it, pf)));
+        } else {
+          rem_u = double(opt_.max_iterations - it);
+          rem_f = rem_u / g0;
+        }
         // Batches are sized for an optimistic gain (a batch too small only means drawing another one: the
         // precision of the top k of N depends on the rate N / k, not on N), start at k = 64 and at most double
         // with each batch, so that a pair the filter solves in one small batch never pays for 10,000 scores.
         const int64_t grow = int64_t(64) << std::min<int64_t>(20, rs.batches());
-        const int64_t want = have ? std::min<int64_t>(grow, int64_t(double(rem) / kFilterBatchGain)) : grow;
+        const int64_t want = have ? std::min<int64_t>(grow, int64_t(rem_u / kFilterBatchGain)) : grow;
         k = int(std::min<int64_t>(keep, std::max<int64_t>(16, want)));
         N = int(std::min<int64_t>(batch, std::max<int64_t>(k, int64_t(k) * kAdaptiveRate)));
-        // Measured cost of an examined sample (sampling, solver, scoring, LO) and of scoring one sample.
-        const double c_sample = (st.seconds_sampling + st.seconds_solver + st.seconds_scoring + st.seconds_lo) /
-                                double(std::max<int64_t>(1, it));
+        // Measured cost of an examined sample (sampling, solver, scoring, LO; the network's batches, timed inside
+        // the sampler, excluded) and of scoring one sample.
+        const double c_sample = (st.seconds_sampling - rs.seconds_scoring() + st.seconds_solver +
+                                 st.seconds_scoring + st.seconds_lo) / double(std::max<int64_t>(1, it));
         const double c_score = rs.samples_scored() > 0 ? rs.seconds_scoring() / double(rs.samples_scored())
                                                        : filter_.score_seconds_per_sample;
-        // With a prior gain g0 of the filter, the remaining work shrinks to rem / g0 examined samples, in
-        // ceil(rem / g0 / k) batches of N scored samples; never below min_iterations, examined either way.
-        const double g0 = kFilterPriorGain;
-        const double floor_left = double(std::max<int64_t>(0, opt_.min_iterations - it));
-        const double examined = std::max(floor_left, double(rem) / g0);
-        const double batches = std::ceil(examined / k);
-        const double filtered = batches * N * c_score + examined * c_sample + (ranker_ ? 0.0 : filter_.setup_seconds);
-        on = rem > 0 && filtered < double(rem) * c_sample;
+        // Filtered: rem_f examined samples in ceil(rem_f / k) batches of N scores (+ the feature cache once).
+        const double batches = std::ceil(rem_f / k);
+        const double filtered = batches * N * c_score + rem_f * c_sample + (ranker_ ? 0.0 : filter_.setup_seconds);
+        on = rem_u > 0 && filtered < rem_u * c_sample;
         // Past the min_iterations floor (easy pairs have stopped there), a count that the remaining budget
         // cannot reach means the unfiltered run would end at max_iterations short of the confidence: the
         // filter is then the only way to reach it, whatever it costs within the same budget.
         if (have && it >= opt_.min_iterations && uncapped_needed_ > opt_.max_iterations) on = true;
+        // The time budget: max_iterations unfiltered samples at their measured cost (budget_seconds). A batch
+        // (N scores, k examined samples, the feature cache the first time) must fit in what is left of it, else
+        // it shrinks to fit at the same rate N / k, or the filter stays off. So the adaptive filter never makes a
+        // run slower than the unfiltered one at its max_iterations cap (up to the noise of the measured costs).
+        if (on) {
+          const double left = budget_seconds() - elapsed - (ranker_ ? 0.0 : filter_.setup_seconds);
+          const double per_kept = c_sample + double(N) / double(k) * c_score;
+          if (double(k) * per_kept > left) {
+            const int64_t fit = int64_t(std::max(0.0, left / per_kept));
+            if (fit < 16) {
+              on = false;
+            } else {
+              N = int(int64_t(N) * fit / k);
+              k = int(fit);
+            }
+          }
+        }
       }
     }
     if (on) {
@@ -362,22 +414,28 @@ class Ransac {
 
   // Termination with ranked samples (NeFSAC). The samples actually examined are counted: K_u drawn unfiltered,
   // each all-inlier with probability p_r = eps^m, and K_f from the filter, each all-inlier with probability
-  // p_f, estimated on the examined stream itself (the fraction of filtered samples that were all-inlier for the
-  // best model when examined; Wilson 95% lower bound; never below p_r). The run may stop once
-  // (1 - p_r)^K_u (1 - p_f)^K_f < 1 - confidence. A random filter gives p_f ~ p_r: the RANSAC count.
-  int64_t filtered_needed(int64_t it) const {
-    const int64_t kf = filtered_samples_, ku = it - kf;
-    const double pr = std::min(std::max(p_random_, 1e-12), 1.0 - 1e-12);
-    const double z = 1.96, nf = double(kf), ph = filtered_all_inlier_ / std::max(1.0, nf);
-    const double wilson = nf > 0 ? (ph + z * z / (2 * nf) - z * std::sqrt(ph * (1 - ph) / nf + z * z / (4 * nf * nf))) /
-                                       (1 + z * z / nf)
-                                 : 0.0;
+  // p_f, estimated on the examined stream itself: the fraction of filtered samples that were all-inlier for the
+  // best model when examined (the point estimate, as eps is in the RANSAC count; never below p_r). The run may
+  // stop once (1 - p_r)^K_u (1 - p_f)^K_f < 1 - confidence: for small p_f, once the all-inlier samples expected
+  // among the unfiltered ones plus those observed among the filtered ones reach -ln(1 - confidence) (6.9 at
+  // 0.999), as many as the RANSAC count examines on average. A random filter gives p_f ~ p_r: the RANSAC count.
+  static double clamp_p(double p) { return std::min(std::max(p, 1e-12), 1.0 - 1e-12); }
+  // The point estimate of p_f (never below p_r).
+  double filtered_rate(double pr) const {
+    const double ph = filtered_all_inlier_ / std::max(1.0, double(filtered_samples_));
     const double accept = opt_.sprt ? sprt_.acceptance_probability() : 1.0;
-    const double pf = std::min(std::max(pr, wilson * accept), 1.0 - 1e-12);
-    const double miss = double(ku) * std::log1p(-pr) + nf * std::log1p(-pf);
+    return clamp_p(std::max(pr, ph * accept));
+  }
+  // Examined samples still needed when each next one is all-inlier with probability p (0: may stop now).
+  double remaining(int64_t it, double p) const {
+    const double pr = clamp_p(p_random_);
+    const double miss = double(it - filtered_samples_) * std::log1p(-pr) +
+                        double(filtered_samples_) * std::log1p(-filtered_rate(pr));
     const double target = std::log(1.0 - opt_.confidence);
-    if (miss <= target) return it;
-    const double rem = (target - miss) / std::log1p(-pf);
+    return miss <= target ? 0.0 : (target - miss) / std::log1p(-clamp_p(p));
+  }
+  int64_t filtered_needed(int64_t it) const {
+    const double rem = remaining(it, filtered_rate(clamp_p(p_random_)));
     return rem > 9e18 ? opt_.max_iterations : std::min<int64_t>(opt_.max_iterations, it + int64_t(std::ceil(rem)));
   }
 
@@ -406,6 +464,8 @@ class Ransac {
   SampleRanker* ranker_ = nullptr;
   int64_t filtered_samples_ = 0, filtered_all_inlier_ = 0;
   int64_t uncapped_needed_ = 0;  // the termination count of the best model before the max_iterations cap
+  double unfiltered_seconds_ = 0.0;  // time spent on examined unfiltered samples
+  int64_t unfiltered_count_ = 0;
   double p_random_ = 0.0;
   std::vector<uint8_t> best_mask_;
   double setup_seconds_ = 0.0;
