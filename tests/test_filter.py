@@ -415,3 +415,28 @@ def test_bf16_precision_ranks_like_fp32():
         assert overlap >= 0.9, overlap
         f16.set_points(pts)
         assert np.array_equal(f16.score_indices(idx[:100]), b[:100])  # cached == direct in bf16 too
+
+
+def test_estimators_cache_loaded_models_and_notice_a_changed_file(tmp_path):
+    from nefsac.filter import load_cached
+    a = load_cached("driving", "E")
+    assert load_cached("driving", "E") is a and a.problem == "E"  # shipped name: loaded once
+    assert load_cached("driving", "F") is not a and load_cached("driving", "F").problem == "F"
+    path = save_weights(tmp_path / "E_mine", random_arrays(1), {"problem": "E"})
+    first = load_cached(path)
+    assert load_cached(path) is first
+    x = np.random.default_rng(0).uniform(-1, 1, (10, 5, 4))
+    save_weights(tmp_path / "E_mine", random_arrays(2), {"problem": "E", "training": {"note": "retrained"}})
+    st = os.stat(path)
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # a new file on a coarse-clock file system
+    second = load_cached(path)
+    assert second is not first and second.meta["training"]["note"] == "retrained"
+    assert not np.array_equal(second.score(x), first.score(x))
+    # the estimator goes through the cache: same results as with the SampleFilter object
+    import nefsac
+    from nefsac import synthetic
+    p = synthetic.make_pair(kind="driving", n=400, inlier_ratio=0.4, seed=3)
+    r1 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter="driving", filter_mode="fixed")
+    r2 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter=SampleFilter.load("driving", problem="E"),
+                                   filter_mode="fixed")
+    np.testing.assert_array_equal(r1.E, r2.E)

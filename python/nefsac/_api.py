@@ -134,9 +134,9 @@ def _filter(opts: RansacOptions, problem: str):
     f = opts.filter
     if f is None:
         return None
-    from .filter import SampleFilter  # the native NeFSAC network
+    from .filter import SampleFilter, load_cached  # the native NeFSAC network
     if not isinstance(f, SampleFilter):
-        f = SampleFilter.load(f, problem=problem)
+        f = load_cached(f, problem=problem)
     if f.problem != problem:
         raise ValueError(f"filter is a model for {f.problem}, not for {problem}")
     return f._native

@@ -343,6 +343,33 @@ def _resolve(name_or_path: Union[str, os.PathLike], problem: Optional[str]) -> P
     raise FileNotFoundError(f"no such model file: {name}")
 
 
+_LOADED: Dict[Tuple[str, Optional[str]], Tuple[str, int, int, "SampleFilter"]] = {}
+
+
+def load_cached(name_or_path: Union[str, os.PathLike], problem: Optional[str] = None) -> "SampleFilter":
+    """:meth:`SampleFilter.load` behind a cache keyed by the name or path as given and the problem, checked
+    against the file's modification time and size (one ``stat`` per call): the estimators use it for
+    ``filter="driving"`` and the like, so that a call does not re-read and re-check the model (~1.5 ms, as much
+    as a whole easy estimate). The estimators only read the cached model's weights."""
+    key = (os.fspath(name_or_path), problem)
+    hit = _LOADED.get(key)
+    if hit is not None:
+        path, mtime, size, flt = hit
+        try:
+            st = os.stat(path)
+            if st.st_mtime_ns == mtime and st.st_size == size:
+                return flt
+        except OSError:
+            pass
+    path = _resolve(name_or_path, problem)
+    st = os.stat(path)
+    flt = SampleFilter.load(path, problem=problem)
+    if len(_LOADED) >= 32:
+        _LOADED.clear()
+    _LOADED[key] = (str(path), st.st_mtime_ns, st.st_size, flt)
+    return flt
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # SampleFilter
 # ---------------------------------------------------------------------------------------------------------------

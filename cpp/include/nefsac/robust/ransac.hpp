@@ -259,10 +259,10 @@ class Ransac {
         const int64_t want = have ? std::min<int64_t>(grow, int64_t(rem_u / kFilterBatchGain)) : grow;
         k = int(std::min<int64_t>(keep, std::max<int64_t>(16, want)));
         N = int(std::min<int64_t>(batch, std::max<int64_t>(k, int64_t(k) * kAdaptiveRate)));
-        // Measured cost of an examined sample (sampling, solver, scoring, LO; the network's batches, timed inside
-        // the sampler, excluded) and of scoring one sample.
+        // Measured cost of an examined sample (sampling, solver, scoring; the network's batches, timed inside the
+        // sampler, excluded; LO too, which is paid per new best either way) and of scoring one sample.
         const double c_sample = (st.seconds_sampling - rs.seconds_scoring() + st.seconds_solver +
-                                 st.seconds_scoring + st.seconds_lo) / double(std::max<int64_t>(1, it));
+                                 st.seconds_scoring) / double(std::max<int64_t>(1, it));
         const double c_score = rs.samples_scored() > 0 ? rs.seconds_scoring() / double(rs.samples_scored())
                                                        : filter_.score_seconds_per_sample;
         // Filtered: rem_f examined samples in ceil(rem_f / k) batches of N scores (+ the feature cache once).
