@@ -2,7 +2,8 @@
 filter=<domain model> (filter_mode 'adaptive', the default) alternate, 5 rounds with the order swapped every round,
 process CPU time, single thread; median per arm and their ratio (target: at most 1.10).
 
-    PYTHONPATH=python .venv/bin/python bench/bench_easy_overhead.py E|F   (appends to bench/results/easy_overhead.md)
+    PYTHONPATH=python .venv/bin/python bench/bench_easy_overhead.py E            (writes bench/results/easy_overhead.md)
+    PYTHONPATH=python .venv/bin/python bench/bench_easy_overhead.py F --append   (adds F's rows)
 
 The bench_estimators tables run many configurations in a fixed order per pair, so a row's time also depends on the
 row before it (caches): this interleaved A/B is the clean measurement for easy pairs."""
@@ -13,10 +14,13 @@ import common, nefsac
 P = sys.argv[1]
 rows = []
 sets = {"kitti-easy": common.kitti_set(False, 1), "strecha": common.strecha_set(), "tum": common.tum_set()}
+# synthetic pairs at inlier ratio 0.7 (1000 matches): easy for the RANSAC count, but not at its min_iterations floor
+for kind in ("generic", "driving", "photo"):
+    sets[f"synth-{kind}-0.7"] = common.synthetic_set(kind, 0.7, 20)
 for name, probs in sets.items():
-    flt = nefsac.SampleFilter.load("driving" if name.startswith("kitti") else "photo", problem=P)
+    flt = nefsac.SampleFilter.load("driving" if name.startswith(("kitti", "synth-driving")) else "photo", problem=P)
     for sampler in ("prosac", "uniform"):
-        a, b = [], []
+        a, b, on = [], [], 0
         for rep in range(5):
             for p in probs:
                 for which in ((0, 1) if rep % 2 == 0 else (1, 0)):
@@ -28,12 +32,18 @@ for name, probs in sets.items():
                     else:
                         r = nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, image_size1=p.size1, image_size2=p.size2, **kw)
                     (b if which else a).append(time.process_time() - t0)
+                    on += bool(which and r.stats["samples_scored"] > 0)
         line = (f"| {P} | {name} | {sampler} | {len(probs)} | {np.median(a)*1e3:.3f} | {np.median(b)*1e3:.3f} | "
-                f"{np.median(b)/np.median(a):.3f} |")
+                f"{np.median(b)/np.median(a):.3f} | {on / (5 * len(probs)):.2f} |")
         print(line, flush=True)
         rows.append(line)
 out = common.RESULTS / "easy_overhead.md"
 head = ("# Easy pairs: cost of passing the adaptive filter (interleaved A/B, median ms)\n\n"
-        "| problem | set | sampler | pairs | unfiltered | adaptive filter | ratio |\n|---|---|---|---|---|---|---|\n")
-old = out.read_text() if out.exists() else head
+        "Per pair the unfiltered estimator and the same call with filter=<domain model> (adaptive) alternate, 5 rounds,\n"
+        "order swapped every round, process CPU time, single thread, E then F. 'filtered runs': the fraction of the\n"
+        "filter arm's runs in which the adaptive rule switched the network on (elsewhere the ratio is the cost of\n"
+        "passing a filter: the weights copied once per call and the rule's bookkeeping). Target: ratio at most 1.10.\n\n"
+        "| problem | set | sampler | pairs | unfiltered | adaptive filter | ratio | filtered runs |\n"
+        "|---|---|---|---|---|---|---|---|\n")
+old = out.read_text() if out.exists() and "--append" in sys.argv else head
 out.write_text(old + "\n".join(rows) + "\n")
