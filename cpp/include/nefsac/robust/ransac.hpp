@@ -42,8 +42,9 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            the predicted cost of the remaining work unfiltered, rem_u * c_sample (rem_u: samples still needed
 //            by termination if they come unfiltered, at least min_iterations in all, or the rest of the budget
 //            while no model is found; c_sample: measured cost per examined sample, LO and the network apart),
-//            with the predicted cost filtered: rem_f examined samples (the same count if they come from the filter, at the predicted
-//            rate (hits + 1) / (K_f + 1 / (g0 p_r)), g0 = kFilterPriorGain) plus ceil(rem_f / k) batches of N
+//            with the predicted cost filtered: rem_f examined samples (the same count if they come from the
+//            filter, at the predicted rate (hits + 1) / (K_f + 1 / (g0 p_r)), g0 = kFilterPriorGain) plus
+//            ceil(rem_f / k) batches of N
 //            scored samples (c_score: measured) plus the one-time per-correspondence feature cache, and filters
 //            only when that is cheaper, or, past min_iterations, when the best model's termination count exceeds
 //            max_iterations (unfiltered, the run would end short of the confidence). k = min(filter_keep,
