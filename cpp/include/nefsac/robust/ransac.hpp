@@ -420,6 +420,11 @@ class Ransac {
   // stop once (1 - p_r)^K_u (1 - p_f)^K_f < 1 - confidence: for small p_f, once the all-inlier samples expected
   // among the unfiltered ones plus those observed among the filtered ones reach -ln(1 - confidence) (6.9 at
   // 0.999), as many as the RANSAC count examines on average. A random filter gives p_f ~ p_r: the RANSAC count.
+  // The Wilson 95% lower bound used before asked for about twice as many: measured on 10 synthetic pairs per set at
+  // inlier ratio 0.3 (uniform base), 1.5-1.7x the time for E, and F's AUC@10 on generic scenes 94.6 -> 89.1 (the
+  // time budget ran out). Its one advantage: a wrong model that holds most of the inliers (near-degenerate
+  // scenes) is confirmed by the filter's samples as well, and the point estimate can stop on it after ~8 of them
+  // (seen once, on a synthetic photo pair, with a 60-sample warm-up; not with the 20 used).
   static double clamp_p(double p) { return std::min(std::max(p, 1e-12), 1.0 - 1e-12); }
   // The point estimate of p_f (never below p_r).
   double filtered_rate(double pr) const {
