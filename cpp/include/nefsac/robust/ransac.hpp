@@ -44,8 +44,8 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            while no model is found; c_sample: measured cost per examined sample, LO and the network apart),
 //            with the predicted cost filtered: rem_f examined samples (the same count if they come from the
 //            filter, at the predicted rate (hits + 1) / (K_f + 1 / (g0 p_r)), g0 = kFilterPriorGain) plus
-//            ceil(rem_f / k) batches of N
-//            scored samples (c_score: measured) plus the one-time per-correspondence feature cache, and filters
+//            ceil(rem_f / k) batches of N scored samples (c_score: measured) plus the one-time per-correspondence
+//            feature cache, and filters
 //            only when that is cheaper, or, past min_iterations, when the best model's termination count exceeds
 //            max_iterations (unfiltered, the run would end short of the confidence). k = min(filter_keep,
 //            max(16, min(rem_u / 16, 64 * 2^b))) after b batches (64 * 2^b while no model is known),
@@ -105,11 +105,13 @@ class Ransac {
     for (int64_t it = 0; it < opt_.max_iterations; ++it) {
       const int64_t need = (have && filtered_samples_ > 0) ? std::min(needed, filtered_needed(it)) : needed;
       if (have && it >= std::max<int64_t>(need, opt_.min_iterations)) { res->reason = Reason::Converged; break; }
-      // Adaptive filtering spends max_iterations in time: once the network has been used, the run ends when it
-      // has taken as long as max_iterations unfiltered samples would (steer_filter documents the budget).
-      if (adaptive && ranker_ && seconds_since(t_start) - st.seconds_lo >= budget_seconds()) break;
-      if (filter_.ranked && filter_.ranked->exhausted())
-        steer_filter(it, have, needed, st, seconds_since(t_start) - st.seconds_lo);
+      if (filter_.ranked) {
+        // Adaptive filtering spends max_iterations in time (LO apart): once the network has been used, the run
+        // ends when it has taken as long as max_iterations unfiltered samples would (see steer_filter).
+        const double spent = adaptive ? seconds_since(t_start) - st.seconds_lo : 0.0;
+        if (adaptive && ranker_ && spent >= budget_seconds()) break;
+        if (filter_.ranked->exhausted()) steer_filter(it, have, needed, st, spent);
+      }
       auto t0 = Clock::now();
       sampler_.next(rng_, sample);
       ++st.iterations;
@@ -117,8 +119,9 @@ class Ransac {
       auto t1 = Clock::now();
       st.seconds_sampling += std::chrono::duration<double>(t1 - t0).count();
       const bool filtered = filter_.ranked && filter_.ranked->active();
-      // Cost of the examined unfiltered samples (everything from drawing to LO), the unit of the time budget.
-      double lo_seconds = 0.0;  // LO is paid per new best, not per sample: the budget counts it apart
+      // Cost of the examined unfiltered samples (drawing to scoring; LO, paid per new best rather than per sample,
+      // apart): the unit of the time budget.
+      double lo_seconds = 0.0;
       auto count_unfiltered = [&] {
         if (!filtered) { unfiltered_seconds_ += seconds_since(t0) - lo_seconds; ++unfiltered_count_; }
       };
