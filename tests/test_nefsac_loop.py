@@ -184,3 +184,17 @@ def test_adaptive_filter_stays_off_when_no_batch_fits_the_budget():
     # The fixed mode has no time budget: it filters from the first sample.
     rf = nefsac.estimate_fundamental(p.x1, p.x2, filter="photo", filter_mode="fixed", **kw)
     assert rf.stats["samples_scored"] > 0
+
+
+def test_adaptive_filter_keeps_filtering_after_an_unlucky_first_batch():
+    # Seeds on which the rule before the point-based prior gave up after the first (64-sample) batch: no
+    # all-inlier sample among its examined ones, so the prior gain alone decided, and the run went on unfiltered
+    # for 6,000-9,000 samples. The inlier fraction of the examined samples' points tells the filter is good.
+    for seed in (2, 10, 11, 18):
+        p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=seed)
+        r0 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, sampler="uniform")
+        r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, sampler="uniform", filter="photo",
+                                      filter_mode="adaptive")
+        assert r.success and r.stats["filter_batches"] >= 2, (seed, r.stats)
+        assert r.stats["iterations"] < r0.stats["iterations"] / 4, (seed, r.stats["iterations"], r0.stats["iterations"])
+        assert pose_err(r, p) < 2.0, seed

@@ -43,7 +43,8 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            by termination if they come unfiltered, at least min_iterations in all, or the rest of the budget
 //            while no model is found; c_sample: measured cost per examined sample, LO and the network apart),
 //            with the predicted cost filtered: rem_f examined samples (the same count if they come from the
-//            filter, at the predicted rate (hits + 1) / (K_f + 1 / (g0 p_r)), g0 = kFilterPriorGain) plus
+//            filter, at the predicted rate (hits + 1) / (K_f + 1 / p_0), p_0 from the inlier fraction of the
+//            examined filtered samples' points, see prior_rate) plus
 //            ceil(rem_f / k) batches of N scored samples (c_score: measured) plus the one-time per-correspondence
 //            feature cache, and filters
 //            only when that is cheaper, or, past min_iterations, when the best model's termination count exceeds
@@ -127,10 +128,12 @@ class Ransac {
       };
       if (filtered) {
         ++filtered_samples_;
-        if (have) {  // all-inlier with respect to the best model so far?
-          bool all = true;
-          for (int j = 0; j < m; ++j) all &= best_mask_[sample[j]] != 0;
-          filtered_all_inlier_ += all;
+        if (have) {  // all-inlier with respect to the best model so far? (and how many of its points are)
+          int in = 0;
+          for (int j = 0; j < m; ++j) in += best_mask_[sample[j]] != 0;
+          filtered_all_inlier_ += in == m;
+          filtered_inlier_points_ += in;
+          ++filtered_with_model_;
         }
       }
       if (!ok) { ++st.samples_rejected; count_unfiltered(); continue; }
@@ -240,8 +243,8 @@ class Ransac {
         on = false;
       } else {
         // Remaining examined samples: rem_u if they come unfiltered (all-inlier with probability p_r each), rem_f
-        // if they come from the filter, with p_f predicted as (hits + 1) / (K_f + 1 / (g0 p_r)): the prior gain
-        // g0 worth one all-inlier sample, then the measured rate of the examined filtered samples. Both from the
+        // if they come from the filter, with p_f predicted as (hits + 1) / (K_f + 1 / p_0): the prior p_0
+        // (prior_rate) worth one all-inlier sample, then the measured rate of the examined filtered samples. Both from the
         // miss probability of what was examined so far (filtered_needed), never below the min_iterations floor.
         // Without a model yet: the rest of the budget unfiltered, a g0-th of it filtered.
         const double g0 = kFilterPriorGain;
@@ -249,7 +252,7 @@ class Ransac {
         double rem_u, rem_f;
         if (have) {
           const double pr = clamp_p(p_random_);
-          const double pf = clamp_p(std::max(pr, (filtered_all_inlier_ + 1.0) / (filtered_samples_ + 1.0 / (g0 * pr))));
+          const double pf = clamp_p(std::max(pr, (filtered_all_inlier_ + 1.0) / (filtered_samples_ + 1.0 / prior_rate(pr))));
           rem_u = std::max(floor_left, std::min(double(needed - it), remaining(it, pr)));
           rem_f = std::max(floor_left, std::min(rem_u, remaining(it, pf)));
         } else {
@@ -429,6 +432,20 @@ class Ransac {
   // scenes) is confirmed by the filter's samples as well, and the point estimate can stop on it after ~8 of them
   // (seen once, on a synthetic photo pair, with a 60-sample warm-up; not with the 20 used).
   static double clamp_p(double p) { return std::min(std::max(p, 1e-12), 1.0 - 1e-12); }
+  // The prior of p_f in the steering rule, worth one all-inlier sample: eps_f^m, with eps_f the fraction of the
+  // examined filtered samples' points that are inliers to the best model, shrunk towards the prior gain's
+  // g0^(1/m) eps_r by two samples' worth of points. All-inlier samples are rare on hard pairs (a few per hundred
+  // examined), their points are not: 64 examined samples give 320 points, enough to tell a filter with a 10x
+  // gain from none, where their all-inlier count (about one expected) cannot. Steering only: termination counts
+  // the all-inlier samples themselves.
+  double prior_rate(double pr) const {
+    constexpr int m = Problem::kMinimal;
+    const double accept = opt_.sprt ? sprt_.acceptance_probability() : 1.0;
+    const double eps_g = std::min(1.0, std::pow(kFilterPriorGain * pr / accept, 1.0 / m));
+    const double a = 2.0 * m;
+    const double eps_f = (double(filtered_inlier_points_) + a * eps_g) / (double(m) * double(filtered_with_model_) + a);
+    return clamp_p(std::pow(eps_f, double(m)) * accept);
+  }
   // The point estimate of p_f (never below p_r).
   double filtered_rate(double pr) const {
     const double ph = filtered_all_inlier_ / std::max(1.0, double(filtered_samples_));
@@ -471,7 +488,7 @@ class Ransac {
 
   FilterControl filter_;
   SampleRanker* ranker_ = nullptr;
-  int64_t filtered_samples_ = 0, filtered_all_inlier_ = 0;
+  int64_t filtered_samples_ = 0, filtered_all_inlier_ = 0, filtered_inlier_points_ = 0, filtered_with_model_ = 0;
   int64_t uncapped_needed_ = 0;  // the termination count of the best model before the max_iterations cap
   double unfiltered_seconds_ = 0.0;  // time spent on examined unfiltered samples
   int64_t unfiltered_count_ = 0;
