@@ -38,7 +38,8 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 
 // How the loop drives the NeFSAC ranked sampler (see docs in README "NeFSAC in the loop").
 //  fixed:    the filter is on from the first sample with N = filter_batch, k = filter_keep.
-//  adaptive: the first kFilterWarmup samples are drawn unfiltered. Then, and between batches, the loop compares
+//  adaptive: the first kFilterWarmup samples are drawn unfiltered (kFilterDeferCount: longer for a modest model).
+//            Then, and between batches (while off: when steer_due), the loop compares
 //            the predicted cost of the remaining work unfiltered, rem_u * c_sample (rem_u: samples still needed
 //            by termination if they come unfiltered, at least min_iterations in all, or the rest of the budget
 //            while no model is found; c_sample: measured cost per examined sample, LO and the network apart),
@@ -64,6 +65,13 @@ constexpr int64_t kAdaptiveRate = 40;
 // Samples drawn unfiltered before the first decision. The prediction below never filters when the remaining
 // work is only the min_iterations floor, so easy pairs stay unfiltered however early the decision comes.
 constexpr int64_t kFilterWarmup = 20;
+// Before min_iterations, a best model whose termination count is under kFilterDeferCount x min_iterations does
+// not switch the filter on yet: at the warm-up the count of an easy pair is often 2-4x its final one (E, synthetic
+// photo scenes at inlier ratio 0.7: 330 at sample 20, 94 at sample 40), and switching on for it cost 1.12-1.22x
+// the unfiltered time (setup and a first batch for a few saved samples); hard pairs (no model, or counts in the
+// thousands) still switch on at the warm-up. Measured: E synthetic 0.7 uniform 1.13-1.24x -> 1.00-1.04x, hard
+// sets unchanged (the same models evaluated).
+constexpr int64_t kFilterDeferCount = 20;
 
 struct FilterControl {
   RankedSampler* ranked = nullptr;  // null: no filter
@@ -109,9 +117,17 @@ class Ransac {
       if (filter_.ranked) {
         // Adaptive filtering spends max_iterations in time (LO apart): once the network has been used, the run
         // ends when it has taken as long as max_iterations unfiltered samples would (see steer_filter).
-        const double spent = adaptive ? seconds_since(t_start) - st.seconds_lo : 0.0;
-        if (adaptive && ranker_ && spent >= budget_seconds()) break;
-        if (filter_.ranked->exhausted()) steer_filter(it, have, needed, st, spent);
+        // While the filter is off, the rule is re-evaluated only when its inputs move (steer_due): evaluating it
+        // and reading the clock on every sample cost F ~6% on easy pairs that never filter.
+        const bool due = filter_.ranked->exhausted() &&
+                         (!adaptive || filter_.ranked->active() || steer_due(it));
+        if (adaptive && (ranker_ || due)) {
+          const double spent = seconds_since(t_start) - st.seconds_lo;
+          if (ranker_ && spent >= budget_seconds()) break;
+          if (due) steer_filter(it, have, needed, st, spent);
+        } else if (due) {
+          steer_filter(it, have, needed, st, 0.0);
+        }
       }
       auto t0 = Clock::now();
       sampler_.next(rng_, sample);
@@ -175,6 +191,7 @@ class Ransac {
         }
         sprt_.update_epsilon(double(best_inliers) / n);
         needed = termination(best);
+        steer_pending_ = true;
         lo_seconds = seconds_since(t3);
         st.seconds_lo += lo_seconds;
       }
@@ -230,8 +247,19 @@ class Ransac {
                                  : std::numeric_limits<double>::infinity();
   }
 
+  // Whether the adaptive rule must be re-evaluated while the filter is off: at the end of the warm-up and at
+  // min_iterations (the rule's thresholds), after a new best model (the remaining work changed), and every
+  // kSteerInterval samples (the measured costs drift).
+  static constexpr int64_t kSteerInterval = 16;
+  bool steer_due(int64_t it) const {
+    if (it < kFilterWarmup) return false;
+    return it == kFilterWarmup || it == opt_.min_iterations || steer_pending_ || it - last_steer_ >= kSteerInterval;
+  }
+
   // Switches the ranked sampler on or off between batches (FilterControl documents the rule).
   void steer_filter(int64_t it, bool have, int64_t needed, const Stats& st, double elapsed) {
+    steer_pending_ = false;
+    last_steer_ = it;
     RankedSampler& rs = *filter_.ranked;
     const int keep = opt_.filter_keep, batch = opt_.filter_batch;
     bool on;
@@ -239,7 +267,11 @@ class Ransac {
     if (opt_.filter_mode == FilterMode::Fixed) {
       on = true;
     } else {
-      if (it < kFilterWarmup) {
+      // A model found in the warm-up whose termination count is modest is usually immature (its inlier count
+      // still grows): the first switch-on waits for min_iterations (see kFilterDeferCount).
+      const bool defer = have && !ranker_ && it < opt_.min_iterations &&
+                         needed < kFilterDeferCount * std::max<int64_t>(1, opt_.min_iterations);
+      if (it < kFilterWarmup || defer) {
         on = false;
       } else {
         // Remaining examined samples: rem_u if they come unfiltered (all-inlier with probability p_r each), rem_f
@@ -489,6 +521,8 @@ class Ransac {
   FilterControl filter_;
   SampleRanker* ranker_ = nullptr;
   int64_t filtered_samples_ = 0, filtered_all_inlier_ = 0, filtered_inlier_points_ = 0, filtered_with_model_ = 0;
+  bool steer_pending_ = false;  // a new best model since the rule last ran
+  int64_t last_steer_ = 0;      // the iteration at which it last ran
   int64_t uncapped_needed_ = 0;  // the termination count of the best model before the max_iterations cap
   double unfiltered_seconds_ = 0.0;  // time spent on examined unfiltered samples
   int64_t unfiltered_count_ = 0;
