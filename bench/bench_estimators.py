@@ -32,6 +32,8 @@ NEFSAC_E = {
     "nefsac": {},
     "nefsac-uniform-msac": {"sampler": "uniform", "score": "msac"},
     "nefsac-magsac++": {"score": "magsac++"},
+    # LO repeated from its own result while it lowers the cost (forward motion's flat cost; not the default)
+    "nefsac-lo8": {"lo_rounds": 8},
 }
 # With --filter: the same estimator with the NeFSAC filter, fixed (N=10000, k=500) and adaptive.
 FILTERED = {

@@ -244,7 +244,7 @@ OPTION_CHANGES = [
     ("threshold", 2.5, "E"), ("confidence", 0.5, "E"), ("min_iterations", 400, "E"), ("max_iterations", 7, "E"),
     ("seed", 99, "E"), ("sampler", "uniform", "E"), ("score", "magsac++", "E"), ("sprt", False, "E"),
     ("local_optimization", "none", "E"), ("local_optimization", "lo", "E"), ("lo_iterations", 0, "E"),
-    ("lo_sample_size", 9, "E"), ("lo_irls_iterations", 0, "E"), ("lo_threshold_multiplier", 1.0, "E"),
+    ("lo_sample_size", 9, "E"), ("lo_irls_iterations", 0, "E"), ("lo_rounds", 8, "E"), ("lo_threshold_multiplier", 1.0, "E"),
     ("final_refinement", False, "E"), ("refine_iterations", 1, "E"), ("refine_threshold_multiplier", 1.0, "E"), ("prosac_growth_max_samples", 50, "E"),
     ("sprt_delta", 0.45, "E"), ("sprt_epsilon", 0.6, "E"), ("sprt_time_model", 5.0, "E"),
     ("degensac", False, "F"),

@@ -389,7 +389,17 @@ class Ransac {
   // LO-RANSAC (Chum, Matas, Kittler 2003; LO+ of Lebeda, Matas, Chum 2012): inner RANSAC on non-minimal
   // samples of the inliers, iteratively reweighted least squares with a shrinking threshold, then (mode
   // LoRefine) a nonlinear step. Each candidate is kept only when it lowers the cost.
+  // lo_rounds > 1: the whole LO runs again from its own result while that lowers the cost. In forward motion
+  // the cost is flat along the translation and one LO run stops short of the optimum (the inner samples of the
+  // inliers it was given are too few to reach the rest); each round re-collects the inliers and re-samples.
   void local_optimize(Mat3* best, double* best_cost, int* best_inliers) {
+    for (int r = 0; r < opt_.lo_rounds; ++r) {
+      const double before = *best_cost;
+      local_optimize_once(best, best_cost, best_inliers);
+      if (!(*best_cost < before)) break;
+    }
+  }
+  void local_optimize_once(Mat3* best, double* best_cost, int* best_inliers) {
     const double thr2 = scorer_.threshold_sq();
     auto consider = [&](const Mat3& M) {
       const Eval ev = evaluate(d_.to_pixels(M), *best_cost, false);
