@@ -190,7 +190,7 @@ def test_adaptive_filter_keeps_filtering_after_an_unlucky_first_batch():
     # With a fixed prior gain, a first (64-sample) batch without an all-inlier sample among its examined ones
     # switched a good filter off for good: the run went on unfiltered for 6,000-9,000 samples where ~400
     # filtered ones suffice. The inlier fraction of the examined samples' points tells the filter is good.
-    # Measured on these 20 pairs: 2-5 such give-ups with the prior gain alone (the count varies with the machine's
+    # Measured on these 20 pairs: 2-4 such give-ups with the prior gain alone (the count varies with the machine's
     # load: the rule compares measured costs), 0 with the point-based prior; one is tolerated for a loaded machine.
     gave_up = []
     for seed in range(20):
