@@ -336,6 +336,8 @@ BAD_OPTIONS = [
     ("lo_sample_size", -3, "lo_sample_size must be >= 0"), ("lo_sample_size", 2**31, "lo_sample_size must be <= "),
     ("lo_irls_iterations", -1, "lo_irls_iterations must be >= 0"),
     ("lo_rounds", 0, "lo_rounds must be >= 1"),
+    ("final_lo_rounds", -1, "final_lo_rounds must be >= 0"),
+    ("final_lo_iterations", -1, "final_lo_iterations must be >= 0"),
     ("lo_threshold_multiplier", 0.5, "lo_threshold_multiplier must be >= 1"),
     ("final_refinement", "no", "final_refinement must be a bool"),
     ("refine_iterations", -1, "refine_iterations must be >= 0"), ("refine_iterations", 2**31, "refine_iterations must be <="),

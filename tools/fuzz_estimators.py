@@ -113,6 +113,7 @@ OPTIONS = {
     "sprt": [True, False, 0, 1, "yes", None, np.bool_(True)],
     "local_optimization": ["none", "lo", "lo+refine", "gc", None],
     "lo_iterations": WORK_INT_VALUES, "lo_sample_size": INT_VALUES, "lo_irls_iterations": WORK_INT_VALUES, "lo_rounds": WORK_INT_VALUES,
+    "final_lo_rounds": WORK_INT_VALUES, "final_lo_iterations": WORK_INT_VALUES,
     "lo_threshold_multiplier": FLOAT_VALUES, "final_refinement": [True, False, None, "no"],
     "refine_iterations": WORK_INT_VALUES, "degensac": [True, False, 1, None],
     "prosac_growth_max_samples": INT_VALUES, "sprt_delta": FLOAT_VALUES, "sprt_epsilon": FLOAT_VALUES,

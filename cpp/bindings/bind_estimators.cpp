@@ -48,7 +48,8 @@ RansacOptions parse_options(const nb::dict& d) {
   RansacOptions o;
   static const char* known[] = {"threshold", "confidence", "min_iterations", "max_iterations", "seed", "sampler",
                                 "score", "sprt", "local_optimization", "lo_iterations", "lo_sample_size",
-                                "lo_irls_iterations", "lo_rounds", "lo_threshold_multiplier", "final_refinement",
+                                "lo_irls_iterations", "lo_rounds", "lo_threshold_multiplier", "final_lo_rounds",
+                                "final_lo_iterations", "final_refinement",
                                 "refine_iterations", "refine_threshold_multiplier", "degensac", "prosac_growth_max_samples", "sprt_delta",
                                 "sprt_epsilon", "sprt_time_model", "filter_batch", "filter_keep", "filter_mode", "filter_precision"};
   for (auto item : d) {
@@ -95,6 +96,8 @@ RansacOptions parse_options(const nb::dict& d) {
   get_i("lo_sample_size", o.lo_sample_size);
   get_i("lo_irls_iterations", o.lo_irls_iterations);
   get_i("lo_rounds", o.lo_rounds);
+  get_i("final_lo_rounds", o.final_lo_rounds);
+  get_i("final_lo_iterations", o.final_lo_iterations);
   get_d("lo_threshold_multiplier", o.lo_threshold_multiplier);
   get_b("final_refinement", o.final_refinement);
   get_i("refine_iterations", o.refine_iterations);

@@ -4,6 +4,8 @@
 #include <random>
 #include <vector>
 
+#include <Eigen/SVD>
+
 #include "check.hpp"
 #include "nefsac/geometry/epipolar.hpp"
 #include "nefsac/solvers/linear.hpp"
@@ -126,6 +128,79 @@ TEST_CASE("linear fits with noise stay close; zero weights ignore outliers") {
   }
   std::printf("  E 8-point with 1e-3 noise and weighted-out outliers: max err %.3g\n", worst);
   CHECK(worst < 0.1);
+}
+
+// Reference: Hartley conditioning, the SVD of the n x 9 design matrix, the projection onto (1, 1, 0).
+bool reference_essential(const std::vector<Vec3>& x1, const std::vector<Vec3>& x2, Mat3* E, double* gap) {
+  const int n = int(x1.size());
+  auto cond = [&](const std::vector<Vec3>& x) {
+    Vec3 c = Vec3::Zero();
+    for (const Vec3& p : x) c += p;
+    c /= n;
+    double ss = 0.0;
+    for (const Vec3& p : x) ss += (p - c).head<2>().squaredNorm();
+    const double sc = std::sqrt(2.0) / std::sqrt(ss / n);
+    Mat3 T;
+    T << sc, 0, -sc * c(0), 0, sc, -sc * c(1), 0, 0, 1;
+    return T;
+  };
+  const Mat3 T1 = cond(x1), T2 = cond(x2);
+  Eigen::MatrixXd A(n, 9);
+  for (int i = 0; i < n; ++i) {
+    const Vec3 a = T1 * x1[i], b = T2 * x2[i];
+    for (int p = 0; p < 3; ++p)
+      for (int q = 0; q < 3; ++q) A(i, 3 * p + q) = b(p) * a(q);
+  }
+  Eigen::JacobiSVD<Eigen::MatrixXd> svd(A, Eigen::ComputeFullV);
+  const Eigen::VectorXd sv = svd.singularValues();
+  *gap = sv(7) / std::max(sv(8), 1e-300);
+  Mat3 G;
+  for (int p = 0; p < 3; ++p)
+    for (int q = 0; q < 3; ++q) G(p, q) = svd.matrixV()(3 * p + q, 8);
+  Eigen::JacobiSVD<Mat3> s2(T2.transpose() * G * T1, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  *E = s2.matrixU() * Vec3(1, 1, 0).asDiagonal() * s2.matrixV().transpose();
+  return true;
+}
+
+TEST_CASE("fit_essential_linear is the least-squares solution under heavy noise and forward motion") {
+  // The eigenvector comes from inverse / Rayleigh-quotient iterations with a Jacobi fallback: it must match
+  // the SVD reference wherever the solution is well defined (a gap between the two smallest singular values).
+  std::mt19937 rng(21);
+  std::normal_distribution<double> g;
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  int compared = 0, bad = 0;
+  double worst = 0.0;
+  for (int k = 0; k < 2000; ++k) {
+    const double noise = std::pow(10.0, -5.0 + 4.0 * (k % 9) / 8.0);  // 1e-5 .. 1e-1
+    const bool forward = k % 2 == 0;
+    const int n = 8 + k % 70;
+    const Mat3 R = Eigen::AngleAxisd(0.2 * u(rng), Vec3(u(rng), u(rng), u(rng)).normalized()).toRotationMatrix();
+    Vec3 t = forward ? Vec3(0.05 * u(rng), 0.05 * u(rng), 1.0) : Vec3(1.0, 0.3 * u(rng), 0.3 * u(rng));
+    t.normalize();
+    std::vector<Vec3> x1, x2;
+    while (int(x1.size()) < n) {
+      const Vec3 X(4.0 * u(rng), 2.0 * u(rng), 5.0 + 20.0 * std::abs(u(rng)));
+      const Vec3 Y = R * X + t;
+      if (Y(2) < 1.0) continue;
+      Vec3 a = X / X(2), b = Y / Y(2);
+      a.head<2>() += noise * Eigen::Vector2d(g(rng), g(rng));
+      b.head<2>() += noise * Eigen::Vector2d(g(rng), g(rng));
+      x1.push_back(a);
+      x2.push_back(b);
+    }
+    Mat3 E, Eref;
+    double gap;
+    if (!fit_essential_linear(x1.data(), x2.data(), nullptr, n, &E)) continue;
+    reference_essential(x1, x2, &Eref, &gap);
+    if (gap < 1.05) continue;  // nearly repeated smallest singular value: either vector is a solution
+    ++compared;
+    const double err = sign_invariant_error(E, Eref);
+    worst = std::max(worst, err);
+    if (!(err < 1e-6)) ++bad;
+  }
+  std::printf("  E 8-point vs SVD reference: %d compared, %d off by > 1e-6, worst %.3g\n", compared, bad, worst);
+  CHECK(compared > 1500);
+  CHECK(bad == 0);
 }
 
 TEST_CASE("linear fits: degenerate input returns false, never NaN") {

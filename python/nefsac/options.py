@@ -42,6 +42,12 @@ class RansacOptions:
             AUC@10 85.4 / 90.8 -> 91.4 / 94.8 with 8 rounds, at 1.5-2x the time; real KITTI pairs gain
             nothing. Default 1.
         lo_threshold_multiplier: the IRLS threshold starts at this multiple of ``threshold``. Default 3.0.
+        final_lo_rounds: final polish, after the sampling loop and before the final refinement: rounds of
+            ``final_lo_iterations`` inner-LO fits (random ``lo_sample_size`` subsets of the best model's inliers,
+            each kept when it lowers the cost), repeated while a round lowers the cost, at most this many; 0: off.
+            Needs ``local_optimization`` other than 'none'. Forward motion and F gain most (see the README's
+            "Accuracy" section). Default 4.
+        final_lo_iterations: inner-LO fits per polish round. Default 20.
         final_refinement: nonlinear refinement on the final inliers (E on (R, t), F keeping rank 2). Default True.
         refine_iterations: Levenberg-Marquardt iterations of the final refinement. Default 20.
         refine_threshold_multiplier: the final refinement fits the points within this multiple of
@@ -77,6 +83,8 @@ class RansacOptions:
     lo_irls_iterations: int = 3
     lo_rounds: int = 1
     lo_threshold_multiplier: float = 3.0
+    final_lo_rounds: int = 4
+    final_lo_iterations: int = 20
     final_refinement: bool = True
     refine_iterations: int = 20
     refine_threshold_multiplier: float = 2.0
@@ -184,6 +192,8 @@ class RansacOptions:
         integer("lo_irls_iterations", 0)
         integer("lo_rounds", 1)
         num("lo_threshold_multiplier", 1.0, lo_open=False)
+        integer("final_lo_rounds", 0)
+        integer("final_lo_iterations", 0)
         boolean("final_refinement")
         integer("refine_iterations", 0)
         num("refine_threshold_multiplier", 1.0, 1e6, lo_open=False)

@@ -3,6 +3,7 @@
 // (F) or onto the essential manifold (E: singular values 1, 1, 0). O(n) time, fixed-size storage only.
 #include "nefsac/solvers/linear.hpp"
 
+#include <Eigen/Cholesky>
 #include <cmath>
 
 namespace nefsac {
@@ -50,6 +51,67 @@ void jacobi_eigen9(double (&A)[9][9], double (&V)[9][9]) {
 }
 
 inline double weight(const double* w, int i) { return w ? w[i] : 1.0; }
+
+// The eigenvector of the smallest eigenvalue of the symmetric PSD 9x9 matrix A, in about 2 us (the Jacobi
+// sweeps below take about 8): three inverse iterations (Cholesky of A plus a tiny shift) bring the start close
+// to the smallest eigenvectors, then Rayleigh quotient iterations (LDLT of A - mu I) converge cubically. The
+// uniqueness test of the caller (second eigenvalue > 1e-11 x the largest) uses the trace for the largest
+// eigenvalue and, for the second, the Rayleigh quotient of a few inverse iterations on A + trace v v^T (whose
+// smallest eigenvalue is A's second). False (the caller falls back to Jacobi) when a factorization fails, the
+// iteration does not settle or ends above its start, or it settled on another eigenvector than the smallest
+// (A - mu I not positive semi-definite).
+using Mat9 = Eigen::Matrix<double, 9, 9>;
+using Vec9 = Eigen::Matrix<double, 9, 1>;
+bool inverse_iterations(const Mat9& A, double shift, int iters, Vec9* v) {
+  const Eigen::LLT<Mat9> llt(A + shift * Mat9::Identity());
+  if (llt.info() != Eigen::Success) return false;
+  for (int it = 0; it < iters; ++it) {
+    *v = llt.solve(*v);
+    const double nv = v->norm();
+    if (!(nv > 0.0) || !std::isfinite(nv)) return false;
+    *v /= nv;
+  }
+  return true;
+}
+
+bool smallest_eigenvector_rqi(const double (&Mr)[9][9], Vec9* v, double* second) {
+  Mat9 A;
+  for (int p = 0; p < 9; ++p)
+    for (int q = 0; q < 9; ++q) A(p, q) = Mr[p][q];
+  const double tr = A.trace();
+  if (!(tr > 0.0) || !std::isfinite(tr)) return false;
+  for (int i = 0; i < 9; ++i) (*v)(i) = 1.0 + 0.1 * i;  // any start without symmetry
+  v->normalize();
+  if (!inverse_iterations(A, 1e-15 * tr, 3, v)) return false;
+  const double mu0 = v->dot(A * *v);
+  double mu = mu0;
+  bool settled = false;
+  for (int it = 0; it < 8 && !settled; ++it) {
+    const Eigen::LDLT<Mat9> ldlt(A - mu * Mat9::Identity());
+    Vec9 u = ldlt.solve(*v);
+    const double nu = u.norm();
+    if (!(nu > 0.0) || !std::isfinite(nu)) { settled = true; break; }  // A - mu I singular: v is the vector
+    u /= nu;
+    if (u.dot(*v) < 0.0) u = -u;
+    settled = (u - *v).squaredNorm() < 1e-20;
+    *v = u;
+    mu = v->dot(A * *v);
+  }
+  if (!settled || !(mu <= mu0 * (1.0 + 1e-9) + 1e-300)) return false;
+  // RQI may settle on another eigenvector: A - (mu - delta) I must be positive definite (no eigenvalue below).
+  const double delta = 1e-12 * tr + 1e-9 * std::abs(mu);
+  if (Eigen::LLT<Mat9>(A - (mu - delta) * Mat9::Identity()).info() != Eigen::Success) return false;
+  Vec9 u;
+  for (int i = 0; i < 9; ++i) u(i) = 1.0 - 0.1 * i;
+  u -= u.dot(*v) * *v;
+  const double nu = u.norm();
+  if (!(nu > 0.0)) return false;
+  u /= nu;
+  const Mat9 A2 = A + tr * (*v * v->transpose());
+  if (!inverse_iterations(A2, 1e-15 * tr, 3, &u)) return false;
+  *second = u.dot(A2 * u) / tr;
+  return true;
+}
 
 // Weighted Hartley conditioning: centroid at the origin, RMS distance sqrt(2).
 bool conditioning(const Vec3* x, const double* w, int n, Mat3* T) {
@@ -110,6 +172,17 @@ bool fit_conditioned(const Vec3* x1, const Vec3* x2, const double* w, int n, Mat
   }
   for (int p = 0; p < 9; ++p)
     for (int q = p + 1; q < 9; ++q) M[p][q] = M[q][p];
+  {
+    Vec9 v;
+    double second;
+    if (smallest_eigenvector_rqi(M, &v, &second)) {
+      // A second (near-)zero eigenvalue: the solution is not unique (e.g. zero translation, repeated points).
+      if (!(second > 1e-11)) return false;
+      for (int p = 0; p < 3; ++p)
+        for (int q = 0; q < 3; ++q) (*G)(p, q) = v(3 * p + q);
+      return G->allFinite();
+    }
+  }
   double V[9][9];
   jacobi_eigen9(M, V);
   // Order the eigenvalues: the smallest (solution), the second smallest (uniqueness) and the largest (scale).

@@ -110,6 +110,35 @@ struct Loss {
   double weight(double r2) const { return s2 > 0.0 ? 1.0 / (1.0 + r2 / s2) : 1.0; }
 };
 
+// Sum of w_i rho(r_i^2). The Cauchy terms of unit weight (all of them under MSAC) are multiplied as
+// 1 + r^2/s^2 and their logarithm taken once per 32 points: log1p per point was an eighth of a whole E
+// estimate. The factors lie in [1, 1 + r^2/s^2] with r^2/s^2 bounded by the caller's point selection; the
+// product is flushed early above 1e200, so it cannot overflow, and its rounding (32 ulps) is far below the
+// costs' differences that LM compares.
+class CostSum {
+ public:
+  explicit CostSum(const Loss& loss) : s2_(loss.s2) {}
+  void add(double w, double r2) {
+    if (s2_ <= 0.0) { sum_ += w * 0.5 * r2; return; }
+    if (w != 1.0 || !(r2 < 1e100 * s2_)) { sum_ += w * 0.5 * s2_ * std::log1p(r2 / s2_); return; }
+    prod_ *= 1.0 + r2 / s2_;
+    if (++k_ == 32 || prod_ > 1e200) flush();
+  }
+  double total() {
+    flush();
+    return sum_;
+  }
+
+ private:
+  void flush() {
+    if (k_ > 0) sum_ += 0.5 * s2_ * std::log(prod_);
+    prod_ = 1.0;
+    k_ = 0;
+  }
+  double s2_, sum_ = 0.0, prod_ = 1.0;
+  int k_ = 0;
+};
+
 // H += wr J J^T (lower triangle only), g += wr r J.
 template <int K>
 inline void accumulate_lower(const Eigen::Matrix<double, K, 1>& J, double wr, double r,
@@ -142,7 +171,7 @@ double essential_system(const Mat3& R, const Vec3& t, const Vec3* x1, const Vec3
   const Mat3 E = skew3(t) * R;
   Vec3 b1, b2;
   tangent_basis(t, &b1, &b2);
-  double cost = 0.0;
+  CostSum cost(loss);
   if (H) {
     H->setZero();
     g->setZero();
@@ -164,14 +193,14 @@ double essential_system(const Mat3& R, const Vec3& t, const Vec3* x1, const Vec3
     }
     if (!ok) continue;
     const double r2 = r * r;
-    cost += wi * loss.rho(r2);
+    cost.add(wi, r2);
     if (H) {
       const double wr = wi * loss.weight(r2);
       accumulate_lower<5>(J, wr, r, H, g);
     }
   }
   if (H) symmetrize<5>(H);
-  return cost;
+  return cost.total();
 }
 
 // ---------- fundamental ----------
@@ -194,7 +223,7 @@ inline Mat3 compose_f(const Mat3& U, double s, const Mat3& V) {
 }
 
 double sampson_cost(const Mat3& M, const Vec3* x1, const Vec3* x2, const double* w, int n, const Loss& loss) {
-  double cost = 0.0;
+  CostSum cost(loss);
   for (int i = 0; i < n; ++i) {
     const double wi = w ? w[i] : 1.0;
     if (!(wi > 0.0)) continue;
@@ -203,9 +232,9 @@ double sampson_cost(const Mat3& M, const Vec3* x1, const Vec3* x2, const double*
     const double den = a(0) * a(0) + a(1) * a(1) + b(0) * b(0) + b(1) * b(1);
     if (!(den > 1e-300)) continue;
     const double num = x2[i].dot(a);
-    cost += wi * loss.rho(num * num / den);
+    cost.add(wi, num * num / den);
   }
-  return cost;
+  return cost.total();
 }
 
 double fundamental_system(const Mat3& U, double s, const Mat3& V, const Vec3* x1, const Vec3* x2,
@@ -213,7 +242,7 @@ double fundamental_system(const Mat3& U, double s, const Mat3& V, const Vec3* x1
   const Mat3 F = compose_f(U, s, V);
   H->setZero();
   g->setZero();
-  double cost = 0.0;
+  CostSum cost(loss);
   for (int i = 0; i < n; ++i) {
     const double wi = w ? w[i] : 1.0;
     if (!(wi > 0.0)) continue;
@@ -223,12 +252,12 @@ double fundamental_system(const Mat3& U, double s, const Mat3& V, const Vec3* x1
     fundamental_point(F, U, s, V, x1[i], x2[i], &r, &J, &ok);
     if (!ok) continue;
     const double r2 = r * r;
-    cost += wi * loss.rho(r2);
+    cost.add(wi, r2);
     const double wr = wi * loss.weight(r2);
     accumulate_lower<7>(J, wr, r, H, g);
   }
   symmetrize<7>(H);
-  return cost;
+  return cost.total();
 }
 
 // Marquardt damping: A = H + lambda * diag(H), with a floor on the diagonal so that flat directions

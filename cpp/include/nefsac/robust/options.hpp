@@ -26,6 +26,8 @@ struct RansacOptions {
   int lo_sample_size = 0;        // inner sample size (0: 7 * minimal sample size, capped by the inliers / 2)
   int lo_irls_iterations = 3;    // iteratively reweighted LS steps with a shrinking threshold
   int lo_rounds = 1;             // LO repeated on its own result while it lowers the cost, at most this often
+  int final_lo_rounds = 4;       // final polish: rounds of inner-LO fits on the best model, while they lower the cost
+  int final_lo_iterations = 20;  // inner-LO fits per polish round
   double lo_threshold_multiplier = 3.0;  // IRLS starts at this multiple of the threshold
   bool final_refinement = true;  // nonlinear refinement on the final inliers (E: on (R, t); F: rank 2)
   int refine_iterations = 20;    // LM iterations of the final refinement
@@ -52,6 +54,8 @@ struct RansacOptions {
     if (lo_sample_size < 0) return "lo_sample_size must be >= 0";
     if (lo_irls_iterations < 0) return "lo_irls_iterations must be >= 0";
     if (lo_rounds < 1) return "lo_rounds must be >= 1";
+    if (final_lo_rounds < 0) return "final_lo_rounds must be >= 0";
+    if (final_lo_iterations < 0) return "final_lo_iterations must be >= 0";
     if (!(lo_threshold_multiplier >= 1.0)) return "lo_threshold_multiplier must be >= 1";
     if (refine_iterations < 0) return "refine_iterations must be >= 0";
     if (!(refine_threshold_multiplier >= 1.0 && refine_threshold_multiplier < 1e6)) return "refine_threshold_multiplier must be >= 1";

@@ -208,6 +208,7 @@ class Ransac {
     // robust loss does not. A result is kept unless it loses more than 5% of the inliers; the second round runs
     // only when the first changed the inlier count by more than 0.5%.
     const auto t_ref = Clock::now();
+    polish(&best, &best_cost, &best_inliers);
     if (opt_.final_refinement && best_inliers >= Problem::kNonMinimal) {
       const double mult = opt_.refine_threshold_multiplier;
       for (int round = 0; round < 2; ++round) {
@@ -358,12 +359,18 @@ class Ransac {
     double llr = 0.0;
     const double* x1 = d_.x1.data(); const double* y1 = d_.y1.data();
     const double* x2 = d_.x2.data(); const double* y2 = d_.y2.data();
-    for (int i = 0; i < n; ++i) {
-      const double r2 = sampson_sq(F, x1[i], y1[i], x2[i], y2[i]);
-      if (r2 < thr2) { ++e.fits; e.cost += scorer_.cost(r2); llr += lf; }
-      else { e.cost += 1.0; llr += lm; }
-      if (use_sprt && llr > la) { e.tested = i + 1; e.stopped = true; e.by_sprt = true; return e; }
-      if (e.cost >= best_cost) { e.tested = i + 1; e.stopped = true; return e; }
+    // Residuals a block at a time (vectorized), the decisions point by point as before.
+    double r2b[kSampsonBlock];
+    for (int i0 = 0; i0 < n; i0 += kSampsonBlock) {
+      const int b = std::min(kSampsonBlock, n - i0);
+      sampson_sq_block(F, x1 + i0, y1 + i0, x2 + i0, y2 + i0, b, r2b);
+      for (int j = 0; j < b; ++j) {
+        const double r2 = r2b[j];
+        if (r2 < thr2) { ++e.fits; e.cost += scorer_.cost(r2); llr += lf; }
+        else { e.cost += 1.0; llr += lm; }
+        if (use_sprt && llr > la) { e.tested = i0 + j + 1; e.stopped = true; e.by_sprt = true; return e; }
+        if (e.cost >= best_cost) { e.tested = i0 + j + 1; e.stopped = true; return e; }
+      }
     }
     e.tested = n;
     return e;
@@ -399,6 +406,41 @@ class Ransac {
       if (!(*best_cost < before)) break;
     }
   }
+  // Inner RANSAC of LO: `iterations` least-squares fits to random lo_sample_size subsets of the inliers of
+  // *best, each kept when it lowers the cost.
+  void inner_lo(int iterations, Mat3* best, double* best_cost, int* best_inliers) {
+    const int k = collect(d_.to_pixels(*best), scorer_.threshold_sq(), true);
+    int s = opt_.lo_sample_size > 0 ? opt_.lo_sample_size : 7 * Problem::kMinimal;
+    s = std::min(s, std::max(Problem::kNonMinimal, k / 2));
+    if (!(k > s && s >= Problem::kNonMinimal)) return;
+    for (int it = 0; it < iterations; ++it) {
+      // Partial Fisher-Yates on the inlier list.
+      for (int j = 0; j < s; ++j) {
+        const int r = j + int(rng_.uniform(uint32_t(k - j)));
+        std::swap(idx_buf_[j], idx_buf_[r]);
+        std::swap(w_buf_[j], w_buf_[r]);
+      }
+      Mat3 M;
+      if (!P_.fit(idx_buf_.data(), w_buf_.data(), s, &M)) continue;
+      const Eval ev = evaluate(d_.to_pixels(M), *best_cost, false);
+      if (!ev.stopped && ev.cost < *best_cost) { *best = M; *best_cost = ev.cost; *best_inliers = ev.fits; }
+    }
+  }
+
+  // Final polish (after the loop, before the final refinement): rounds of final_lo_iterations inner-LO fits
+  // on the best model's inliers, re-collected each round, while a round lowers the cost (at most
+  // final_lo_rounds). In-loop LO runs once per new best and stops at the first local minimum of the truncated
+  // cost; where that cost is flat and rough (forward motion, low inlier ratios) the subsets reach lower minima
+  // nearby. Only the inner fits: the IRLS and LM steps of LO add time and no accuracy here (measured).
+  void polish(Mat3* best, double* best_cost, int* best_inliers) {
+    if (opt_.local_optimization == LocalOptKind::None || *best_inliers < Problem::kNonMinimal) return;
+    for (int r = 0; r < opt_.final_lo_rounds; ++r) {
+      const double before = *best_cost;
+      inner_lo(opt_.final_lo_iterations, best, best_cost, best_inliers);
+      if (!(*best_cost < before)) break;
+    }
+  }
+
   void local_optimize_once(Mat3* best, double* best_cost, int* best_inliers) {
     const double thr2 = scorer_.threshold_sq();
     auto consider = [&](const Mat3& M) {
@@ -406,25 +448,7 @@ class Ransac {
       if (!ev.stopped && ev.cost < *best_cost) { *best = M; *best_cost = ev.cost; *best_inliers = ev.fits; return true; }
       return false;
     };
-    // Inner RANSAC.
-    int k = collect(d_.to_pixels(*best), thr2, true);
-    const int m = Problem::kMinimal;
-    int s = opt_.lo_sample_size > 0 ? opt_.lo_sample_size : 7 * m;
-    s = std::min(s, std::max(Problem::kNonMinimal, k / 2));
-    if (k > s && s >= Problem::kNonMinimal) {
-      Mat3 inner_best = *best;
-      for (int it = 0; it < opt_.lo_iterations; ++it) {
-        // Partial Fisher-Yates on the inlier list.
-        for (int j = 0; j < s; ++j) {
-          const int r = j + int(rng_.uniform(uint32_t(k - j)));
-          std::swap(idx_buf_[j], idx_buf_[r]);
-          std::swap(w_buf_[j], w_buf_[r]);
-        }
-        Mat3 M;
-        if (P_.fit(idx_buf_.data(), w_buf_.data(), s, &M) && consider(M)) inner_best = M;
-      }
-      (void)inner_best;
-    }
+    inner_lo(opt_.lo_iterations, best, best_cost, best_inliers);
     // IRLS with a threshold shrinking from multiplier * threshold to the threshold.
     const int irls = opt_.lo_irls_iterations;
     for (int j = 0; j < irls; ++j) {
