@@ -32,6 +32,8 @@ NEFSAC_E = {
     "nefsac": {},
     "nefsac-uniform-msac": {"sampler": "uniform", "score": "msac"},
     "nefsac-magsac++": {"score": "magsac++"},
+    # without the final polish (final_lo_rounds=0): the estimator before the polish became the default
+    "nefsac-nopolish": {"final_lo_rounds": 0},
     # LO repeated from its own result while it lowers the cost (forward motion's flat cost; not the default)
     "nefsac-lo8": {"lo_rounds": 8},
 }

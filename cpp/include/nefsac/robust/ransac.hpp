@@ -379,10 +379,14 @@ class Ransac {
   // Indices (and IRLS weights) of the points under thr2 for the pixel model F; returns the count.
   int collect(const Mat3& F, double thr2, bool weights) {
     int k = 0;
-    for (int i = 0; i < d_.n; ++i) {
-      const double r2 = sampson_sq(F, d_.x1[i], d_.y1[i], d_.x2[i], d_.y2[i]);
-      if (r2 < thr2) {
-        idx_buf_[k] = i;
+    double r2b[kSampsonBlock];
+    for (int i0 = 0; i0 < d_.n; i0 += kSampsonBlock) {
+      const int b = std::min(kSampsonBlock, d_.n - i0);
+      sampson_sq_block(F, d_.x1.data() + i0, d_.y1.data() + i0, d_.x2.data() + i0, d_.y2.data() + i0, b, r2b);
+      for (int j = 0; j < b; ++j) {
+        const double r2 = r2b[j];
+        if (!(r2 < thr2)) continue;
+        idx_buf_[k] = i0 + j;
         // MSAC keeps unit weights (the refiner's robust loss does the rest); MAGSAC++ uses its weights.
         w_buf_[k] = weights ? std::max(1e-3, scorer_.weight(r2 * scorer_.threshold_sq() / thr2)) : 1.0;
         ++k;
