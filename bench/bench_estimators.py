@@ -138,8 +138,12 @@ def main(argv=None):
         # Pairs outer, methods inner: every method meets the same machine load (the machine is noisy).
         recs = {m: [] for m in methods}
         flt = filter_for(set_name) if args.filter else None
-        for p in problems:
-            for m in methods:
+        for i, p in enumerate(problems):
+            # The order rotates with the pair: the first call on a pair (after the previous pair's peers ran)
+            # pays cold instruction caches and branch predictors, ~0.4 ms at KITTI's 1-2 ms per call when
+            # nefsac always came first (KITTI 06 hard: nefsac 2.00 ms vs the same configuration run later 1.64).
+            order = methods[i % len(methods):] + methods[:i % len(methods)]
+            for m in order:
                 if m in ours:
                     cfg = {**ours[m], "filter": flt} if m in FILTERED else ours[m]
                     R, t, dt, models = run_nefsac(args.problem, cfg, p, args.threshold)

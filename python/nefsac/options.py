@@ -45,8 +45,8 @@ class RansacOptions:
         final_lo_rounds: final polish, after the sampling loop and before the final refinement: rounds of
             ``final_lo_iterations`` inner-LO fits (random ``lo_sample_size`` subsets of the best model's inliers,
             each kept when it lowers the cost), repeated while a round lowers the cost, at most this many; 0: off.
-            Needs ``local_optimization`` other than 'none'. Forward motion and F gain most (see the README's
-            "Accuracy" section). Default 4.
+            Needs ``local_optimization`` other than 'none'. Forward motion and F gain most (README, "Benchmarks";
+            bench/results/estimators_polish.md). Default 4.
         final_lo_iterations: inner-LO fits per polish round. Default 20.
         final_refinement: nonlinear refinement on the final inliers (E on (R, t), F keeping rank 2). Default True.
         refine_iterations: Levenberg-Marquardt iterations of the final refinement. Default 20.

@@ -207,7 +207,7 @@ class Ransac {
     // threshold would bias the fit towards the points it already explains; the wider selection with the
     // robust loss does not. A result is kept unless it loses more than 5% of the inliers; the second round runs
     // only when the first changed the inlier count by more than 0.5%.
-    const auto t_ref = Clock::now();
+    const auto t_ref = Clock::now();  // the polish and the refinement: stats.seconds_refine
     polish(&best, &best_cost, &best_inliers);
     if (opt_.final_refinement && best_inliers >= Problem::kNonMinimal) {
       const double mult = opt_.refine_threshold_multiplier;
