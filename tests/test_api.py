@@ -305,3 +305,27 @@ def test_final_polish_needs_local_optimization():
                                                  local_optimization="none", **kw)
     a, b = run(final_lo_rounds=0), run(final_lo_rounds=8)
     assert np.array_equal(a.E, b.E) and a.num_inliers == b.num_inliers
+
+
+def test_cached_options_keep_strict_validation():
+    """Keyword-only calls reuse validated options; the cache must not let an invalid value through."""
+    p = _ok_pair()
+    run = lambda **kw: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, **kw)
+    a = run(sprt=True, threshold=2.0)
+    for _ in range(2):  # 1 == True and hash(1) == hash(True): the type keeps them apart
+        with pytest.raises(ValueError, match="sprt must be a bool"):
+            run(sprt=1, threshold=2.0)
+    b = run(sprt=True, threshold=2.0)
+    assert np.array_equal(a.E, b.E)
+    with pytest.raises(ValueError, match="threshold"):
+        run(threshold=float("nan"))
+
+
+def test_intrinsics_condition_is_scale_free():
+    p = _ok_pair()
+    r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2)
+    s = nefsac.estimate_essential(p.x1, p.x2, p.K1 * 1e200, p.K2 * 1e5)  # K up to scale: the same cameras
+    assert s.success and np.allclose(np.abs(r.E), np.abs(s.E), atol=1e-9)
+    from nefsac._api import _condition_3x3
+    for K in (p.K1, p.K1 * 1e200, p.K1 * 1e-200, np.diag([1.0, 1e-6, 1.0])):
+        assert np.isclose(_condition_3x3(K), np.linalg.cond(K / np.abs(K).max(), "fro"), rtol=1e-9)

@@ -51,9 +51,38 @@ def _points(name: str, x: Any) -> np.ndarray:
     if a.shape[0] > _MAX_POINTS:
         raise ValueError(f"{name} has {a.shape[0]} points, more than the supported {_MAX_POINTS}")
     a = np.ascontiguousarray(a, dtype=np.float64)
-    if not np.isfinite(a).all():
+    if not _all_finite(a):
         raise ValueError(f"{name} contains NaN or inf")
     return a
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    # A finite sum proves every element finite (NaN and inf propagate); only an overflowing or non-finite sum
+    # needs the element-wise test. A third of the cost of isfinite().all() on the usual input.
+    with np.errstate(over="ignore", invalid="ignore"):
+        if np.isfinite(a.sum()):
+            return True
+    return bool(np.isfinite(a).all())
+
+
+def _condition_3x3(a: np.ndarray) -> float:
+    """The Frobenius condition number ||K|| ||K^-1|| (between cond_2 and 3 cond_2), inf when singular, from the
+    adjugate in plain floats: np.linalg.cond's SVD cost 0.1 ms a call, a tenth of a whole estimate on easy pairs."""
+    v = a.tolist()
+    m = max(abs(x) for row in v for x in row)
+    if not m > 0.0:
+        return float("inf")
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = ([x / m for x in row] for row in v)  # scale-free
+    c00, c01, c02 = a11 * a22 - a12 * a21, a12 * a20 - a10 * a22, a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if det == 0.0 or det != det:
+        return float("inf")
+    adj = (c00, c01, c02,
+           a02 * a21 - a01 * a22, a00 * a22 - a02 * a20, a01 * a20 - a00 * a21,
+           a01 * a12 - a02 * a11, a02 * a10 - a00 * a12, a00 * a11 - a01 * a10)
+    n = sum(v * v for v in (a00, a01, a02, a10, a11, a12, a20, a21, a22)) ** 0.5
+    n_inv = sum(v * v for v in adj) ** 0.5 / abs(det)
+    return n * n_inv
 
 
 def _intrinsics(name: str, K: Any) -> np.ndarray:
@@ -70,9 +99,10 @@ def _intrinsics(name: str, K: Any) -> np.ndarray:
     a = np.ascontiguousarray(a, dtype=np.float64)
     if not np.isfinite(a).all():
         raise ValueError(f"{name} contains NaN or inf")
-    if abs(a[2, 2]) < 1e-12 or np.linalg.cond(a) > 1e12:
+    if abs(a[2, 2]) < 1e-12 or not (_condition_3x3(a) <= 1e12):
         raise ValueError(f"{name} is singular (not an invertible camera matrix)")
-    return a
+    # A camera matrix projects up to scale: the core assumes K[2, 2] = 1 (K scaled by 1e200 gave no model).
+    return a if a[2, 2] == 1.0 else a / a[2, 2]
 
 
 def _quality(q: Any, n: int) -> Optional[np.ndarray]:
@@ -107,9 +137,25 @@ def _image_size(name: str, s: Any) -> Tuple[int, int]:
     return (w, h)
 
 
+# Validated options of keyword-only calls, by (name, type, value): building and checking a RansacOptions cost
+# 0.13 ms a call. The type is part of the key so that 1, 1.0 and True (equal, same hash) stay apart; only
+# validated options are stored, and only plain scalars (a SampleFilter object or an array is not cached).
+_OPTIONS_CACHE: dict = {}
+_CACHEABLE = (bool, int, float, str, type(None))
+
+
 def _options(options: Optional[RansacOptions], overrides: dict) -> RansacOptions:
     if options is None:
-        return RansacOptions(**overrides)
+        if not all(type(v) in _CACHEABLE for v in overrides.values()):
+            return RansacOptions(**overrides)
+        key = tuple(sorted((k, type(v), v) for k, v in overrides.items()))
+        hit = _OPTIONS_CACHE.get(key)
+        if hit is None:
+            hit = RansacOptions(**overrides)
+            if len(_OPTIONS_CACHE) >= 256:
+                _OPTIONS_CACHE.clear()
+            _OPTIONS_CACHE[key] = hit
+        return hit
     if not isinstance(options, RansacOptions):
         if isinstance(options, dict):
             bad = [k for k in options if not isinstance(k, str)]
