@@ -329,3 +329,15 @@ def test_intrinsics_condition_is_scale_free():
     from nefsac._api import _condition_3x3
     for K in (p.K1, p.K1 * 1e200, p.K1 * 1e-200, np.diag([1.0, 1e-6, 1.0])):
         assert np.isclose(_condition_3x3(K), np.linalg.cond(K / np.abs(K).max(), "fro"), rtol=1e-9)
+
+
+def test_cached_options_do_not_keep_a_filter():
+    """The cached keyword options are filter-free: a call with a filter must not leave it to the next call."""
+    p = synthetic.make_pair(kind="driving", n=600, inlier_ratio=0.5, noise_px=0.5, seed=2)
+    flt = nefsac.SampleFilter.load("driving", problem="E")
+    run = lambda **kw: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter_mode="fixed", **kw)
+    assert run(filter=flt).stats["samples_scored"] > 0
+    assert run().stats["samples_scored"] == 0
+    assert run(filter="driving").stats["samples_scored"] > 0
+    with pytest.raises(ValueError, match="filter must be None"):
+        run(filter=3)

@@ -1,6 +1,7 @@
 """The estimation API: input validation (clear ValueErrors naming the argument), then the native core."""
 from __future__ import annotations
 
+import copy
 import os
 from typing import Any, Iterable, List, Optional, Sequence, Tuple
 
@@ -138,24 +139,34 @@ def _image_size(name: str, s: Any) -> Tuple[int, int]:
 
 
 # Validated options of keyword-only calls, by (name, type, value): building and checking a RansacOptions cost
-# 0.13 ms a call. The type is part of the key so that 1, 1.0 and True (equal, same hash) stay apart; only
-# validated options are stored, and only plain scalars (a SampleFilter object or an array is not cached).
+# 0.13 ms a call (10% of an easy pair). The type is part of the key so that 1, 1.0 and True (equal, same hash)
+# stay apart; only validated options are stored, and only plain scalars (an array value is not cached).
 _OPTIONS_CACHE: dict = {}
 _CACHEABLE = (bool, int, float, str, type(None))
 
 
 def _options(options: Optional[RansacOptions], overrides: dict) -> RansacOptions:
     if options is None:
-        if not all(type(v) in _CACHEABLE for v in overrides.values()):
+        # The filter stays out of the key (a SampleFilter object is not kept alive by the cache): the cached
+        # options are filter-free and a call with a filter gets a copy with it, checked as check() does.
+        flt = overrides.get("filter")
+        rest = {k: v for k, v in overrides.items() if k != "filter"} if "filter" in overrides else overrides
+        if not all(type(v) in _CACHEABLE for v in rest.values()):
             return RansacOptions(**overrides)
-        key = tuple(sorted((k, type(v), v) for k, v in overrides.items()))
+        key = tuple(sorted((k, type(v), v) for k, v in rest.items()))
         hit = _OPTIONS_CACHE.get(key)
         if hit is None:
-            hit = RansacOptions(**overrides)
+            hit = RansacOptions(**rest)
             if len(_OPTIONS_CACHE) >= 256:
                 _OPTIONS_CACHE.clear()
             _OPTIONS_CACHE[key] = hit
-        return hit
+        if flt is None:
+            return hit
+        if not isinstance(flt, (str, os.PathLike)) and not hasattr(flt, "_native"):
+            raise ValueError("filter must be None, a model name, a path or a nefsac.SampleFilter")
+        out = copy.copy(hit)
+        object.__setattr__(out, "filter", flt)
+        return out
     if not isinstance(options, RansacOptions):
         if isinstance(options, dict):
             bad = [k for k in options if not isinstance(k, str)]
