@@ -38,15 +38,15 @@ class RansacOptions:
         lo_sample_size: inner sample size (0: 7 x the minimal sample, capped at half the inliers). Default 0.
         lo_irls_iterations: reweighted least-squares steps with a shrinking threshold. Default 3.
         lo_rounds: an LO run is repeated from its own result while that lowers the cost, at most this many
-            rounds. Forward motion (driving) gains most: synthetic driving pairs at inlier ratio 0.3 / 0.5,
-            AUC@10 85.4 / 90.8 -> 91.4 / 94.8 with 8 rounds, at 1.5-2x the time; real KITTI pairs gain
-            nothing. Default 1.
+            rounds. Before the final polish (``final_lo_rounds``) 8 rounds lifted forward motion (synthetic driving
+            pairs at inlier ratio 0.3, AUC@10 83.0 -> 91.2); with the polish on they add about 1 ms for a mixed
+            result (driving 0.3 / 0.5: 91.9 / 93.7 -> 91.3 / 94.2; bench/results/estimators_E_polish.md). Default 1.
         lo_threshold_multiplier: the IRLS threshold starts at this multiple of ``threshold``. Default 3.0.
         final_lo_rounds: final polish, after the sampling loop and before the final refinement: rounds of
             ``final_lo_iterations`` inner-LO fits (random ``lo_sample_size`` subsets of the best model's inliers,
             each kept when it lowers the cost), repeated while a round lowers the cost, at most this many; 0: off.
             Needs ``local_optimization`` other than 'none'. Forward motion and F gain most (README, "Benchmarks";
-            bench/results/estimators_polish.md). Default 4.
+            bench/results/estimators_{E,F}_polish.md). Default 4.
         final_lo_iterations: inner-LO fits per polish round. Default 20.
         final_refinement: nonlinear refinement on the final inliers (E on (R, t), F keeping rank 2). Default True.
         refine_iterations: Levenberg-Marquardt iterations of the final refinement. Default 20.
