@@ -153,7 +153,8 @@ bool reference_essential(const std::vector<Vec3>& x1, const std::vector<Vec3>& x
   }
   Eigen::JacobiSVD<Eigen::MatrixXd> svd(A, Eigen::ComputeFullV);
   const Eigen::VectorXd sv = svd.singularValues();
-  *gap = sv(7) / std::max(sv(8), 1e-300);
+  const double s9 = sv.size() > 8 ? sv(8) : 0.0;  // n = 8: eight singular values, the ninth is zero
+  *gap = sv(7) / std::max(s9, 1e-300);
   Mat3 G;
   for (int p = 0; p < 3; ++p)
     for (int q = 0; q < 3; ++q) G(p, q) = svd.matrixV()(3 * p + q, 8);
