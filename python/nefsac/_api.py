@@ -102,8 +102,7 @@ def _intrinsics(name: str, K: Any) -> np.ndarray:
         raise ValueError(f"{name} contains NaN or inf")
     if abs(a[2, 2]) < 1e-12 or not (_condition_3x3(a) <= 1e12):
         raise ValueError(f"{name} is singular (not an invertible camera matrix)")
-    # A camera matrix projects up to scale: the core assumes K[2, 2] = 1 (K scaled by 1e200 gave no model).
-    return a if a[2, 2] == 1.0 else a / a[2, 2]
+    return a
 
 
 def _quality(q: Any, n: int) -> Optional[np.ndarray]:

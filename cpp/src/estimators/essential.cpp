@@ -61,7 +61,12 @@ class EssentialProblem : ProblemBase {
 
 }  // namespace
 
-Result estimate_essential(const PairInput& in, const RansacOptions& opt, RankerFactory* filter) {
+Result estimate_essential(const PairInput& input, const RansacOptions& opt, RankerFactory* filter) {
+  // A camera matrix projects up to scale; the conditioning takes K^-1 as an affine map, so K[2, 2] = 1 here
+  // (a K scaled by a constant gave no model).
+  PairInput in = input;
+  if (in.K1(2, 2) != 0.0) in.K1 /= in.K1(2, 2);
+  if (in.K2(2, 2) != 0.0) in.K2 /= in.K2(2, 2);
   Result res;
   const auto t0 = Clock::now();
   if (in.n < EssentialProblem::kMinimal) { res.reason = Reason::TooFewPoints; return res; }
