@@ -24,24 +24,12 @@ inline double sampson_sq(const Mat3& F, double x1, double y1, double x2, double 
 }
 
 // Squared Sampson errors of b <= kSampsonBlock consecutive points (structure-of-arrays input): the same
-// arithmetic as sampson_sq, point by point, in a branch-free loop the compiler vectorizes (AVX2: 4 doubles).
+// arithmetic as sampson_sq, point by point, in a loop of fixed short length the compiler vectorizes.
 constexpr int kSampsonBlock = 16;
 inline void sampson_sq_block(const Mat3& F, const double* __restrict x1, const double* __restrict y1,
                              const double* __restrict x2, const double* __restrict y2, int b,
                              double* __restrict r2) {
-  const double f00 = F(0, 0), f01 = F(0, 1), f02 = F(0, 2), f10 = F(1, 0), f11 = F(1, 1), f12 = F(1, 2);
-  const double f20 = F(2, 0), f21 = F(2, 1), f22 = F(2, 2);
-  for (int i = 0; i < b; ++i) {
-    const double Fx1_0 = f00 * x1[i] + f01 * y1[i] + f02;
-    const double Fx1_1 = f10 * x1[i] + f11 * y1[i] + f12;
-    const double Fx1_2 = f20 * x1[i] + f21 * y1[i] + f22;
-    const double Ftx2_0 = f00 * x2[i] + f10 * y2[i] + f20;
-    const double Ftx2_1 = f01 * x2[i] + f11 * y2[i] + f21;
-    const double num = x2[i] * Fx1_0 + y2[i] * Fx1_1 + Fx1_2;
-    const double den = Fx1_0 * Fx1_0 + Fx1_1 * Fx1_1 + Ftx2_0 * Ftx2_0 + Ftx2_1 * Ftx2_1;
-    const double q = num * num / (den > 0.0 ? den : 1.0);
-    r2[i] = den > 0.0 ? q : (num == 0.0 ? 0.0 : 1e300);
-  }
+  for (int i = 0; i < b; ++i) r2[i] = sampson_sq(F, x1[i], y1[i], x2[i], y2[i]);
 }
 
 // The four (R, t) candidates of an essential matrix (t unit norm). Returns false if E is not rank-2-like.
