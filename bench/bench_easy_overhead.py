@@ -7,7 +7,14 @@ process CPU time, single thread; median per arm and their ratio (target: at most
 
 The bench_estimators tables run many configurations in a fixed order per pair, so a row's time also depends on the
 row before it (caches): this interleaved A/B is the clean measurement for easy pairs."""
-import sys, time, numpy as np
+import os, sys, time
+
+# Single thread for real: OpenBLAS's worker threads spin after a BLAS call and time.process_time() counts every
+# thread of the process (set before numpy loads).
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import numpy as np  # noqa: E402
 from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common, nefsac

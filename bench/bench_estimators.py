@@ -15,11 +15,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
+# Single thread for real: OpenBLAS's worker threads spin after a BLAS call and time.process_time() counts every
+# thread of the process (set before numpy loads).
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
@@ -138,11 +144,13 @@ def main(argv=None):
         # Pairs outer, methods inner: every method meets the same machine load (the machine is noisy).
         recs = {m: [] for m in methods}
         flt = filter_for(set_name) if args.filter else None
-        for i, p in enumerate(problems):
-            # The order rotates with the pair: the first call on a pair (after the previous pair's peers ran)
+        order_rng = np.random.default_rng(12345)
+        for p in problems:
+            # A seeded random order per pair: the first call on a pair (after the previous pair's peers ran)
             # pays cold instruction caches and branch predictors, ~0.4 ms at KITTI's 1-2 ms per call when
-            # nefsac always came first (KITTI 06 hard: nefsac 2.00 ms vs the same configuration run later 1.64).
-            order = methods[i % len(methods):] + methods[:i % len(methods)]
+            # nefsac always came first (KITTI 06 hard: nefsac 2.00 ms vs the same configuration run later 1.64),
+            # and with a rotation the call right after a given peer still paid part of it.
+            order = [methods[j] for j in order_rng.permutation(len(methods))]
             for m in order:
                 if m in ours:
                     cfg = {**ours[m], "filter": flt} if m in FILTERED else ours[m]

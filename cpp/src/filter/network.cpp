@@ -418,23 +418,22 @@ void amx_gemm_bf16(const uint16_t* A, int rows, int kp, const uint16_t* Bv, int 
       _tile_loadd(6, b1, ldb);
       if (two_n) _tile_loadd(7, b1 + 32, ldb);
     }
+    // Both accumulators' products back to back (independent work while one's result is pending).
     for (int r0 = 0; r0 < rows; r0 += 16) {
       const uint16_t* a = A + std::size_t(r0) * kp;
       float* c = C + std::size_t(r0) * n + nb * 16;
-      _tile_zero(0);
       _tile_loadd(2, a, lda);
+      if (two_k) _tile_loadd(3, a + 32, lda);
+      _tile_zero(0);
+      if (two_n) _tile_zero(1);
       _tile_dpbf16ps(0, 2, 4);
+      if (two_n) _tile_dpbf16ps(1, 2, 5);
       if (two_k) {
-        _tile_loadd(3, a + 32, lda);
         _tile_dpbf16ps(0, 3, 6);
+        if (two_n) _tile_dpbf16ps(1, 3, 7);
       }
       _tile_stored(0, c, ldc);
-      if (two_n) {
-        _tile_zero(1);
-        _tile_dpbf16ps(1, 2, 5);
-        if (two_k) _tile_dpbf16ps(1, 3, 7);
-        _tile_stored(1, c + 16, ldc);
-      }
+      if (two_n) _tile_stored(1, c + 16, ldc);
     }
   }
 }
@@ -557,9 +556,6 @@ void NetworkScorer::compute_point_cache(const float* points, int n, float* C, fl
 
 void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float* log_score, float* branches) {
   const int m = m_, nv1 = w1p_ / L, nv2 = w2p_ / L, nvh = whp_ / L;
-#if defined(NEFSAC_HAVE_AMX)
-  const AmxScope amx(bf16_);
-#endif
   float* G = G_.data();
   float* P = P_.data();
   float* H = H_.data();
@@ -609,6 +605,25 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
   for (int s = 0; s < S; ++s) {
     const int32_t* ix = idx + std::size_t(s) * m;
     if (s + kAheadA < S) prefetch_rows(w1p_, w2p_, s + kAheadA);
+#if defined(NEFSAC_HAVE_AMX)
+    if (bf16_) {  // the 2m rows straight to bf16, for one tile product over the chunk
+      uint16_t* hb = reinterpret_cast<uint16_t*>(Hb_.data()) + std::size_t(s) * 2 * m * kp_;
+      for (int o = 0; o < 2; ++o) {
+        const float* Ao = C + std::size_t(o) * (w1p_ + w2p_) + w1p_;
+        const float* p = P + std::size_t(2 * s + o) * w2p_;
+        for (int i = 0; i < m; ++i) {
+          const float* a = Ao + std::size_t(ix[i]) * ldc_;
+          uint16_t* h = hb + std::size_t(o * m + i) * kp_;
+          for (int v = 0; v < nv2; v += 2) {
+            const V lo = lrelu(vadd(vload(a + v * L), vload(p + v * L)));
+            const V hi = v + 1 < nv2 ? lrelu(vadd(vload(a + (v + 1) * L), vload(p + (v + 1) * L))) : vzero();
+            _mm512_storeu_si512(h + v * L, (__m512i)_mm512_cvtne2ps_pbh(hi, lo));
+          }
+        }
+      }
+      continue;
+    }
+#endif
     for (int o = 0; o < 2; ++o) {
       const float* Ao = C + std::size_t(o) * (w1p_ + w2p_) + w1p_;
       const float* p = P + std::size_t(2 * s + o) * w2p_;
@@ -618,13 +633,6 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
         for (int v = 0; v < nv2; ++v) vstore(h + v * L, lrelu(vadd(vload(a + v * L), vload(p + v * L))));
       }
     }
-#if defined(NEFSAC_HAVE_AMX)
-    if (bf16_) {  // the 2m rows in bf16 for one tile product over the chunk
-      uint16_t* hb = reinterpret_cast<uint16_t*>(Hb_.data()) + std::size_t(s) * 2 * m * kp_;
-      for (int r = 0; r < 2 * m; ++r) store_bf16_row(hb + std::size_t(r) * kp_, H + std::size_t(r) * w2p_, nv2);
-      continue;
-    }
-#endif
     dense_maxpool_lrelu(H, w2p_, 2 * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z + std::size_t(s) * w2p_);
   }
 #if defined(NEFSAC_HAVE_AMX)
@@ -709,6 +717,9 @@ void NetworkScorer::score_indices(const int32_t* idx, int B, float* log_score, f
       throw std::out_of_range("NetworkScorer::score_indices: index " + std::to_string(idx[i]) + " at flat position " +
                               std::to_string(i) + " is outside [0, " + std::to_string(n_) +
                               ") (call set_points first)");
+#if defined(NEFSAC_HAVE_AMX)
+  const AmxScope amx(bf16_);  // score_chunk's tile products run inside it
+#endif
   for (int b0 = 0; b0 < B; b0 += kChunk) {
     const int S = std::min(kChunk, B - b0);
     score_chunk(idx + std::size_t(b0) * m_, S, cache_.data(), log_score + b0,
@@ -720,6 +731,9 @@ void NetworkScorer::score_samples(const float* samples, int B, float* log_score,
   if (B < 0) throw std::invalid_argument("NetworkScorer::score_samples: negative batch size");
   if (B == 0) return;
   if (!samples || !log_score) throw std::invalid_argument("NetworkScorer::score_samples: null pointer");
+#if defined(NEFSAC_HAVE_AMX)
+  const AmxScope amx(bf16_);  // score_chunk's tile products run inside it
+#endif
   for (int b0 = 0; b0 < B; b0 += kChunk) {
     const int S = std::min(kChunk, B - b0);
     const int n = S * m_;

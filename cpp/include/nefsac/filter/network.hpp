@@ -102,10 +102,11 @@ class NetworkScorer {
   void score_indices(const int32_t* idx, int B, float* log_score, float* branches);
 
   // Number of samples processed per inner chunk (scratch is sized for this many).
-  static constexpr int kChunk = 20;
+  static constexpr int kChunk = 16;
 
  private:
   void compute_point_cache(const float* points, int n, float* C, float* tmp) const;
+  // With bf16_, runs inside an AmxScope (the tile configuration), which its callers hold for the whole batch.
   void score_chunk(const int32_t* idx, int S, const float* C, float* log_score, float* branches);
 
   int m_, w1_, w2_, wh_;      // sample size and true widths
