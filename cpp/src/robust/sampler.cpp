@@ -66,8 +66,9 @@ void RankedSampler::set_batch(int batch, int keep) {
 }
 
 void RankedSampler::refill(Rng& rng) {
-  for (int b = 0; b < batch_; ++b) base_->next(rng, &pool_[size_t(b) * m_]);
+  // Timed from the draws on: drawing N base samples is part of a batch's cost (~8% of it for E at 0.25 us a score).
   const auto t0 = std::chrono::steady_clock::now();
+  for (int b = 0; b < batch_; ++b) base_->next(rng, &pool_[size_t(b) * m_]);
   ranker_->score(pool_.data(), batch_, scores_.data());
   std::iota(order_.begin(), order_.begin() + batch_, 0);
   // Best k in decreasing score; ties by draw order so the result is deterministic. A NaN score (the network

@@ -129,18 +129,20 @@ class Ransac {
           steer_filter(it, have, needed, st, 0.0);
         }
       }
+      const bool filtered = filter_.ranked && filter_.ranked->active();
       auto t0 = Clock::now();
       sampler_.next(rng_, sample);
+      // A filtered sample's cost starts after its draw from the ranked pool (where the network's batches run).
+      const auto t_examine = filtered ? Clock::now() : t0;
       ++st.iterations;
       const bool ok = P_.sample_ok(sample);
       auto t1 = Clock::now();
       st.seconds_sampling += std::chrono::duration<double>(t1 - t0).count();
-      const bool filtered = filter_.ranked && filter_.ranked->active();
-      // Cost of the examined unfiltered samples (drawing to scoring; LO, paid per new best rather than per sample,
-      // apart): the unit of the time budget.
+      // Cost of an examined sample (drawing to scoring; LO, paid per new best rather than per sample, apart; the
+      // network apart): the unit of the time budget, measured on every examined sample, filtered or not.
       double lo_seconds = 0.0;
-      auto count_unfiltered = [&] {
-        if (!filtered) { unfiltered_seconds_ += seconds_since(t0) - lo_seconds; ++unfiltered_count_; }
+      auto count_examined = [&] {
+        if (filter_.ranked) { examined_seconds_ += seconds_since(t_examine) - lo_seconds; ++examined_count_; }
       };
       if (filtered) {
         ++filtered_samples_;
@@ -152,7 +154,7 @@ class Ransac {
           ++filtered_with_model_;
         }
       }
-      if (!ok) { ++st.samples_rejected; count_unfiltered(); continue; }
+      if (!ok) { ++st.samples_rejected; count_examined(); continue; }
       const int nsol = P_.solve(sample, &models_);
       int valid = 0;
       for (int s = 0; s < nsol; ++s) {
@@ -195,7 +197,7 @@ class Ransac {
         lo_seconds = seconds_since(t3);
         st.seconds_lo += lo_seconds;
       }
-      count_unfiltered();
+      count_examined();
     }
     if (!have) {
       res->reason = Reason::NoModel;
@@ -242,10 +244,13 @@ class Ransac {
   }
 
  private:
-  // The adaptive run's time budget, LO apart: max_iterations unfiltered samples at their measured mean cost.
+  // The adaptive run's time budget, LO apart: max_iterations unfiltered samples at the mean cost of an examined
+  // sample (the network apart). Measured on all examined samples, not only the warm-up's 20 unfiltered ones: those
+  // include the call's cold caches, and a budget of 10,000 x their mean cost let a filtered run take 1.3x the
+  // unfiltered one at its cap (E, synthetic, inlier ratio 0.1: 78 vs 60 ms).
   double budget_seconds() const {
-    return unfiltered_count_ > 0 ? double(opt_.max_iterations) * unfiltered_seconds_ / double(unfiltered_count_)
-                                 : std::numeric_limits<double>::infinity();
+    return examined_count_ > 0 ? double(opt_.max_iterations) * examined_seconds_ / double(examined_count_)
+                               : std::numeric_limits<double>::infinity();
   }
 
   // Whether the adaptive rule must be re-evaluated while the filter is off: at the end of the warm-up and at
@@ -562,8 +567,8 @@ class Ransac {
   bool steer_pending_ = false;  // a new best model since the rule last ran
   int64_t last_steer_ = 0;      // the iteration at which it last ran
   int64_t uncapped_needed_ = 0;  // the termination count of the best model before the max_iterations cap
-  double unfiltered_seconds_ = 0.0;  // time spent on examined unfiltered samples
-  int64_t unfiltered_count_ = 0;
+  double examined_seconds_ = 0.0;  // time spent on examined samples (LO and the network apart)
+  int64_t examined_count_ = 0;
   double p_random_ = 0.0;
   std::vector<uint8_t> best_mask_;
   double setup_seconds_ = 0.0;

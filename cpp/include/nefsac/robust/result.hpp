@@ -45,7 +45,7 @@ struct Stats {
   double seconds_scoring = 0.0;   // verification and scoring of hypotheses
   double seconds_lo = 0.0;        // local optimization
   double seconds_refine = 0.0;    // final polish (final_lo_rounds) and final refinement
-  double seconds_filter = 0.0;    // NeFSAC scoring of samples
+  double seconds_filter = 0.0;    // NeFSAC batches: drawing, scoring and ranking samples
   int sampler_used = 0;           // 0 uniform, 1 prosac
 };
 

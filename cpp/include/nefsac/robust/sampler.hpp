@@ -79,7 +79,7 @@ class RankedSampler final : public Sampler {
   void set_batch(int batch, int keep);
   int64_t samples_scored() const { return scored_; }
   int64_t batches() const { return batches_; }
-  double seconds_scoring() const { return seconds_; }
+  double seconds_scoring() const { return seconds_; }  // the batches: drawing N samples, scoring, ranking
 
  private:
   void refill(Rng& rng);
