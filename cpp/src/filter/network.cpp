@@ -605,34 +605,32 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
   for (int s = 0; s < S; ++s) {
     const int32_t* ix = idx + std::size_t(s) * m;
     if (s + kAheadA < S) prefetch_rows(w1p_, w2p_, s + kAheadA);
-#if defined(NEFSAC_HAVE_AMX)
-    if (bf16_) {  // the 2m rows straight to bf16, for one tile product over the chunk
-      uint16_t* hb = reinterpret_cast<uint16_t*>(Hb_.data()) + std::size_t(s) * 2 * m * kp_;
+    // The sample's 2m rows h = LReLU(A_i + P): emit(A row, P row, row index) for each image order and point.
+    auto each_row = [&](auto&& emit) {
       for (int o = 0; o < 2; ++o) {
         const float* Ao = C + std::size_t(o) * (w1p_ + w2p_) + w1p_;
         const float* p = P + std::size_t(2 * s + o) * w2p_;
-        for (int i = 0; i < m; ++i) {
-          const float* a = Ao + std::size_t(ix[i]) * ldc_;
-          uint16_t* h = hb + std::size_t(o * m + i) * kp_;
-          for (int v = 0; v < nv2; v += 2) {
-            const V lo = lrelu(vadd(vload(a + v * L), vload(p + v * L)));
-            const V hi = v + 1 < nv2 ? lrelu(vadd(vload(a + (v + 1) * L), vload(p + (v + 1) * L))) : vzero();
-            _mm512_storeu_si512(h + v * L, (__m512i)_mm512_cvtne2ps_pbh(hi, lo));
-          }
-        }
+        for (int i = 0; i < m; ++i) emit(Ao + std::size_t(ix[i]) * ldc_, p, o * m + i);
       }
+    };
+#if defined(NEFSAC_HAVE_AMX)
+    if (bf16_) {  // the rows straight to bf16, for one tile product over the chunk
+      uint16_t* hb = reinterpret_cast<uint16_t*>(Hb_.data()) + std::size_t(s) * 2 * m * kp_;
+      each_row([&](const float* a, const float* p, int r) {
+        uint16_t* h = hb + std::size_t(r) * kp_;
+        for (int v = 0; v < nv2; v += 2) {
+          const V lo = lrelu(vadd(vload(a + v * L), vload(p + v * L)));
+          const V hi = v + 1 < nv2 ? lrelu(vadd(vload(a + (v + 1) * L), vload(p + (v + 1) * L))) : vzero();
+          _mm512_storeu_si512(h + v * L, (__m512i)_mm512_cvtne2ps_pbh(hi, lo));
+        }
+      });
       continue;
     }
 #endif
-    for (int o = 0; o < 2; ++o) {
-      const float* Ao = C + std::size_t(o) * (w1p_ + w2p_) + w1p_;
-      const float* p = P + std::size_t(2 * s + o) * w2p_;
-      for (int i = 0; i < m; ++i) {
-        const float* a = Ao + std::size_t(ix[i]) * ldc_;
-        float* h = H + std::size_t(o * m + i) * w2p_;
-        for (int v = 0; v < nv2; ++v) vstore(h + v * L, lrelu(vadd(vload(a + v * L), vload(p + v * L))));
-      }
-    }
+    each_row([&](const float* a, const float* p, int r) {
+      float* h = H + std::size_t(r) * w2p_;
+      for (int v = 0; v < nv2; ++v) vstore(h + v * L, lrelu(vadd(vload(a + v * L), vload(p + v * L))));
+    });
     dense_maxpool_lrelu(H, w2p_, 2 * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z + std::size_t(s) * w2p_);
   }
 #if defined(NEFSAC_HAVE_AMX)
