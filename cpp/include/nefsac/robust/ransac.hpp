@@ -52,9 +52,9 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            max_iterations (unfiltered, the run would end short of the confidence). k = min(filter_keep,
 //            max(16, min(rem_u / 16, 64 * 2^b))) after b batches (64 * 2^b while no model is known),
 //            N = min(filter_batch, 40 k) (kAdaptiveRate). Budget: max_iterations is spent in time, as
-//            max_iterations unfiltered samples at their measured cost (LO apart): a batch shrinks to fit what is
-//            left, and the run stops when it is spent, so the filter never makes a run slower than the unfiltered
-//            one at its cap.
+//            max_iterations samples at the measured mean cost of an examined sample (LO and the network apart;
+//            budget_seconds): a batch shrinks to fit what is left, and the run stops when it is spent, so the
+//            filter never makes a run much slower than the unfiltered one at its cap.
 constexpr double kFilterPriorGain = 4.0;   // assumed precision gain of a trained filter (measured: 3x-60x)
 constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
 // Adaptive batches keep the top 1/40 of what they score: small batches need a higher rate than the paper's
@@ -318,7 +318,7 @@ class Ransac {
         // cannot reach means the unfiltered run would end at max_iterations short of the confidence: the
         // filter is then the only way to reach it, whatever it costs within the same budget.
         if (have && it >= opt_.min_iterations && uncapped_needed_ > opt_.max_iterations) on = true;
-        // The time budget: max_iterations unfiltered samples at their measured cost (budget_seconds). A batch
+        // The time budget: max_iterations samples at the mean cost of an examined one (budget_seconds). A batch
         // (N scores, k examined samples, the feature cache the first time) must fit in what is left of it, else
         // it shrinks to fit at the same rate N / k, or the filter stays off. So the adaptive filter never makes a
         // run slower than the unfiltered one at its max_iterations cap (up to the noise of the measured costs).
