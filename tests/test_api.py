@@ -339,5 +339,9 @@ def test_cached_options_do_not_keep_a_filter():
     assert run(filter=flt).stats["samples_scored"] > 0
     assert run().stats["samples_scored"] == 0
     assert run(filter="driving").stats["samples_scored"] > 0
+    assert run().stats["samples_scored"] == 0  # a filter given by name is part of the cache key, not kept either
+    from nefsac._api import _options
+    assert _options(None, {"filter": "driving"}).filter == "driving"
+    assert _options(None, {"filter": "photo"}).filter == "photo" and _options(None, {}).filter is None
     with pytest.raises(ValueError, match="filter must be None"):
         run(filter=3)

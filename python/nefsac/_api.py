@@ -146,10 +146,13 @@ _CACHEABLE = (bool, int, float, str, type(None))
 
 def _options(options: Optional[RansacOptions], overrides: dict) -> RansacOptions:
     if options is None:
-        # The filter stays out of the key (a SampleFilter object is not kept alive by the cache): the cached
-        # options are filter-free and a call with a filter gets a copy with it, checked as check() does.
+        # A filter object stays out of the key (a SampleFilter is not kept alive by the cache): the cached
+        # options are filter-free and such a call gets a copy with it, checked as check() does. A filter given
+        # by name or path is a plain string and part of the key (the copy cost 25 us a call).
         flt = overrides.get("filter")
-        rest = {k: v for k, v in overrides.items() if k != "filter"} if "filter" in overrides else overrides
+        if type(flt) is str:
+            flt = None
+        rest = {k: v for k, v in overrides.items() if k != "filter"} if flt is not None else overrides
         if not all(type(v) in _CACHEABLE for v in rest.values()):
             return RansacOptions(**overrides)
         key = tuple(sorted((k, type(v), v) for k, v in rest.items()))

@@ -348,13 +348,16 @@ _LOADED: Dict[Tuple[str, Optional[str]], Tuple[str, int, int, "SampleFilter"]] =
 
 def load_cached(name_or_path: Union[str, os.PathLike], problem: Optional[str] = None) -> "SampleFilter":
     """:meth:`SampleFilter.load` behind a cache keyed by the name or path as given and the problem, checked
-    against the file's modification time and size (one ``stat`` per call): the estimators use it for
-    ``filter="driving"`` and the like, so that a call does not re-read and re-check the model (~1.5 ms, as much
-    as a whole easy estimate). The estimators only read the cached model's weights."""
+    against the file's modification time and size (one ``stat`` per call; a shipped model, a file of the package,
+    is not re-checked: 5-40 us a call on an easy pair's 1.5 ms): the estimators use it for ``filter="driving"``
+    and the like, so that a call does not re-read and re-check the model (~1.5 ms, as much as a whole easy
+    estimate). The estimators only read the cached model's weights."""
     key = (os.fspath(name_or_path), problem)
     hit = _LOADED.get(key)
     if hit is not None:
         path, mtime, size, flt = hit
+        if mtime is None:  # shipped
+            return flt
         try:
             st = os.stat(path)
             if st.st_mtime_ns == mtime and st.st_size == size:
@@ -366,7 +369,8 @@ def load_cached(name_or_path: Union[str, os.PathLike], problem: Optional[str] = 
     flt = SampleFilter.load(path, problem=problem)
     if len(_LOADED) >= 32:
         _LOADED.clear()
-    _LOADED[key] = (str(path), st.st_mtime_ns, st.st_size, flt)
+    shipped = Path(path).resolve().parent == MODELS_DIR.resolve()
+    _LOADED[key] = (str(path), None if shipped else st.st_mtime_ns, st.st_size, flt)
     return flt
 
 

@@ -51,21 +51,25 @@ void ProsacSampler::next(Rng& rng, int* idx) {
 }
 
 RankedSampler::RankedSampler(Sampler* base, SampleRanker* ranker, int batch, int keep)
-    : base_(base), ranker_(ranker), m_(base->sample_size()) {
+    : base_(base), ranker_(ranker), m_(base->sample_size()), capacity_(std::max(1, batch)) {
   set_batch(batch, keep);
 }
 
 void RankedSampler::set_batch(int batch, int keep) {
   batch_ = std::max(1, batch);
   keep_ = std::min(std::max(1, keep), batch_);
-  if (int(scores_.size()) < batch_) {
-    pool_.resize(size_t(batch_) * m_);
-    scores_.resize(batch_);
-    order_.resize(batch_);
-  }
 }
 
 void RankedSampler::refill(Rng& rng) {
+  // The buffers are sized at the first batch, for the largest batch seen (the constructor's, which the adaptive
+  // filter never exceeds): a call whose filter never switches on does not pay for them (280 KB at N = 10,000, zeroed:
+  // a few percent of an easy pair).
+  if (int(scores_.size()) < batch_) {
+    capacity_ = std::max(capacity_, batch_);
+    pool_.resize(size_t(capacity_) * m_);
+    scores_.resize(capacity_);
+    order_.resize(capacity_);
+  }
   // Timed from the draws on: drawing N base samples is part of a batch's cost (~8% of it for E at 0.25 us a score).
   const auto t0 = std::chrono::steady_clock::now();
   for (int b = 0; b < batch_; ++b) base_->next(rng, &pool_[size_t(b) * m_]);

@@ -86,6 +86,7 @@ class RankedSampler final : public Sampler {
   Sampler* base_;
   SampleRanker* ranker_;
   int m_, batch_, keep_;
+  int capacity_;                // buffer size in samples, allocated at the first batch
   std::vector<int> pool_;       // batch * m
   std::vector<float> scores_;   // batch
   std::vector<int> order_;      // batch
