@@ -417,16 +417,15 @@ def test_bf16_precision_ranks_like_fp32():
         assert np.array_equal(f16.score_indices(idx[:100]), b[:100])  # cached == direct in bf16 too
 
 
-def test_estimators_cache_loaded_models_and_notice_a_changed_file(tmp_path):
+def test_estimators_cache_loaded_models_and_notice_a_changed_file(tmp_path, monkeypatch):
     from nefsac.filter import load_cached
     a = load_cached("driving", "E")
     assert load_cached("driving", "E") is a and a.problem == "E"  # shipped name: loaded once
-    real_stat = os.stat
-    try:  # a shipped model is not re-checked on each call (files of the package do not change while it runs)
-        os.stat = lambda *args, **kwargs: (_ for _ in ()).throw(AssertionError("stat called"))
+    with monkeypatch.context() as mp:  # a shipped model is not re-checked on each call (package files do not change)
+        def no_stat(*args, **kwargs):
+            raise AssertionError("stat called for a shipped model")
+        mp.setattr(os, "stat", no_stat)
         assert load_cached("driving", "E") is a
-    finally:
-        os.stat = real_stat
     assert load_cached("driving", "F") is not a and load_cached("driving", "F").problem == "F"
     path = save_weights(tmp_path / "E_mine", random_arrays(1), {"problem": "E"})
     first = load_cached(path)

@@ -148,7 +148,7 @@ def _options(options: Optional[RansacOptions], overrides: dict) -> RansacOptions
     if options is None:
         # A filter object stays out of the key (a SampleFilter is not kept alive by the cache): the cached
         # options are filter-free and such a call gets a copy with it, checked as check() does. A filter given
-        # by name or path is a plain string and part of the key (the copy cost 25 us a call).
+        # by name or path is a plain string and part of the key (no copy per call).
         flt = overrides.get("filter")
         if type(flt) is str:
             flt = None
