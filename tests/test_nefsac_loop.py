@@ -51,6 +51,7 @@ def test_fixed_filter_scores_batches_and_reports_stats():
                                   filter_mode="fixed", filter_batch=2000, filter_keep=100)
     st = r.stats
     assert st["samples_scored"] == 2000 * st["filter_batches"]
+    assert st["samples_filtered"] == st["iterations"] <= 100 * st["filter_batches"]  # fixed: every sample is ranked
     assert st["filter_batches"] >= 1 and st["seconds_filter"] > 0
     r2 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=random_filter(),
                                    filter_mode="fixed", filter_batch=1000, filter_keep=100)
@@ -201,3 +202,17 @@ def test_adaptive_filter_keeps_filtering_after_an_unlucky_first_batch():
         if r.stats["filter_batches"] <= 1 and r.stats["iterations"] > 2000:
             gave_up.append(seed)
     assert len(gave_up) <= 1, gave_up
+
+
+def test_adaptive_filter_raises_its_rate_while_all_inlier_samples_are_scarce():
+    # E at inlier ratio 0.1 (an all-inlier sample in ~100,000): no model passes SPRT for most of the run, and an
+    # examined sample (the 5-point solver, ~7 us) costs ~25 scores, so the batches keep 64 samples of up to 10,000
+    # (rate 160) instead of doubling k at rate 40 (500 of 10,000 after four batches: rate 20).
+    p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=1)
+    r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="driving")
+    st = r.stats
+    assert st["filter_batches"] >= 4 and st["samples_filtered"] > 0
+    assert st["samples_scored"] >= 80 * st["samples_filtered"], st
+    assert st["samples_filtered"] <= 64 * st["filter_batches"], st
+    r0 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform")
+    assert r0.stats["samples_filtered"] == 0 and r0.stats["samples_scored"] == 0

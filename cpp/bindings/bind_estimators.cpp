@@ -153,6 +153,7 @@ nb::dict result_out(const Result& r, bool essential, const RankerFactory* ff) {
   s["degenerate_samples"] = st.degenerate_samples;
   s["samples_scored"] = st.samples_scored;
   s["filter_batches"] = st.filter_batches;
+  s["samples_filtered"] = st.samples_filtered;
   s["inlier_ratio"] = st.inlier_ratio;
   s["sampler"] = st.sampler_used ? "prosac" : "uniform";
   s["seconds_total"] = st.seconds_total;

@@ -51,10 +51,13 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            only when that is cheaper, or, past min_iterations, when the best model's termination count exceeds
 //            max_iterations (unfiltered, the run would end short of the confidence). k = min(filter_keep,
 //            max(16, min(rem_u / 16, 64 * 2^b))) after b batches (64 * 2^b while no model is known),
-//            N = min(filter_batch, 40 k) (kAdaptiveRate). Budget: max_iterations is spent in time, as
-//            max_iterations samples at the measured mean cost of an examined sample (LO and the network apart;
-//            budget_seconds): a batch shrinks to fit what is left, and the run stops when it is spent, so the
-//            filter never makes a run much slower than the unfiltered one at its cap.
+//            N = min(filter_batch, 40 k) (kAdaptiveRate); while all-inlier samples are scarce and examining is
+//            dear (kScarceRate), k = 64 and N = min(filter_batch, min(160, 40 * 2^b) k), and a model-less start
+//            credits the filter with min(16, N / k) (kFilterBatchGain) instead of kFilterPriorGain.
+//            Budget: max_iterations is spent in time, as max_iterations samples at the measured cost of an
+//            unfiltered examined sample (LO and the network apart; budget_seconds): a batch shrinks to fit what
+//            is left, and the run stops when it is spent, so the filter never makes a run much slower than the
+//            unfiltered one at its cap.
 constexpr double kFilterPriorGain = 4.0;   // assumed precision gain of a trained filter (measured: 3x-60x)
 constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
 // Adaptive batches keep the top 1/40 of what they score: small batches need a higher rate than the paper's
@@ -62,6 +65,26 @@ constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
 // base, before the warm-up became 20: rate 20 gave 3.9x fewer models, 40 gave 6.5x, at the same time; 80 and up
 // made the batches too costly to switch on).
 constexpr int64_t kAdaptiveRate = 40;
+// While all-inlier samples are scarce (no model yet, or the best model's termination count over
+// kScarceCountFactor x max_iterations: p_r under ~7e-5 for E at confidence 0.999) and an unfiltered sample costs
+// over kScarceCostRatio scores, a batch keeps k = kScarceKeep and its rate N / k doubles from kAdaptiveRate with
+// each batch up to kScarceRate (the first batch is the same small probe), instead of k doubling at rate 40 (down to
+// 20 at k = 500 of 10,000). Where a batch holds few all-inlier samples, the trained filters still put them far up:
+// E synthetic scenes at inlier ratio 0.1 (p_r ~1e-5), share of the all-inlier samples among 300,000 scored found in
+// the top 1/40 / 1/200 / 1/1000: generic 0.76 / 0.57 / 0.14 (E_photo), driving 1.0 / 1.0 / 1.0 (E_driving), photo
+// 1.0 / 0.83 / 0.5 (E_photo). The cost of finding one, (c_score + q c_sample) / (p_r capture(q)) at a kept fraction
+// q, is then lowest near q = 1/160 for E (c_sample ~ 20-30 c_score): at rate 20 the examined samples cost as much
+// as the scores. For F (an examined sample ~3-5 scores) deeper, cheap examination wins: its rule is unchanged.
+// Measured (E, 40 pairs per set, uniform base, AUC@10 generic / driving / photo) at inlier ratio 0.1: 31.2 / 18.9 /
+// 26.6 -> 31.3 / 40.1 / 50.1 with 2.4x fewer models, same time (the budget); at 0.3 unchanged (95.7 / 91.1 / 97.6,
+// all 120 pairs within 5 degrees either way). Tried: rate 80 (32 / 37 / 37 at 0.1); a first batch of 64 of 10,000
+// (two photo pairs lost at 0.3); shallow and deep batches alternating (25 / 25 / 31); scarce from the plain
+// max_iterations count (p_r < 7e-4: E generic pairs at 0.3 whose filter ranks the good samples below its top
+// 1/160 took 2-5x longer).
+constexpr int64_t kScarceRate = 160;
+constexpr int64_t kScarceKeep = 64;
+constexpr double kScarceCostRatio = 5.0;
+constexpr int64_t kScarceCountFactor = 10;
 // Samples drawn unfiltered before the first decision. The prediction below never filters when the remaining
 // work is only the min_iterations floor, so easy pairs stay unfiltered however early the decision comes.
 constexpr int64_t kFilterWarmup = 20;
@@ -139,13 +162,19 @@ class Ransac {
       auto t1 = Clock::now();
       st.seconds_sampling += std::chrono::duration<double>(t1 - t0).count();
       // Cost of an examined sample (drawing to scoring; LO, paid per new best rather than per sample, apart; the
-      // network apart): the unit of the time budget, measured on every examined sample, filtered or not.
+      // network apart), split into its verification (scoring the models) and the rest: the unit of the time
+      // budget (budget_seconds).
       double lo_seconds = 0.0;
-      auto count_examined = [&] {
-        if (filter_.ranked) { examined_seconds_ += seconds_since(t_examine) - lo_seconds; ++examined_count_; }
+      auto count_examined = [&](double verify) {
+        if (!filter_.ranked || it < kFilterWarmup / 2) return;  // the first samples pay the call's cold caches
+        examined_seconds_ += seconds_since(t_examine) - lo_seconds;
+        verify_seconds_ += verify;
+        ++examined_count_;
+        if (!filtered) { unfiltered_verify_seconds_ += verify; ++unfiltered_verify_count_; }
       };
       if (filtered) {
         ++filtered_samples_;
+        ++st.samples_filtered;
         if (have) {  // all-inlier with respect to the best model so far? (and how many of its points are)
           int in = 0;
           for (int j = 0; j < m; ++j) in += best_mask_[sample[j]] != 0;
@@ -154,7 +183,7 @@ class Ransac {
           ++filtered_with_model_;
         }
       }
-      if (!ok) { ++st.samples_rejected; count_examined(); continue; }
+      if (!ok) { ++st.samples_rejected; count_examined(0.0); continue; }
       const int nsol = P_.solve(sample, &models_);
       int valid = 0;
       for (int s = 0; s < nsol; ++s) {
@@ -185,7 +214,8 @@ class Ransac {
         }
       }
       auto t3 = Clock::now();
-      st.seconds_scoring += std::chrono::duration<double>(t3 - t2).count();
+      const double verify_seconds = std::chrono::duration<double>(t3 - t2).count();
+      st.seconds_scoring += verify_seconds;
       if (improved) {
         if (opt_.local_optimization != LocalOptKind::None && best_inliers >= Problem::kNonMinimal) {
           local_optimize(&best, &best_cost, &best_inliers);
@@ -197,7 +227,7 @@ class Ransac {
         lo_seconds = seconds_since(t3);
         st.seconds_lo += lo_seconds;
       }
-      count_examined();
+      count_examined(verify_seconds);
     }
     if (!have) {
       res->reason = Reason::NoModel;
@@ -244,13 +274,20 @@ class Ransac {
   }
 
  private:
-  // The adaptive run's time budget, LO apart: max_iterations unfiltered samples at the mean cost of an examined
-  // sample (the network apart). Measured on all examined samples, not only the warm-up's 20 unfiltered ones: those
-  // include the call's cold caches, and a budget of 10,000 x their mean cost let a filtered run take 1.3x the
-  // unfiltered one at its cap (E, synthetic, inlier ratio 0.1: 78 vs 60 ms).
+  // The adaptive run's time budget, LO apart: max_iterations unfiltered samples at the cost of an unfiltered
+  // examined sample (the network apart), measured from the second half of the warm-up on: the first samples pay
+  // the call's cold caches (a budget of 10,000 x the warm-up's mean cost let a filtered run take 1.3x the
+  // unfiltered one at its cap, E, synthetic, inlier ratio 0.1: 78 vs 60 ms). Drawing, checking and solving a
+  // sample cost the same filtered or not, and are averaged over all examined samples. Verifying its models does
+  // not: SPRT rejects a random sample's models after a few points, a filtered sample's far more often survive to
+  // score every point, and a unit averaged over filtered samples grew with the filter's precision (F, synthetic,
+  // inlier ratio 0.3: 1.1-1.4x the unfiltered unit). The verification part is the mean over unfiltered samples.
   double budget_seconds() const {
-    return examined_count_ > 0 ? double(opt_.max_iterations) * examined_seconds_ / double(examined_count_)
-                               : std::numeric_limits<double>::infinity();
+    if (examined_count_ == 0) return std::numeric_limits<double>::infinity();
+    const double rest = (examined_seconds_ - verify_seconds_) / double(examined_count_);
+    const double verify = unfiltered_verify_count_ > 0 ? unfiltered_verify_seconds_ / double(unfiltered_verify_count_)
+                                                       : verify_seconds_ / double(examined_count_);
+    return double(opt_.max_iterations) * (rest + verify);
   }
 
   // Whether the adaptive rule must be re-evaluated while the filter is off: at the end of the warm-up and at
@@ -300,16 +337,25 @@ class Ransac {
         // Batches are sized for an optimistic gain (a batch too small only means drawing another one: the
         // precision of the top k of N depends on the rate N / k, not on N), start at k = 64 and at most double
         // with each batch, so that a pair the filter solves in one small batch never pays for 10,000 scores.
-        const int64_t grow = int64_t(64) << std::min<int64_t>(20, rs.batches());
-        const int64_t want = have ? std::min<int64_t>(grow, int64_t(rem_u / kFilterBatchGain)) : grow;
-        k = int(std::min<int64_t>(keep, std::max<int64_t>(16, want)));
-        N = int(std::min<int64_t>(batch, std::max<int64_t>(k, int64_t(k) * kAdaptiveRate)));
         // Measured cost of an examined sample (sampling, solver, scoring; the network's batches, timed inside the
         // sampler, excluded; LO too, which is paid per new best either way) and of scoring one sample.
         const double c_sample = (st.seconds_sampling - rs.seconds_scoring() + st.seconds_solver +
                                  st.seconds_scoring) / double(std::max<int64_t>(1, it));
         const double c_score = rs.samples_scored() > 0 ? rs.seconds_scoring() / double(rs.samples_scored())
                                                        : filter_.score_seconds_per_sample;
+        // While all-inlier samples are scarce and examining is dear (kScarceRate), k stays at kScarceKeep and the
+        // rate doubles with each batch instead; a model-less start then credits the filter with the gain that
+        // rate allows (at most kFilterBatchGain) rather than the prior kFilterPriorGain.
+        const double unit = examined_count_ > 0 ? budget_seconds() / double(opt_.max_iterations) : c_sample;
+        const bool scarce = (!have || uncapped_needed_ > kScarceCountFactor * opt_.max_iterations) &&
+                            unit > kScarceCostRatio * c_score;
+        const int64_t doubling = std::min<int64_t>(20, rs.batches());
+        const int64_t grow = scarce ? kScarceKeep : int64_t(64) << doubling;
+        const int64_t want = have ? std::min<int64_t>(grow, int64_t(rem_u / kFilterBatchGain)) : grow;
+        const int64_t rate = scarce ? std::min<int64_t>(kScarceRate, kAdaptiveRate << doubling) : kAdaptiveRate;
+        k = int(std::min<int64_t>(keep, std::max<int64_t>(16, want)));
+        N = int(std::min<int64_t>(batch, std::max<int64_t>(k, int64_t(k) * rate)));
+        if (scarce && !have) rem_f = rem_u / std::min<double>(kFilterBatchGain, double(N) / k);
         // Filtered: rem_f examined samples in ceil(rem_f / k) batches of N scores (+ the feature cache once).
         const double batches = std::ceil(rem_f / k);
         const double filtered = batches * N * c_score + rem_f * c_sample + (ranker_ ? 0.0 : filter_.setup_seconds);
@@ -568,7 +614,10 @@ class Ransac {
   int64_t last_steer_ = 0;      // the iteration at which it last ran
   int64_t uncapped_needed_ = 0;  // the termination count of the best model before the max_iterations cap
   double examined_seconds_ = 0.0;  // time spent on examined samples (LO and the network apart)
+  double verify_seconds_ = 0.0;    // the part of it spent verifying models
   int64_t examined_count_ = 0;
+  double unfiltered_verify_seconds_ = 0.0;  // verifying the models of unfiltered samples past half the warm-up
+  int64_t unfiltered_verify_count_ = 0;
   double p_random_ = 0.0;
   std::vector<uint8_t> best_mask_;
   double setup_seconds_ = 0.0;
