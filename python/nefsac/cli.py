@@ -1185,7 +1185,7 @@ def build_parser(with_train: bool = False) -> Tuple[argparse.ArgumentParser, Opt
                            "sampler=uniform\n"
                            "  nefsac@NAME:key=value       the same, labelled NAME in the report\n"
                            "  opencv-RANSAC, opencv-USAC_DEFAULT, opencv-USAC_MAGSAC, opencv-USAC_ACCURATE, poselib, "
-                           "pycolmap, pymagsac (E); opencv-FM_RANSAC, opencv-USAC_FM_8PTS, poselib-F, ... (F)\n"
+                           "pycolmap, pymagsac (E); opencv-FM_RANSAC, opencv-USAC_DEFAULT, opencv-USAC_FM_8PTS, poselib-F, ... (F)\n"
                            "  PEER:key=value              peer keywords, e.g. poselib:max_iters=1000\n"
                            "Default: nefsac and every installed peer."))
     e.add_argument("sets", nargs="*", metavar="SET", help="correspondence sets written by 'nefsac pairs'")

@@ -415,6 +415,7 @@ ESSENTIAL_PEERS: Dict[str, Callable[..., PeerResult]] = {
 
 FUNDAMENTAL_PEERS: Dict[str, Callable[..., PeerResult]] = {
     "opencv-FM_RANSAC": _cv_f("FM_RANSAC"),
+    "opencv-USAC_DEFAULT": _cv_f("USAC_DEFAULT"),
     "opencv-USAC_FM_8PTS": _cv_f("USAC_FM_8PTS"),
     "opencv-USAC_MAGSAC": _cv_f("USAC_MAGSAC"),
     "poselib-F": poselib_fundamental,
