@@ -83,7 +83,8 @@ constexpr int64_t kAdaptiveRate = 40;
 // 1/160 took 2-5x longer).
 constexpr int64_t kScarceRate = 160;
 constexpr int64_t kScarceKeep = 64;
-constexpr double kScarceCostRatio = 5.0;
+// Between the two: E's 5-point samples cost 20-30 bf16 scores (10 in float32), F's 7-point ones 3-5.
+constexpr double kScarceCostRatio = 8.0;
 constexpr int64_t kScarceCountFactor = 10;
 // Samples drawn unfiltered before the first decision. The prediction below never filters when the remaining
 // work is only the min_iterations floor, so easy pairs stay unfiltered however early the decision comes.
@@ -282,6 +283,9 @@ class Ransac {
   // not: SPRT rejects a random sample's models after a few points, a filtered sample's far more often survive to
   // score every point, and a unit averaged over filtered samples grew with the filter's precision (F, synthetic,
   // inlier ratio 0.3: 1.1-1.4x the unfiltered unit). The verification part is the mean over unfiltered samples.
+  // What remains: samples examined between network batches solve ~15% slower than in a long unfiltered run (E,
+  // inlier ratio 0.1: 8.5 vs 7.3 us; the batches evict the solver's caches), and so do the warm-up's unfiltered
+  // ones (a unit from those alone: the same 1.14x median overrun, with a 0.95-1.37x spread instead of 1.09-1.16x).
   double budget_seconds() const {
     if (examined_count_ == 0) return std::numeric_limits<double>::infinity();
     const double rest = (examined_seconds_ - verify_seconds_) / double(examined_count_);
