@@ -175,7 +175,6 @@ class Ransac {
       };
       if (filtered) {
         ++filtered_samples_;
-        ++st.samples_filtered;
         if (have) {  // all-inlier with respect to the best model so far? (and how many of its points are)
           int in = 0;
           for (int j = 0; j < m; ++j) in += best_mask_[sample[j]] != 0;
@@ -401,6 +400,7 @@ class Ransac {
 
  public:
   SampleRanker* ranker() const { return ranker_; }
+  int64_t samples_filtered() const { return filtered_samples_; }  // examined samples from the ranked batches
   double filter_setup_seconds() const { return setup_seconds_; }
 
  private:
