@@ -191,8 +191,11 @@ TEST_CASE("bfloat16 path: close to the double forward, cached == direct, fp32 fa
   const double e1 = check_parity(5, 32, 64, 32, 45, NetworkPrecision::BFloat16, 5e-3);
   const double e2 = check_parity(7, 32, 64, 32, 23, NetworkPrecision::BFloat16, 5e-3);
   const double e3 = check_parity(4, 17, 33, 19, 41, NetworkPrecision::BFloat16, 5e-3);  // width2 48: k padded to 64
-  CHECK(e1 > 1e-6 && e2 > 1e-6 && e3 > 1e-6);
-  std::printf("  bf16 worst relative errors %.2g %.2g %.2g\n", e1, e2, e3);
+  // width2 16 (one column block, k 32) and 6 rows a sample: samples straddle the 16-row blocks of the fused
+  // product-and-max.
+  const double e4 = check_parity(3, 8, 16, 16, 37, NetworkPrecision::BFloat16, 5e-3);
+  CHECK(e1 > 1e-6 && e2 > 1e-6 && e3 > 1e-6 && e4 > 1e-6);
+  std::printf("  bf16 worst relative errors %.2g %.2g %.2g %.2g\n", e1, e2, e3, e4);
   for (int m : {5, 7}) {
     const NetworkWeights w = random_weights(m, 32, 64, 32, 3u + m);
     NetworkScorer sc(w, NetworkPrecision::BFloat16);

@@ -438,6 +438,68 @@ void amx_gemm_bf16(const uint16_t* A, int rows, int kp, const uint16_t* Bv, int 
   }
 }
 
+// The same product fused with a max over consecutive rows: Z[s][0 : n] = max over rows s R .. s R + R - 1 of
+// (A @ B) for s < S (A holds S R rows, zero-padded to a multiple of 16). Each 16-row block of products goes through
+// a 16 x 32 float scratch (2 KB) and into the running maxima at once: storing the whole product (S R x n floats,
+// 57 KB for an F chunk) overflowed L1 and cost 2.5x the tile products themselves.
+void amx_gemm_bf16_rowmax(const uint16_t* A, int S, int R, int kp, const uint16_t* Bv, int n, float* Z,
+                          float* scratch) {
+  const int valid = S * R, rows = (valid + 15) / 16 * 16;
+  const int nblocks = n / 16, lda = kp * 2, ldb = n * 4;
+  const bool two_k = kp == 64;
+  const V lowest = vset1(-std::numeric_limits<float>::infinity());
+  for (int nb = 0; nb < nblocks; nb += 2) {
+    const bool two_n = nb + 1 < nblocks;
+    const uint16_t* b0 = Bv + std::size_t(nb) * 32;
+    const uint16_t* b1 = Bv + std::size_t(16) * n * 2 + std::size_t(nb) * 32;
+    _tile_loadd(4, b0, ldb);
+    if (two_n) _tile_loadd(5, b0 + 32, ldb);
+    if (two_k) {
+      _tile_loadd(6, b1, ldb);
+      if (two_n) _tile_loadd(7, b1 + 32, ldb);
+    }
+    for (int s = 0; s < S; ++s) {
+      vstore(Z + std::size_t(s) * n + nb * 16, lowest);
+      if (two_n) vstore(Z + std::size_t(s) * n + nb * 16 + 16, lowest);
+    }
+    for (int r0 = 0; r0 < rows; r0 += 16) {
+      const uint16_t* a = A + std::size_t(r0) * kp;
+      _tile_loadd(2, a, lda);
+      if (two_k) _tile_loadd(3, a + 32, lda);
+      _tile_zero(0);
+      if (two_n) _tile_zero(1);
+      _tile_dpbf16ps(0, 2, 4);
+      if (two_n) _tile_dpbf16ps(1, 2, 5);
+      if (two_k) {
+        _tile_dpbf16ps(0, 3, 6);
+        if (two_n) _tile_dpbf16ps(1, 3, 7);
+      }
+      _tile_stored(0, scratch, 128);
+      if (two_n) _tile_stored(1, scratch + 16, 128);
+      // Running maxima in registers; a sample's partial maximum carries over to the next block through Z.
+      const int end = std::min(16, valid - r0);
+      int left = R - r0 % R;  // rows of the current sample from r0 on
+      float* z = Z + std::size_t(r0 / R) * n + nb * 16;
+      V m0 = vload(z), m1 = two_n ? vload(z + 16) : lowest;
+      for (int j = 0; j < end; ++j) {
+        m0 = vmax(m0, vload(scratch + j * 32));
+        if (two_n) m1 = vmax(m1, vload(scratch + j * 32 + 16));
+        if (--left == 0) {
+          vstore(z, m0);
+          if (two_n) vstore(z + 16, m1);
+          left = R;
+          z += n;
+          m0 = m1 = lowest;
+        }
+      }
+      if (left != R) {
+        vstore(z, m0);
+        if (two_n) vstore(z + 16, m1);
+      }
+    }
+  }
+}
+
 // dst[0 .. 16 nv) = bf16(src[0 .. 16 nv)), in pairs of vectors (an odd last vector is padded with zeros).
 NEFSAC_INLINE void store_bf16_row(uint16_t* dst, const float* src, int nv) {
   for (int v = 0; v < nv; v += 2) {
@@ -530,7 +592,7 @@ NetworkScorer::NetworkScorer(const NetworkWeights& w, NetworkPrecision precision
     zeroed(Hb_, std::size_t(rows_) * kp_ / 2);
     zeroed(Gb_, std::size_t(rowsG_) * kp1_ / 2);
     zeroed(Zb_, std::size_t(rowsZ_) * kp_ / 2);
-    Y_.resize(std::size_t(rows_) * w2p_);
+    Y_.resize(std::size_t(16) * 32);  // amx_gemm_bf16_rowmax's scratch
     P_.resize(std::size_t(rowsG_) * w2p_);
     Uf_.resize(std::size_t(rowsZ_) * whp_);
   }
@@ -635,19 +697,12 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
   }
 #if defined(NEFSAC_HAVE_AMX)
   if (bf16_) {
-    const int rows = (S * 2 * m + 15) / 16 * 16;
-    float* Y = Y_.data();
-    amx_gemm_bf16(reinterpret_cast<const uint16_t*>(Hb_.data()), rows, kp_,
-                  reinterpret_cast<const uint16_t*>(w2b_bf16_.data()), w2p_, Y);
-    // max over the 2m rows of a sample, then bias and LReLU (both commute with the max).
+    // mlp2's second layer with the max over the 2m rows of a sample, then bias and LReLU (both commute with the max).
+    amx_gemm_bf16_rowmax(reinterpret_cast<const uint16_t*>(Hb_.data()), S, 2 * m, kp_,
+                         reinterpret_cast<const uint16_t*>(w2b_bf16_.data()), w2p_, Z, Y_.data());
     for (int s = 0; s < S; ++s) {
-      const float* y = Y + std::size_t(s) * 2 * m * w2p_;
       float* z = Z + std::size_t(s) * w2p_;
-      for (int v = 0; v < nv2; ++v) {
-        V acc = vload(y + v * L);
-        for (int r = 1; r < 2 * m; ++r) acc = vmax(acc, vload(y + std::size_t(r) * w2p_ + v * L));
-        vstore(z + v * L, lrelu(vadd(acc, vload(b2b_.data() + v * L))));
-      }
+      for (int v = 0; v < nv2; ++v) vstore(z + v * L, lrelu(vadd(vload(z + v * L), vload(b2b_.data() + v * L))));
       store_bf16_row(reinterpret_cast<uint16_t*>(Zb_.data()) + std::size_t(s) * kp_, z, nv2);
     }
     // Head's first layer on the tile unit too: U = LReLU(Z @ Wfa^T + bfa).
