@@ -101,3 +101,20 @@ def test_hard_motion_curriculum(tmp_path, shared_data, monkeypatch):
     assert len(hist) == 2 and (tmp_path / "work" / "ckpt_E_round1.pt").is_file()
     meta = SampleFilter.load(tmp_path / "out.npz").meta
     assert "recipes.curriculum" in str(meta)
+
+
+def test_photo_recipe_inputs(tmp_path, shared_data, monkeypatch):
+    """The photo curriculum's inputs: a checkpoint from a shipped export reproduces its weights exactly, and the
+    photo base pool holds the requested pose, photo and generic pairs."""
+    from nefsac.train import recipes
+    from nefsac.train.model import ARRAY_KEYS, NeFSACNet
+    monkeypatch.setenv("NEFSAC_SHARED", str(shared_data.parent))
+    src = SampleFilter.load("E_photo").path
+    ck = recipes.checkpoint_from_export(str(src), str(tmp_path / "init.pt"))
+    net = NeFSACNet(5)
+    net.load_state_dict(torch.load(ck, weights_only=False)["state_dict"])
+    got, want = net.to_arrays(), np.load(src, allow_pickle=True)
+    assert all(np.array_equal(got[k], want[k]) for k in ARRAY_KEYS)
+    pool = recipes.photo_base_pool("E", poses=3, synthetic=2, generic=2, samples_per_pair=32)
+    assert pool.summary["sources"] == {"poses": 3, "synthetic": 4} and len(pool) == 32 * 7
+    assert sum("synthetic/generic/" in n for n in pool.names) == 2

@@ -12,6 +12,12 @@ training::
         --rounds 1200:0.1-0.5,2400:0.05-0.4,3600:0.03-0.35,4800:0.02-0.3 --minutes 13,13,13,17 --out E_driving.npz
 
 Each round starts from the previous round's best checkpoint (validation loss on 10% of the pairs).
+The shipped photo E model is the earlier single-stage one fine-tuned so (``--init`` takes an exported ``.npz``;
+``--base-pool photo:400,120,80`` builds the photo base pool, :func:`photo_base_pool`)::
+
+    python -m nefsac.train.recipes --problem E --domain photo --init python/nefsac/models/E_photo.npz \\
+        --base-pool photo:400,120,80 --rounds 800:0.08-0.5,1600:0.04-0.4 --minutes 11,13 --out E_photo.npz
+
 ``--extra-pool`` adds saved pools to every round; ``--real-kitti-from R`` adds the real KITTI 06 frames 0-30
 pairs from round R on (the F model: ``--real-kitti-from 1``).
 """
@@ -24,7 +30,7 @@ import time
 from pathlib import Path
 from typing import List, Optional, Sequence, Tuple
 
-__all__ = ["hard_motion_pool", "real_kitti_pool", "curriculum", "main"]
+__all__ = ["hard_motion_pool", "real_kitti_pool", "photo_base_pool", "checkpoint_from_export", "curriculum", "main"]
 
 
 def real_kitti_pool(problem: str, frames=(0, 30), samples_per_pair: int = 1024, seed: int = 7, threads: int = 1):
@@ -36,6 +42,32 @@ def real_kitti_pool(problem: str, frames=(0, 30), samples_per_pair: int = 1024, 
         recs += kitti_pairs(frames, range(1, 13), ratio=ratio, cache="only")
     return build_pool(recs, problem, samples_per_pair, seed=seed, inlier_fraction=0.35, near_fraction=0.3,
                       threads=threads)
+
+
+def photo_base_pool(problem: str, poses: int = 400, synthetic: int = 120, generic: int = 80,
+                    samples_per_pair: int = 1024, seed: int = 0, threads: int = 1):
+    """The base pool of the photo curriculum: ``poses`` YFCC / MegaDepth relative poses with synthetic
+    photo-collection structure, ``synthetic`` synthetic photo scenes and ``generic`` generic synthetic scenes (all
+    with SIFT-like outliers), half the samples among the ground-truth inliers, half uniform."""
+    from .dataset import build_pool, pose_pairs, synthetic_pairs  # noqa: PLC0415
+    recs = pose_pairs("photo", poses, seed=seed)
+    if not recs:
+        raise FileNotFoundError("no real-motion poses found (../shared/data/poses-only; set NEFSAC_SHARED)")
+    recs += synthetic_pairs("photo", synthetic, seed=seed) + synthetic_pairs("generic", generic, seed=seed)
+    return build_pool(recs, problem, samples_per_pair, seed=seed, threads=threads)
+
+
+def checkpoint_from_export(npz: str, out: str) -> str:
+    """A training checkpoint (``--init``) from an exported model of ours (a shipped ``.npz``): fine-tuning a
+    shipped model without its original checkpoint."""
+    import numpy as np  # noqa: PLC0415
+    import torch  # noqa: PLC0415
+
+    from .model import NeFSACNet  # noqa: PLC0415
+    net = NeFSACNet.from_arrays(dict(np.load(npz, allow_pickle=True)))
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"state_dict": net.state_dict()}, out)
+    return out
 
 
 def hard_motion_pool(problem: str, pairs: int, inlier_ratio: Tuple[float, float], domain: str = "driving",
@@ -102,8 +134,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m nefsac.train.recipes", description=__doc__.splitlines()[0])
     ap.add_argument("--problem", choices=("E", "F"), required=True)
     ap.add_argument("--domain", default="driving", choices=("driving", "photo"))
-    ap.add_argument("--init", required=True, help="checkpoint to start from (nefsac train --checkpoint)")
-    ap.add_argument("--base-pool", required=True, help="pool of the first training (nefsac train --save-pool)")
+    ap.add_argument("--init", required=True, help="checkpoint to start from (nefsac train --checkpoint), or an "
+                    "exported model of ours (.npz, e.g. a shipped one)")
+    ap.add_argument("--base-pool", required=True, help="pool of the first training (nefsac train --save-pool), or "
+                    "'photo:POSES,SYNTHETIC,GENERIC' to build the photo base pool (photo_base_pool)")
     ap.add_argument("--rounds", required=True, help="PAIRS:LO-HI,... hard pairs and inlier-ratio range per round")
     ap.add_argument("--minutes", required=True, help="training minutes per round, comma-separated")
     ap.add_argument("--extra-pool", default="", help="saved pools added to every round, comma-separated")
@@ -121,7 +155,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     lrs = [float(v) for v in a.lr.split(",")]
     if len(lrs) not in (1, len(rounds)):
         ap.error("--lr needs one value or one per round")
-    hist = curriculum(a.problem, a.init, a.base_pool, rounds, mins, a.out, a.workdir,
+    init, base = a.init, a.base_pool
+    if init.endswith(".npz"):
+        init = checkpoint_from_export(init, str(Path(a.workdir) / f"init_{a.problem}.pt"))
+    if base.startswith("photo:"):
+        counts = [int(v) for v in base[len("photo:"):].split(",")]
+        if len(counts) != 3:
+            ap.error("--base-pool photo:POSES,SYNTHETIC,GENERIC needs three counts")
+        pool = photo_base_pool(a.problem, *counts, threads=max(1, a.threads))
+        base = str(Path(a.workdir) / f"base_{a.problem}_photo.npz")
+        pool.save(base)
+    hist = curriculum(a.problem, init, base, rounds, mins, a.out, a.workdir,
                       [p for p in a.extra_pool.split(",") if p], lrs if len(lrs) > 1 else lrs[0], a.domain, a.threads,
                       log=lambda s: print(s, file=sys.stderr, flush=True), real_kitti_from=a.real_kitti_from)
     print(json.dumps(hist))

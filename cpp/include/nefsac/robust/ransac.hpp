@@ -71,7 +71,7 @@ constexpr int64_t kAdaptiveRate = 40;
 // each batch up to kScarceRate (the first batch is the same small probe), instead of k doubling at rate 40 (down to
 // 20 at k = 500 of 10,000). Where a batch holds few all-inlier samples, the trained filters still put them far up:
 // E synthetic scenes at inlier ratio 0.1 (p_r ~1e-5), share of the all-inlier samples among 300,000 scored found in
-// the top 1/40 / 1/200 / 1/1000: generic 0.76 / 0.57 / 0.14 (E_photo), driving 1.0 / 1.0 / 1.0 (E_driving), photo
+// the top 1/40 / 1/200 / 1/1000: generic 0.76 / 0.57 / 0.14 (E_photo, previous release), driving 1.0 / 1.0 / 1.0 (E_driving), photo
 // 1.0 / 0.83 / 0.5 (E_photo). The cost of finding one, (c_score + q c_sample) / (p_r capture(q)) at a kept fraction
 // q, is then lowest near q = 1/160 for E (c_sample ~ 20-30 c_score): at rate 20 the examined samples cost as much
 // as the scores. For F (an examined sample ~3-5 scores) deeper, cheap examination wins: its rule is unchanged.
