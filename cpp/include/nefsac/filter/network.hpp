@@ -71,7 +71,7 @@ class FloatBuffer {
 // later; Linux grants the tile state on request). The point cache, biases, activations, max-pools and the output
 // layer stay float32. BFloat16 keeps 8 significant bits of those products' inputs: log-scores move by ~1e-3
 // relative, the ranking (what the filter needs) hardly at all (bench/results/filter_speed.md: precision curves of
-// the shipped models in fp32 and bf16 on held-out KITTI pools). 2.5-3x faster per sample (E ~2.3 ms, F ~3.6 ms per
+// the shipped models in fp32 and bf16 on held-out KITTI pools). 3x faster per sample (E ~2.2 ms, F ~2.8 ms per
 // 10,000 cached samples).
 enum class NetworkPrecision { Float32, BFloat16 };
 
