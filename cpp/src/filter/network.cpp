@@ -405,33 +405,43 @@ struct AmxScope {
 // C[rows x n] (float32, ldc = n) = A[rows x kp] (bf16, row-major) @ B, B given pair-interleaved as
 // Bv[kp / 2][n][2] (bf16). rows % 16 == 0, n % 16 == 0, kp in {32, 64}; inside an AmxScope. Tiles: 0, 1
 // accumulators (two column blocks), 2, 3 the A blocks of the two k halves, 4-7 the B blocks (resident across rows).
+// B's blocks for output columns nb * 16 .. nb * 16 + 31 (two_n: both 16-column blocks) into tiles 4-7.
+NEFSAC_INLINE void amx_load_b(const uint16_t* Bv, int n, int nb, bool two_n, bool two_k) {
+  const int ldb = n * 4;
+  const uint16_t* b0 = Bv + std::size_t(nb) * 32;                            // k pairs 0..15
+  const uint16_t* b1 = Bv + std::size_t(16) * n * 2 + std::size_t(nb) * 32;  // k pairs 16..31
+  _tile_loadd(4, b0, ldb);
+  if (two_n) _tile_loadd(5, b0 + 32, ldb);
+  if (two_k) {
+    _tile_loadd(6, b1, ldb);
+    if (two_n) _tile_loadd(7, b1 + 32, ldb);
+  }
+}
+// Tiles 0 (and 1) = the 16 rows of A at a (bf16, kp per row) times the B blocks in tiles 4-7; both accumulators'
+// products back to back (independent work while one's result is pending).
+NEFSAC_INLINE void amx_block(const uint16_t* a, int kp, bool two_n, bool two_k) {
+  const int lda = kp * 2;
+  _tile_loadd(2, a, lda);
+  if (two_k) _tile_loadd(3, a + 32, lda);
+  _tile_zero(0);
+  if (two_n) _tile_zero(1);
+  _tile_dpbf16ps(0, 2, 4);
+  if (two_n) _tile_dpbf16ps(1, 2, 5);
+  if (two_k) {
+    _tile_dpbf16ps(0, 3, 6);
+    if (two_n) _tile_dpbf16ps(1, 3, 7);
+  }
+}
+
 void amx_gemm_bf16(const uint16_t* A, int rows, int kp, const uint16_t* Bv, int n, float* C) {
-  const int nblocks = n / 16, lda = kp * 2, ldb = n * 4, ldc = n * 4;
+  const int nblocks = n / 16, ldc = n * 4;
   const bool two_k = kp == 64;
   for (int nb = 0; nb < nblocks; nb += 2) {
     const bool two_n = nb + 1 < nblocks;
-    const uint16_t* b0 = Bv + std::size_t(nb) * 32;                     // k pairs 0..15
-    const uint16_t* b1 = Bv + std::size_t(16) * n * 2 + std::size_t(nb) * 32;  // k pairs 16..31
-    _tile_loadd(4, b0, ldb);
-    if (two_n) _tile_loadd(5, b0 + 32, ldb);
-    if (two_k) {
-      _tile_loadd(6, b1, ldb);
-      if (two_n) _tile_loadd(7, b1 + 32, ldb);
-    }
-    // Both accumulators' products back to back (independent work while one's result is pending).
+    amx_load_b(Bv, n, nb, two_n, two_k);
     for (int r0 = 0; r0 < rows; r0 += 16) {
-      const uint16_t* a = A + std::size_t(r0) * kp;
       float* c = C + std::size_t(r0) * n + nb * 16;
-      _tile_loadd(2, a, lda);
-      if (two_k) _tile_loadd(3, a + 32, lda);
-      _tile_zero(0);
-      if (two_n) _tile_zero(1);
-      _tile_dpbf16ps(0, 2, 4);
-      if (two_n) _tile_dpbf16ps(1, 2, 5);
-      if (two_k) {
-        _tile_dpbf16ps(0, 3, 6);
-        if (two_n) _tile_dpbf16ps(1, 3, 7);
-      }
+      amx_block(A + std::size_t(r0) * kp, kp, two_n, two_k);
       _tile_stored(0, c, ldc);
       if (two_n) _tile_stored(1, c + 16, ldc);
     }
@@ -445,35 +455,18 @@ void amx_gemm_bf16(const uint16_t* A, int rows, int kp, const uint16_t* Bv, int 
 void amx_gemm_bf16_rowmax(const uint16_t* A, int S, int R, int kp, const uint16_t* Bv, int n, float* Z,
                           float* scratch) {
   const int valid = S * R, rows = (valid + 15) / 16 * 16;
-  const int nblocks = n / 16, lda = kp * 2, ldb = n * 4;
+  const int nblocks = n / 16;
   const bool two_k = kp == 64;
   const V lowest = vset1(-std::numeric_limits<float>::infinity());
   for (int nb = 0; nb < nblocks; nb += 2) {
     const bool two_n = nb + 1 < nblocks;
-    const uint16_t* b0 = Bv + std::size_t(nb) * 32;
-    const uint16_t* b1 = Bv + std::size_t(16) * n * 2 + std::size_t(nb) * 32;
-    _tile_loadd(4, b0, ldb);
-    if (two_n) _tile_loadd(5, b0 + 32, ldb);
-    if (two_k) {
-      _tile_loadd(6, b1, ldb);
-      if (two_n) _tile_loadd(7, b1 + 32, ldb);
-    }
+    amx_load_b(Bv, n, nb, two_n, two_k);
     for (int s = 0; s < S; ++s) {
       vstore(Z + std::size_t(s) * n + nb * 16, lowest);
       if (two_n) vstore(Z + std::size_t(s) * n + nb * 16 + 16, lowest);
     }
     for (int r0 = 0; r0 < rows; r0 += 16) {
-      const uint16_t* a = A + std::size_t(r0) * kp;
-      _tile_loadd(2, a, lda);
-      if (two_k) _tile_loadd(3, a + 32, lda);
-      _tile_zero(0);
-      if (two_n) _tile_zero(1);
-      _tile_dpbf16ps(0, 2, 4);
-      if (two_n) _tile_dpbf16ps(1, 2, 5);
-      if (two_k) {
-        _tile_dpbf16ps(0, 3, 6);
-        if (two_n) _tile_dpbf16ps(1, 3, 7);
-      }
+      amx_block(A + std::size_t(r0) * kp, kp, two_n, two_k);
       _tile_stored(0, scratch, 128);
       if (two_n) _tile_stored(1, scratch + 16, 128);
       // Running maxima in registers; a sample's partial maximum carries over to the next block through Z.
