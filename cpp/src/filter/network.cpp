@@ -402,9 +402,6 @@ struct AmxScope {
   bool on_;
 };
 
-// C[rows x n] (float32, ldc = n) = A[rows x kp] (bf16, row-major) @ B, B given pair-interleaved as
-// Bv[kp / 2][n][2] (bf16). rows % 16 == 0, n % 16 == 0, kp in {32, 64}; inside an AmxScope. Tiles: 0, 1
-// accumulators (two column blocks), 2, 3 the A blocks of the two k halves, 4-7 the B blocks (resident across rows).
 // B's blocks for output columns nb * 16 .. nb * 16 + 31 (two_n: both 16-column blocks) into tiles 4-7.
 NEFSAC_INLINE void amx_load_b(const uint16_t* Bv, int n, int nb, bool two_n, bool two_k) {
   const int ldb = n * 4;
@@ -433,6 +430,9 @@ NEFSAC_INLINE void amx_block(const uint16_t* a, int kp, bool two_n, bool two_k) 
   }
 }
 
+// C[rows x n] (float32, ldc = n) = A[rows x kp] (bf16, row-major) @ B, B given pair-interleaved as
+// Bv[kp / 2][n][2] (bf16). rows % 16 == 0, n % 16 == 0, kp in {32, 64}; inside an AmxScope. Tiles: 0, 1
+// accumulators (two column blocks), 2, 3 the A blocks of the two k halves, 4-7 the B blocks (resident across rows).
 void amx_gemm_bf16(const uint16_t* A, int rows, int kp, const uint16_t* Bv, int n, float* C) {
   const int nblocks = n / 16, ldc = n * 4;
   const bool two_k = kp == 64;
