@@ -118,3 +118,12 @@ def test_photo_recipe_inputs(tmp_path, shared_data, monkeypatch):
     pool = recipes.photo_base_pool("E", poses=3, synthetic=2, generic=2, samples_per_pair=32)
     assert pool.summary["sources"] == {"poses": 3, "synthetic": 4} and len(pool) == 32 * 7
     assert sum("synthetic/generic/" in n for n in pool.names) == 2
+
+
+@pytest.mark.parametrize("spec", ["photo:1,2", "photo:a,b,c", "photo:"])
+def test_recipes_cli_rejects_bad_photo_base(tmp_path, spec):
+    from nefsac.train import recipes
+    with pytest.raises(SystemExit):
+        recipes.main(["--problem", "E", "--domain", "photo", "--init", str(tmp_path / "ck.pt"), "--base-pool", spec,
+                      "--rounds", "1:0.1-0.2", "--minutes", "0.01", "--workdir", str(tmp_path), "--out",
+                      str(tmp_path / "o.npz")])

@@ -159,9 +159,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if init.endswith(".npz"):
         init = checkpoint_from_export(init, str(Path(a.workdir) / f"init_{a.problem}.pt"))
     if base.startswith("photo:"):
-        counts = [int(v) for v in base[len("photo:"):].split(",")]
-        if len(counts) != 3:
-            ap.error("--base-pool photo:POSES,SYNTHETIC,GENERIC needs three counts")
+        fields = base[len("photo:"):].split(",")
+        if len(fields) != 3 or not all(f.strip().isdigit() for f in fields):
+            ap.error(f"--base-pool photo:POSES,SYNTHETIC,GENERIC needs three counts, got {base!r}")
+        counts = [int(f) for f in fields]
         pool = photo_base_pool(a.problem, *counts, threads=max(1, a.threads))
         base = str(Path(a.workdir) / f"base_{a.problem}_photo.npz")
         pool.save(base)
