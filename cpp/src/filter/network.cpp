@@ -585,7 +585,7 @@ NetworkScorer::NetworkScorer(const NetworkWeights& w, NetworkPrecision precision
     zeroed(Hb_, std::size_t(rows_) * kp_ / 2);
     zeroed(Gb_, std::size_t(rowsG_) * kp1_ / 2);
     zeroed(Zb_, std::size_t(rowsZ_) * kp_ / 2);
-    Y_.resize(std::size_t(16) * 32);  // amx_gemm_bf16_rowmax's scratch
+    tileScratch_.resize(std::size_t(16) * 32);
     P_.resize(std::size_t(rowsG_) * w2p_);
     Uf_.resize(std::size_t(rowsZ_) * whp_);
   }
@@ -692,7 +692,7 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
   if (bf16_) {
     // mlp2's second layer with the max over the 2m rows of a sample, then bias and LReLU (both commute with the max).
     amx_gemm_bf16_rowmax(reinterpret_cast<const uint16_t*>(Hb_.data()), S, 2 * m, kp_,
-                         reinterpret_cast<const uint16_t*>(w2b_bf16_.data()), w2p_, Z, Y_.data());
+                         reinterpret_cast<const uint16_t*>(w2b_bf16_.data()), w2p_, Z, tileScratch_.data());
     for (int s = 0; s < S; ++s) {
       float* z = Z + std::size_t(s) * w2p_;
       for (int v = 0; v < nv2; ++v) vstore(z + v * L, lrelu(vadd(vload(z + v * L), vload(b2b_.data() + v * L))));

@@ -125,11 +125,13 @@ class NetworkScorer {
   detail::FloatBuffer locCache_, locTmp_;  // direct path: per-chunk point cache
   std::vector<int32_t> locIdx_;
   // BFloat16 path: the weights in the tile unit's pair-interleaved layout, a chunk's activations in bf16 (rows
-  // padded to 16) and the products' float32 outputs. kp_: width2 padded to 32 (one tile row).
-  // The pooled half of mlp2's first layer and the head's first layer run there too (kp1_: width1 padded to 32).
+  // padded to 16), the float32 outputs of the pooled-half and head products (P_, Uf_), and the 16 x 32 float
+  // scratch through which mlp2's second layer goes straight into the max-pool (tileScratch_). kp_: width2 padded
+  // to 32 (one tile row). The pooled half of mlp2's first layer and the head's first layer run there too (kp1_:
+  // width1 padded to 32).
   bool bf16_ = false;
   int kp_ = 0, kp1_ = 0, rows_ = 0, rowsG_ = 0, rowsZ_ = 0;
-  detail::FloatBuffer w2b_bf16_, w2a_rt_bf16_, wfa_bf16_, Hb_, Gb_, Zb_, Y_, Uf_;
+  detail::FloatBuffer w2b_bf16_, w2a_rt_bf16_, wfa_bf16_, Hb_, Gb_, Zb_, tileScratch_, Uf_;
 };
 
 }  // namespace nefsac
