@@ -49,6 +49,8 @@ FILTERED = {
     "nefsac+filter-adaptive": {"filter_mode": "adaptive"},
     "nefsac-uniform+filter-fixed": {"sampler": "uniform", "filter_mode": "fixed"},
     "nefsac-uniform+filter-adaptive": {"sampler": "uniform", "filter_mode": "adaptive"},
+    # without the vote-guided batches (filter_guided=False: every batch from the base sampler, as in the paper)
+    "nefsac-uniform+filter-adaptive-unguided": {"sampler": "uniform", "filter_mode": "adaptive", "filter_guided": False},
     # the same with the network in float32 (the rows above use filter_precision='auto': bf16 on AMX machines)
     "nefsac-uniform+filter-adaptive-fp32": {"sampler": "uniform", "filter_mode": "adaptive", "filter_precision": "fp32"},
     "nefsac-magsac+++filter-adaptive": {"score": "magsac++", "filter_mode": "adaptive"},

@@ -218,3 +218,34 @@ def test_adaptive_filter_raises_its_rate_while_all_inlier_samples_are_scarce():
         pytest.skip("the float32 network is within the cost gate's margin on this CPU")
     assert st["samples_scored"] >= 80 * st["samples_filtered"], st
     assert st["samples_filtered"] <= 64 * st["filter_batches"], st
+
+
+def test_guided_batches_only_while_scarce_with_a_uniform_base():
+    # E at inlier ratio 0.1, uniform base: all-inlier samples are scarce, so the batches after the first draw half
+    # their samples from the correspondences' votes (filter_guided, the default). Off: none; with PROSAC (match
+    # quality given), in fixed mode, or on an easy pair: none either.
+    p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=1)
+    run = lambda **kw: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter="driving", **kw).stats
+    st = run(sampler="uniform")
+    assert st["filter_batches"] >= 2 and st["filter_guided_batches"] >= 1, st
+    assert st["filter_guided_batches"] <= st["filter_batches"] - 1  # the first batch votes, it is not guided
+    off = run(sampler="uniform", filter_guided=False)
+    assert off["filter_batches"] >= 2 and off["filter_guided_batches"] == 0
+    assert run(sampler="uniform", filter_mode="fixed", max_iterations=2000)["filter_guided_batches"] == 0
+    prosac = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, sampler="prosac", filter="driving")
+    assert prosac.stats["filter_guided_batches"] == 0
+    easy = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.6, noise_px=0.5, seed=2)
+    e = nefsac.estimate_essential(easy.x1, easy.x2, easy.K1, easy.K2, sampler="uniform", filter="driving")
+    assert e.success and e.stats["filter_guided_batches"] == 0
+
+
+def test_guided_batches_find_more_models_at_inlier_ratio_0_1():
+    # The effect, seeded, within the same time budget (adaptive mode: the budget is the unfiltered run's time):
+    # over 12 synthetic photo pairs at inlier ratio 0.1 (uniform base, the E_photo filter) guidance solves more
+    # pairs to 5 degrees than the unguided filter (7 vs 4-5 here; 40 pairs per scene in the README).
+    pairs = [synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=200 + s) for s in range(12)]
+
+    def solved(guided):
+        return sum(pose_err(nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo",
+                                                      filter_guided=guided), p) < 5.0 for p in pairs)
+    assert solved(True) >= solved(False) + 1

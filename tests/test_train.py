@@ -120,6 +120,23 @@ def test_photo_recipe_inputs(tmp_path, shared_data, monkeypatch):
     assert sum("synthetic/generic/" in n for n in pool.names) == 2
 
 
+
+def test_photo_pose_split_holds_poses_out(shared_data, monkeypatch):
+    """The held-out photo poses never reach a training pool: 'train' and 'test' draws are disjoint, 'test' is about
+    a tenth, and a bad split name is a ValueError."""
+    monkeypatch.setenv("NEFSAC_SHARED", str(shared_data.parent))
+    from nefsac.data.poses_only import load_poses_only
+    names = [p.name for p in list(load_poses_only("yfcc")) + list(load_poses_only("megadepth"))]
+    test = {n for n in names if D.photo_pose_split(n) == "test"}
+    assert 0.07 < len(test) / len(names) < 0.13
+    train = D.pose_pairs("photo", 60, seed=3)
+    held = D.pose_pairs("photo", 20, seed=3, split="test")
+    assert train and held
+    assert all(r.name.removeprefix("poses/") not in test for r in train)
+    assert all(r.name.removeprefix("poses/") in test for r in held)
+    with pytest.raises(ValueError, match="split"):
+        D.pose_pairs("photo", 2, split="val")
+
 @pytest.mark.parametrize("spec", ["photo:1,2", "photo:a,b,c", "photo:"])
 def test_recipes_cli_rejects_bad_photo_base(tmp_path, spec):
     from nefsac.train import recipes

@@ -108,6 +108,61 @@ TEST_CASE("ranked sampler hands out the best k of each batch in order; no ranker
   }
 }
 
+namespace {
+// Scores a sample by how many of its points are "inliers" (index < n_in), with a little deterministic jitter.
+struct InlierCountRanker : SampleRanker {
+  int m, n_in;
+  InlierCountRanker(int m_, int n_in_) : m(m_), n_in(n_in_) {}
+  void score(const int* idx, int B, float* out) override {
+    for (int b = 0; b < B; ++b) {
+      int c = 0;
+      for (int i = 0; i < m; ++i) c += idx[b * m + i] < n_in;
+      out[b] = float(c) + 1e-3f * float((idx[b * m] * 7919) % 101);
+    }
+  }
+};
+int all_inlier(const int* s, int m, int n_in) { for (int i = 0; i < m; ++i) if (s[i] >= n_in) return 0; return 1; }
+}  // namespace
+
+TEST_CASE("guided batches draw from the base half's votes: more all-inlier samples, base samples still examined") {
+  const int n = 1000, n_in = 100, m = 5, N = 4000, k = 200;  // inlier ratio 0.1
+  UniformSampler base(n, m);
+  InlierCountRanker rk(m, n_in);
+  RankedSampler rs(&base, &rk, N, k);
+  rs.set_guided(true, n);
+  Rng rng(5);
+  int idx[m];
+  // Batch 1 is the base sampler's (nothing voted yet); batches 2-4 are guided.
+  for (int it = 0; it < k; ++it) rs.next(rng, idx);
+  CHECK(rs.batches() == 1 && rs.guided_batches() == 0);
+  int distinct_ok = 1, hits = 0, base_like = 0;
+  for (int it = 0; it < 3 * k; ++it) {
+    rs.next(rng, idx);
+    hits += all_inlier(idx, m, n_in);
+    std::set<int> u(idx, idx + m);
+    distinct_ok &= int(u.size()) == m;
+    for (int i : idx) distinct_ok &= (i >= 0 && i < n);
+  }
+  CHECK(distinct_ok);
+  CHECK(rs.batches() == 4 && rs.guided_batches() == 3);
+  // Unguided, the top 200 of 4000 uniform samples hold ~0.4 all-inlier samples a batch (4000 * 1e-5 = 0.04 drawn,
+  // plus the ranking): the votes concentrate the guided half on the inliers.
+  CHECK(hits >= 30);
+  // The same with guidance off: the base sampler only.
+  UniformSampler base2(n, m);
+  RankedSampler off(&base2, &rk, N, k);
+  off.set_guided(false, n);
+  Rng rng2(5);
+  int hits_off = 0;
+  for (int it = 0; it < 4 * k; ++it) { off.next(rng2, idx); if (it >= k) hits_off += all_inlier(idx, m, n_in); }
+  CHECK(off.guided_batches() == 0);
+  CHECK(hits_off < 5);
+  // Alternation: with guidance, every other examined sample is a base one (a base sample's points are uniform:
+  // some of the examined samples hold outliers even though guided ones rarely do).
+  for (int it = 0; it < k; ++it) { rs.next(rng, idx); base_like += 1 - all_inlier(idx, m, n_in); }
+  CHECK(base_like >= k / 4);
+}
+
 TEST_CASE("SPRT design and adaptation") {
   Sprt s(0.5, 0.05, 200, 4);
   CHECK(s.A() > 1.0);

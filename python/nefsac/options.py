@@ -64,6 +64,9 @@ class RansacOptions:
         filter_keep: k, best-scored samples of a batch examined in order [samples]. Default 500.
         filter_mode: 'fixed' (always N, k) or 'adaptive' (N, k chosen from the run; skips the filter where it
             cannot pay). Default 'adaptive'.
+        filter_guided: adaptive mode with uniform sampling: while all-inlier samples are scarce, draw the batches
+            after the first from per-correspondence weights that the filter's earlier rankings voted for (beyond
+            the paper; see the README). False draws every batch from the base sampler. Default True.
         filter_precision: arithmetic of the network's bulk layer inside the estimator: 'fp32', 'bf16' (bfloat16
             inputs, float32 sums, on the AMX tile unit; ~2x faster scoring, the same ranking within noise;
             ValueError where the machine lacks AMX-BF16) or 'auto' (bf16 where available). Default 'auto'.
@@ -97,6 +100,7 @@ class RansacOptions:
     filter_batch: int = 10000
     filter_keep: int = 500
     filter_mode: str = "adaptive"
+    filter_guided: bool = True
     filter_precision: str = "auto"
 
     def __init__(self, **kwargs: Any) -> None:  # keyword-only, strict keys
@@ -207,6 +211,7 @@ class RansacOptions:
         if self.filter_keep > self.filter_batch:
             raise ValueError("filter_keep must be <= filter_batch")
         choice("filter_mode", _FILTER_MODES)
+        boolean("filter_guided")
         choice("filter_precision", _FILTER_PRECISIONS)
         f = self.filter
         if f is not None and not isinstance(f, (str, os.PathLike)) and not hasattr(f, "_native"):

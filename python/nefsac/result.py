@@ -20,7 +20,8 @@ class EssentialResult:
         success: whether a model was found; when False, ``reason`` says why.
         reason: 'converged', 'max_iterations', 'too_few_points', 'degenerate_input', 'no_model' or 'no_motion'.
         stats: iterations, models_evaluated, samples_rejected, models_rejected, sprt_rejections, lo_runs,
-            samples_scored, filter_batches, samples_filtered (examined samples that came from the filter's batches),
+            samples_scored, filter_batches, filter_guided_batches (of those, drawn from the correspondences' votes),
+            samples_filtered (examined samples that came from the filter's batches),
             filter_precision (NeFSAC), sampler, inlier_ratio and seconds per stage (seconds_total, _sampling,
             _solver, _scoring, _lo, _refine, _filter).
     """

@@ -60,6 +60,61 @@ void RankedSampler::set_batch(int batch, int keep) {
   keep_ = std::min(std::max(1, keep), batch_);
 }
 
+void RankedSampler::set_guided(bool on, int n) {
+  guided_ = on && n > m_;
+  if (guided_ && n_ != n) {
+    n_ = n;
+    votes_.assign(size_t(n), 0.0f);
+    seen_.assign(size_t(n), 0.0f);
+    alias_prob_.assign(size_t(n), 0.0);
+    alias_idx_.assign(size_t(n), 0);
+    small_.reserve(size_t(n));
+    large_.reserve(size_t(n));
+    weight_.assign(size_t(n), 0.0);
+  }
+}
+
+// Vose's alias method (M. D. Vose, "A linear algorithm for generating random numbers with a given distribution",
+// IEEE TSE 1991): O(n) to build, O(1) per draw.
+void RankedSampler::build_alias() {
+  const int n = n_;
+  double total = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const double r = (double(votes_[i]) + 0.5) / (double(seen_[i]) + 0.5 * kVoteRate);
+    weight_[i] = r * r;  // kVotePower = 2
+    total += weight_[i];
+  }
+  const double mix = kVoteUniform / n, scale = (1.0 - kVoteUniform) / total;
+  small_.clear();
+  large_.clear();
+  for (int i = 0; i < n; ++i) {
+    weight_[i] = (weight_[i] * scale + mix) * n;  // mean 1
+    (weight_[i] < 1.0 ? small_ : large_).push_back(i);
+  }
+  while (!small_.empty() && !large_.empty()) {
+    const int s = small_.back(), l = large_.back();
+    small_.pop_back();
+    alias_prob_[s] = weight_[s];
+    alias_idx_[s] = l;
+    weight_[l] -= 1.0 - weight_[s];
+    if (weight_[l] < 1.0) { large_.pop_back(); small_.push_back(l); }
+  }
+  for (int i : large_) { alias_prob_[i] = 1.0; alias_idx_[i] = i; }
+  for (int i : small_) { alias_prob_[i] = 1.0; alias_idx_[i] = i; }  // rounding leftovers
+}
+
+void RankedSampler::draw_guided(Rng& rng, int* idx) const {
+  for (int i = 0; i < m_; ++i) {
+    for (;;) {
+      const int c0 = int(rng.uniform(uint32_t(n_)));
+      const int c = rng.uniform01() < alias_prob_[c0] ? c0 : alias_idx_[c0];
+      bool dup = false;
+      for (int j = 0; j < i; ++j) dup |= (idx[j] == c);
+      if (!dup) { idx[i] = c; break; }
+    }
+  }
+}
+
 void RankedSampler::refill(Rng& rng) {
   // The buffers are sized at the first batch, for the largest batch seen (the constructor's, which the adaptive
   // filter never exceeds): a call whose filter never switches on does not pay for them (280 KB at N = 10,000, zeroed:
@@ -69,31 +124,63 @@ void RankedSampler::refill(Rng& rng) {
     pool_.resize(size_t(capacity_) * m_);
     scores_.resize(capacity_);
     order_.resize(capacity_);
+    examined_.reserve(capacity_);
   }
   // Timed from the draws on: drawing N base samples is part of a batch's cost (~8% of it for E at 0.25 us a score).
   const auto t0 = std::chrono::steady_clock::now();
-  for (int b = 0; b < batch_; ++b) base_->next(rng, &pool_[size_t(b) * m_]);
+  // Guided: the first half of the batch from the vote weights, the second from the base sampler; each half is
+  // ranked on its own and the examined samples alternate between the two, so guided samples (which the network
+  // tends to like, being built from points it liked) never crowd the base samples out of the top k, and only
+  // the base half votes, so the weights cannot feed on themselves.
+  const bool guide = guided_ && votes_recorded_;
+  const int ng = guide ? batch_ / 2 : 0;
+  if (guide) {
+    build_alias();
+    for (int b = 0; b < ng; ++b) draw_guided(rng, &pool_[size_t(b) * m_]);
+    ++guided_batches_;
+  }
+  for (int b = ng; b < batch_; ++b) base_->next(rng, &pool_[size_t(b) * m_]);
   ranker_->score(pool_.data(), batch_, scores_.data());
   std::iota(order_.begin(), order_.begin() + batch_, 0);
   // Best k in decreasing score; ties by draw order so the result is deterministic. A NaN score (the network
   // overflowing float32 on extreme coordinates) ranks last: NaN in the comparison breaks the strict weak order.
   const float* s = scores_.data();
   auto key = [s](int i) { const float v = s[i]; return v == v ? v : -std::numeric_limits<float>::infinity(); };
-  std::partial_sort(order_.begin(), order_.begin() + keep_, order_.begin() + batch_, [&key](int a, int b) {
+  auto better = [&key](int a, int b) {
     const float ka = key(a), kb = key(b);
     return ka > kb || (ka == kb && a < b);
-  });
+  };
+  const int nb = batch_ - ng;                                   // base samples, at order_[ng, batch_)
+  const int kg = guide ? std::min(ng, keep_ / 2) : 0;           // examined guided samples
+  const int kb = std::min(nb, keep_ - kg);                      // examined base samples
+  const int voters = guided_ ? std::min(nb, std::max(1, nb / kVoteRate)) : 0;
+  if (kg > 0) std::partial_sort(order_.begin(), order_.begin() + kg, order_.begin() + ng, better);
+  std::partial_sort(order_.begin() + ng, order_.begin() + ng + std::max(kb, voters), order_.begin() + batch_, better);
+  if (guided_) {
+    for (size_t j = size_t(ng) * m_, e = size_t(batch_) * m_; j < e; ++j) seen_[pool_[j]] += 1.0f;
+    for (int r = 0; r < voters; ++r) {
+      const int* smp = &pool_[size_t(order_[ng + r]) * m_];
+      for (int i = 0; i < m_; ++i) votes_[smp[i]] += 1.0f;
+    }
+    votes_recorded_ = true;
+  }
+  // The examined order: base and guided alternating (base first), into examined_.
+  examined_.clear();
+  for (int r = 0; r < std::max(kg, kb); ++r) {
+    if (r < kb) examined_.push_back(order_[ng + r]);
+    if (r < kg) examined_.push_back(order_[r]);
+  }
   seconds_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   scored_ += batch_;
   ++batches_;
   cursor_ = 0;
-  available_ = keep_;
+  available_ = int(examined_.size());
 }
 
 void RankedSampler::next(Rng& rng, int* idx) {
   if (ranker_ == nullptr) { base_->next(rng, idx); return; }
   if (cursor_ >= available_) refill(rng);
-  const int* src = &pool_[size_t(order_[cursor_++]) * m_];
+  const int* src = &pool_[size_t(examined_[cursor_++]) * m_];
   for (int i = 0; i < m_; ++i) idx[i] = src[i];
 }
 

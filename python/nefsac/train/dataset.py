@@ -26,6 +26,7 @@ height. A :class:`Pool` holds ``inputs`` (N, m, 4) float32, the raw errors, and 
 from __future__ import annotations
 
 import os
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
@@ -287,18 +288,33 @@ def synthetic_pairs(domain: str, count: int, seed: int = 0) -> List[PairRecord]:
     return out
 
 
+PHOTO_TEST_MODULUS = 10
+
+
+def photo_pose_split(name: str) -> str:
+    """'test' for the YFCC / MegaDepth relative poses held out of every training pool (a stable hash of the pose's
+    name: crc32 % 10 == 0, about 450 of 4,500), else 'train'."""
+    return "test" if zlib.crc32(name.encode()) % PHOTO_TEST_MODULUS == 0 else "train"
+
+
 def pose_pairs(domain: str, count: int, seed: int = 0, gaps: Iterable[int] = range(1, 13),
                inlier_ratio: Optional[Tuple[float, float]] = None,
-               points: Optional[Tuple[int, int]] = None) -> List[PairRecord]:
+               points: Optional[Tuple[int, int]] = None, split: str = "train") -> List[PairRecord]:
     """Real motion + synthetic structure: KITTI 02-10 except 06 (driving), YFCC + MegaDepth (photo).
-    ``inlier_ratio`` / ``points``: (lo, hi) ranges instead of the domain's (e.g. hard, low-inlier pairs)."""
+    ``inlier_ratio`` / ``points``: (lo, hi) ranges instead of the domain's (e.g. hard, low-inlier pairs).
+    ``split`` ('train' | 'test' | 'all'): photo poses only (:func:`photo_pose_split`; driving's test data is
+    KITTI 06, never among these trajectories)."""
     from ..data.poses_only import load_poses_only, synthetic_from_pose  # noqa: PLC0415
+    if split not in ("train", "test", "all"):
+        raise ValueError(f"split must be 'train', 'test' or 'all', got {split!r}")
     rng = np.random.default_rng([seed, 23])
     if domain == "driving":
         seqs = [2, 3, 4, 5, 7, 8, 9, 10]
         poses = list(load_poses_only("kitti", sequences=seqs, gaps=list(gaps), stride=7))
     else:
         poses = list(load_poses_only("yfcc")) + list(load_poses_only("megadepth"))
+        if split != "all":
+            poses = [p for p in poses if photo_pose_split(p.name) == split]
     if not poses:
         return []
     pick = rng.choice(len(poses), size=min(count, len(poses)), replace=False)

@@ -25,6 +25,7 @@ void run_robust(Problem& problem, const PairInput& in, const Correspondences& d,
   if (samplers.ranked) {
     res->stats.samples_scored = samplers.ranked->samples_scored();
     res->stats.filter_batches = samplers.ranked->batches();
+    res->stats.filter_guided_batches = samplers.ranked->guided_batches();
     res->stats.samples_filtered = ransac.samples_filtered();
     res->stats.seconds_filter = samplers.ranked->seconds_scoring() + ransac.filter_setup_seconds();
   }

@@ -41,6 +41,7 @@ struct RansacOptions {
   int filter_batch = 10000;      // N: samples drawn and scored per batch
   int filter_keep = 500;         // k: best samples of a batch that are examined, in order
   FilterMode filter_mode = FilterMode::Adaptive;
+  bool filter_guided = true;     // adaptive, uniform base: scarce all-inlier samples -> vote-guided batches
   FilterPrecision filter_precision = FilterPrecision::Auto;  // read by the NetworkRankerFactory of the bindings
 
   // Empty when valid, else the name of the first bad option and why.

@@ -308,7 +308,7 @@ class Ransac {
     last_steer_ = it;
     RankedSampler& rs = *filter_.ranked;
     const int keep = opt_.filter_keep, batch = opt_.filter_batch;
-    bool on;
+    bool on, guide = false;
     int k = keep, N = batch;
     if (opt_.filter_mode == FilterMode::Fixed) {
       on = true;
@@ -352,6 +352,9 @@ class Ransac {
         const double unit = examined_count_ > 0 ? budget_seconds() / double(opt_.max_iterations) : c_sample;
         const bool scarce = (!have || uncapped_needed_ > kScarceCountFactor * opt_.max_iterations) &&
                             unit > kScarceCostRatio * c_score;
+        // Scarce and uniform base: the batches after the first are drawn from the correspondences' votes
+        // (RankedSampler::set_guided): at inlier ratio 0.1 a uniform batch of 10,000 holds ~0.1 all-inlier samples.
+        guide = scarce && opt_.filter_guided && prosac_order_ == nullptr;
         const int64_t doubling = std::min<int64_t>(20, rs.batches());
         const int64_t grow = scarce ? kScarceKeep : int64_t(64) << doubling;
         const int64_t want = have ? std::min<int64_t>(grow, int64_t(rem_u / kFilterBatchGain)) : grow;
@@ -394,6 +397,7 @@ class Ransac {
       }
       if (!ranker_) { filter_.ranked = nullptr; return; }
       rs.set_batch(N, k);
+      rs.set_guided(guide, d_.n);
     }
     rs.set_ranker(on ? ranker_ : nullptr);
   }

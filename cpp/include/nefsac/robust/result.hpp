@@ -38,6 +38,7 @@ struct Stats {
   int64_t degenerate_samples = 0;   // F: 7-point samples flagged by DEGENSAC
   int64_t samples_scored = 0;     // NeFSAC: samples scored by the network
   int64_t filter_batches = 0;     // NeFSAC: batches drawn
+  int64_t filter_guided_batches = 0;  // NeFSAC: of those, drawn from the correspondences' votes
   int64_t samples_filtered = 0;   // NeFSAC: examined samples that came from the filter's ranked batches
   double inlier_ratio = 0.0;      // of the returned model
   double seconds_total = 0.0;

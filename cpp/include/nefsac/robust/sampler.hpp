@@ -4,7 +4,10 @@
 //    samples from a growing top-n of the points sorted by decreasing quality.
 //  - RankedSampler: the NeFSAC hook. Draws a batch of N samples from a base sampler, ranks them with a
 //    SampleRanker (the neural filter) and hands out the best k in decreasing score. With no ranker it is a
-//    pass-through (the do-nothing default).
+//    pass-through (the do-nothing default). Guided batches (set_guided; beyond the paper): the top 1/kVoteRate
+//    of each batch's base-sampler samples votes for their correspondences; later batches draw half their samples
+//    from per-correspondence weights built from the votes (Vose's alias method), rank the two halves apart and
+//    hand out their best alternately (see refill).
 #pragma once
 #include <cstdint>
 #include <vector>
@@ -77,12 +80,24 @@ class RankedSampler final : public Sampler {
   bool exhausted() const { return cursor_ >= available_; }
   // Changes N and k for the next batch (the adaptive filter uses this).
   void set_batch(int batch, int keep);
+  // Guided batches: from the next batch on (once a batch has voted), draw from the vote weights, n points.
+  void set_guided(bool on, int n);
+  bool guided() const { return guided_; }
+  int64_t guided_batches() const { return guided_batches_; }
   int64_t samples_scored() const { return scored_; }
   int64_t batches() const { return batches_; }
+  // Voting: the top 1/kVoteRate of a batch's base samples vote for their points; weight_i = (votes_i + 1/2) /
+  // (appearances_i + kVoteRate / 2) (the base rate 1/kVoteRate when a point has no record), raised to
+  // kVotePower, mixed with kVoteUniform of the uniform distribution so that no point's weight vanishes.
+  static constexpr int kVoteRate = 40;
+  static constexpr double kVotePower = 2.0;
+  static constexpr double kVoteUniform = 0.3;
   double seconds_scoring() const { return seconds_; }  // the batches: drawing N samples, scoring, ranking
 
  private:
   void refill(Rng& rng);
+  void build_alias();
+  void draw_guided(Rng& rng, int* idx) const;
   Sampler* base_;
   SampleRanker* ranker_;
   int m_, batch_, keep_;
@@ -90,9 +105,17 @@ class RankedSampler final : public Sampler {
   std::vector<int> pool_;       // batch * m
   std::vector<float> scores_;   // batch
   std::vector<int> order_;      // batch
+  std::vector<int> examined_;   // keep: the order in which the kept samples are handed out
   int cursor_ = 0, available_ = 0;
-  int64_t scored_ = 0, batches_ = 0;
+  int64_t scored_ = 0, batches_ = 0, guided_batches_ = 0;
   double seconds_ = 0.0;
+  // Guidance (allocated at the first set_guided(true, n)).
+  bool guided_ = false, votes_recorded_ = false;
+  int n_ = 0;
+  std::vector<float> votes_, seen_;     // per point: top-fraction votes, appearances in scored batches
+  std::vector<double> alias_prob_;      // Walker / Vose alias table of the weights
+  std::vector<int> alias_idx_, small_, large_;
+  std::vector<double> weight_;
 };
 
 }  // namespace nefsac
