@@ -54,6 +54,8 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            N = min(filter_batch, 40 k) (kAdaptiveRate); while all-inlier samples are scarce and examining is
 //            dear (kScarceRate), k = 64 and N = min(filter_batch, min(160, 40 * 2^b) k), and a model-less start
 //            credits the filter with min(16, N / k) (kFilterBatchGain) instead of kFilterPriorGain.
+//            Scarce with a uniform base (and filter_guided): the batches after the first are guided
+//            (RankedSampler::set_guided): half drawn from the correspondences' votes, the halves ranked apart.
 //            Budget: max_iterations is spent in time, as max_iterations samples at the measured cost of an
 //            unfiltered examined sample (LO and the network apart; budget_seconds): a batch shrinks to fit what
 //            is left, and the run stops when it is spent, so the filter never makes a run much slower than the
@@ -81,6 +83,15 @@ constexpr int64_t kAdaptiveRate = 40;
 // (two photo pairs lost at 0.3); shallow and deep batches alternating (25 / 25 / 31); scarce from the plain
 // max_iterations count (p_r < 7e-4: E generic pairs at 0.3 whose filter ranks the good samples below its top
 // 1/160 took 2-5x longer).
+// Guided batches (filter_guided, beyond the paper): at p_r ~1e-5 even a perfect ranking finds ~0.1 all-inlier
+// samples in a batch of 10,000, but the points of its top-ranked samples are inliers far more often than chance,
+// so the votes of the base samples' top 1/40 make a sampling distribution whose inlier mass grows batch after
+// batch (synthetic E at 0.1: 0.10 -> 0.2-0.3 over six batches of 10,000). Measured (uniform base, 40 pairs per
+// scene, seeds 200-239, AUC@10 generic / photo / driving): 41.6 / 42.2 / 60.7 unguided -> 47.0 / 58.1 / 63.0
+// (pairs over 5 degrees 21 / 22 / 10 -> 20 / 14 / 11). Tried: the whole batch guided (27 / 46 / 83: guided
+// samples, built from points the network liked, crowd the top k, and where the network errs, as E_photo on
+// generic scenes, the weights collapse onto outliers); a quarter guided, ranked together (37 / 46 / 84); halves
+// ranked apart but both voting (32 / 50 / 86: the guided half's votes feed on themselves).
 constexpr int64_t kScarceRate = 160;
 constexpr int64_t kScarceKeep = 64;
 // Between the two: E's 5-point samples cost 20-30 bf16 scores (10 in float32), F's 7-point ones 3-5.
