@@ -144,3 +144,22 @@ def test_recipes_cli_rejects_bad_photo_base(tmp_path, spec):
         recipes.main(["--problem", "E", "--domain", "photo", "--init", str(tmp_path / "ck.pt"), "--base-pool", spec,
                       "--rounds", "1:0.1-0.2", "--minutes", "0.01", "--workdir", str(tmp_path), "--out",
                       str(tmp_path / "o.npz")])
+
+
+def test_set_branch_exponents_scales_only_the_exponents(tmp_path):
+    """The calibration helper multiplies the aggregation exponents per branch, keeps every other array and the
+    learned exponents in the metadata, and the ranking follows the new exponents."""
+    from nefsac.train import recipes
+    src = SampleFilter.load("F_driving")
+    out = recipes.set_branch_exponents(str(src.path), str(tmp_path / "cal.npz"), (1.0, 0.0, 0.5), note="test")
+    cal = SampleFilter.load(out)
+    want = src.aggr_weights * np.array([1.0, 0.0, 0.5], dtype=np.float32)
+    assert np.allclose(cal.aggr_weights, want) and cal.meta["calibration"]["scale"] == [1.0, 0.0, 0.5]
+    assert np.allclose(cal.meta["calibration"]["learned_aggr_weights"], src.aggr_weights)
+    x = np.random.default_rng(0).uniform(-1, 1, (64, 7, 4)).astype(np.float32)
+    br = cal.branches(x)
+    assert np.allclose(br, src.branches(x), rtol=1e-5)  # the branches are untouched
+    logp = np.log(br) @ want.astype(np.float64)
+    assert np.allclose(cal.score(x), logp, rtol=1e-4, atol=1e-4)  # score() is the log of the product
+    with pytest.raises(ValueError, match="scale"):
+        recipes.set_branch_exponents(str(src.path), str(tmp_path / "bad.npz"), (1.0, -1.0, 1.0), note="x")

@@ -30,7 +30,8 @@ import time
 from pathlib import Path
 from typing import List, Optional, Sequence, Tuple
 
-__all__ = ["hard_motion_pool", "real_kitti_pool", "photo_base_pool", "checkpoint_from_export", "curriculum", "main"]
+__all__ = ["hard_motion_pool", "real_kitti_pool", "photo_base_pool", "checkpoint_from_export", "set_branch_exponents",
+           "curriculum", "main"]
 
 
 def real_kitti_pool(problem: str, frames=(0, 30), samples_per_pair: int = 1024, seed: int = 7, threads: int = 1):
@@ -68,6 +69,27 @@ def checkpoint_from_export(npz: str, out: str) -> str:
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     torch.save({"state_dict": net.state_dict()}, out)
     return out
+
+
+def set_branch_exponents(npz: str, out: str, scale: Sequence[float], note: str, date: str = "") -> str:
+    """A copy of an exported model whose aggregation exponents w (``aggr_weights``) are multiplied by ``scale``
+    per branch (Sampson, pose, expert), the learned ones kept in the metadata (``calibration``). The product
+    prod B_i^w_i is trained against the labels' product; the sampler ranks by it. Used on the photo models:
+    their pose branch (w_1 ~0.35-0.43) ranked the all-inlier samples 2-4x worse at deep fractions than the
+    Sampson branch alone (see the model cards). Needs no torch."""
+    import numpy as np  # noqa: PLC0415
+
+    from ..filter import load_weights, save_weights  # noqa: PLC0415
+    if len(scale) != 3 or not all(float(x) >= 0.0 for x in scale):
+        raise ValueError("scale must be three non-negative factors (Sampson, pose, expert)")
+    arrays, meta = load_weights(npz)
+    arrays = dict(arrays)
+    learned = [float(x) for x in arrays["aggr_weights"]]
+    arrays["aggr_weights"] = (arrays["aggr_weights"] * np.asarray(scale, dtype=np.float32)).astype(np.float32)
+    meta = dict(meta)
+    meta["calibration"] = {"learned_aggr_weights": learned, "scale": [float(x) for x in scale], "note": note,
+                           "date": date}
+    return str(save_weights(out, arrays, meta))
 
 
 def hard_motion_pool(problem: str, pairs: int, inlier_ratio: Tuple[float, float], domain: str = "driving",
