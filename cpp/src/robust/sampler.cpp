@@ -77,11 +77,12 @@ void RankedSampler::set_guided(bool on, int n) {
 // Vose's alias method (M. D. Vose, "A linear algorithm for generating random numbers with a given distribution",
 // IEEE TSE 1991): O(n) to build, O(1) per draw.
 void RankedSampler::build_alias() {
+  static_assert(kVotePower == 2.0, "the weights below are squared");
   const int n = n_;
   double total = 0.0;
   for (int i = 0; i < n; ++i) {
     const double r = (double(votes_[i]) + 0.5) / (double(seen_[i]) + 0.5 * kVoteRate);
-    weight_[i] = r * r;  // kVotePower = 2
+    weight_[i] = r * r;
     total += weight_[i];
   }
   const double mix = kVoteUniform / n, scale = (1.0 - kVoteUniform) / total;

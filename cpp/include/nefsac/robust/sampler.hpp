@@ -82,7 +82,6 @@ class RankedSampler final : public Sampler {
   void set_batch(int batch, int keep);
   // Guided batches: from the next batch on (once a batch has voted), draw from the vote weights, n points.
   void set_guided(bool on, int n);
-  bool guided() const { return guided_; }
   int64_t guided_batches() const { return guided_batches_; }
   int64_t samples_scored() const { return scored_; }
   int64_t batches() const { return batches_; }
