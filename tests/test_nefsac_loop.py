@@ -242,7 +242,7 @@ def test_guided_batches_only_while_scarce_with_a_uniform_base():
 def test_guided_batches_find_more_models_at_inlier_ratio_0_1():
     # The effect, seeded, within the same time budget (adaptive mode: the budget is the unfiltered run's time):
     # over 12 synthetic photo pairs at inlier ratio 0.1 (uniform base, the E_photo filter) guidance solves more
-    # pairs to 5 degrees than the unguided filter (7 vs 4-5 here; 40 pairs per scene in the README).
+    # pairs to 5 degrees than the unguided filter (7-8 vs 4-6 here; 80 pairs per scene in the README).
     pairs = [synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=200 + s) for s in range(12)]
 
     def solved(guided):

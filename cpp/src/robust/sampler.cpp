@@ -131,8 +131,8 @@ void RankedSampler::refill(Rng& rng) {
   const auto t0 = std::chrono::steady_clock::now();
   // Guided: the first half of the batch from the vote weights, the second from the base sampler; each half is
   // ranked on its own and the examined samples alternate between the two, so guided samples (which the network
-  // tends to like, being built from points it liked) never crowd the base samples out of the top k, and only
-  // the base half votes, so the weights cannot feed on themselves.
+  // tends to like, being built from points it liked) never crowd the base samples out of the top k; the guided
+  // half's votes count kGuidedVoteWeight, so the weights can sharpen without feeding on themselves.
   const bool guide = guided_ && votes_recorded_;
   const int ng = guide ? batch_ / 2 : 0;
   if (guide) {
@@ -154,15 +154,21 @@ void RankedSampler::refill(Rng& rng) {
   const int nb = batch_ - ng;                                   // base samples, at order_[ng, batch_)
   const int kg = guide ? std::min(ng, keep_ / 2) : 0;           // examined guided samples
   const int kb = std::min(nb, keep_ - kg);                      // examined base samples
-  const int voters = guided_ ? std::min(nb, std::max(1, nb / kVoteRate)) : 0;
-  if (kg > 0) std::partial_sort(order_.begin(), order_.begin() + kg, order_.begin() + ng, better);
+  const int voters = guided_ ? std::min(nb, std::max(1, nb / kVoteRate)) : 0;      // of the base half
+  const int gvoters = guide ? std::min(ng, std::max(1, ng / kVoteRate)) : 0;        // of the guided half
+  if (ng > 0) std::partial_sort(order_.begin(), order_.begin() + std::max(kg, gvoters), order_.begin() + ng, better);
   std::partial_sort(order_.begin() + ng, order_.begin() + ng + std::max(kb, voters), order_.begin() + batch_, better);
   if (guided_) {
-    for (size_t j = size_t(ng) * m_, e = size_t(batch_) * m_; j < e; ++j) seen_[pool_[j]] += 1.0f;
-    for (int r = 0; r < voters; ++r) {
-      const int* smp = &pool_[size_t(order_[ng + r]) * m_];
-      for (int i = 0; i < m_; ++i) votes_[smp[i]] += 1.0f;
-    }
+    // Samples [first, last) of the batch appeared; the top `top` of them (order_[first, first + top)) vote.
+    auto tally = [this](int first, int last, int top, float w) {
+      for (size_t j = size_t(first) * m_, e = size_t(last) * m_; j < e; ++j) seen_[pool_[j]] += w;
+      for (int r = 0; r < top; ++r) {
+        const int* smp = &pool_[size_t(order_[first + r]) * m_];
+        for (int i = 0; i < m_; ++i) votes_[smp[i]] += w;
+      }
+    };
+    tally(ng, batch_, voters, 1.0f);
+    tally(0, ng, gvoters, float(kGuidedVoteWeight));
     votes_recorded_ = true;
   }
   // The examined order: base and guided alternating (base first), into examined_.

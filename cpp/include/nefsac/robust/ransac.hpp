@@ -88,10 +88,11 @@ constexpr int64_t kAdaptiveRate = 40;
 // so the votes of the base samples' top 1/40 make a sampling distribution whose inlier mass grows batch after
 // batch (synthetic E at 0.1: 0.10 -> 0.2-0.3 over six batches of 10,000). Measured (uniform base, 40 pairs per
 // scene, seeds 200-239, AUC@10 generic / photo / driving): 41.6 / 42.2 / 60.7 unguided -> 47.0 / 58.1 / 63.0
-// (pairs over 5 degrees 21 / 22 / 10 -> 20 / 14 / 11). Tried: the whole batch guided (27 / 46 / 83: guided
+// with the base half voting alone -> 50.6 / 58.6 / 73.9 with the guided half's votes at a quarter weight (seeds
+// 300-339: 37.3 / 55.0 / 64.7 -> 51.8 / 64.0 / 70.6). Tried: the whole batch guided (27 / 46 / 83: guided
 // samples, built from points the network liked, crowd the top k, and where the network errs, as E_photo on
-// generic scenes, the weights collapse onto outliers); a quarter guided, ranked together (37 / 46 / 84); halves
-// ranked apart but both voting (32 / 50 / 86: the guided half's votes feed on themselves).
+// generic scenes, the weights collapse onto outliers); a quarter guided, ranked together (37 / 46 / 84); the
+// guided half voting at full weight (32 / 50 / 86: its votes feed on themselves) or at half weight (41 / 57 / 81).
 constexpr int64_t kScarceRate = 160;
 constexpr int64_t kScarceKeep = 64;
 // Between the two: E's 5-point samples cost 20-30 bf16 scores (10 in float32), F's 7-point ones 3-5.

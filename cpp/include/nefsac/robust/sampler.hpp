@@ -5,7 +5,8 @@
 //  - RankedSampler: the NeFSAC hook. Draws a batch of N samples from a base sampler, ranks them with a
 //    SampleRanker (the neural filter) and hands out the best k in decreasing score. With no ranker it is a
 //    pass-through (the do-nothing default). Guided batches (set_guided; beyond the paper): the top 1/kVoteRate
-//    of each batch's base-sampler samples votes for their correspondences; later batches draw half their samples
+//    of each batch's base-sampler samples votes for their correspondences (a guided half's top, a quarter vote
+//    each); later batches draw half their samples
 //    from per-correspondence weights built from the votes (Vose's alias method), rank the two halves apart and
 //    hand out their best alternately (see refill).
 #pragma once
@@ -85,12 +86,15 @@ class RankedSampler final : public Sampler {
   int64_t guided_batches() const { return guided_batches_; }
   int64_t samples_scored() const { return scored_; }
   int64_t batches() const { return batches_; }
-  // Voting: the top 1/kVoteRate of a batch's base samples vote for their points; weight_i = (votes_i + 1/2) /
+  // Voting: the top 1/kVoteRate of a batch's base samples vote for their points (the guided half's top with
+  // weight kGuidedVoteWeight); weight_i = (votes_i + 1/2) /
   // (appearances_i + kVoteRate / 2) (the base rate 1/kVoteRate when a point has no record), raised to
   // kVotePower, mixed with kVoteUniform of the uniform distribution so that no point's weight vanishes.
   static constexpr int kVoteRate = 40;
   static constexpr double kVotePower = 2.0;
   static constexpr double kVoteUniform = 0.3;
+  // The guided half's votes count this much (1: they feed on themselves; 0: the base half alone).
+  static constexpr double kGuidedVoteWeight = 0.25;
   double seconds_scoring() const { return seconds_; }  // the batches: drawing N samples, scoring, ranking
 
  private:
