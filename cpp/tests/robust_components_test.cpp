@@ -124,7 +124,7 @@ struct InlierCountRanker : SampleRanker {
 int all_inlier(const int* s, int m, int n_in) { for (int i = 0; i < m; ++i) if (s[i] >= n_in) return 0; return 1; }
 }  // namespace
 
-TEST_CASE("guided batches draw from the base half's votes: more all-inlier samples, base samples still examined") {
+TEST_CASE("guided batches draw from the votes: more all-inlier samples, base samples still examined") {
   const int n = 1000, n_in = 100, m = 5, N = 4000, k = 200;  // inlier ratio 0.1
   UniformSampler base(n, m);
   InlierCountRanker rk(m, n_in);

@@ -293,7 +293,7 @@ PHOTO_TEST_MODULUS = 10
 
 def photo_pose_split(name: str) -> str:
     """'test' for the YFCC / MegaDepth relative poses held out of every training pool (a stable hash of the pose's
-    name: crc32 % 10 == 0, about 450 of 4,500), else 'train'."""
+    name: crc32 % 10 == 0, 424 of the 4,500), else 'train'."""
     return "test" if zlib.crc32(name.encode()) % PHOTO_TEST_MODULUS == 0 else "train"
 
 
