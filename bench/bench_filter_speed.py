@@ -8,9 +8,10 @@ Times, for 10,000 E (m = 5) and F (m = 7) samples drawn from 2,000 correspondenc
 Native code is single-threaded. Figures: best and median wall clock over repeats, and the median thread CPU
 time (robust to preemption on this shared machine; the percentages of peak are given for both).
 The fp32 FMA peak comes from bench/fma_peak.cpp (built here with g++ -O3 -march=native): 16 independent
-vector FMA chains in ~1 ms bursts, best of many, in GFMA/s (multiply-adds per second; FLOP/s = 2x).
+vector FMA chains in ~1 ms bursts, best of many, in GFMA/s (multiply-adds per second; FLOP/s = 2x), sampled
+before, after and between the native timings (this host's clock drifts: see PeakProbe).
 
-Usage: PYTHONPATH=python .venv/bin/python bench/bench_filter_speed.py [--repeats 15] [--samples 10000]
+Usage: PYTHONPATH=python .venv/bin/python bench/bench_filter_speed.py [--repeats 30] [--samples 10000]
 Writes bench/results/filter_speed.md.
 """
 from __future__ import annotations
@@ -38,28 +39,43 @@ from nefsac.filter import SampleFilter  # noqa: E402
 REF_DIR = Path(os.environ.get("NEFSAC_REFERENCE_DIR", "/work/shared/reference/nefsac-original"))
 
 
-def fma_peak(runs: int = 3) -> tuple[float, float, str]:
-    """(best wall-clock GFMA/s, best thread-CPU-clock GFMA/s, raw line) over runs x 100 bursts of ~1-2 ms (the
-    length of one timed network call: long bursts on a shared machine rarely get a clean window)."""
-    src = HERE / "fma_peak.cpp"
-    with tempfile.TemporaryDirectory() as d:
-        exe = Path(d) / "fma_peak"
-        subprocess.run(["g++", "-O3", "-march=native", "-o", str(exe), str(src)], check=True)
-        best, best_cpu, line = 0.0, 0.0, ""
-        for _ in range(runs):
-            out = subprocess.run([str(exe), "500000", "100"], check=True, capture_output=True, text=True).stdout
-            g = float(re.search(r"best_gfma_per_s=([0-9.]+)", out).group(1))  # best wall-clock rate
-            c = float(re.search(r"cpu_clock_gfma_per_s=([0-9.]+)", out).group(1))
-            best_cpu = max(best_cpu, c)
-            if g > best:
-                best, line = g, out.strip()
-    return best, best_cpu, line
+class PeakProbe:
+    """The single-core fp32 FMA peak, sampled all through the run: bench/fma_peak.cpp (built here with g++ -O3
+    -march=native), bursts of 128M multiply-adds (~1 ms: the length of one timed network call; long bursts on a
+    shared machine rarely get a clean window). ``sample(bursts)`` runs one batch of bursts and keeps the best
+    wall-clock and thread-CPU-clock rates seen so far (GFMA/s). The machine's clock rate drifts on this host (the
+    best burst of a few seconds can read 98 or 124 GFMA/s), so the timings below sample the peak between their
+    repeats too: the best peak and the best network time then come from the same window of time."""
+
+    def __init__(self):
+        self._dir = tempfile.TemporaryDirectory()
+        self.exe = Path(self._dir.name) / "fma_peak"
+        subprocess.run(["g++", "-O3", "-march=native", "-o", str(self.exe), str(HERE / "fma_peak.cpp")], check=True)
+        self.best, self.best_cpu, self.line, self.samples = 0.0, 0.0, "", 0
+        self.window = 0.0  # best wall-clock rate since the last reset (one timed row's window)
+
+    def sample(self, bursts: int = 100) -> None:
+        out = subprocess.run([str(self.exe), "500000", str(bursts)], check=True, capture_output=True, text=True).stdout
+        g = float(re.search(r"best_gfma_per_s=([0-9.]+)", out).group(1))  # best wall-clock rate
+        c = float(re.search(r"cpu_clock_gfma_per_s=([0-9.]+)", out).group(1))
+        self.best_cpu = max(self.best_cpu, c)
+        self.window = max(self.window, g)
+        self.samples += bursts
+        if g > self.best:
+            self.best, self.line = g, out.strip()
 
 
-def timeit(fn, repeats: int, cpu: bool = False):
+def timeit(fn, repeats: int, probe: "PeakProbe | None" = None):
+    """(median wall ms, best wall ms, median thread-CPU ms) over repeats; with a probe, ten peak bursts before
+    every fifth repeat, then an untimed call (the probe's process start evicts the caches the call warmed)."""
     fn()  # warm up
     wall, cput = [], []
-    for _ in range(repeats):
+    if probe is not None:
+        probe.window = 0.0
+    for r in range(repeats):
+        if probe is not None and r % 5 == 0:
+            probe.sample(10)
+            fn()
         c0, t0 = time.thread_time(), time.perf_counter()
         fn()
         wall.append(time.perf_counter() - t0)
@@ -124,10 +140,13 @@ def main():
     ap.add_argument("--out", default=str(HERE / "results" / "filter_speed.md"))
     args = ap.parse_args()
 
-    peak, peak_cpu, peak_line = fma_peak()
-    print(f"fp32 FMA peak (1 core): {peak:.1f} GFMA/s wall, {peak_cpu:.1f} by CPU clock  [{peak_line}]")
+    probe = PeakProbe()
+    for _ in range(3):
+        probe.sample(100)
+    print(f"fp32 FMA peak (1 core) before the timings: {probe.best:.1f} GFMA/s")
 
     rows = []
+    window = {}  # (problem, path) -> the best peak burst sampled while that row was timed
     parity = {}
     bf16_agree = {}
     for problem in ("E", "F"):
@@ -141,21 +160,25 @@ def main():
         nat.set_points(pts)
         B = args.samples
 
-        med, best, cpu = timeit(lambda: nat.score_indices(idx), args.repeats)
+        med, best, cpu = timeit(lambda: nat.score_indices(idx), args.repeats, probe)
         mac = macs_per_sample(m)
         rows.append((problem, "native cached (score_indices)", med, best, cpu, mac, wname))
-        med, best, cpu = timeit(lambda: nat.score_samples(samples), args.repeats)
+        window[rows[-1][:2]] = probe.window
+        med, best, cpu = timeit(lambda: nat.score_samples(samples), args.repeats, probe)
         rows.append((problem, "native direct (score_samples)", med, best, cpu, macs_per_sample(m, direct=True), wname))
+        window[rows[-1][:2]] = probe.window
         med, best, cpu = timeit(lambda: nat.set_points(pts), 10)
         rows.append((problem, f"native set_points ({args.points} points)", med, best, cpu, 0, wname))
         if _core.bfloat16_supported():  # mlp2's second layer in bf16 on the AMX tile unit
             f16 = SampleFilter(filt.arrays, filt.meta, precision="bf16")
             n16 = f16._native
             n16.set_points(pts)
-            med, best, cpu = timeit(lambda: n16.score_indices(idx), args.repeats)
+            med, best, cpu = timeit(lambda: n16.score_indices(idx), args.repeats, probe)
             rows.append((problem, "native cached, bf16 (AMX)", med, best, cpu, mac, wname))
-            med, best, cpu = timeit(lambda: n16.score_samples(samples), args.repeats)
+            window[rows[-1][:2]] = probe.window
+            med, best, cpu = timeit(lambda: n16.score_samples(samples), args.repeats, probe)
             rows.append((problem, "native direct, bf16 (AMX)", med, best, cpu, macs_per_sample(m, direct=True), wname))
+            window[rows[-1][:2]] = probe.window
             a, b = nat.score_indices(idx)[0], n16.score_indices(idx)[0]
             top = max(1, B // 64)
             bf16_agree[problem] = (float(np.median(np.abs(a - b) / (1 + np.abs(a)))),
@@ -182,10 +205,9 @@ def main():
                 rows.append((problem, f"PyTorch {torch.__version__} forward, {threads} thread(s)", med, best,
                              cpu if threads == 1 else float("nan"), macs_per_sample(m), wname))
 
-    peak2, peak_cpu2, line2 = fma_peak()  # again after the runs (the machine is shared): keep the best
-    peak_cpu = max(peak_cpu, peak_cpu2)
-    if peak2 > peak:
-        peak, peak_line = peak2, line2
+    for _ in range(3):  # again after the runs (the machine is shared): keep the best
+        probe.sample(100)
+    peak, peak_cpu, peak_line = probe.best, probe.best_cpu, probe.line
 
     # ---- report -----------------------------------------------------------------------------------------------
     lines = []
@@ -193,13 +215,14 @@ def main():
     lines.append(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs; "
                  f"native code single-threaded (float32, -O3 -march=native).  ")
     lines.append(f"Single-core fp32 FMA peak (bench/fma_peak.cpp: 16 independent AVX-512 FMA chains, bursts of 128M "
-                 f"multiply-adds, best of 2x3x100 before and after the timings): **{peak:.1f} GFMA/s** by the wall "
-                 f"clock ({2 * peak:.1f} GFLOP/s), {peak_cpu:.1f} GFMA/s by the thread CPU clock. `{peak_line}`\n")
+                 f"multiply-adds, the best of {probe.samples} bursts: 3x100 before and 3x100 after the timings, 10 "
+                 f"before every 5th timed native call): **{peak:.1f} GFMA/s** by the wall clock ({2 * peak:.1f} "
+                 f"GFLOP/s), {peak_cpu:.1f} GFMA/s by the thread CPU clock. `{peak_line}`\n")
     lines.append("Multiply-adds per sample: E cached 47,200, F cached 63,584 (2 image orders x (pooled half "
                  "64x32 + m points x 64x64) + head 64x32 + 32x3); the direct path adds the per-point layers.\n")
     lines.append("| problem | path | best ms | median ms | CPU ms (median) | GMAC/s (best) | % of peak (best) "
-                 "| % of peak (CPU) | weights |")
-    lines.append("|---|---|---:|---:|---:|---:|---:|---:|---|")
+                 "| % of window peak | % of peak (CPU) | weights |")
+    lines.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---|")
     torch_cpu, torch_best = {}, {}
     for problem, path, med, best, cpu, mac, wname in rows:
         if path.startswith("PyTorch"):
@@ -208,12 +231,14 @@ def main():
                 torch_cpu[problem] = cpu
         rate = mac * args.samples / (best * 1e-3) * 1e-9 if mac and best == best else float("nan")
         pct = f"{100 * rate / peak:.0f}%" if rate == rate else ""
+        wpk = window.get((problem, path), 0.0)
+        pct_w = f"{100 * rate / wpk:.0f}% of {wpk:.1f}" if rate == rate and wpk > 0 else ""
         rate_cpu = mac * args.samples / (cpu * 1e-3) * 1e-9 if mac and cpu == cpu else float("nan")
         pct_cpu = f"{100 * rate_cpu / peak_cpu:.0f}%" if rate_cpu == rate_cpu else ""
         fmt = lambda v: "" if v != v else f"{v:.2f}"  # noqa: E731
         lines.append(f"| {problem} | {path} | {fmt(best)} | {fmt(med)} | {fmt(cpu)} | "
-                     f"{'' if rate != rate or path.startswith('native set') else f'{rate:.1f}'} | {pct} | {pct_cpu} "
-                     f"| {wname} |")
+                     f"{'' if rate != rate or path.startswith('native set') else f'{rate:.1f}'} | {pct} | {pct_w} | "
+                     f"{pct_cpu} | {wname} |")
     lines.append("")
     for problem in ("E", "F"):
         cached = [r for r in rows if r[0] == problem and r[1].startswith("native cached")]
@@ -240,6 +265,8 @@ def main():
                  f"best-of-runs peak are the comparable pair when the machine is quiet. CPU ms: the calling thread's CPU "
                  f"time (the native work and 1-thread torch run on it, the GIL released), which excludes preemption; "
                  f"'% of peak (CPU)' compares it with the CPU-clock peak and is the robust figure under load. "
+                 f"'% of window peak': against the best peak burst sampled between that row's own repeats (this "
+                 f"host's clock drifts by up to ~25% over minutes: a row timed in a slow phase meets a slow peak). "
                  f"GMAC/s = network multiply-adds / best time.")
     report = "\n".join(lines) + "\n"
     print(report)
