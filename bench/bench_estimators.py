@@ -9,7 +9,8 @@ evaluated; writes bench/results/estimators_<problem>.md and .json.
         [--filter auto | NAME | PATH]
 
 ``--filter auto`` uses the shipped model of each set's domain: driving for KITTI and synthetic driving scenes,
-photo for Strecha, TUM and synthetic photo and generic scenes.
+photo for Strecha, TUM and synthetic photo and generic scenes (the distilled ``*_fast`` models that these names
+resolve to; the ``-w64`` row uses the full-width model they were distilled from).
 """
 from __future__ import annotations
 
@@ -51,6 +52,8 @@ FILTERED = {
     "nefsac-uniform+filter-adaptive": {"sampler": "uniform", "filter_mode": "adaptive"},
     # without the vote-guided batches (filter_guided=False: every batch from the base sampler, as in the paper)
     "nefsac-uniform+filter-adaptive-unguided": {"sampler": "uniform", "filter_mode": "adaptive", "filter_guided": False},
+    # the same with the 64-wide model that the default ('driving' / 'photo': the distilled 32-wide *_fast) learned from
+    "nefsac-uniform+filter-adaptive-w64": {"sampler": "uniform", "filter_mode": "adaptive", "_teacher": True},
     # the same with the network in float32 (the rows above use filter_precision='auto': bf16 on AMX machines)
     "nefsac-uniform+filter-adaptive-fp32": {"sampler": "uniform", "filter_mode": "adaptive", "filter_precision": "fp32"},
     "nefsac-magsac+++filter-adaptive": {"score": "magsac++", "filter_mode": "adaptive"},
@@ -124,10 +127,12 @@ def main(argv=None):
     ours = dict(NEFSAC_E)
     loaded = {}
 
-    def filter_for(set_name: str):
+    def filter_for(set_name: str, teacher: bool = False):
         name = args.filter
         if name == "auto":
             name = "driving" if set_name.startswith(("kitti", "synth-driving")) else "photo"
+        if teacher and name in ("driving", "photo"):
+            name = f"{args.problem}_{name}"  # the full-width model of the domain, not its distilled *_fast
         if name not in loaded:
             loaded[name] = nefsac.SampleFilter.load(name, problem=args.problem)
         return loaded[name]
@@ -146,6 +151,7 @@ def main(argv=None):
         # Pairs outer, methods inner: every method meets the same machine load (the machine is noisy).
         recs = {m: [] for m in methods}
         flt = filter_for(set_name) if args.filter else None
+        flt_teacher = filter_for(set_name, teacher=True) if args.filter else None
         order_rng = np.random.default_rng(12345)
         for p in problems:
             # A seeded random order per pair: the first call on a pair (after the previous pair's peers ran)
@@ -155,7 +161,11 @@ def main(argv=None):
             order = [methods[j] for j in order_rng.permutation(len(methods))]
             for m in order:
                 if m in ours:
-                    cfg = {**ours[m], "filter": flt} if m in FILTERED else ours[m]
+                    if m in FILTERED:
+                        cfg = dict(ours[m])
+                        cfg["filter"] = flt_teacher if cfg.pop("_teacher", False) else flt
+                    else:
+                        cfg = ours[m]
                     R, t, dt, models = run_nefsac(args.problem, cfg, p, args.threshold)
                 else:
                     R, t, dt, models = run_peer(args.problem, m, p, args.threshold)

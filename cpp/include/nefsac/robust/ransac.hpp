@@ -378,6 +378,12 @@ class Ransac {
         const double batches = std::ceil(rem_f / k);
         const double filtered = batches * N * c_score + rem_f * c_sample + (ranker_ ? 0.0 : filter_.setup_seconds);
         on = rem_u > 0 && filtered < rem_u * c_sample;
+        // One batch without an all-inlier sample among its examined ones is weak evidence against a filter the rule
+        // switched on: the first batch examines 64 of 2,560, which hold ~1.6 all-inlier samples at a 1/40 capture
+        // of 0.7 on an inlier-ratio-0.3 pair. Such a filter gets a second batch before the costs may switch it
+        // off (20 generic pairs at 0.3, E_photo_fast: 2 runs went on unfiltered for 7,000-9,000 samples, 5-6x
+        // the time, where a second batch solved them).
+        if (!on && rem_u > 0 && rs.batches() == 1 && filtered_all_inlier_ == 0) on = true;
         // Past the min_iterations floor (easy pairs have stopped there), a count that the remaining budget
         // cannot reach means the unfiltered run would end at max_iterations short of the confidence: the
         // filter is then the only way to reach it, whatever it costs within the same budget.
