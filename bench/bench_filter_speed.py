@@ -34,7 +34,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(ROOT / "python"))
 
 from nefsac import _core  # noqa: E402
-from nefsac.filter import SampleFilter  # noqa: E402
+from nefsac.filter import SampleFilter, available_models  # noqa: E402
 
 REF_DIR = Path(os.environ.get("NEFSAC_REFERENCE_DIR", "/work/shared/reference/nefsac-original"))
 
@@ -184,6 +184,22 @@ def main():
             bf16_agree[problem] = (float(np.median(np.abs(a - b) / (1 + np.abs(a)))),
                                    len(set(np.argsort(-a)[:top]) & set(np.argsort(-b)[:top])) / top)
 
+        # The shipped distilled models (widths 32/32/32: what filter='driving' / 'photo' load), cached path only.
+        for fast in (f"{problem}_driving_fast", f"{problem}_photo_fast"):
+            if fast not in available_models():
+                continue
+            ff = SampleFilter.load(fast)
+            w = ff.widths
+            macf = macs_per_sample(m, w["width1"], w["width2"], w["width_head"])
+            for prec, label in (("fp32", "native cached"), ("bf16", "native cached, bf16 (AMX)")):
+                if prec == "bf16" and not _core.bfloat16_supported():
+                    continue
+                nf = SampleFilter(ff.arrays, ff.meta, precision=prec)._native
+                nf.set_points(pts)
+                med, best, cpu = timeit(lambda: nf.score_indices(idx), args.repeats, probe)
+                rows.append((problem, f"{label}, {fast} (32/32/32)", med, best, cpu, macf, fast))
+                window[rows[-1][:2]] = probe.window
+
         if not args.no_torch:
             import torch
 
@@ -219,7 +235,8 @@ def main():
                  f"before every 5th timed native call): **{peak:.1f} GFMA/s** by the wall clock ({2 * peak:.1f} "
                  f"GFLOP/s), {peak_cpu:.1f} GFMA/s by the thread CPU clock. `{peak_line}`\n")
     lines.append("Multiply-adds per sample: E cached 47,200, F cached 63,584 (2 image orders x (pooled half "
-                 "64x32 + m points x 64x64) + head 64x32 + 32x3); the direct path adds the per-point layers.\n")
+                 "64x32 + m points x 64x64) + head 64x32 + 32x3); the direct path adds the per-point layers; the "
+                 "distilled *_fast models (widths 32/32/32): E 13,408, F 17,504.\n")
     lines.append("| problem | path | best ms | median ms | CPU ms (median) | GMAC/s (best) | % of peak (best) "
                  "| % of window peak | % of peak (CPU) | weights |")
     lines.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---|")

@@ -448,14 +448,15 @@ def test_estimators_cache_loaded_models_and_notice_a_changed_file(tmp_path, monk
 
 
 def test_short_names_take_the_distilled_fast_models():
-    # 'driving' / 'photo' resolve to the distilled 32-wide <problem>_<domain>_fast models (nefsac.train.distill);
+    # 'driving' / 'photo' resolve to the distilled 32-wide <problem>_<domain>_fast models (nefsac.train.distill)
+    # where one ships, else to the full-width model (F photo: its distilled model lost accuracy, not shipped);
     # the full-width models stay loadable by their own names.
-    for problem in ("E", "F"):
-        for domain in ("driving", "photo"):
-            f = SampleFilter.load(domain, problem=problem)
-            assert f.path.name == f"{problem}_{domain}_fast.npz"
-            assert f.widths == {"width1": 32, "width2": 32, "width_head": 32}
-            assert f.meta["training"]["distilled_from"] == f"{problem}_{domain}"
-            full = SampleFilter.load(f"{problem}_{domain}")
-            assert full.widths["width2"] == 64 and f.sample_size == full.sample_size
-            np.testing.assert_allclose(f.aggr_weights, full.aggr_weights, rtol=1e-6)  # the teacher's exponents
+    assert SampleFilter.load("photo", problem="F").path.name == "F_photo.npz"
+    for problem, domain in (("E", "driving"), ("E", "photo"), ("F", "driving")):
+        f = SampleFilter.load(domain, problem=problem)
+        assert f.path.name == f"{problem}_{domain}_fast.npz"
+        assert f.widths == {"width1": 32, "width2": 32, "width_head": 32}
+        assert f.meta["training"]["distilled_from"] == f"{problem}_{domain}"
+        full = SampleFilter.load(f"{problem}_{domain}")
+        assert full.widths["width2"] == 64 and f.sample_size == full.sample_size
+        np.testing.assert_allclose(f.aggr_weights, full.aggr_weights, rtol=1e-6)  # the teacher's exponents

@@ -58,8 +58,9 @@ class RansacOptions:
         sprt_delta, sprt_epsilon: initial SPRT estimates of the bad-model support rate and of the inlier ratio
             (both adapted during the run). Defaults 0.05 and 0.1.
         sprt_time_model: cost of a hypothesis in point verifications (SPRT's t_M). Default 200.
-        filter: NeFSAC sample filter: None, a shipped model name ('driving', 'photo'), a path, or a
-            :class:`nefsac.SampleFilter`. Default None.
+        filter: NeFSAC sample filter: None, a shipped model name ('driving', 'photo': the distilled
+            ``<problem>_<domain>_fast`` model where one ships, else ``<problem>_<domain>``; or a full name such as
+            'E_driving'), a path, or a :class:`nefsac.SampleFilter`. Default None.
         filter_batch: N, samples drawn and scored per batch [samples]. Default 10000.
         filter_keep: k, best-scored samples of a batch examined in order [samples]. Default 500.
         filter_mode: 'fixed' (always N, k) or 'adaptive' (N, k chosen from the run; skips the filter where it
