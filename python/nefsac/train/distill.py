@@ -148,7 +148,7 @@ def distill(teacher, inputs: np.ndarray, config: DistillConfig = DistillConfig()
     params = [p for p in student.parameters() if p.requires_grad]
     opt = torch.optim.Adam(params, lr=cfg.lr)
 
-    def loss_of(idx, train: bool):
+    def loss_of(idx):
         xb, zb, lb = X[idx], Zt[idx], Lt[idx]
         z, ls = student(xb)
         thr = torch.quantile(lb, 0.9)
@@ -175,7 +175,7 @@ def distill(teacher, inputs: np.ndarray, config: DistillConfig = DistillConfig()
         cursor += cfg.batch_size
         student.train()
         opt.zero_grad()
-        loss = loss_of(idx, True)
+        loss = loss_of(idx)
         loss.backward()
         opt.step()
         step += 1
@@ -185,7 +185,7 @@ def distill(teacher, inputs: np.ndarray, config: DistillConfig = DistillConfig()
     student.eval()
     with torch.no_grad():
         vidx = torch.from_numpy(val[:200000])
-        val_loss = float(loss_of(vidx, False))
+        val_loss = float(loss_of(vidx))
         _, ls = student(X[vidx])
         k = max(1, len(vidx) // 40)
         a = set(np.argsort(-Lt[vidx].numpy())[:k].tolist())
