@@ -455,7 +455,9 @@ def test_short_names_take_the_distilled_fast_models():
     for problem, domain in (("E", "driving"), ("E", "photo"), ("F", "driving")):
         f = SampleFilter.load(domain, problem=problem)
         assert f.path.name == f"{problem}_{domain}_fast.npz"
-        assert f.widths == {"width1": 32, "width2": 32, "width_head": 32}
+        narrow = {"width1": 32, "width2": 16, "width_head": 16} if (problem, domain) == ("F", "driving") else \
+            {"width1": 32, "width2": 32, "width_head": 32}
+        assert f.widths == narrow
         assert f.meta["training"]["distilled_from"] == f"{problem}_{domain}"
         full = SampleFilter.load(f"{problem}_{domain}")
         assert full.widths["width2"] == 64 and f.sample_size == full.sample_size
