@@ -51,4 +51,4 @@ def test_student_learns_the_teachers_ranking(tmp_path):
 
 def test_distill_records_rejects_unknown_domain():
     with pytest.raises(ValueError, match="domain"):
-        distill_records("indoor", "E")
+        distill_records("indoor")

@@ -63,7 +63,7 @@ class DistillResult:
     history: List[dict] = field(default_factory=list)
 
 
-def distill_records(domain: str, problem: str, scale: float = 1.0, seed: int = 31) -> list:
+def distill_records(domain: str, scale: float = 1.0, seed: int = 31) -> list:
     """Training pairs of ``domain`` ('photo' or 'driving'); ``scale`` multiplies every count."""
     from .dataset import kitti_pairs, pose_pairs, synthetic_pairs  # noqa: PLC0415
     n = lambda k: max(1, int(round(k * scale)))  # noqa: E731
@@ -225,7 +225,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     a = ap.parse_args(argv)
     tf, teacher = _load_teacher(a.teacher, None)
     t0 = time.time()
-    recs = distill_records(a.domain, tf.problem, scale=a.scale)
+    recs = distill_records(a.domain, scale=a.scale)
     X = distill_inputs(recs, tf.problem, a.samples_per_pair, seed=a.seed)
     print(f"{len(recs)} pairs, {len(X)} samples ({time.time() - t0:.0f} s)")
     cfg = DistillConfig(width2=a.width2, width_head=a.width_head, minutes=a.minutes, max_steps=a.max_steps, lr=a.lr,
