@@ -401,10 +401,12 @@ def test_bf16_precision_ranks_like_fp32():
         assert SampleFilter.load("E_driving", precision="auto").precision == "fp32"
         pytest.skip("no AMX-BF16 on this machine: the fallback is what runs")
     rng = np.random.default_rng(5)
-    for problem, m in (("E", 5), ("F", 7)):
-        f32 = SampleFilter.load(f"{problem}_driving")
-        f16 = SampleFilter.load(f"{problem}_driving", precision="bf16")
-        assert f16.precision == "bf16" and SampleFilter.load(f"{problem}_driving", precision="auto").precision == "bf16"
+    # the full-width models and the distilled ones (widths 32/32/32 and 32/16/16: padded differently for the tiles)
+    for name, m in (("E_driving", 5), ("F_driving", 7), ("E_driving_fast", 5), ("E_photo_fast", 5),
+                    ("F_driving_fast", 7)):
+        f32 = SampleFilter.load(name)
+        f16 = SampleFilter.load(name, precision="bf16")
+        assert f16.precision == "bf16" and SampleFilter.load(name, precision="auto").precision == "bf16"
         pts = (rng.standard_normal((1500, 4)) * 0.4).astype(np.float32)
         idx = rng.integers(0, len(pts), (6400, m)).astype(np.int32)
         a, b = f32.score(pts[idx]), f16.score(pts[idx])
@@ -462,3 +464,22 @@ def test_short_names_take_the_distilled_fast_models():
         full = SampleFilter.load(f"{problem}_{domain}")
         assert full.widths["width2"] == 64 and f.sample_size == full.sample_size
         np.testing.assert_allclose(f.aggr_weights, full.aggr_weights, rtol=1e-6)  # the teacher's exponents
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "python" / "nefsac"
+                                                         / "models").glob("*.npz")))
+def test_every_shipped_model_scores_as_pytorch(name):
+    # native float32 vs the PyTorch forward of the same arrays, whatever the widths (the distilled models are
+    # 32/32/32 and 32/16/16, padded differently from 32/64/32)
+    torch = pytest.importorskip("torch")
+    from nefsac.train.model import NeFSACNet
+
+    f = SampleFilter.load(name)
+    net = NeFSACNet.from_arrays(f.arrays, sample_size=f.sample_size).eval()
+    x = (np.random.default_rng(3).standard_normal((500, f.sample_size, 4)) * 0.5).astype(np.float32)
+    logits, ref = net(torch.from_numpy(x))
+    with torch.no_grad():
+        ref = ref.numpy()
+        br = torch.sigmoid(logits).detach().numpy()
+    np.testing.assert_allclose(f.score(x), ref, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(f.branches(x), br, rtol=1e-5, atol=1e-6)
