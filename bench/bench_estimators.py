@@ -52,7 +52,7 @@ FILTERED = {
     "nefsac-uniform+filter-adaptive": {"sampler": "uniform", "filter_mode": "adaptive"},
     # without the vote-guided batches (filter_guided=False: every batch from the base sampler, as in the paper)
     "nefsac-uniform+filter-adaptive-unguided": {"sampler": "uniform", "filter_mode": "adaptive", "filter_guided": False},
-    # the same with the 64-wide model that the default ('driving' / 'photo': the distilled 32-wide *_fast) learned from
+    # the same with the full-width model that the default ('driving' / 'photo': the distilled *_fast) learned from
     "nefsac-uniform+filter-adaptive-w64": {"sampler": "uniform", "filter_mode": "adaptive", "_teacher": True},
     # the same with the network in float32 (the rows above use filter_precision='auto': bf16 on AMX machines)
     "nefsac-uniform+filter-adaptive-fp32": {"sampler": "uniform", "filter_mode": "adaptive", "filter_precision": "fp32"},
