@@ -115,10 +115,10 @@ def teacher_outputs(teacher, inputs: np.ndarray, batch: int = 65536):
     return np.concatenate(zs).astype(np.float32), np.concatenate(ls).astype(np.float32)
 
 
-def _load_teacher(name_or_path: str, problem: Optional[str]):
+def _load_teacher(name_or_path: str):
     from ..filter import SampleFilter  # noqa: PLC0415
     from .model import NeFSACNet  # noqa: PLC0415
-    filt = SampleFilter.load(name_or_path, problem)
+    filt = SampleFilter.load(name_or_path)
     return filt, NeFSACNet.from_arrays(filt.arrays, filt.sample_size)
 
 
@@ -223,7 +223,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args(argv)
-    tf, teacher = _load_teacher(a.teacher, None)
+    tf, teacher = _load_teacher(a.teacher)
     t0 = time.time()
     recs = distill_records(a.domain, scale=a.scale)
     X = distill_inputs(recs, tf.problem, a.samples_per_pair, seed=a.seed)
