@@ -220,10 +220,10 @@ def test_adaptive_filter_raises_its_rate_while_all_inlier_samples_are_scarce():
     assert st["samples_filtered"] <= 64 * st["filter_batches"], st
 
 
-def test_guided_batches_only_while_scarce_with_a_uniform_base():
-    # E at inlier ratio 0.1, uniform base: all-inlier samples are scarce, so the batches after the first draw half
-    # their samples from the correspondences' votes (filter_guided, the default). Off: none; with PROSAC (match
-    # quality given), in fixed mode, or on an easy pair: none either.
+def test_guided_batches_with_a_uniform_base_only():
+    # E at inlier ratio 0.1, uniform base: the batches after the first draw half their samples from the
+    # correspondences' votes (filter_guided, the default). Off: none; with PROSAC (match quality given), in fixed
+    # mode, or on an easy pair (which never filters): none either.
     p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=1)
     run = lambda **kw: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter="driving", **kw).stats
     st = run(sampler="uniform")
@@ -239,6 +239,20 @@ def test_guided_batches_only_while_scarce_with_a_uniform_base():
     assert e.success and e.stats["filter_guided_batches"] == 0
 
 
+def test_guided_batches_end_f_runs_sooner_at_inlier_ratio_0_35():
+    # Not only while all-inlier samples are scarce: F on driving scenes at inlier ratio 0.35 (KITTI 06 hard's
+    # range), uniform base. The guided half's all-inlier samples count fully towards F's termination
+    # (kGuidedHitWeight 1), so the guided runs stop after fewer batches (2 vs 3-8 here) on as many inliers.
+    for seed in range(4):
+        p = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.35, noise_px=0.5, seed=seed)
+        run = lambda g: nefsac.estimate_fundamental(p.x1, p.x2, sampler="uniform", filter="driving", filter_guided=g)
+        on, off = run(True), run(False)
+        assert on.success and off.success
+        assert on.stats["filter_guided_batches"] >= 1 and off.stats["filter_guided_batches"] == 0
+        assert on.stats["samples_scored"] < off.stats["samples_scored"], (seed, on.stats, off.stats)
+        assert on.num_inliers >= 0.97 * off.num_inliers, seed
+
+
 def test_guided_batches_find_more_models_at_inlier_ratio_0_1():
     # The effect, seeded, within the same time budget (adaptive mode: the budget is the unfiltered run's time):
     # over 12 synthetic photo pairs at inlier ratio 0.1 (uniform base, the E_photo filter) guidance solves more
@@ -249,3 +263,15 @@ def test_guided_batches_find_more_models_at_inlier_ratio_0_1():
         return sum(pose_err(nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo",
                                                       filter_guided=guided), p) < 5.0 for p in pairs)
     assert solved(True) >= solved(False) + 1
+
+
+def test_adaptive_filter_stays_on_until_its_prior_has_had_a_chance():
+    # E, generic scene at inlier ratio 0.3 (seed 22), uniform base, E_photo: the first two batches examine 96 base
+    # samples with a model known and none is all-inlier, where the prior gain (4x p_r = 1.2e-3) expects one in
+    # ~200. The filter stays on and finds its hits (under 1,000 samples examined in all); switched off there, the
+    # run went on unfiltered to ~8,700 samples.
+    p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=22)
+    r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo")
+    assert r.success and r.reason == "converged", r.reason
+    assert r.stats["filter_batches"] >= 3 and r.stats["iterations"] < 1000, r.stats
+    assert pose_err(r, p) < 2.0

@@ -65,9 +65,9 @@ class RansacOptions:
         filter_keep: k, best-scored samples of a batch examined in order [samples]. Default 500.
         filter_mode: 'fixed' (always N, k) or 'adaptive' (N, k chosen from the run; skips the filter where it
             cannot pay). Default 'adaptive'.
-        filter_guided: adaptive mode with uniform sampling: while all-inlier samples are scarce, draw half of
-            each batch after the first from per-correspondence weights that the filter's earlier rankings voted
-            for (beyond the paper; see the README). False draws every batch from the base sampler. Default True.
+        filter_guided: adaptive mode with uniform sampling: draw half of each batch after the first from
+            per-correspondence weights that the filter's earlier rankings voted for (beyond the paper; see the
+            README). False draws every batch from the base sampler. Default True.
         filter_precision: arithmetic of the network's bulk layer inside the estimator: 'fp32', 'bf16' (bfloat16
             inputs, float32 sums, on the AMX tile unit; ~2x faster scoring, the same ranking within noise;
             ValueError where the machine lacks AMX-BF16) or 'auto' (bf16 where available). Default 'auto'.

@@ -21,6 +21,11 @@ class EssentialProblem : ProblemBase {
   static constexpr int kMinimal = 5;
   static constexpr int kNonMinimal = 8;
   static constexpr bool kDegeneracy = false;
+  // A guided sample (RankedSampler::set_guided) counts half a base sample towards termination: guided samples
+  // concentrate on the points the network's votes favour, and where those hold a wrong model's inliers they keep
+  // confirming it (synthetic photo scenes at inlier ratio 0.3, 24 pairs, uniform base: at full weight two runs
+  // stopped on a model with 10% fewer inliers, AUC@10 96.9 unguided -> 95.4; at half weight 97.2, 1.15x faster).
+  static constexpr double kGuidedHitWeight = 0.5;
 
   explicit EssentialProblem(const Correspondences& d) : ProblemBase(d) {}
 

@@ -23,6 +23,10 @@ class FundamentalProblem : ProblemBase {
   static constexpr int kMinimal = 7;
   static constexpr int kNonMinimal = 8;
   static constexpr bool kDegeneracy = true;
+  // A guided sample (RankedSampler::set_guided) counts as a base sample towards termination: F's samples are
+  // cheap to examine and its runs need the hits (KITTI 06 hard, uniform base: median 4.6 ms unguided at inlier
+  // ratios ~0.35, 3.1 ms guided at full weight, 4.1 ms at half weight, AUC@10 96.7-96.9 in all three).
+  static constexpr double kGuidedHitWeight = 1.0;
 
   FundamentalProblem(const Correspondences& d, double h_threshold_cond)
       : ProblemBase(d), h_thr_sq_(h_threshold_cond * h_threshold_cond) {}

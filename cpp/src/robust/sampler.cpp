@@ -135,6 +135,7 @@ void RankedSampler::refill(Rng& rng) {
   // half's votes count kGuidedVoteWeight, so the weights can sharpen without feeding on themselves.
   const bool guide = guided_ && votes_recorded_;
   const int ng = guide ? batch_ / 2 : 0;
+  guided_count_ = ng;
   if (guide) {
     build_alias();
     for (int b = 0; b < ng; ++b) draw_guided(rng, &pool_[size_t(b) * m_]);

@@ -45,7 +45,7 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            while no model is found; c_sample: measured cost per examined sample, LO and the network apart),
 //            with the predicted cost filtered: rem_f examined samples (the same count if they come from the
 //            filter, at the predicted rate (hits + 1) / (K_f + 1 / p_0), p_0 from the inlier fraction of the
-//            examined filtered samples' points, see prior_rate) plus
+//            examined filtered samples' points, see prior_rate; guided samples apart) plus
 //            ceil(rem_f / k) batches of N scored samples (c_score: measured) plus the one-time per-correspondence
 //            feature cache, and filters
 //            only when that is cheaper, or, past min_iterations, when the best model's termination count exceeds
@@ -54,8 +54,9 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            N = min(filter_batch, 40 k) (kAdaptiveRate); while all-inlier samples are scarce and examining is
 //            dear (kScarceRate), k = 64 and N = min(filter_batch, min(160, 40 * 2^b) k), and a model-less start
 //            credits the filter with min(16, N / k) (kFilterBatchGain) instead of kFilterPriorGain.
-//            Scarce with a uniform base (and filter_guided): the batches after the first are guided
-//            (RankedSampler::set_guided): half drawn from the correspondences' votes, the halves ranked apart.
+//            With a uniform base (and filter_guided): the batches after the first are guided
+//            (RankedSampler::set_guided): half drawn from the correspondences' votes, the halves ranked apart;
+//            a guided sample counts Problem::kGuidedHitWeight of a base one in termination and steering.
 //            Budget: max_iterations is spent in time, as max_iterations samples at the measured cost of an
 //            unfiltered examined sample (LO and the network apart; budget_seconds): a batch shrinks to fit what
 //            is left, and the run stops when it is spent, so the filter never makes a run much slower than the
@@ -93,6 +94,11 @@ constexpr int64_t kAdaptiveRate = 40;
 // samples, built from points the network liked, crowd the top k, and where the network errs, as E_photo on
 // generic scenes, the weights collapse onto outliers); a quarter guided, ranked together (37 / 46 / 84); the
 // guided half voting at full weight (32 / 50 / 86: its votes feed on themselves) or at half weight (41 / 57 / 81).
+// Guidance began as a remedy for scarcity only; it helps wherever the filter runs with a uniform base (session
+// 12): F on KITTI 06 hard (inlier ratio ~0.35), median 4.6 -> 3.1 ms at the same AUC@10, F synthetic driving
+// scenes at 0.3 13.0 -> 5.7 ms and AUC@10 80.3 -> 86.1; E synthetic driving / photo at 0.3 5.2 / 6.1 -> 3.8 /
+// 5.3 ms with a half-weight count of the guided hits (estimators/essential.cpp: at full weight two photo runs
+// stopped on a wrong model).
 constexpr int64_t kScarceRate = 160;
 constexpr int64_t kScarceKeep = 64;
 // Between the two: E's 5-point samples cost 20-30 bf16 scores (10 in float32), F's 7-point ones 3-5.
@@ -148,7 +154,7 @@ class Ransac {
 
     const bool adaptive = opt_.filter_mode == FilterMode::Adaptive;
     for (int64_t it = 0; it < opt_.max_iterations; ++it) {
-      const int64_t need = (have && filtered_samples_ > 0) ? std::min(needed, filtered_needed(it)) : needed;
+      const int64_t need = (have && filtered_examined_ > 0) ? std::min(needed, filtered_needed(it)) : needed;
       if (have && it >= std::max<int64_t>(need, opt_.min_iterations)) { res->reason = Reason::Converged; break; }
       if (filter_.ranked) {
         // Adaptive filtering spends max_iterations in time (LO apart): once the network has been used, the run
@@ -186,13 +192,25 @@ class Ransac {
         if (!filtered) { unfiltered_verify_seconds_ += verify; ++unfiltered_verify_count_; }
       };
       if (filtered) {
-        ++filtered_samples_;
+        // A guided sample is worth Problem::kGuidedHitWeight of a base one in the termination count (see
+        // kGuidedHitWeight in estimators/*.cpp). The steering judges the filter on the base samples alone: a
+        // guided half whose votes went astray must not switch off a filter whose base half still finds the
+        // all-inlier samples (E generic scenes at 0.3, one of 24 pairs: off after two batches, then 8,500
+        // unfiltered samples, 6x the unguided run's time).
+        const bool guided = filter_.ranked->last_guided();
+        const double w = guided ? Problem::kGuidedHitWeight : 1.0;
+        ++filtered_examined_;
+        filtered_samples_ += w;
+        base_filtered_ += !guided;
         if (have) {  // all-inlier with respect to the best model so far? (and how many of its points are)
           int in = 0;
           for (int j = 0; j < m; ++j) in += best_mask_[sample[j]] != 0;
-          filtered_all_inlier_ += in == m;
-          filtered_inlier_points_ += in;
-          ++filtered_with_model_;
+          filtered_all_inlier_ += w * (in == m);
+          if (!guided) {
+            base_all_inlier_ += in == m;
+            base_inlier_points_ += in;
+            ++base_with_model_;
+          }
         }
       }
       if (!ok) { ++st.samples_rejected; count_examined(0.0); continue; }
@@ -334,7 +352,8 @@ class Ransac {
       } else {
         // Remaining examined samples: rem_u if they come unfiltered (all-inlier with probability p_r each), rem_f
         // if they come from the filter, with p_f predicted as (hits + 1) / (K_f + 1 / p_0): the prior p_0
-        // (prior_rate) worth one all-inlier sample, then the measured rate of the examined filtered samples. Both from the
+        // (prior_rate) worth one all-inlier sample, then the measured rate of the examined filtered samples (the
+        // base half of guided batches: see the loop). Both from the
         // miss probability of what was examined so far (filtered_needed), never below the min_iterations floor.
         // Without a model yet: the rest of the budget unfiltered, a g0-th of it filtered.
         const double g0 = kFilterPriorGain;
@@ -342,7 +361,7 @@ class Ransac {
         double rem_u, rem_f;
         if (have) {
           const double pr = clamp_p(p_random_);
-          const double pf = clamp_p(std::max(pr, (filtered_all_inlier_ + 1.0) / (filtered_samples_ + 1.0 / prior_rate(pr))));
+          const double pf = clamp_p(std::max(pr, (base_all_inlier_ + 1.0) / (base_filtered_ + 1.0 / prior_rate(pr))));
           rem_u = std::max(floor_left, std::min(double(needed - it), remaining(it, pr)));
           rem_f = std::max(floor_left, std::min(rem_u, remaining(it, pf)));
         } else {
@@ -364,9 +383,11 @@ class Ransac {
         const double unit = examined_count_ > 0 ? budget_seconds() / double(opt_.max_iterations) : c_sample;
         const bool scarce = (!have || uncapped_needed_ > kScarceCountFactor * opt_.max_iterations) &&
                             unit > kScarceCostRatio * c_score;
-        // Scarce and uniform base: the batches after the first are drawn from the correspondences' votes
-        // (RankedSampler::set_guided): at inlier ratio 0.1 a uniform batch of 10,000 holds ~0.1 all-inlier samples.
-        guide = scarce && opt_.filter_guided && prosac_order_ == nullptr;
+        // Uniform base: the batches after the first are drawn half from the correspondences' votes
+        // (RankedSampler::set_guided): at inlier ratio 0.1 a uniform batch of 10,000 holds ~0.1 all-inlier
+        // samples; at 0.3 the guided half raises the rate of all-inlier samples where the network's votes
+        // concentrate on inliers (see kGuidedHitWeight for what it does to termination).
+        guide = opt_.filter_guided && prosac_order_ == nullptr;
         const int64_t doubling = std::min<int64_t>(20, rs.batches());
         const int64_t grow = scarce ? kScarceKeep : int64_t(64) << doubling;
         const int64_t want = have ? std::min<int64_t>(grow, int64_t(rem_u / kFilterBatchGain)) : grow;
@@ -384,6 +405,13 @@ class Ransac {
         // off (20 generic pairs at 0.3, E_photo_fast: 2 runs went on unfiltered for 7,000-9,000 samples, 5-6x
         // the time, where a second batch solved them).
         if (!on && rem_u > 0 && rs.batches() == 1 && filtered_all_inlier_ == 0) on = true;
+        // Likewise while its base samples, examined with a model known, number fewer than the one all-inlier
+        // sample that the prior gain kFilterPriorGain predicts (1 / (g0 p_r)) and hold none: no hit yet is no
+        // evidence against the filter (E generic scenes at 0.3, one pair of 24: off after 96 base samples at
+        // p_r = 1.2e-3, then 8,500 unfiltered ones, 6x the time of a run whose filter went on to find its hits).
+        if (!on && rem_u > 0 && have && rs.batches() >= 1 && base_all_inlier_ == 0 &&
+            double(base_with_model_) * kFilterPriorGain * clamp_p(p_random_) < 1.0)
+          on = true;
         // Past the min_iterations floor (easy pairs have stopped there), a count that the remaining budget
         // cannot reach means the unfiltered run would end at max_iterations short of the confidence: the
         // filter is then the only way to reach it, whatever it costs within the same budget.
@@ -422,7 +450,7 @@ class Ransac {
 
  public:
   SampleRanker* ranker() const { return ranker_; }
-  int64_t samples_filtered() const { return filtered_samples_; }  // examined samples from the ranked batches
+  int64_t samples_filtered() const { return filtered_examined_; }  // examined samples from the ranked batches
   double filter_setup_seconds() const { return setup_seconds_; }
 
  private:
@@ -590,7 +618,7 @@ class Ransac {
     const double accept = opt_.sprt ? sprt_.acceptance_probability() : 1.0;
     const double eps_g = std::min(1.0, std::pow(kFilterPriorGain * pr / accept, 1.0 / m));
     const double a = 2.0 * m;
-    const double eps_f = (double(filtered_inlier_points_) + a * eps_g) / (double(m) * double(filtered_with_model_) + a);
+    const double eps_f = (double(base_inlier_points_) + a * eps_g) / (double(m) * double(base_with_model_) + a);
     return clamp_p(std::pow(eps_f, double(m)) * accept);
   }
   // The point estimate of p_f (never below p_r).
@@ -602,7 +630,7 @@ class Ransac {
   // Examined samples still needed when each next one is all-inlier with probability p (0: may stop now).
   double remaining(int64_t it, double p) const {
     const double pr = clamp_p(p_random_);
-    const double miss = double(it - filtered_samples_) * std::log1p(-pr) +
+    const double miss = double(it - filtered_examined_) * std::log1p(-pr) +
                         double(filtered_samples_) * std::log1p(-filtered_rate(pr));
     const double target = std::log(1.0 - opt_.confidence);
     return miss <= target ? 0.0 : (target - miss) / std::log1p(-clamp_p(p));
@@ -635,7 +663,11 @@ class Ransac {
 
   FilterControl filter_;
   SampleRanker* ranker_ = nullptr;
-  int64_t filtered_samples_ = 0, filtered_all_inlier_ = 0, filtered_inlier_points_ = 0, filtered_with_model_ = 0;
+  int64_t filtered_examined_ = 0;  // examined samples from the ranked batches
+  double filtered_samples_ = 0, filtered_all_inlier_ = 0;  // termination: guided ones weighted (kGuidedHitWeight)
+  // Steering: the examined base-half samples, those all-inlier to the best model, their inlier points, and
+  // those examined with a model known.
+  int64_t base_filtered_ = 0, base_all_inlier_ = 0, base_inlier_points_ = 0, base_with_model_ = 0;
   bool steer_pending_ = false;  // a new best model since the rule last ran
   int64_t last_steer_ = 0;      // the iteration at which it last ran
   int64_t uncapped_needed_ = 0;  // the termination count of the best model before the max_iterations cap

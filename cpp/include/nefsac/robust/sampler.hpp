@@ -84,6 +84,8 @@ class RankedSampler final : public Sampler {
   // Guided batches: from the next batch on (once a batch has voted), draw from the vote weights, n points.
   void set_guided(bool on, int n);
   int64_t guided_batches() const { return guided_batches_; }
+  // Whether the sample handed out last came from a batch's guided half.
+  bool last_guided() const { return cursor_ > 0 && examined_[cursor_ - 1] < guided_count_; }
   int64_t samples_scored() const { return scored_; }
   int64_t batches() const { return batches_; }
   // Voting: the top 1/kVoteRate of a batch's base samples vote for their points (the guided half's top with
@@ -110,6 +112,7 @@ class RankedSampler final : public Sampler {
   std::vector<int> order_;      // batch
   std::vector<int> examined_;   // keep: the order in which the kept samples are handed out
   int cursor_ = 0, available_ = 0;
+  int guided_count_ = 0;        // the current batch's guided half: pool entries [0, guided_count_)
   int64_t scored_ = 0, batches_ = 0, guided_batches_ = 0;
   double seconds_ = 0.0;
   // Guidance (allocated at the first set_guided(true, n)).
