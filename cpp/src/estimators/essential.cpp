@@ -24,7 +24,7 @@ class EssentialProblem : ProblemBase {
   // A guided sample (RankedSampler::set_guided) counts half a base sample towards termination: guided samples
   // concentrate on the points the network's votes favour, and where those hold a wrong model's inliers they keep
   // confirming it (synthetic photo scenes at inlier ratio 0.3, 24 pairs, uniform base: at full weight two runs
-  // stopped on a model with 10% fewer inliers, AUC@10 96.9 unguided -> 95.4; at half weight 97.2, 1.15x faster).
+  // stopped on a model with 10% fewer inliers, AUC@10 96.9 unguided -> 95.4; at half weight 97.2, 1.1x faster).
   static constexpr double kGuidedHitWeight = 0.5;
 
   explicit EssentialProblem(const Correspondences& d) : ProblemBase(d) {}

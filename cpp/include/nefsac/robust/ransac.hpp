@@ -56,7 +56,8 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            credits the filter with min(16, N / k) (kFilterBatchGain) instead of kFilterPriorGain.
 //            With a uniform base (and filter_guided): the batches after the first are guided
 //            (RankedSampler::set_guided): half drawn from the correspondences' votes, the halves ranked apart;
-//            a guided sample counts Problem::kGuidedHitWeight of a base one in termination and steering.
+//            a guided sample counts Problem::kGuidedHitWeight of a base one in termination; the steering
+//            judges the base half alone.
 //            Budget: max_iterations is spent in time, as max_iterations samples at the measured cost of an
 //            unfiltered examined sample (LO and the network apart; budget_seconds): a batch shrinks to fit what
 //            is left, and the run stops when it is spent, so the filter never makes a run much slower than the
@@ -96,8 +97,8 @@ constexpr int64_t kAdaptiveRate = 40;
 // guided half voting at full weight (32 / 50 / 86: its votes feed on themselves) or at half weight (41 / 57 / 81).
 // Guidance began as a remedy for scarcity only; it helps wherever the filter runs with a uniform base (session
 // 12): F on KITTI 06 hard (inlier ratio ~0.35), median 4.6 -> 3.1 ms at the same AUC@10, F synthetic driving
-// scenes at 0.3 13.0 -> 5.7 ms and AUC@10 80.3 -> 86.1; E synthetic driving / photo at 0.3 5.2 / 6.1 -> 3.8 /
-// 5.3 ms with a half-weight count of the guided hits (estimators/essential.cpp: at full weight two photo runs
+// scenes at 0.3 13.2 -> 5.6 ms and AUC@10 80.6 -> 86.7; E synthetic driving / photo at 0.3 5.2 / 6.2 -> 4.0 /
+// 5.6 ms with a half-weight count of the guided hits (estimators/essential.cpp: at full weight two photo runs
 // stopped on a wrong model).
 constexpr int64_t kScarceRate = 160;
 constexpr int64_t kScarceKeep = 64;
