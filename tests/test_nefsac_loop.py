@@ -275,3 +275,17 @@ def test_adaptive_filter_stays_on_until_its_prior_has_had_a_chance():
     assert r.success and r.reason == "converged", r.reason
     assert r.stats["filter_batches"] >= 3 and r.stats["iterations"] < 1000, r.stats
     assert pose_err(r, p) < 2.0
+
+
+def test_f_batches_keep_their_first_size_where_scores_dominate():
+    # F's 7-point samples cost less than the 40 scores each examined one comes with (~1.5 us against ~4 us), so
+    # the adaptive batches keep k = 64 of N = 2,560 instead of doubling (a doubled last batch was mostly scored
+    # for nothing); E's dearer samples keep the doubling.
+    p = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.3, noise_px=0.5, seed=3)
+    st = nefsac.estimate_fundamental(p.x1, p.x2, sampler="uniform", filter="driving").stats
+    assert st["filter_batches"] >= 2, st
+    assert st["samples_scored"] <= 2560 * st["filter_batches"], st
+    assert st["samples_filtered"] <= 64 * st["filter_batches"], st
+    e = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="driving").stats
+    if e["filter_batches"] >= 2:
+        assert e["samples_scored"] > 2560 * e["filter_batches"], e

@@ -26,6 +26,13 @@ class EssentialProblem : ProblemBase {
   // confirming it (synthetic photo scenes at inlier ratio 0.3, 24 pairs, uniform base: at full weight two runs
   // stopped on a model with 10% fewer inliers, AUC@10 96.9 unguided -> 95.4; at half weight 97.2, 1.1x faster).
   static constexpr double kGuidedHitWeight = 0.5;
+  // The adaptive filter's prior gain (robust/ransac.hpp): the precision gain assumed of a filter before its
+  // samples are seen. 4, though the shipped models keep 29-40x the base rate of all-inlier samples in their top
+  // 1/40 on synthetic scenes at inlier ratio 0.3: at 40, E's cost comparison (an examined sample costs ~8 us,
+  // 40 scores ~4.6 us) decides as before, but the evidence shrinks towards the higher prior and the batches come
+  // smaller and more often (synthetic scenes at 0.3, 24 pairs each: mean time generic 6.4 -> 8.3 ms, photo 5.4 ->
+  // 6.7 ms, driving AUC@10 92.5 -> 90.3).
+  static constexpr double kFilterPriorGain = 4.0;
 
   explicit EssentialProblem(const Correspondences& d) : ProblemBase(d) {}
 

@@ -27,6 +27,13 @@ class FundamentalProblem : ProblemBase {
   // cheap to examine and its runs need the hits (KITTI 06 hard, uniform base: median 4.6 ms unguided at inlier
   // ratios ~0.35, 3.1 ms guided at full weight, 4.1 ms at half weight, AUC@10 96.7-96.9 in all three).
   static constexpr double kGuidedHitWeight = 1.0;
+  // The adaptive filter's prior gain (robust/ransac.hpp): the precision gain assumed of a filter before its
+  // samples are seen. The shipped models keep 30-40x the base rate of all-inlier samples in their top 1/40 on
+  // synthetic scenes at inlier ratio 0.3 (F_driving_fast: 33 / 40 / 30 on generic / driving / photo scenes). F's
+  // samples are cheap (~1.5 us against 40 scores at ~0.1 us in bf16), so the cost comparison is close and the
+  // prior decides it: at 4, 34 of the 294 KITTI 06 hard pairs (uniform base) never filtered and ran ~2,700
+  // unfiltered samples (4.7 ms median).
+  static constexpr double kFilterPriorGain = 32.0;
 
   FundamentalProblem(const Correspondences& d, double h_threshold_cond)
       : ProblemBase(d), h_thr_sq_(h_threshold_cond * h_threshold_cond) {}

@@ -50,10 +50,11 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            feature cache, and filters
 //            only when that is cheaper, or, past min_iterations, when the best model's termination count exceeds
 //            max_iterations (unfiltered, the run would end short of the confidence). k = min(filter_keep,
-//            max(16, min(rem_u / 16, 64 * 2^b))) after b batches (64 * 2^b while no model is known),
+//            max(16, min(rem_u / 16, 64 * 2^b))) after b batches (64 * 2^b while no model is known; 64
+//            throughout where a batch's scores cost more than its examined samples, see score_bound),
 //            N = min(filter_batch, 40 k) (kAdaptiveRate); while all-inlier samples are scarce and examining is
 //            dear (kScarceRate), k = 64 and N = min(filter_batch, min(160, 40 * 2^b) k), and a model-less start
-//            credits the filter with min(16, N / k) (kFilterBatchGain) instead of kFilterPriorGain.
+//            credits the filter with min(16, N / k) (kFilterBatchGain) instead of Problem::kFilterPriorGain.
 //            With a uniform base (and filter_guided): the batches after the first are guided
 //            (RankedSampler::set_guided): half drawn from the correspondences' votes, the halves ranked apart;
 //            a guided sample counts Problem::kGuidedHitWeight of a base one in termination; the steering
@@ -62,13 +63,15 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            unfiltered examined sample (LO and the network apart; budget_seconds): a batch shrinks to fit what
 //            is left, and the run stops when it is spent, so the filter never makes a run much slower than the
 //            unfiltered one at its cap.
-constexpr double kFilterPriorGain = 4.0;   // assumed precision gain of a trained filter (measured: 3x-60x)
+// The prior gain g0 (the precision gain assumed of a filter before its samples are seen) is the Problem's
+// kFilterPriorGain (estimators/*.cpp: E 4, F 32).
 constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
 // Adaptive batches keep the top 1/40 of what they score: small batches need a higher rate than the paper's
 // 500 of 10,000 to put as many good samples at the front (measured on a fifth of the KITTI 06 hard pairs, uniform
 // base, before the warm-up became 20: rate 20 gave 3.9x fewer models, 40 gave 6.5x, at the same time; 80 and up
 // made the batches too costly to switch on).
 constexpr int64_t kAdaptiveRate = 40;
+constexpr int64_t kFirstKeep = 64;  // k of the first adaptive batch (N = 40 k = 2,560)
 // While all-inlier samples are scarce (no model yet, or the best model's termination count over
 // kScarceCountFactor x max_iterations: p_r under ~7e-5 for E at confidence 0.999) and an unfiltered sample costs
 // over kScarceCostRatio scores, a batch keeps k = kScarceKeep and its rate N / k doubles from kAdaptiveRate with
@@ -357,7 +360,7 @@ class Ransac {
         // base half of guided batches: see the loop). Both from the
         // miss probability of what was examined so far (filtered_needed), never below the min_iterations floor.
         // Without a model yet: the rest of the budget unfiltered, a g0-th of it filtered.
-        const double g0 = kFilterPriorGain;
+        const double g0 = Problem::kFilterPriorGain;
         const double floor_left = double(std::max<int64_t>(0, opt_.min_iterations - it));
         double rem_u, rem_f;
         if (have) {
@@ -380,7 +383,7 @@ class Ransac {
                                                        : filter_.score_seconds_per_sample;
         // While all-inlier samples are scarce and examining is dear (kScarceRate), k stays at kScarceKeep and the
         // rate doubles with each batch instead; a model-less start then credits the filter with the gain that
-        // rate allows (at most kFilterBatchGain) rather than the prior kFilterPriorGain.
+        // rate allows (at most kFilterBatchGain) rather than the prior Problem::kFilterPriorGain.
         const double unit = examined_count_ > 0 ? budget_seconds() / double(opt_.max_iterations) : c_sample;
         const bool scarce = (!have || uncapped_needed_ > kScarceCountFactor * opt_.max_iterations) &&
                             unit > kScarceCostRatio * c_score;
@@ -390,7 +393,13 @@ class Ransac {
         // concentrate on inliers (see kGuidedHitWeight for what it does to termination).
         guide = opt_.filter_guided && prosac_order_ == nullptr;
         const int64_t doubling = std::min<int64_t>(20, rs.batches());
-        const int64_t grow = scarce ? kScarceKeep : int64_t(64) << doubling;
+        // Where a batch's scores cost more than its examined samples (rate x c_score > unit: F's 7-point samples,
+        // ~1.5 us, against 40 scores at ~0.1 us in bf16), k stays at its first size: a doubled last batch, mostly
+        // unexamined when the run stops, wasted up to half the scoring (F, KITTI 06 hard, uniform base: median
+        // 3.02 -> 2.84 ms, mean 4.00 -> 3.51, AUC@10 96.85 -> 96.87). E's samples (~8 us against ~4.6 us of
+        // scores) keep the doubling: constant batches lost 4.9 AUC@10 on synthetic driving scenes at 0.3.
+        const bool score_bound = double(kAdaptiveRate) * c_score > unit;
+        const int64_t grow = scarce ? kScarceKeep : score_bound ? kFirstKeep : kFirstKeep << doubling;
         const int64_t want = have ? std::min<int64_t>(grow, int64_t(rem_u / kFilterBatchGain)) : grow;
         const int64_t rate = scarce ? std::min<int64_t>(kScarceRate, kAdaptiveRate << doubling) : kAdaptiveRate;
         k = int(std::min<int64_t>(keep, std::max<int64_t>(16, want)));
@@ -407,11 +416,11 @@ class Ransac {
         // the time, where a second batch solved them).
         if (!on && rem_u > 0 && rs.batches() == 1 && filtered_all_inlier_ == 0) on = true;
         // Likewise while its base samples, examined with a model known, number fewer than the one all-inlier
-        // sample that the prior gain kFilterPriorGain predicts (1 / (g0 p_r)) and hold none: no hit yet is no
+        // sample that the prior gain Problem::kFilterPriorGain predicts (1 / (g0 p_r)) and hold none: no hit yet is no
         // evidence against the filter (E generic scenes at 0.3, one pair of 24: off after 96 base samples at
         // p_r = 1.2e-3, then 8,500 unfiltered ones, 6x the time of a run whose filter went on to find its hits).
         if (!on && rem_u > 0 && have && rs.batches() >= 1 && base_all_inlier_ == 0 &&
-            double(base_with_model_) * kFilterPriorGain * clamp_p(p_random_) < 1.0)
+            double(base_with_model_) * Problem::kFilterPriorGain * clamp_p(p_random_) < 1.0)
           on = true;
         // Past the min_iterations floor (easy pairs have stopped there), a count that the remaining budget
         // cannot reach means the unfiltered run would end at max_iterations short of the confidence: the
@@ -617,7 +626,7 @@ class Ransac {
   double prior_rate(double pr) const {
     constexpr int m = Problem::kMinimal;
     const double accept = opt_.sprt ? sprt_.acceptance_probability() : 1.0;
-    const double eps_g = std::min(1.0, std::pow(kFilterPriorGain * pr / accept, 1.0 / m));
+    const double eps_g = std::min(1.0, std::pow(Problem::kFilterPriorGain * pr / accept, 1.0 / m));
     const double a = 2.0 * m;
     const double eps_f = (double(base_inlier_points_) + a * eps_g) / (double(m) * double(base_with_model_) + a);
     return clamp_p(std::pow(eps_f, double(m)) * accept);
