@@ -66,8 +66,8 @@ void RankedSampler::set_guided(bool on, int n) {
     n_ = n;
     votes_.assign(size_t(n), 0.0f);
     seen_.assign(size_t(n), 0.0f);
-    alias_prob_.assign(size_t(n), 0.0);
     alias_idx_.assign(size_t(n), 0);
+    alias_thr_.assign(size_t(n), 0);
     small_.reserve(size_t(n));
     large_.reserve(size_t(n));
     weight_.assign(size_t(n), 0.0);
@@ -95,20 +95,22 @@ void RankedSampler::build_alias() {
   while (!small_.empty() && !large_.empty()) {
     const int s = small_.back(), l = large_.back();
     small_.pop_back();
-    alias_prob_[s] = weight_[s];
+    alias_thr_[s] = uint32_t(std::clamp(weight_[s], 0.0, 1.0) * 4294967295.0);  // the coin of column s, in 2^-32
     alias_idx_[s] = l;
     weight_[l] -= 1.0 - weight_[s];
     if (weight_[l] < 1.0) { large_.pop_back(); small_.push_back(l); }
   }
-  for (int i : large_) { alias_prob_[i] = 1.0; alias_idx_[i] = i; }
-  for (int i : small_) { alias_prob_[i] = 1.0; alias_idx_[i] = i; }  // rounding leftovers
+  // Probability 1 (the threshold's missing 2^-32 is moot: these columns are their own alias).
+  for (int i : large_) { alias_thr_[i] = UINT32_MAX; alias_idx_[i] = i; }
+  for (int i : small_) { alias_thr_[i] = UINT32_MAX; alias_idx_[i] = i; }  // rounding leftovers
 }
 
 void RankedSampler::draw_guided(Rng& rng, int* idx) const {
   for (int i = 0; i < m_; ++i) {
     for (;;) {
-      const int c0 = int(rng.uniform(uint32_t(n_)));
-      const int c = rng.uniform01() < alias_prob_[c0] ? c0 : alias_idx_[c0];
+      uint32_t coin;  // one draw per point: the column from its high bits, the coin from its low bits
+      const int c0 = int(rng.uniform_with_low(uint32_t(n_), &coin));
+      const int c = coin < alias_thr_[c0] ? c0 : alias_idx_[c0];
       bool dup = false;
       for (int j = 0; j < i; ++j) dup |= (idx[j] == c);
       if (!dup) { idx[i] = c; break; }

@@ -30,6 +30,19 @@ class Rng {
     }
     return uint32_t(m >> 32);
   }
+  // uniform(n) that also returns, in *low, the low 32 bits of the draw it used (independent of the integer,
+  // which comes from the high bits): a second variate for the price of one draw (the guided sampler's coin).
+  uint32_t uniform_with_low(uint32_t n, uint32_t* low) {
+    uint64_t r = next();
+    uint64_t m = (r >> 32) * uint64_t(n);
+    uint32_t l = uint32_t(m);
+    if (l < n) {
+      const uint32_t t = uint32_t(-n) % n;
+      while (l < t) { r = next(); m = (r >> 32) * uint64_t(n); l = uint32_t(m); }
+    }
+    *low = uint32_t(r);
+    return uint32_t(m >> 32);
+  }
   // Uniform double in [0, 1).
   double uniform01() { return double(next() >> 11) * (1.0 / 9007199254740992.0); }
 

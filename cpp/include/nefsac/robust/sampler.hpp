@@ -119,7 +119,7 @@ class RankedSampler final : public Sampler {
   bool guided_ = false, votes_recorded_ = false;
   int n_ = 0;
   std::vector<float> votes_, seen_;     // per point: top-fraction votes, appearances in scored batches
-  std::vector<double> alias_prob_;      // Walker / Vose alias table of the weights
+  std::vector<uint32_t> alias_thr_;     // Walker / Vose alias table of the weights: coins in 2^-32, aliases
   std::vector<int> alias_idx_, small_, large_;
   std::vector<double> weight_;
 };
