@@ -52,8 +52,10 @@ void jacobi_eigen9(double (&A)[9][9], double (&V)[9][9]) {
 
 inline double weight(const double* w, int i) { return w ? w[i] : 1.0; }
 
-// The eigenvector of the smallest eigenvalue of the symmetric PSD 9x9 matrix A, in about 2 us (the Jacobi
-// sweeps below take about 8): three inverse iterations (Cholesky of A plus a tiny shift) bring the start close
+// The eigenvector of the smallest eigenvalue of the symmetric PSD 9x9 matrix A. First the fast path
+// (smallest_eigenvector_fast: ~1.5 us, taken on well-posed fits; a 35-point LO fit went 4.7 -> 2.6 us with it,
+// KITTI 06 hard F 1.14 -> 1.04 ms median with PROSAC, 2.46 -> 2.30 ms uniform + filter); where it declines, about
+// 3 us (the Jacobi sweeps below take about 8): three inverse iterations (Cholesky of A plus a tiny shift) bring the start close
 // to the smallest eigenvectors, then Rayleigh quotient iterations (LDLT of A - mu I) converge cubically. The
 // uniqueness test of the caller (second eigenvalue > 1e-11 x the largest) uses the trace for the largest
 // eigenvalue and, for the second, the Rayleigh quotient of a few inverse iterations on A + trace v v^T (whose
@@ -74,12 +76,64 @@ bool inverse_iterations(const Mat9& A, double shift, int iters, Vec9* v) {
   return true;
 }
 
+// The fast path, tried first (~0.7 us): inverse iteration on A + s I with s = kFastShift x trace, one Cholesky
+// factorization. The error shrinks by rho = (l1 + s) / (l2 + s) per step (l1 <= l2 the two smallest
+// eigenvalues); the step-to-step change estimates rho, and the result is accepted only when it settles with
+// rho < kFastRho, which certifies l2 > (1 / kFastRho - 1) s ~ 1e-7 x trace, far above the callers' uniqueness
+// bound (1e-11): then *second is that lower bound. Otherwise (a slow or ambiguous convergence: near-degenerate
+// data) false, and the caller runs the Rayleigh quotient iterations below.
+constexpr double kFastShift = 1e-9;
+constexpr double kFastRho = 0.01;
+bool smallest_eigenvector_fast(const Mat9& A, double tr, Vec9* v, double* second) {
+  const double s = kFastShift * tr;
+  const Eigen::LLT<Mat9> llt(A + s * Mat9::Identity());
+  if (llt.info() != Eigen::Success) return false;
+  // The solves by hand on the fixed-size factor (Eigen's generic triangular solves took twice as long).
+  double L[9][9];
+  for (int i = 0; i < 9; ++i)
+    for (int j = 0; j <= i; ++j) L[i][j] = llt.matrixLLT()(i, j);
+  auto solve = [&L](const Vec9& b, Vec9* x) {
+    double y[9];
+    for (int i = 0; i < 9; ++i) {
+      double acc = b(i);
+      for (int j = 0; j < i; ++j) acc -= L[i][j] * y[j];
+      y[i] = acc / L[i][i];
+    }
+    for (int i = 8; i >= 0; --i) {
+      double acc = y[i];
+      for (int j = i + 1; j < 9; ++j) acc -= L[j][i] * (*x)(j);
+      (*x)(i) = acc / L[i][i];
+    }
+  };
+  for (int i = 0; i < 9; ++i) (*v)(i) = 1.0 + 0.1 * i;  // any start without symmetry
+  v->normalize();
+  double prev = 0.0;
+  for (int it = 0; it < 12; ++it) {
+    Vec9 u;
+    solve(*v, &u);
+    const double nu = u.norm();
+    if (!(nu > 0.0) || !std::isfinite(nu)) return false;
+    u /= nu;
+    if (u.dot(*v) < 0.0) u = -u;
+    const double change = (u - *v).norm();
+    *v = u;
+    if (it >= 1 && change < 1e-10) {
+      if (!(change <= kFastRho * prev)) return false;
+      *second = (1.0 / kFastRho - 1.0) * kFastShift;  // l2 / trace is at least this (see above)
+      return true;
+    }
+    prev = change;
+  }
+  return false;
+}
+
 bool smallest_eigenvector_rqi(const double (&Mr)[9][9], Vec9* v, double* second) {
   Mat9 A;
   for (int p = 0; p < 9; ++p)
     for (int q = 0; q < 9; ++q) A(p, q) = Mr[p][q];
   const double tr = A.trace();
   if (!(tr > 0.0) || !std::isfinite(tr)) return false;
+  if (smallest_eigenvector_fast(A, tr, v, second)) return true;
   for (int i = 0; i < 9; ++i) (*v)(i) = 1.0 + 0.1 * i;  // any start without symmetry
   v->normalize();
   if (!inverse_iterations(A, 1e-15 * tr, 3, v)) return false;
