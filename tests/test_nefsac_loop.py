@@ -290,3 +290,16 @@ def test_f_batches_keep_their_first_size_where_scores_dominate():
         constant += (st["filter_batches"] >= 2 and st["samples_scored"] <= 2560 * st["filter_batches"]
                      and st["samples_filtered"] <= 64 * st["filter_batches"])
     assert constant >= 4, constant
+
+
+def test_f_guides_only_once_a_model_is_known():
+    # F guides its batches beyond scarcity, but not before a model: on this synthetic generic pair at inlier ratio
+    # 0.3 (seed 13, F_photo, an off-domain scene) the guided half's votes went astray and halved the base samples
+    # that could find a model: none within the budget. Guided from the first model on, the run finds it as the
+    # unguided one does, and E (guided while scarce only) never guides at 0.3.
+    p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=13)
+    r = nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2,
+                                    sampler="uniform", filter="photo")
+    assert r.success and r.num_inliers >= 0.8 * p.inliers.sum(), (r.reason, r.num_inliers)  # ~86% within 1 px
+    e = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo")
+    assert e.success and e.stats["filter_guided_batches"] == 0, e.stats

@@ -23,9 +23,14 @@ class EssentialProblem : ProblemBase {
   static constexpr bool kDegeneracy = false;
   // A guided sample (RankedSampler::set_guided) counts half a base sample towards termination: guided samples
   // concentrate on the points the network's votes favour, and where those hold a wrong model's inliers they keep
-  // confirming it (synthetic photo scenes at inlier ratio 0.3, 24 pairs, uniform base: at full weight two runs
-  // stopped on a model with 10% fewer inliers, AUC@10 96.9 unguided -> 95.4; at half weight 97.2, 1.1x faster).
+  // confirming it (synthetic photo scenes at inlier ratio 0.3, 24 pairs, uniform base, guided beyond scarcity:
+  // at full weight two runs stopped on a model with 10% fewer inliers, AUC@10 96.9 unguided -> 95.4; at half
+  // weight 97.2 in one run, 95.5 and 94.7 in two more, one or two pairs still stopping on a wrong model).
   static constexpr double kGuidedHitWeight = 0.5;
+  // So E's batches are guided only while all-inlier samples are scarce (inlier ratio ~0.1), where guidance is
+  // what finds a model at all; beyond, its gain (synthetic driving / photo scenes at 0.3: 5.2 / 6.2 -> 4.0 /
+  // 5.6 ms) did not pay for those pairs.
+  static constexpr bool kGuideBeyondScarce = false;
   // The adaptive filter's prior gain (robust/ransac.hpp): the precision gain assumed of a filter before its
   // samples are seen. 4, though the shipped models keep 29-40x the base rate of all-inlier samples in their top
   // 1/40 on synthetic scenes at inlier ratio 0.3: at 40, E's cost comparison (an examined sample costs ~8 us,

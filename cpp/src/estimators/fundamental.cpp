@@ -27,6 +27,9 @@ class FundamentalProblem : ProblemBase {
   // cheap to examine and its runs need the hits (KITTI 06 hard, uniform base: median 4.6 ms unguided at inlier
   // ratios ~0.35, 3.1 ms guided at full weight, 4.1 ms at half weight, AUC@10 96.7-96.9 in all three).
   static constexpr double kGuidedHitWeight = 1.0;
+  // Guided beyond scarcity too (robust/ransac.hpp): F on KITTI 06 hard's inlier ratios (~0.35) ends its runs
+  // with the guided half's hits (the test_guided_batches_end_f_runs_sooner_at_inlier_ratio_0_35 case).
+  static constexpr bool kGuideBeyondScarce = true;
   // The adaptive filter's prior gain (robust/ransac.hpp): the precision gain assumed of a filter before its
   // samples are seen. The shipped models keep 30-40x the base rate of all-inlier samples in their top 1/40 on
   // synthetic scenes at inlier ratio 0.3 (F_driving_fast: 33 / 40 / 30 on generic / driving / photo scenes). F's

@@ -55,7 +55,8 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            N = min(filter_batch, 40 k) (kAdaptiveRate); while all-inlier samples are scarce and examining is
 //            dear (kScarceRate), k = 64 and N = min(filter_batch, min(160, 40 * 2^b) k), and a model-less start
 //            credits the filter with min(16, N / k) (kFilterBatchGain) instead of Problem::kFilterPriorGain.
-//            With a uniform base (and filter_guided): the batches after the first are guided
+//            With a uniform base (and filter_guided), while scarce (F: always, kGuideBeyondScarce): the batches
+//            after the first are guided
 //            (RankedSampler::set_guided): half drawn from the correspondences' votes, the halves ranked apart;
 //            a guided sample counts Problem::kGuidedHitWeight of a base one in termination; the steering
 //            judges the base half alone.
@@ -98,11 +99,10 @@ constexpr int64_t kFirstKeep = 64;  // k of the first adaptive batch (N = 40 k =
 // samples, built from points the network liked, crowd the top k, and where the network errs, as E_photo on
 // generic scenes, the weights collapse onto outliers); a quarter guided, ranked together (37 / 46 / 84); the
 // guided half voting at full weight (32 / 50 / 86: its votes feed on themselves) or at half weight (41 / 57 / 81).
-// Guidance began as a remedy for scarcity only; it helps wherever the filter runs with a uniform base (session
-// 12): F on KITTI 06 hard (inlier ratio ~0.35), median 4.6 -> 3.1 ms at the same AUC@10, F synthetic driving
-// scenes at 0.3 13.2 -> 5.6 ms and AUC@10 80.6 -> 86.7; E synthetic driving / photo at 0.3 5.2 / 6.2 -> 4.0 /
-// 5.6 ms with a half-weight count of the guided hits (estimators/essential.cpp: at full weight two photo runs
-// stopped on a wrong model).
+// Guidance began as a remedy for scarcity only; for F it helps wherever the filter runs with a uniform base
+// (session 12, Problem::kGuideBeyondScarce): F on KITTI 06 hard (inlier ratio ~0.35), median 4.6 -> 3.1 ms at the
+// same AUC@10, F synthetic driving scenes at 0.3 13.2 -> 5.6 ms and AUC@10 80.6 -> 86.7. E guides while scarce
+// only (estimators/essential.cpp: beyond, its guided hits confirmed wrong models on photo scenes).
 constexpr int64_t kScarceRate = 160;
 constexpr int64_t kScarceKeep = 64;
 // Between the two: E's 5-point samples cost 20-30 bf16 scores (10 in float32), F's 7-point ones 3-5.
@@ -389,9 +389,12 @@ class Ransac {
                             unit > kScarceCostRatio * c_score;
         // Uniform base: the batches after the first are drawn half from the correspondences' votes
         // (RankedSampler::set_guided): at inlier ratio 0.1 a uniform batch of 10,000 holds ~0.1 all-inlier
-        // samples; at 0.3 the guided half raises the rate of all-inlier samples where the network's votes
-        // concentrate on inliers (see kGuidedHitWeight for what it does to termination).
-        guide = opt_.filter_guided && prosac_order_ == nullptr;
+        // samples. Beyond scarcity where the Problem asks (kGuideBeyondScarce: F) and once a model is known: at
+        // 0.3 the guided half raises the rate of all-inlier samples where the network's votes concentrate on
+        // inliers (see kGuidedHitWeight for what it does to termination); before a model, votes that went astray
+        // halve the base samples that could find one (F, synthetic generic scene at 0.3, F_photo: no model
+        // within the budget, where the unguided filter found it).
+        guide = (scarce || (Problem::kGuideBeyondScarce && have)) && opt_.filter_guided && prosac_order_ == nullptr;
         const int64_t doubling = std::min<int64_t>(20, rs.batches());
         // Where a batch's scores cost more than its examined samples (rate x c_score > unit: F's 7-point samples,
         // ~1.5 us, against 40 scores at ~0.1 us in bf16), k stays at its first size: a doubled last batch, mostly
