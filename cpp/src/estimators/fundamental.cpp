@@ -34,9 +34,11 @@ class FundamentalProblem : ProblemBase {
   // samples are seen. The shipped models keep 30-40x the base rate of all-inlier samples in their top 1/40 on
   // synthetic scenes at inlier ratio 0.3 (F_driving_fast: 33 / 40 / 30 on generic / driving / photo scenes). F's
   // samples are cheap (~1.5 us against 40 scores at ~0.1 us in bf16), so the cost comparison is close and the
-  // prior decides it: at 4, 34 of the 294 KITTI 06 hard pairs (uniform base) never filtered and ran ~2,700
-  // unfiltered samples (4.7 ms median).
-  static constexpr double kFilterPriorGain = 32.0;
+  // prior decides it. KITTI 06 hard, uniform base: at 4, 34 of the 294 pairs never filtered and ran ~2,700
+  // unfiltered samples (4.7 ms median); at 32, one (median 2.5-2.6 ms), but easy pairs with an immature first
+  // model switched on too: synthetic photo scenes at inlier ratio 0.7 in 36-45% of runs, 1.12-1.14x the unfiltered
+  // time. At 8: those 5-8% of runs, 1.04-1.10x, and KITTI 06 hard 2.69 ms, AUC@10 97.02 (at 16: 1.13-1.15x).
+  static constexpr double kFilterPriorGain = 8.0;
 
   FundamentalProblem(const Correspondences& d, double h_threshold_cond)
       : ProblemBase(d), h_thr_sq_(h_threshold_cond * h_threshold_cond) {}

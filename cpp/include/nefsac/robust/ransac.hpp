@@ -55,7 +55,8 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            N = min(filter_batch, 40 k) (kAdaptiveRate); while all-inlier samples are scarce and examining is
 //            dear (kScarceRate), k = 64 and N = min(filter_batch, min(160, 40 * 2^b) k), and a model-less start
 //            credits the filter with min(16, N / k) (kFilterBatchGain) instead of Problem::kFilterPriorGain.
-//            With a uniform base (and filter_guided), while scarce (F: always, kGuideBeyondScarce): the batches
+//            With a uniform base (and filter_guided), while scarce (F: also once a model is known,
+//            kGuideBeyondScarce): the batches
 //            after the first are guided
 //            (RankedSampler::set_guided): half drawn from the correspondences' votes, the halves ranked apart;
 //            a guided sample counts Problem::kGuidedHitWeight of a base one in termination; the steering
@@ -65,7 +66,7 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            is left, and the run stops when it is spent, so the filter never makes a run much slower than the
 //            unfiltered one at its cap.
 // The prior gain g0 (the precision gain assumed of a filter before its samples are seen) is the Problem's
-// kFilterPriorGain (estimators/*.cpp: E 4, F 32).
+// kFilterPriorGain (estimators/*.cpp: E 4, F 8).
 constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
 // Adaptive batches keep the top 1/40 of what they score: small batches need a higher rate than the paper's
 // 500 of 10,000 to put as many good samples at the front (measured on a fifth of the KITTI 06 hard pairs, uniform
