@@ -76,14 +76,15 @@ bool inverse_iterations(const Mat9& A, double shift, int iters, Vec9* v) {
   return true;
 }
 
-// The fast path, tried first (~0.7 us): inverse iteration on A + s I with s = kFastShift x trace, one Cholesky
-// factorization. The error shrinks by rho = (l1 + s) / (l2 + s) per step (l1 <= l2 the two smallest
-// eigenvalues); the step-to-step change estimates rho, and the result is accepted only when it settles with
-// rho < kFastRho, which certifies l2 > (1 / kFastRho - 1) s ~ 1e-7 x trace, far above the callers' uniqueness
-// bound (1e-11): then *second is that lower bound. Otherwise (a slow or ambiguous convergence: near-degenerate
-// data) false, and the caller runs the Rayleigh quotient iterations below.
+// The fast path, tried first (~1.5 us): inverse iteration on A + s I with s = kFastShift x trace, one Cholesky
+// factorization, until the vector settles (at most 12 steps). Settling alone does not make the vector unique: with
+// two (near-)zero eigenvalues the iteration enters their plane and stays (8 points of which two coincide). So the
+// gap is certified apart: A + trace v v^T - kSecondTol x trace I (whose eigenvalues are A's but the smallest, lifted
+// by the trace) must factor, i.e. A's second eigenvalue exceeds kSecondTol x trace, the callers' uniqueness bound;
+// then *second reports 2 kSecondTol. Otherwise (no settling, no certificate) false, and the caller runs the
+// Rayleigh quotient iterations below, which decide the degenerate cases as before.
 constexpr double kFastShift = 1e-9;
-constexpr double kFastRho = 0.01;
+constexpr double kSecondTol = 1e-11;  // the uniqueness bound on the second eigenvalue / trace (fit_conditioned)
 bool smallest_eigenvector_fast(const Mat9& A, double tr, Vec9* v, double* second) {
   const double s = kFastShift * tr;
   const Eigen::LLT<Mat9> llt(A + s * Mat9::Identity());
@@ -107,7 +108,6 @@ bool smallest_eigenvector_fast(const Mat9& A, double tr, Vec9* v, double* second
   };
   for (int i = 0; i < 9; ++i) (*v)(i) = 1.0 + 0.1 * i;  // any start without symmetry
   v->normalize();
-  double prev = 0.0;
   for (int it = 0; it < 12; ++it) {
     Vec9 u;
     solve(*v, &u);
@@ -118,11 +118,11 @@ bool smallest_eigenvector_fast(const Mat9& A, double tr, Vec9* v, double* second
     const double change = (u - *v).norm();
     *v = u;
     if (it >= 1 && change < 1e-10) {
-      if (!(change <= kFastRho * prev)) return false;
-      *second = (1.0 / kFastRho - 1.0) * kFastShift;  // l2 / trace is at least this (see above)
+      const Mat9 lifted = A + tr * (*v * v->transpose()) - kSecondTol * tr * Mat9::Identity();
+      if (Eigen::LLT<Mat9>(lifted).info() != Eigen::Success) return false;
+      *second = 2.0 * kSecondTol;  // certified above the bound (see above)
       return true;
     }
-    prev = change;
   }
   return false;
 }
@@ -231,7 +231,7 @@ bool fit_conditioned(const Vec3* x1, const Vec3* x2, const double* w, int n, Mat
     double second;
     if (smallest_eigenvector_rqi(M, &v, &second)) {
       // A second (near-)zero eigenvalue: the solution is not unique (e.g. zero translation, repeated points).
-      if (!(second > 1e-11)) return false;
+      if (!(second > kSecondTol)) return false;
       for (int p = 0; p < 3; ++p)
         for (int q = 0; q < 3; ++q) (*G)(p, q) = v(3 * p + q);
       return G->allFinite();
