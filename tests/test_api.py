@@ -19,6 +19,26 @@ def sampson_px(F, x1, x2):
     return np.abs(num) / np.sqrt(den)
 
 
+def depths(R, t, K1, K2, x1, x2):
+    """Midpoint triangulation depths (lambda1, lambda2) of each correspondence under the pose (R, t)."""
+    a = (R @ (np.linalg.inv(K1) @ np.c_[x1, np.ones(len(x1))].T)).T
+    b = (np.linalg.inv(K2) @ np.c_[x2, np.ones(len(x2))].T).T
+    aa, bb, ab = np.sum(a * a, 1), np.sum(b * b, 1), np.sum(a * b, 1)
+    at, bt = a @ t, b @ t
+    det = np.sum(np.cross(a, b) ** 2, 1)
+    return (ab * bt - bb * at) / det, (aa * bt - ab * at) / det
+
+
+def assert_essential_mask(r, x1, x2, K1, K2, thr=1.0):
+    """E's mask: the points within thr px (Sampson) that lie in front of both cameras of (R, t)."""
+    near = sampson_px(r.F, x1, x2) < thr
+    l1, l2 = depths(r.R, r.t, K1, K2, x1, x2)
+    front = (l1 > 0) & (l2 > 0)
+    ambiguous = np.minimum(np.abs(l1), np.abs(l2)) < 1e-9 * np.maximum(np.abs(l1), np.abs(l2)).clip(1.0)
+    assert not np.any(r.inliers & ~near)
+    assert np.array_equal((r.inliers == (near & front)) | ambiguous, np.ones(len(x1), bool))
+
+
 @pytest.mark.parametrize("kind", ["generic", "driving", "photo"])
 @pytest.mark.parametrize("ratio", [0.2, 0.5, 0.8])
 def test_essential_recovers_pose(kind, ratio):
@@ -30,9 +50,9 @@ def test_essential_recovers_pose(kind, ratio):
         errs.append(max(rotation_error_deg(r.R, p.R), translation_error_deg(r.t, p.t)))
         assert abs(np.linalg.norm(r.t) - 1) < 1e-9
         assert np.allclose(r.R @ r.R.T, np.eye(3), atol=1e-9) and np.linalg.det(r.R) > 0
-        # the mask is the full mask against the returned model
+        # the mask is the full mask against the returned model: within the threshold and in front of both cameras
         assert r.inliers.dtype == bool and r.inliers.shape == (600,)
-        assert np.array_equal(r.inliers, sampson_px(r.F, p.x1, p.x2) < 1.0)
+        assert_essential_mask(r, p.x1, p.x2, p.K1, p.K2)
         assert r.num_inliers == r.inliers.sum()
         # E and F are consistent
         F = np.linalg.inv(p.K2).T @ r.E @ np.linalg.inv(p.K1)
@@ -40,6 +60,53 @@ def test_essential_recovers_pose(kind, ratio):
         # recall of the true inliers
         assert (r.inliers & p.inliers).sum() >= 0.6 * p.inliers.sum()
     assert np.median(errs) < 2.0, errs
+
+
+def test_essential_inliers_lie_in_front_of_both_cameras():
+    # Forward motion: random outliers that fall within the epipolar band pull the epipole; about half of them
+    # lie behind a camera, and E scores those as outliers (as PoseLib does). Seeded: 16 of the 49 outliers
+    # within 1 px of the returned models are inliers (Sampson alone: all 49).
+    out_in, out_near = 0, 0
+    for seed in range(8):
+        p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=seed)
+        r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform")
+        assert r.success
+        assert_essential_mask(r, p.x1, p.x2, p.K1, p.K2)
+        near = sampson_px(r.F, p.x1, p.x2) < 1.0
+        assert (near & ~r.inliers).sum() > 0  # the check removed some points
+        out_in += (r.inliers & ~p.inliers).sum()
+        out_near += (near & ~p.inliers).sum()
+    assert out_in < 0.5 * out_near, (out_in, out_near)
+
+
+def test_fundamental_inliers_keep_the_oriented_constraint():
+    # F's counterpart of E's cheirality: the oriented epipolar constraint per point (Chum, Werner, Matas 2004)
+    # removes the band outliers on the wrong side (weaker: a point behind both cameras passes). Seeded: 37 of
+    # the 62 outliers within 1 px of the returned models are inliers (Sampson alone: all 62).
+    out_in, out_near = 0, 0
+    for seed in range(8):
+        p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=seed)
+        r = nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality)
+        assert r.success
+        assert_fundamental_mask(r, p.x1, p.x2)
+        near = sampson_px(r.F, p.x1, p.x2) < 1.0
+        assert (near & ~r.inliers).sum() > 0
+        out_in += (r.inliers & ~p.inliers).sum()
+        out_near += (near & ~p.inliers).sum()
+    assert out_in < 0.75 * out_near, (out_in, out_near)
+
+
+def assert_fundamental_mask(r, x1, x2, thr=1.0):
+    """F's mask: the points within thr px (Sampson) whose (e' x x2) . (F x1) has the sign of most of them."""
+    F = r.F
+    near = sampson_px(F, x1, x2) < thr
+    e = np.linalg.svd(F.T)[2][-1]  # left null vector: F^T e' = 0
+    h1, h2 = np.c_[x1, np.ones(len(x1))], np.c_[x2, np.ones(len(x2))]
+    o = np.sum(np.cross(e, h2) * (h1 @ F.T), axis=1)
+    o *= np.sign(np.sum(np.sign(o[r.inliers])))
+    ambiguous = np.abs(o) < 1e-5 * np.abs(o).max()  # points at the epipole: rounding decides
+    assert not np.any(r.inliers & ~near)
+    assert np.array_equal((r.inliers == (near & (o > 0))) | ambiguous, np.ones(len(x1), bool))
 
 
 @pytest.mark.parametrize("kind", ["generic", "driving"])
@@ -50,7 +117,7 @@ def test_fundamental_recovers_geometry(kind):
                                         image_size2=p.image_size2)
         assert r.success
         assert abs(np.linalg.svd(r.F, compute_uv=False)[2]) < 1e-9  # rank 2
-        assert np.array_equal(r.inliers, sampson_px(r.F, p.x1, p.x2) < 1.0)
+        assert_fundamental_mask(r, p.x1, p.x2)
         # the true inliers fit the estimate
         assert np.median(sampson_px(r.F, p.x1[p.inliers], p.x2[p.inliers])) < 1.0
         assert (r.inliers & p.inliers).sum() >= 0.7 * p.inliers.sum()
@@ -269,8 +336,10 @@ def test_every_option_changes_behaviour(name, value, problem):
     base = {"min_iterations": 0} if name not in ("min_iterations",) else {}
     if name == "max_iterations":
         base["sampler"] = "uniform"
-    if name == "final_lo_rounds":  # on this pair the default polish rounds of 20 fits find nothing lower
-        base["final_lo_iterations"] = 60
+    if name in ("final_lo_rounds", "final_lo_iterations"):  # on this pair PROSAC's model is already polished
+        base["sampler"] = "uniform"
+        if name == "final_lo_rounds":  # and the default polish rounds of 20 fits find nothing lower
+            base["final_lo_iterations"] = 60
     if name == "prosac_growth_max_samples":  # T_N only matters once PROSAC has run for a while
         q = np.random.default_rng(0).uniform(size=len(p.x1))
         run = lambda **kw: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=q, **kw)
@@ -283,14 +352,16 @@ def test_every_option_changes_behaviour(name, value, problem):
 
 def test_final_polish_lowers_forward_motion_errors():
     """The final polish (final_lo_rounds) on forward motion at inlier ratio 0.3: the sampling loop is the same
-    (the polish runs after it), the final models are closer to the truth. Measured on 60 pairs of the benchmark
-    generator: AUC@10 85.9 -> 91.0; here 16 pairs, the mean of max(R, t) error must fall by a fifth."""
+    (the polish runs after it), the final models are closer to the truth. Measured with E's per-point
+    cheirality, seeds 0-39 of the benchmark generator: AUC@10 uniform 88.5 -> 92.6, PROSAC 93.7 -> 94.3; here 16
+    pairs, uniform base (mean max(R, t) error 1.48 -> 0.65 degrees): it must fall by a fifth."""
     err = {0: [], 4: []}
     for seed in range(16):
-        p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=300 + seed)
+        p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=seed)
         its = set()
         for rounds in err:
-            r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, final_lo_rounds=rounds)
+            r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, sampler="uniform",
+                                          final_lo_rounds=rounds)
             assert r.success
             err[rounds].append(max(rotation_error_deg(r.R, p.R), translation_error_deg(r.t, p.t)))
             its.add((r.stats["iterations"], r.stats["models_evaluated"]))

@@ -242,8 +242,9 @@ def test_guided_batches_with_a_uniform_base_only():
 def test_guided_batches_end_f_runs_sooner_at_inlier_ratio_0_35():
     # Not only while all-inlier samples are scarce: F on driving scenes at inlier ratio 0.35 (KITTI 06 hard's
     # range), uniform base. The guided half's all-inlier samples count fully towards F's termination
-    # (kGuidedHitWeight 1), so the guided runs stop after fewer batches (2 vs 3-8 here) on as many inliers.
-    for seed in range(4):
+    # (kGuidedHitWeight 1), so the guided runs stop after fewer batches (2-5 vs 3-16 here) on as many inliers.
+    # (Seed 1 ends within its first batch, guided or not, since F scores the oriented constraint per point.)
+    for seed in (0, 2, 3, 4):
         p = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.35, noise_px=0.5, seed=seed)
         run = lambda g: nefsac.estimate_fundamental(p.x1, p.x2, sampler="uniform", filter="driving", filter_guided=g)
         on, off = run(True), run(False)
@@ -255,14 +256,14 @@ def test_guided_batches_end_f_runs_sooner_at_inlier_ratio_0_35():
 
 def test_guided_batches_find_more_models_at_inlier_ratio_0_1():
     # The effect, seeded, within the same time budget (adaptive mode: the budget is the unfiltered run's time):
-    # over 12 synthetic photo pairs at inlier ratio 0.1 (uniform base, the E_photo filter) guidance solves more
-    # pairs to 5 degrees than the unguided filter (7-8 vs 4-6 here; 80 pairs per scene in the README).
-    pairs = [synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=200 + s) for s in range(12)]
+    # over 40 synthetic photo pairs at inlier ratio 0.1 (uniform base, the E_photo filter) guidance solves more
+    # pairs to 5 degrees than the unguided filter (27 vs 19 here; 12 pairs were too few: 5 vs 5-6 in one run).
+    pairs = [synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=200 + s) for s in range(40)]
 
     def solved(guided):
         return sum(pose_err(nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo",
                                                       filter_guided=guided), p) < 5.0 for p in pairs)
-    assert solved(True) >= solved(False) + 1
+    assert solved(True) >= solved(False) + 3
 
 
 def test_adaptive_filter_stays_on_until_its_prior_has_had_a_chance():

@@ -15,7 +15,9 @@ class EssentialResult:
         E: (3, 3) essential matrix in normalized coordinates, unit Frobenius norm (x2n^T E x1n = 0).
         R, t: the relative pose x2 = R x1 + t chosen by cheirality on the inliers; ``t`` has unit norm.
         F: the model as a fundamental matrix in pixels (K2^-T E K1^-1, unit norm).
-        inliers: (n,) bool, Sampson error under the threshold against the returned model.
+        inliers: (n,) bool, against the returned model: Sampson error under the threshold and the point in
+            front of both cameras of (R, t) (as PoseLib scores; the scoring counts a point behind a camera as an
+            outlier).
         num_inliers: ``inliers.sum()``.
         success: whether a model was found; when False, ``reason`` says why.
         reason: 'converged', 'max_iterations', 'too_few_points', 'degenerate_input', 'no_model' or 'no_motion'.
@@ -47,7 +49,9 @@ class FundamentalResult:
 
     Attributes:
         F: (3, 3) fundamental matrix in pixels, rank 2, unit Frobenius norm (x2^T F x1 = 0).
-        inliers, num_inliers, success, reason, stats: as in :class:`EssentialResult`.
+        inliers: (n,) bool, Sampson error under the threshold and the oriented epipolar constraint
+            ((e' x x2) . (F x1) of the sign most inliers share; Chum, Werner, Matas 2004), scored so too.
+        num_inliers, success, reason, stats: as in :class:`EssentialResult`.
     """
 
     F: np.ndarray

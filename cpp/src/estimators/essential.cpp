@@ -2,6 +2,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include <Eigen/SVD>
+
 #include "nefsac/estimators/estimators.hpp"
 #include "nefsac/estimators/prepare.hpp"
 #include "nefsac/estimators/problem_base.hpp"
@@ -39,7 +41,20 @@ class EssentialProblem : ProblemBase {
   // 6.7 ms, driving AUC@10 92.5 -> 90.3).
   static constexpr double kFilterPriorGain = 4.0;
 
+  // Every inlier must lie in front of both cameras (robust/ransac.hpp, evaluate): the cheirality of each point
+  // under the threshold, against the decomposition of E that puts most of the model's first inliers in front.
+  static constexpr bool kPointCheck = true;
+
   explicit EssentialProblem(const Correspondences& d) : ProblemBase(d) {}
+
+  bool point_setup(const Mat3& E, const int* idx, int k) {
+    gather(idx, k);
+    return pose_from_essential(E, g1_.data(), g2_.data(), k, &check_pose_) > 0;
+  }
+  bool point_ok(int i) const {
+    double l1, l2;
+    return triangulate_depths(check_pose_.R, check_pose_.t, d_.c1(i), d_.c2(i), &l1, &l2) && l1 > 0.0 && l2 > 0.0;
+  }
 
   bool sample_ok(const int* idx) const { return distinct(idx, kMinimal); }
   int solve(const int* idx, std::vector<Mat3>* out) {
@@ -74,6 +89,9 @@ class EssentialProblem : ProblemBase {
     return pose_from_essential(E, g1_.data(), g2_.data(), k, pose);
   }
   bool from_homography(const Mat3&, int, int, Mat3*) { return false; }
+
+ private:
+  Pose check_pose_;
 };
 
 }  // namespace
@@ -107,14 +125,43 @@ Result estimate_essential(const PairInput& input, const RansacOptions& opt, Rank
     res.reason = Reason::DegenerateInput;  // the inliers are collinear in an image: the model is not defined
   }
   // No motion: the inliers show no parallax: the identity (x2 = x1, zero motion) or a rotation alone
-  // (H = K2 R K1^-1 for either rotation of the decomposition of E: pure rotation, t undefined) maps them to
-  // within the threshold (twice the threshold for a rotation).
+  // (H = K2 R K1^-1 for either rotation of the decomposition of E, or the rotation fitted to the inliers'
+  // rays: pure rotation, t undefined) maps them to within the threshold (twice the threshold for a rotation).
+  // The fitted rotation: under pure rotation E's own rotation is poorly determined (the cheirality of the
+  // inliers picks a t, and the rotation follows it by ~0.2 degrees, 1.6 px at f = 500).
   {
     std::vector<Mat3> Hs{Mat3::Identity()};
     Mat3 Rs[4];
     Vec3 ts[4];
     if (res.success && decompose_essential(res.model, Rs, ts))
       for (const Mat3& R : Rs) Hs.push_back(in.K2 * R * in.K1.inverse());
+    if (res.success) {
+      // Orthogonal Procrustes (Kabsch): the rotation R minimizing sum |b2 - R b1|^2 over the inliers' unit rays,
+      // refitted twice on the half of them that it maps closest (an outlier among the inliers, with its large
+      // displacement, tilts a plain fit: 0.3 degrees off from one of 231 on a generic scene).
+      std::vector<int> use;
+      for (int i = 0; i < d.n; ++i)
+        if (res.inliers[size_t(i)]) use.push_back(i);
+      Mat3 R = Mat3::Identity();
+      std::vector<std::pair<double, int>> err;
+      for (int round = 0; round < 3 && !use.empty(); ++round) {
+        Mat3 C = Mat3::Zero();
+        for (int i : use) C += d.c2(i).normalized() * d.c1(i).normalized().transpose();
+        const Eigen::JacobiSVD<Mat3> svd(C, Eigen::ComputeFullU | Eigen::ComputeFullV);
+        Mat3 D = Mat3::Identity();
+        if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0) D(2, 2) = -1.0;
+        R = svd.matrixU() * D * svd.matrixV().transpose();
+        err.clear();
+        for (int i = 0; i < d.n; ++i)
+          if (res.inliers[size_t(i)]) err.emplace_back((d.c2(i).normalized() - R * d.c1(i).normalized()).squaredNorm(), i);
+        const size_t half = std::max<size_t>(3, err.size() / 2);
+        if (half >= err.size()) break;
+        std::nth_element(err.begin(), err.begin() + long(half), err.end());
+        use.clear();
+        for (size_t j = 0; j < half; ++j) use.push_back(err[j].second);
+      }
+      if (R.allFinite()) Hs.push_back(in.K2 * R * in.K1.inverse());
+    }
     std::vector<double> parallax;
     parallax.reserve(size_t(res.num_inliers));
     for (const Mat3& H : Hs) {

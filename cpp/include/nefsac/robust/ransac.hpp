@@ -1,7 +1,8 @@
 // The generic robust loop. It only wires the policy components:
 //   sampler (uniform | PROSAC, optionally ranked by the NeFSAC filter) -> sample check -> minimal solver ->
 //   model check (cheirality / orientation, DEGENSAC) -> verifier (SPRT, plus an exact early exit once a
-//   hypothesis cannot beat the best) -> score (MSAC | MAGSAC++) -> local optimization on every new best ->
+//   hypothesis cannot beat the best) -> score (MSAC | MAGSAC++; a point counts as an inlier only when it passes
+//   the Problem's point check: E cheirality, F orientation) -> local optimization on every new best ->
 //   termination (RANSAC or PROSAC count, SPRT-aware) -> final refinement -> inlier mask.
 // A Problem supplies the geometry (see estimators/essential.cpp and estimators/fundamental.cpp):
 //   static constexpr int kMinimal, kNonMinimal;  static constexpr bool kDegeneracy;
@@ -10,6 +11,9 @@
 //   bool check(const Mat3& M, const int* idx);                      // model check on the sample
 //   bool fit(const int* idx, const double* w, int n, Mat3* M);      // weighted least squares
 //   bool refine(const int* idx, const double* w, int n, int iters, double loss_scale, Mat3* M);
+//   static constexpr bool kPointCheck;                               // per-point check of the inliers:
+//   bool point_setup(const Mat3& M, const int* idx, int k);         //   for model M, from k of its inliers
+//   bool point_ok(int i);                                           //   point i passes
 //   bool degenerate(const Mat3& M, const int* idx, Mat3* H);        // kDegeneracy only
 //   bool from_homography(const Mat3& H, int i, int j, Mat3* M);      // kDegeneracy only
 #pragma once
@@ -140,6 +144,7 @@ class Ransac {
     tmp_idx_.resize(n);
     mask_sorted_.resize(prosac_order_ ? n : 0);
     best_mask_.assign(n, 0);
+    if constexpr (Problem::kPointCheck) { chk_idx_.resize(n); chk_r2_.resize(n); }
     models_.reserve(16);
   }
 
@@ -230,8 +235,7 @@ class Ransac {
       bool improved = false;
       for (int s = 0; s < valid; ++s) {
         ++st.models_evaluated;
-        const Mat3 F = d_.to_pixels(models_[s]);
-        const Eval ev = evaluate(F, best_cost, opt_.sprt);
+        const Eval ev = evaluate(models_[s], best_cost, opt_.sprt);
         if (ev.stopped) {
           sprt_.update_delta(ev.fits, ev.tested);
           if (ev.by_sprt) ++st.sprt_rejections;
@@ -279,11 +283,11 @@ class Ransac {
     if (opt_.final_refinement && best_inliers >= Problem::kNonMinimal) {
       const double mult = opt_.refine_threshold_multiplier;
       for (int round = 0; round < 2; ++round) {
-        const int k = collect(d_.to_pixels(best), scorer_.threshold_sq() * mult * mult, true);
+        const int k = collect(best, scorer_.threshold_sq() * mult * mult, true);
         if (k < Problem::kNonMinimal) break;
         Mat3 M = best;
         if (!P_.refine(idx_buf_.data(), w_buf_.data(), k, opt_.refine_iterations, loss_scale(), &M)) break;
-        const Eval ev = evaluate(d_.to_pixels(M), std::numeric_limits<double>::infinity(), false);
+        const Eval ev = evaluate(M, std::numeric_limits<double>::infinity(), false);
         if (ev.fits < 0.95 * best_inliers) break;
         const bool settled = std::abs(ev.fits - best_inliers) <= best_inliers / 200;  // inlier set kept: done
         best = M; best_cost = ev.cost; best_inliers = ev.fits;
@@ -296,13 +300,7 @@ class Ransac {
     res->F /= res->F.norm();
     res->cost = best_cost;
     res->inliers.assign(n, 0);
-    int count = 0;
-    const double thr2 = scorer_.threshold_sq();
-    for (int i = 0; i < n; ++i) {
-      const bool in = sampson_sq(res->F, d_.x1[i], d_.y1[i], d_.x2[i], d_.y2[i]) < thr2;
-      res->inliers[i] = in;
-      count += in;
-    }
+    const int count = inlier_mask(res->model, res->inliers.data());
     res->num_inliers = count;
     st.inlier_ratio = double(count) / n;
     st.seconds_total = seconds_since(t_start);
@@ -470,7 +468,20 @@ class Ransac {
  private:
   struct Eval { double cost = 0; int fits = 0; int tested = 0; bool stopped = false; bool by_sprt = false; };
 
-  Eval evaluate(const Mat3& F, double best_cost, bool use_sprt) const {
+  // Problem::kPointCheck: a point under the threshold is an inlier only when it passes the Problem's point check
+  // (E: in front of both cameras of the model, as PoseLib scores; F: the oriented epipolar constraint). The check runs on the models that reach the end of the points (those under
+  // the best cost, the candidates for a new best): their inliers, kept from the pass, are checked against the
+  // decomposition chosen on the first kCheckPoints of them (random storage order), and each one that fails costs
+  // an outlier's 1 instead of its residual's. The pass's early exits stay exact: the check only raises a cost.
+  // Why: in forward motion, random outliers that fall within the epipolar band have long flow vectors along the
+  // radial epipolar lines and so pull the epipole (the translation) far more than the short-flow inliers;
+  // about half of them lie behind a camera. Synthetic driving scenes at inlier ratio 0.3, 24 pairs: 10-25
+  // outliers within 3 px of our model, 5-11 of them among its inliers (PoseLib's: 1-2); least squares on the
+  // true inliers from our model: median t error 0.27 deg against our 0.84. With the check, same pairs, uniform
+  // base: E AUC@10 89.6 -> 94.7 (PoseLib 94.5), F (PROSAC) 85.1 -> 92.4.
+  static constexpr int kCheckPoints = 100;
+  Eval evaluate(const Mat3& M, double best_cost, bool use_sprt) {
+    const Mat3 F = d_.to_pixels(M);
     Eval e;
     const int n = d_.n;
     const double thr2 = scorer_.threshold_sq();
@@ -485,18 +496,58 @@ class Ransac {
       sampson_sq_block(F, x1 + i0, y1 + i0, x2 + i0, y2 + i0, b, r2b);
       for (int j = 0; j < b; ++j) {
         const double r2 = r2b[j];
-        if (r2 < thr2) { ++e.fits; e.cost += scorer_.cost(r2); llr += lf; }
-        else { e.cost += 1.0; llr += lm; }
+        if (r2 < thr2) {
+          if constexpr (Problem::kPointCheck) { chk_idx_[size_t(e.fits)] = i0 + j; chk_r2_[size_t(e.fits)] = r2; }
+          ++e.fits; e.cost += scorer_.cost(r2); llr += lf;
+        } else { e.cost += 1.0; llr += lm; }
         if (use_sprt && llr > la) { e.tested = i0 + j + 1; e.stopped = true; e.by_sprt = true; return e; }
         if (e.cost >= best_cost) { e.tested = i0 + j + 1; e.stopped = true; return e; }
       }
     }
     e.tested = n;
+    if constexpr (Problem::kPointCheck) {
+      const bool ok = e.fits > 0 && P_.point_setup(M, chk_idx_.data(), std::min(e.fits, kCheckPoints));
+      int fits = 0;
+      for (int j = 0; j < e.fits; ++j) {
+        if (ok && P_.point_ok(chk_idx_[size_t(j)])) ++fits;
+        else e.cost += 1.0 - scorer_.cost(chk_r2_[size_t(j)]);
+      }
+      e.fits = fits;
+    }
     return e;
+  }
+  // The inlier mask of the conditioned model M (with the point check): the count.
+  int inlier_mask(const Mat3& M, uint8_t* mask) {
+    const Mat3 F = d_.to_pixels(M);
+    const double thr2 = scorer_.threshold_sq();
+    int count = 0;
+    double r2b[kSampsonBlock];
+    for (int i0 = 0; i0 < d_.n; i0 += kSampsonBlock) {
+      const int b = std::min(kSampsonBlock, d_.n - i0);
+      sampson_sq_block(F, d_.x1.data() + i0, d_.y1.data() + i0, d_.x2.data() + i0, d_.y2.data() + i0, b, r2b);
+      for (int j = 0; j < b; ++j) {
+        const bool in = r2b[j] < thr2;
+        mask[i0 + j] = in;
+        if constexpr (Problem::kPointCheck) { if (in) chk_idx_[size_t(count)] = i0 + j; }
+        count += in;
+      }
+    }
+    if constexpr (Problem::kPointCheck) {
+      const bool ok = count > 0 && P_.point_setup(M, chk_idx_.data(), std::min(count, kCheckPoints));
+      int kept = 0;
+      for (int j = 0; j < count; ++j) {
+        const int i = chk_idx_[size_t(j)];
+        if (ok && P_.point_ok(i)) ++kept;
+        else mask[i] = 0;
+      }
+      count = kept;
+    }
+    return count;
   }
 
   // Indices (and IRLS weights) of the points under thr2 for the pixel model F; returns the count.
-  int collect(const Mat3& F, double thr2, bool weights) {
+  int collect(const Mat3& M, double thr2, bool weights) {
+    const Mat3 F = d_.to_pixels(M);
     int k = 0;
     double r2b[kSampsonBlock];
     for (int i0 = 0; i0 < d_.n; i0 += kSampsonBlock) {
@@ -509,6 +560,16 @@ class Ransac {
         // MSAC keeps unit weights (the refiner's robust loss does the rest); MAGSAC++ uses its weights.
         w_buf_[k] = weights ? std::max(1e-3, scorer_.weight(r2 * scorer_.threshold_sq() / thr2)) : 1.0;
         ++k;
+      }
+    }
+    if constexpr (Problem::kPointCheck) {  // the points behind a camera apart (see evaluate)
+      if (k > 0 && P_.point_setup(M, idx_buf_.data(), std::min(k, kCheckPoints))) {
+        int kept = 0;
+        for (int j = 0; j < k; ++j)
+          if (P_.point_ok(idx_buf_[size_t(j)])) { idx_buf_[size_t(kept)] = idx_buf_[size_t(j)]; w_buf_[size_t(kept)] = w_buf_[size_t(j)]; ++kept; }
+        k = kept;
+      } else {
+        k = 0;
       }
     }
     return k;
@@ -532,7 +593,7 @@ class Ransac {
   // Inner RANSAC of LO: `iterations` least-squares fits to random lo_sample_size subsets of the inliers of
   // *best, each kept when it lowers the cost.
   void inner_lo(int iterations, Mat3* best, double* best_cost, int* best_inliers) {
-    const int k = collect(d_.to_pixels(*best), scorer_.threshold_sq(), true);
+    const int k = collect(*best, scorer_.threshold_sq(), true);
     int s = opt_.lo_sample_size > 0 ? opt_.lo_sample_size : 7 * Problem::kMinimal;
     s = std::min(s, std::max(Problem::kNonMinimal, k / 2));
     if (!(k > s && s >= Problem::kNonMinimal)) return;
@@ -545,7 +606,7 @@ class Ransac {
       }
       Mat3 M;
       if (!P_.fit(idx_buf_.data(), w_buf_.data(), s, &M)) continue;
-      const Eval ev = evaluate(d_.to_pixels(M), *best_cost, false);
+      const Eval ev = evaluate(M, *best_cost, false);
       if (!ev.stopped && ev.cost < *best_cost) { *best = M; *best_cost = ev.cost; *best_inliers = ev.fits; }
     }
   }
@@ -567,7 +628,7 @@ class Ransac {
   void local_optimize_once(Mat3* best, double* best_cost, int* best_inliers) {
     const double thr2 = scorer_.threshold_sq();
     auto consider = [&](const Mat3& M) {
-      const Eval ev = evaluate(d_.to_pixels(M), *best_cost, false);
+      const Eval ev = evaluate(M, *best_cost, false);
       if (!ev.stopped && ev.cost < *best_cost) { *best = M; *best_cost = ev.cost; *best_inliers = ev.fits; return true; }
       return false;
     };
@@ -576,13 +637,13 @@ class Ransac {
     const int irls = opt_.lo_irls_iterations;
     for (int j = 0; j < irls; ++j) {
       const double mult = irls > 1 ? std::pow(opt_.lo_threshold_multiplier, double(irls - 1 - j) / (irls - 1)) : 1.0;
-      const int kk = collect(d_.to_pixels(*best), thr2 * mult * mult, true);
+      const int kk = collect(*best, thr2 * mult * mult, true);
       if (kk < Problem::kNonMinimal) break;
       Mat3 M;
       if (P_.fit(idx_buf_.data(), w_buf_.data(), kk, &M)) consider(M);
     }
     if (opt_.local_optimization == LocalOptKind::LoRefine) {
-      const int kk = collect(d_.to_pixels(*best), thr2, true);
+      const int kk = collect(*best, thr2, true);
       Mat3 M = *best;
       if (kk >= Problem::kNonMinimal && P_.refine(idx_buf_.data(), w_buf_.data(), kk, 4, loss_scale(), &M)) consider(M);
     }
@@ -603,7 +664,7 @@ class Ransac {
       if (a == b) continue;
       Mat3 M;
       if (!P_.from_homography(H_cond, a, b, &M)) continue;
-      const Eval ev = evaluate(d_.to_pixels(M), *best_cost, false);
+      const Eval ev = evaluate(M, *best_cost, false);
       if (!ev.stopped && ev.cost < *best_cost) { *best = M; *best_cost = ev.cost; *best_inliers = ev.fits; }
     }
   }
@@ -656,19 +717,12 @@ class Ransac {
 
   int64_t termination(const Mat3& best) {
     const double accept = opt_.sprt ? sprt_.acceptance_probability() : 1.0;
-    const Mat3 F = d_.to_pixels(best);
-    const double thr2 = scorer_.threshold_sq();
-    int count = 0;
-    for (int i = 0; i < d_.n; ++i) {
-      const bool in = sampson_sq(F, d_.x1[i], d_.y1[i], d_.x2[i], d_.y2[i]) < thr2;
-      best_mask_[i] = in;
-      count += in;
-    }
+    const int count = inlier_mask(best, best_mask_.data());
     p_random_ = std::pow(double(count) / d_.n, Problem::kMinimal) * accept;
     int64_t k = ransac_needed(double(count) / d_.n, Problem::kMinimal, opt_.confidence, accept);
     if (prosac_order_) {
       const auto& ord = *prosac_order_;
-      for (size_t i = 0; i < ord.size(); ++i) mask_sorted_[i] = sampson_sq(F, d_.x1[ord[i]], d_.y1[ord[i]], d_.x2[ord[i]], d_.y2[ord[i]]) < thr2;
+      for (size_t i = 0; i < ord.size(); ++i) mask_sorted_[i] = best_mask_[size_t(ord[i])];
       k = std::min(k, prosac_needed(mask_sorted_, Problem::kMinimal, opt_.confidence, sprt_.delta(), accept));
     }
     uncapped_needed_ = k;
@@ -692,6 +746,8 @@ class Ransac {
   int64_t unfiltered_verify_count_ = 0;
   double p_random_ = 0.0;
   std::vector<uint8_t> best_mask_;
+  std::vector<int> chk_idx_;  // evaluate / inlier_mask: the inliers before the point check, and their residuals
+  std::vector<double> chk_r2_;
   double setup_seconds_ = 0.0;
   Problem& P_;
   const Correspondences& d_;
