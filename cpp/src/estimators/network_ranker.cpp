@@ -43,6 +43,9 @@ NetworkRankerFactory::NetworkRankerFactory(const NetworkWeights& weights, bool e
   weights_.check();
   if (weights_.sample_size != (essential ? 5 : 7))
     throw std::invalid_argument("filter: the model's sample size does not match the problem");
+  const double w1 = weights_.width1, w2 = weights_.width2, wh = weights_.width_head, m = weights_.sample_size;
+  const double macs = 2.0 * (w2 * w1 + m * w2 * w2) + wh * w2 + 3.0 * wh;
+  score_seconds_ = bf16 ? 0.088e-6 + 5.4e-12 * macs : 0.104e-6 + 13.8e-12 * macs;
 }
 
 SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInput& in) {

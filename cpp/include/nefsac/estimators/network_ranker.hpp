@@ -17,18 +17,22 @@ class NetworkRankerFactory final : public RankerFactory {
   NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision = FilterPrecision::Auto);
   SampleRanker* make(const Correspondences& data, const PairInput& input) override;  // thread-safe
   void release(SampleRanker* r) override;
-  // Predicted cost of make() for n points and of scoring one sample, in seconds (used by the adaptive rule).
-  double setup_seconds(int n) const { return 4e-7 * n + 2e-5; }
-  // (bench/results/filter_speed.md: 6.7 / 9.0 ms per 10k E / F samples in float32, 3.5 / 4.2 in bfloat16).
-  double score_seconds_per_sample() const {
-    return precision_ == NetworkPrecision::BFloat16 ? (essential_ ? 3.5e-7 : 4.5e-7) : (essential_ ? 7e-7 : 1e-6);
-  }
+  // Predicted cost of make() for n points and of scoring one sample, in seconds (used by the adaptive rule before
+  // its own measurements). Per sample: a + b x the cached path's multiply-adds (2 image orders x (w2 w1 + m w2^2)
+  // + wh w2 + 3 wh), a and b fitted to bench/results/filter_speed.md (the reference and the distilled models,
+  // 4.9k-63.6k multiply-adds): float32 0.104 us + 13.8 ps per multiply-add, bfloat16 0.088 us + 5.4 ps; within
+  // 10-25% of the measured cost of all four shipped models. Setup: ~0.05-0.085 us per point measured
+  // (set_points, n = 500-2,000). The earlier constants (the full-width models' 4.5e-7 s per F sample in bf16,
+  // 4e-7 s per point) overstated the distilled models' costs 4-6x, so that the rule waited to switch them on.
+  double setup_seconds(int n) const { return 9e-8 * n + 2e-5; }
+  double score_seconds_per_sample() const { return score_seconds_; }
   NetworkPrecision precision() const { return precision_; }
 
  private:
   NetworkWeights weights_;
   bool essential_;
   NetworkPrecision precision_;
+  double score_seconds_ = 1e-6;
 };
 
 }  // namespace nefsac
