@@ -302,8 +302,10 @@ Eigen::Matrix<double, K, 1> lm_step(const Eigen::Matrix<double, K, K>& H, const 
 constexpr double kLambda0 = 1e-4;
 constexpr double kLambdaMin = 1e-12;
 constexpr double kLambdaMax = 1e12;
-// Converged when an accepted step lowers the cost by less than this fraction (no further digits to gain).
-constexpr double kRelCostTol = 1e-12;
+// Converged when an accepted step lowers the cost by less than this fraction. 1e-6: the pose is then settled far
+// below its noise (synthetic scenes at inlier ratio 0.3, E and F, 20-24 pairs each: AUC@5/10/20 the same to 0.01
+// as at 1e-12), and the final refinement costs a third less (F, KITTI 06 hard: 0.38 -> 0.26 ms median).
+constexpr double kRelCostTol = 1e-6;
 }  // namespace
 
 namespace detail {
