@@ -148,19 +148,26 @@ void RankedSampler::refill(Rng& rng) {
   std::iota(order_.begin(), order_.begin() + batch_, 0);
   // Best k in decreasing score; ties by draw order so the result is deterministic. A NaN score (the network
   // overflowing float32 on extreme coordinates) ranks last: NaN in the comparison breaks the strict weak order.
-  const float* s = scores_.data();
-  auto key = [s](int i) { const float v = s[i]; return v == v ? v : -std::numeric_limits<float>::infinity(); };
-  auto better = [&key](int a, int b) {
-    const float ka = key(a), kb = key(b);
-    return ka > kb || (ka == kb && a < b);
+  // The NaNs are set to -inf once, so that the comparison below is a strict total order.
+  float* s = scores_.data();
+  for (int i = 0; i < batch_; ++i)
+    if (!(s[i] == s[i])) s[i] = -std::numeric_limits<float>::infinity();
+  auto better = [s](int a, int b) { return s[a] > s[b] || (s[a] == s[b] && a < b); };
+  // The top `top` of [first, last) in order: selection, then a sort of the selected (a total order: the same
+  // result as std::partial_sort, whose heap cost ~3% of F's filtered runs on KITTI 06 hard).
+  auto top_sorted = [&better](std::vector<int>::iterator first, int top, std::vector<int>::iterator last) {
+    if (top <= 0 || first == last) return;
+    const auto mid = first + std::min<long>(top, last - first);
+    if (mid < last) std::nth_element(first, mid, last, better);
+    std::sort(first, mid, better);
   };
   const int nb = batch_ - ng;                                   // base samples, at order_[ng, batch_)
   const int kg = guide ? std::min(ng, keep_ / 2) : 0;           // examined guided samples
   const int kb = std::min(nb, keep_ - kg);                      // examined base samples
   const int voters = guided_ ? std::min(nb, std::max(1, nb / kVoteRate)) : 0;      // of the base half
   const int gvoters = guide ? std::min(ng, std::max(1, ng / kVoteRate)) : 0;        // of the guided half
-  if (ng > 0) std::partial_sort(order_.begin(), order_.begin() + std::max(kg, gvoters), order_.begin() + ng, better);
-  std::partial_sort(order_.begin() + ng, order_.begin() + ng + std::max(kb, voters), order_.begin() + batch_, better);
+  if (ng > 0) top_sorted(order_.begin(), std::max(kg, gvoters), order_.begin() + ng);
+  top_sorted(order_.begin() + ng, std::max(kb, voters), order_.begin() + batch_);
   if (guided_) {
     // Samples [first, last) of the batch appeared; the top `top` of them (order_[first, first + top)) vote.
     auto tally = [this](int first, int last, int top, float w) {
