@@ -62,6 +62,19 @@ def test_essential_recovers_pose(kind, ratio):
     assert np.median(errs) < 2.0, errs
 
 
+def test_small_motions_are_not_read_as_no_motion():
+    # Baseline 0.05 at depths 3-15: the rotation fitted to the inliers leaves 1.5-2.3 px (the noise alone leaves
+    # 0.74-0.98 px under pure rotation, test_degenerate_inputs_fail_with_reason). At twice the threshold, 3 of
+    # these 4 pairs read no motion (as 12 of TUM fr2/desk's 54 did); the translation is still found.
+    good = 0
+    for seed in range(4):
+        p = synthetic.make_pair(kind="generic", n=400, inlier_ratio=0.8, noise_px=0.5, seed=seed, baseline=0.05)
+        r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2)
+        assert r.success, (seed, r.reason)
+        good += translation_error_deg(r.t, p.t) < 5.0
+    assert good >= 3
+
+
 def test_essential_inliers_lie_in_front_of_both_cameras():
     # Forward motion: random outliers that fall within the epipolar band pull the epipole; about half of them
     # lie behind a camera, and E scores those as outliers (as PoseLib does). Seeded: 16 of the 49 outliers

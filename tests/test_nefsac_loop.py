@@ -70,6 +70,21 @@ def test_adaptive_filter_skips_easy_pairs():
     assert np.array_equal(r.E, base.E)  # the unfiltered run, exactly
 
 
+def test_adaptive_filter_keeps_a_margin_before_switching_on():
+    # F on synthetic photo scenes at inlier ratio 0.7 (uniform base, F_photo, the full-width model): the cost
+    # comparison is close, and switched on as soon as it favoured the filter the rule did so in 10-25% of these
+    # pairs (2-5 of 20) for 1.16x the unfiltered time over the easy-pair benchmark; with the switch-on margin
+    # (kSwitchOnMargin 0.5) 1 of 20 here. Timing-based, so with room.
+    on = 0
+    for seed in range(20):
+        p = synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.7, noise_px=0.7, seed=seed)
+        r = nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2,
+                                        sampler="uniform", filter="photo")
+        assert r.success
+        on += r.stats["filter_batches"] > 0
+    assert on <= 3, on
+
+
 def test_adaptive_filter_turns_on_for_hard_pairs():
     p = hard_pairs(1, ratio=0.15)[0]
     r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=random_filter())

@@ -131,6 +131,7 @@ Result estimate_essential(const PairInput& input, const RansacOptions& opt, Rank
   // inliers picks a t, and the rotation follows it by ~0.2 degrees, 1.6 px at f = 500).
   {
     std::vector<Mat3> Hs{Mat3::Identity()};
+    bool fitted = false;  // Hs.back() is the rotation fitted to the inliers
     Mat3 Rs[4];
     Vec3 ts[4];
     if (res.success && decompose_essential(res.model, Rs, ts))
@@ -160,7 +161,7 @@ Result estimate_essential(const PairInput& input, const RansacOptions& opt, Rank
         use.clear();
         for (size_t j = 0; j < half; ++j) use.push_back(err[j].second);
       }
-      if (R.allFinite()) Hs.push_back(in.K2 * R * in.K1.inverse());
+      if (R.allFinite()) { Hs.push_back(in.K2 * R * in.K1.inverse()); fitted = true; }
     }
     std::vector<double> parallax;
     parallax.reserve(size_t(res.num_inliers));
@@ -170,8 +171,12 @@ Result estimate_essential(const PairInput& input, const RansacOptions& opt, Rank
         if (res.inliers[i]) parallax.push_back(std::sqrt(homography_transfer_sq(H, d.x1[i], d.y1[i], d.x2[i], d.y2[i])));
       if (parallax.empty()) break;
       std::nth_element(parallax.begin(), parallax.begin() + parallax.size() / 2, parallax.end());
-      // the rotation's estimate carries the noise of both images: allow twice the threshold for it
-      const double tol = (&H == &Hs[0]) ? opt.threshold : 2.0 * opt.threshold;
+      // E's rotations carry the error of E's estimate: twice the threshold for them. The rotation fitted to the
+      // inliers (the last H) leaves only their noise under pure rotation (synthetic, 0.5 px: median 0.74-0.98
+      // px), and real small motions leave more (TUM fr2/desk, gaps 1-3: 1.43 px and up; at twice the threshold
+      // 12 of its 54 pairs read no motion): 1.25 x the threshold.
+      const double tol = (&H == &Hs[0]) ? opt.threshold
+                         : (fitted && &H == &Hs.back()) ? 1.25 * opt.threshold : 2.0 * opt.threshold;
       if (parallax[parallax.size() / 2] < tol) { res.success = false; res.reason = Reason::NoMotion; break; }
     }
   }
