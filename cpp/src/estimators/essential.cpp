@@ -40,6 +40,10 @@ class EssentialProblem : ProblemBase {
   // smaller and more often (synthetic scenes at 0.3, 24 pairs each: mean time generic 6.4 -> 8.3 ms, photo 5.4 ->
   // 6.7 ms, driving AUC@10 92.5 -> 90.3).
   static constexpr double kFilterPriorGain = 4.0;
+  // The switch-on margin (robust/ransac.hpp): none. E's prior gain of 4 already understates the filters (28-40x),
+  // and at 0.5 KITTI 06 hard (uniform base) went from 115 to 144 models, 2.28 to 2.79 ms median (same runs'
+  // USAC_DEFAULT 14 ms), while E's easy pairs stay within 1.04x without one.
+  static constexpr double kSwitchOnMargin = 1.0;
 
   // Every inlier must lie in front of both cameras (robust/ransac.hpp, evaluate): the cheirality of each point
   // under the threshold, against the decomposition of E that puts most of the model's first inliers in front.

@@ -58,6 +58,11 @@ class FundamentalProblem : ProblemBase {
   // model switched on too: synthetic photo scenes at inlier ratio 0.7 in 36-45% of runs, 1.12-1.14x the unfiltered
   // time. At 8: those 5-8% of runs, 1.04-1.10x, and KITTI 06 hard 2.69 ms, AUC@10 97.02 (at 16: 1.13-1.15x).
   static constexpr double kFilterPriorGain = 8.0;
+  // The switch-on margin (robust/ransac.hpp): the filtered cost predicted under half the unfiltered one. F's
+  // comparison is close (cheap samples), and early predictions are rough: synthetic photo scenes at inlier ratio
+  // 0.7 (uniform base, F_photo) switched on in 10-31% of runs for 1.16x the unfiltered time at 1; at 0.5 5-6%,
+  // 1.02-1.06x, and KITTI 06 hard unchanged.
+  static constexpr double kSwitchOnMargin = 0.5;
 
   FundamentalProblem(const Correspondences& d, double h_threshold_cond)
       : ProblemBase(d), h_thr_sq_(h_threshold_cond * h_threshold_cond) {}

@@ -51,7 +51,7 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            filter, at the predicted rate (hits + 1) / (K_f + 1 / p_0), p_0 from the inlier fraction of the
 //            examined filtered samples' points, see prior_rate; guided samples apart) plus
 //            ceil(rem_f / k) batches of N scored samples (c_score: measured) plus the one-time per-correspondence
-//            feature cache, and switches on only when that is under kSwitchOnMargin of the unfiltered cost (stays
+//            feature cache, and switches on only when that is under Problem::kSwitchOnMargin of the unfiltered cost (stays
 //            on while it is cheaper at all), or, past min_iterations, when the best model's termination count exceeds
 //            max_iterations (unfiltered, the run would end short of the confidence). k = min(filter_keep,
 //            max(16, min(rem_u / 16, 64 * 2^b))) after b batches (64 * 2^b while no model is known; 64
@@ -123,9 +123,9 @@ constexpr int64_t kFilterWarmup = 20;
 // thousands) still switch on at the warm-up. Measured: E synthetic 0.7 uniform 1.13-1.24x -> 1.00-1.04x, hard
 // sets unchanged (the same models evaluated).
 constexpr int64_t kFilterDeferCount = 20;
-// The cost comparison switches a filter that is off on only when the predicted filtered cost is under this
-// fraction of the unfiltered one (once on, it stays while cheaper at all).
-constexpr double kSwitchOnMargin = 0.5;
+// The cost comparison switches a filter that is off on only when the predicted filtered cost is under the
+// Problem's kSwitchOnMargin x the unfiltered one (once on, it stays while cheaper at all): E 1, F 0.5
+// (estimators/*.cpp).
 
 struct FilterControl {
   RankedSampler* ranked = nullptr;  // null: no filter
@@ -413,7 +413,7 @@ class Ransac {
         // Filtered: rem_f examined samples in ceil(rem_f / k) batches of N scores (+ the feature cache once).
         const double batches = std::ceil(rem_f / k);
         const double filtered = batches * N * c_score + rem_f * c_sample + (ranker_ ? 0.0 : filter_.setup_seconds);
-        on = rem_u > 0 && filtered < (rs.active() ? 1.0 : kSwitchOnMargin) * rem_u * c_sample;
+        on = rem_u > 0 && filtered < (rs.active() ? 1.0 : Problem::kSwitchOnMargin) * rem_u * c_sample;
         // One batch without an all-inlier sample among its examined ones is weak evidence against a filter the rule
         // switched on: the first batch examines 64 of 2,560, which hold ~1.6 all-inlier samples at a 1/40 capture
         // of 0.7 on an inlier-ratio-0.3 pair. Such a filter gets a second batch before the costs may switch it
