@@ -30,11 +30,18 @@ def depths(R, t, K1, K2, x1, x2):
 
 
 def assert_essential_mask(r, x1, x2, K1, K2, thr=1.0):
-    """E's mask: the points within thr px (Sampson) that lie in front of both cameras of (R, t)."""
+    """E's mask: the points within thr px (Sampson) that lie in front of both cameras of (R, t), or whose rays
+    part by less than 4 x the threshold (as an angle: their depths' signs are not judged)."""
     near = sampson_px(r.F, x1, x2) < thr
     l1, l2 = depths(r.R, r.t, K1, K2, x1, x2)
-    front = (l1 > 0) & (l2 > 0)
+    a = (r.R @ (np.linalg.inv(K1) @ np.c_[x1, np.ones(len(x1))].T)).T
+    b = (np.linalg.inv(K2) @ np.c_[x2, np.ones(len(x2))].T).T
+    sin = np.linalg.norm(np.cross(a, b), axis=1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+    cond = 0.25 * (1 / K1[0, 0] + 1 / K1[1, 1] + 1 / K2[0, 0] + 1 / K2[1, 1])
+    low = sin <= 4.0 * thr * cond
+    front = ((l1 > 0) & (l2 > 0)) | low
     ambiguous = np.minimum(np.abs(l1), np.abs(l2)) < 1e-9 * np.maximum(np.abs(l1), np.abs(l2)).clip(1.0)
+    ambiguous |= np.abs(sin - 4.0 * thr * cond) < 1e-9
     assert not np.any(r.inliers & ~near)
     assert np.array_equal((r.inliers == (near & front)) | ambiguous, np.ones(len(x1), bool))
 
@@ -349,10 +356,8 @@ def test_every_option_changes_behaviour(name, value, problem):
     base = {"min_iterations": 0} if name not in ("min_iterations",) else {}
     if name == "max_iterations":
         base["sampler"] = "uniform"
-    if name in ("final_lo_rounds", "final_lo_iterations"):  # on this pair PROSAC's model is already polished
+    if name == "final_lo_rounds":  # on this pair PROSAC's model is already polished
         base["sampler"] = "uniform"
-        if name == "final_lo_rounds":  # and the default polish rounds of 20 fits find nothing lower
-            base["final_lo_iterations"] = 60
     if name == "prosac_growth_max_samples":  # T_N only matters once PROSAC has run for a while
         q = np.random.default_rng(0).uniform(size=len(p.x1))
         run = lambda **kw: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=q, **kw)

@@ -49,13 +49,20 @@ class EssentialProblem : ProblemBase {
   // under the threshold, against the decomposition of E that puts most of the model's first inliers in front.
   static constexpr bool kPointCheck = true;
 
-  explicit EssentialProblem(const Correspondences& d) : ProblemBase(d) {}
+  // min_parallax: rays closer than this angle (radians) are not judged (their depths' signs are the noise's).
+  EssentialProblem(const Correspondences& d, double min_parallax)
+      : ProblemBase(d), min_par2_(min_parallax * min_parallax) {}
 
   bool point_setup(const Mat3& E, const int* idx, int k) {
     gather(idx, k);
     return pose_from_essential(E, g1_.data(), g2_.data(), k, &check_pose_) > 0;
   }
+  // A point is judged only where its rays part by more than min_parallax: below, noise decides the sign of its
+  // depths (small motions: TUM fr2/desk, where judging every point cost 5.5 AUC@10), and such a point's short
+  // flow carries little of the translation anyway; the band outliers that the check is for have long flows.
   bool point_ok(int i) const {
+    const Vec3 a = check_pose_.R * d_.c1(i), b = d_.c2(i);
+    if (a.cross(b).squaredNorm() <= min_par2_ * a.squaredNorm() * b.squaredNorm()) return true;
     double l1, l2;
     return triangulate_depths(check_pose_.R, check_pose_.t, d_.c1(i), d_.c2(i), &l1, &l2) && l1 > 0.0 && l2 > 0.0;
   }
@@ -96,9 +103,12 @@ class EssentialProblem : ProblemBase {
 
  private:
   Pose check_pose_;
+  double min_par2_ = 0.0;
 };
 
 }  // namespace
+
+constexpr double kMinParallaxThresholds = 4.0;
 
 Result estimate_essential(const PairInput& input, const RansacOptions& opt, RankerFactory* filter) {
   // A camera matrix projects up to scale; the conditioning takes K^-1 as an affine map, so K[2, 2] = 1 here
@@ -117,7 +127,10 @@ Result estimate_essential(const PairInput& input, const RansacOptions& opt, Rank
     res.inliers.assign(in.n, 0);
     return res;
   }
-  EssentialProblem problem(d);
+  // Parallax below which cheirality is not judged: 4 x the threshold, as an angle (K^-1 conditioning). Judging
+  // every point: TUM fr2/desk AUC@10 56.1 -> 50.6 (PoseLib 55.2); from 1 / 2 / 4 / 8 x: 53.9 / 54.1 / 56.3 / 56.7,
+  // synthetic driving scenes at 0.3 (24 pairs, uniform base; 94.7 judging all) 93.1 / 94.0 / 94.1 / 93.6.
+  EssentialProblem problem(d, kMinParallaxThresholds * opt.threshold * d.cond_per_px);
   run_robust(problem, in, d, opt, rng, filter, 4.0, &res);
   if (res.inliers.empty()) { res.inliers.assign(in.n, 0); res.stats.seconds_total = seconds_since(t0); return res; }
   // Pose from all inliers, gathered into the problem's buffers (no copy of the data: peak memory at n = 10^6).
