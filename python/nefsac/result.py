@@ -16,8 +16,8 @@ class EssentialResult:
         R, t: the relative pose x2 = R x1 + t chosen by cheirality on the inliers; ``t`` has unit norm.
         F: the model as a fundamental matrix in pixels (K2^-T E K1^-1, unit norm).
         inliers: (n,) bool, against the returned model: Sampson error under the threshold and the point in
-            front of both cameras of (R, t) (as PoseLib scores; the scoring counts a point behind a camera as an
-            outlier).
+            front of both cameras of (R, t) where its rays part by more than 4x the threshold as an angle (as
+            PoseLib scores; the scoring counts a point behind a camera as an outlier).
         num_inliers: ``inliers.sum()``.
         success: whether a model was found; when False, ``reason`` says why.
         reason: 'converged', 'max_iterations', 'too_few_points', 'degenerate_input', 'no_model' or 'no_motion'.
