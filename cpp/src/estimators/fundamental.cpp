@@ -24,24 +24,8 @@ class FundamentalProblem : ProblemBase {
   static constexpr int kNonMinimal = 8;
   static constexpr bool kDegeneracy = true;
   // Every inlier must satisfy the oriented epipolar constraint (robust/ransac.hpp, evaluate): the sign of
-  // (e' x x2) . (F x1) that most of the model's first inliers share.
+  // (e' x x2) . (F x1) that most of the model's first inliers share (point_setup, point_ok below).
   static constexpr bool kPointCheck = true;
-  bool point_setup(const Mat3& F, const int* idx, int k) {
-    const Vec3 c0 = F.col(0), c1 = F.col(1), c2 = F.col(2);
-    Vec3 e = c0.cross(c1);
-    const Vec3 e02 = c0.cross(c2), e12 = c1.cross(c2);
-    if (e02.squaredNorm() > e.squaredNorm()) e = e02;
-    if (e12.squaredNorm() > e.squaredNorm()) e = e12;
-    if (e.squaredNorm() < 1e-30) return false;
-    chk_F_ = F;
-    chk_e_ = e;
-    int pos = 0;
-    for (int i = 0; i < k; ++i) pos += oriented(idx[i]) > 0.0;
-    if (2 * pos < k) chk_e_ = -e;
-    return true;
-  }
-  bool point_ok(int i) const { return oriented(i) > 0.0; }
-  double oriented(int i) const { return chk_e_.cross(d_.c2(i)).dot(chk_F_ * d_.c1(i)); }
   // A guided sample (RankedSampler::set_guided) counts as a base sample towards termination: F's samples are
   // cheap to examine and its runs need the hits (KITTI 06 hard, uniform base: median 4.6 ms unguided at inlier
   // ratios ~0.35, 3.1 ms guided at full weight, 4.1 ms at half weight, AUC@10 96.7-96.9 in all three).
@@ -72,14 +56,20 @@ class FundamentalProblem : ProblemBase {
     gather(idx, kMinimal);
     return solve_fundamental_7pt(g1_.data(), g2_.data(), out);
   }
-  // Oriented epipolar constraint (Chum, Werner, Matas 2004): (e' x x2_i) . (F x1_i) has one sign on the sample.
-  bool check(const Mat3& F, const int* idx) {
+  // The epipole e' of image 2 (F^T e' = 0): the largest cross product of two columns of F; false when F has rank < 2.
+  static bool epipole2(const Mat3& F, Vec3* e_out) {
     const Vec3 c0 = F.col(0), c1 = F.col(1), c2 = F.col(2);
     Vec3 e = c0.cross(c1);
     const Vec3 e02 = c0.cross(c2), e12 = c1.cross(c2);
     if (e02.squaredNorm() > e.squaredNorm()) e = e02;
     if (e12.squaredNorm() > e.squaredNorm()) e = e12;
-    if (e.squaredNorm() < 1e-30) return false;
+    *e_out = e;
+    return e.squaredNorm() >= 1e-30;
+  }
+  // Oriented epipolar constraint (Chum, Werner, Matas 2004): (e' x x2_i) . (F x1_i) has one sign on the sample.
+  bool check(const Mat3& F, const int* idx) {
+    Vec3 e;
+    if (!epipole2(F, &e)) return false;
     double sign0 = 0.0;
     for (int i = 0; i < kMinimal; ++i) {
       const Vec3 a = d_.c1(idx[i]);
@@ -90,6 +80,18 @@ class FundamentalProblem : ProblemBase {
     }
     return true;
   }
+  // The same constraint on every inlier: the sign is the one most of the first k inliers idx[0..k) share.
+  bool point_setup(const Mat3& F, const int* idx, int k) {
+    Vec3 e;
+    if (!epipole2(F, &e)) return false;
+    chk_F_ = F;
+    chk_e_ = e;
+    int pos = 0;
+    for (int i = 0; i < k; ++i) pos += oriented(idx[i]) > 0.0;
+    if (2 * pos < k) chk_e_ = -e;
+    return true;
+  }
+  bool point_ok(int i) const { return oriented(i) > 0.0; }
   bool fit(const int* idx, const double* w, int n, Mat3* F) {
     gather(idx, n);
     return fit_fundamental_linear(g1_.data(), g2_.data(), w, n, F);
@@ -112,6 +114,7 @@ class FundamentalProblem : ProblemBase {
   }
 
  private:
+  double oriented(int i) const { return chk_e_.cross(d_.c2(i)).dot(chk_F_ * d_.c1(i)); }
   Mat3 chk_F_ = Mat3::Zero();
   Vec3 chk_e_ = Vec3::Zero();
   double h_thr_sq_;

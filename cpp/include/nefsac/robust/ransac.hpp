@@ -548,7 +548,8 @@ class Ransac {
     return count;
   }
 
-  // Indices (and IRLS weights) of the points under thr2 for the pixel model F; returns the count.
+  // Indices (and IRLS weights) of the points under thr2 for the conditioned model M that pass the point check;
+  // returns the count.
   int collect(const Mat3& M, double thr2, bool weights) {
     const Mat3 F = d_.to_pixels(M);
     int k = 0;
