@@ -1,6 +1,7 @@
 // Essential matrix estimation: 5-point minimal solver, cheirality on the sample, LS / LM on (R, t).
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 
 #include <Eigen/SVD>
 
@@ -148,7 +149,7 @@ Result estimate_essential(const PairInput& input, const RansacOptions& opt, Rank
   // inliers picks a t, and the rotation follows it by ~0.2 degrees, 1.6 px at f = 500).
   {
     std::vector<Mat3> Hs{Mat3::Identity()};
-    bool fitted = false;  // Hs.back() is the rotation fitted to the inliers
+    size_t fitted = 0;  // index in Hs of the rotation fitted to the inliers (0: none)
     Mat3 Rs[4];
     Vec3 ts[4];
     if (res.success && decompose_essential(res.model, Rs, ts))
@@ -157,32 +158,34 @@ Result estimate_essential(const PairInput& input, const RansacOptions& opt, Rank
       // Orthogonal Procrustes (Kabsch): the rotation R minimizing sum |b2 - R b1|^2 over the inliers' unit rays,
       // refitted twice on the half of them that it maps closest (an outlier among the inliers, with its large
       // displacement, tilts a plain fit: 0.3 degrees off from one of 231 on a generic scene).
-      std::vector<int> use;
+      std::vector<Vec3> r1, r2;  // the inliers' unit rays
       for (int i = 0; i < d.n; ++i)
-        if (res.inliers[size_t(i)]) use.push_back(i);
-      Mat3 R = Mat3::Identity();
+        if (res.inliers[size_t(i)]) { r1.push_back(d.c1(i).normalized()); r2.push_back(d.c2(i).normalized()); }
+      std::vector<int> use(r1.size());
+      std::iota(use.begin(), use.end(), 0);
       std::vector<std::pair<double, int>> err;
+      Mat3 R = Mat3::Identity();
       for (int round = 0; round < 3 && !use.empty(); ++round) {
         Mat3 C = Mat3::Zero();
-        for (int i : use) C += d.c2(i).normalized() * d.c1(i).normalized().transpose();
+        for (int k : use) C += r2[size_t(k)] * r1[size_t(k)].transpose();
         const Eigen::JacobiSVD<Mat3> svd(C, Eigen::ComputeFullU | Eigen::ComputeFullV);
         Mat3 D = Mat3::Identity();
         if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0) D(2, 2) = -1.0;
         R = svd.matrixU() * D * svd.matrixV().transpose();
+        const size_t half = std::max<size_t>(3, r1.size() / 2);
+        if (round == 2 || half >= r1.size()) break;
         err.clear();
-        for (int i = 0; i < d.n; ++i)
-          if (res.inliers[size_t(i)]) err.emplace_back((d.c2(i).normalized() - R * d.c1(i).normalized()).squaredNorm(), i);
-        const size_t half = std::max<size_t>(3, err.size() / 2);
-        if (half >= err.size()) break;
+        for (size_t k = 0; k < r1.size(); ++k) err.emplace_back((r2[k] - R * r1[k]).squaredNorm(), int(k));
         std::nth_element(err.begin(), err.begin() + long(half), err.end());
         use.clear();
-        for (size_t j = 0; j < half; ++j) use.push_back(err[j].second);
+        for (size_t k = 0; k < half; ++k) use.push_back(err[k].second);
       }
-      if (R.allFinite()) { Hs.push_back(in.K2 * R * in.K1.inverse()); fitted = true; }
+      if (R.allFinite()) { fitted = Hs.size(); Hs.push_back(in.K2 * R * in.K1.inverse()); }
     }
     std::vector<double> parallax;
     parallax.reserve(size_t(res.num_inliers));
-    for (const Mat3& H : Hs) {
+    for (size_t h = 0; h < Hs.size(); ++h) {
+      const Mat3& H = Hs[h];
       parallax.clear();
       for (int i = 0; i < d.n; ++i)
         if (res.inliers[i]) parallax.push_back(std::sqrt(homography_transfer_sq(H, d.x1[i], d.y1[i], d.x2[i], d.y2[i])));
@@ -192,8 +195,7 @@ Result estimate_essential(const PairInput& input, const RansacOptions& opt, Rank
       // inliers (the last H) leaves only their noise under pure rotation (synthetic, 0.5 px: median 0.74-0.98
       // px), and real small motions leave more (TUM fr2/desk, gaps 1-3: 1.43 px and up; at twice the threshold
       // 12 of its 54 pairs read no motion): 1.25 x the threshold.
-      const double tol = (&H == &Hs[0]) ? opt.threshold
-                         : (fitted && &H == &Hs.back()) ? 1.25 * opt.threshold : 2.0 * opt.threshold;
+      const double tol = h == 0 ? opt.threshold : h == fitted ? 1.25 * opt.threshold : 2.0 * opt.threshold;
       if (parallax[parallax.size() / 2] < tol) { res.success = false; res.reason = Reason::NoMotion; break; }
     }
   }

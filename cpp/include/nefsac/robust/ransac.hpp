@@ -519,33 +519,12 @@ class Ransac {
     }
     return e;
   }
-  // The inlier mask of the conditioned model M (with the point check): the count.
+  // The inlier mask of the conditioned model M (with the point check): the count. Uses idx_buf_ (collect).
   int inlier_mask(const Mat3& M, uint8_t* mask) {
-    const Mat3 F = d_.to_pixels(M);
-    const double thr2 = scorer_.threshold_sq();
-    int count = 0;
-    double r2b[kSampsonBlock];
-    for (int i0 = 0; i0 < d_.n; i0 += kSampsonBlock) {
-      const int b = std::min(kSampsonBlock, d_.n - i0);
-      sampson_sq_block(F, d_.x1.data() + i0, d_.y1.data() + i0, d_.x2.data() + i0, d_.y2.data() + i0, b, r2b);
-      for (int j = 0; j < b; ++j) {
-        const bool in = r2b[j] < thr2;
-        mask[i0 + j] = in;
-        if constexpr (Problem::kPointCheck) { if (in) chk_idx_[size_t(count)] = i0 + j; }
-        count += in;
-      }
-    }
-    if constexpr (Problem::kPointCheck) {
-      const bool ok = count > 0 && P_.point_setup(M, chk_idx_.data(), std::min(count, kCheckPoints));
-      int kept = 0;
-      for (int j = 0; j < count; ++j) {
-        const int i = chk_idx_[size_t(j)];
-        if (ok && P_.point_ok(i)) ++kept;
-        else mask[i] = 0;
-      }
-      count = kept;
-    }
-    return count;
+    const int k = collect(M, scorer_.threshold_sq(), false);
+    std::fill(mask, mask + d_.n, uint8_t(0));
+    for (int j = 0; j < k; ++j) mask[idx_buf_[size_t(j)]] = 1;
+    return k;
   }
 
   // Indices (and IRLS weights) of the points under thr2 for the conditioned model M that pass the point check;
