@@ -295,16 +295,20 @@ def test_adaptive_filter_stays_on_until_its_prior_has_had_a_chance():
 
 def test_f_batches_keep_their_first_size_where_scores_dominate():
     # F's 7-point samples cost less than the 40 scores each examined one comes with (~1.3 us against ~6 us), so
-    # the adaptive batches keep k = 64 of N = 2,560 instead of doubling (a doubled last batch was mostly scored
+    # the adaptive batches keep one size instead of doubling (a doubled last batch was mostly scored
     # for nothing). At inlier ratio 0.4, clear of the scarce regime (no model yet, or a termination count over
     # 10 x max_iterations: there the rate doubles instead). The rule compares measured costs, so a run whose
     # samples pay a preempted core can read them the other way: most of six pairs must show it.
+    # Once the batches' cost is measured they keep k = 32 of N = 1,280 (kScoreBoundKeep: the last batch's
+    # unexamined tail is the waste); the first batch, sized on the cost priors and the warm-up's cold samples,
+    # may be the general first size (64 of 2,560).
     constant = 0
     for seed in range(6):
         p = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.4, noise_px=0.5, seed=seed)
         st = nefsac.estimate_fundamental(p.x1, p.x2, sampler="uniform", filter="driving").stats
-        constant += (st["filter_batches"] >= 2 and st["samples_scored"] <= 2560 * st["filter_batches"]
-                     and st["samples_filtered"] <= 64 * st["filter_batches"])
+        b = st["filter_batches"]
+        constant += (b >= 2 and st["samples_scored"] <= 2560 + 1280 * (b - 1)
+                     and st["samples_filtered"] <= 64 + 32 * (b - 1))
     assert constant >= 4, constant
 
 
@@ -319,3 +323,27 @@ def test_f_guides_only_once_a_model_is_known():
     assert r.success and r.num_inliers >= 0.8 * p.inliers.sum(), (r.reason, r.num_inliers)  # ~86% within 1 px
     e = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo")
     assert e.success and e.stats["filter_guided_batches"] == 0, e.stats
+
+
+def test_termination_judges_every_filtered_sample_against_the_best_model():
+    # p_f, the rate of all-inlier samples among the examined filtered ones, is counted against the current best
+    # model over all of them (as eps of the RANSAC count is the best model's inlier fraction over all points),
+    # re-counted at each new best: the samples examined before the model was found, the one that found it
+    # included, count too (before session 14 they were judged against the model best when each was examined).
+    # stats["filter_hits"] is that count. A run stopped after its single, filtered sample: that sample found the
+    # model, so it is a hit (unless LO moved the model off one of its points); it used to be a miss, always.
+    singles = 0
+    for p in hard_pairs(8, ratio=0.3):
+        r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="driving",
+                                      filter_mode="fixed", filter_batch=400, filter_keep=1, max_iterations=1,
+                                      min_iterations=0)
+        assert r.stats["samples_filtered"] == 1 and r.stats["filter_hits"] in (0.0, 1.0), r.stats
+        singles += r.success and r.stats["filter_hits"] == 1.0
+        # Full runs (fixed mode: every sample filtered): a converged run's count meets the confidence.
+        f = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="driving",
+                                      filter_mode="fixed")
+        k, h = f.stats["samples_filtered"], f.stats["filter_hits"]
+        assert f.success and 0 < h <= k, f.stats
+        if f.reason == "converged":
+            assert k * np.log1p(-min(h / k, 1 - 1e-12)) <= np.log(1 - 0.999) + 1e-9, (k, h)
+    assert singles >= 3, singles

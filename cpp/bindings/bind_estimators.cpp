@@ -156,6 +156,7 @@ nb::dict result_out(const Result& r, bool essential, const RankerFactory* ff) {
   s["filter_batches"] = st.filter_batches;
   s["filter_guided_batches"] = st.filter_guided_batches;
   s["samples_filtered"] = st.samples_filtered;
+  s["filter_hits"] = st.filter_hits;
   s["inlier_ratio"] = st.inlier_ratio;
   s["sampler"] = st.sampler_used ? "prosac" : "uniform";
   s["seconds_total"] = st.seconds_total;

@@ -27,6 +27,7 @@ void run_robust(Problem& problem, const PairInput& in, const Correspondences& d,
     res->stats.filter_batches = samplers.ranked->batches();
     res->stats.filter_guided_batches = samplers.ranked->guided_batches();
     res->stats.samples_filtered = ransac.samples_filtered();
+    res->stats.filter_hits = ransac.filter_hits();
     res->stats.seconds_filter = samplers.ranked->seconds_scoring() + ransac.filter_setup_seconds();
   }
   if (ransac.ranker()) filter->release(ransac.ranker());

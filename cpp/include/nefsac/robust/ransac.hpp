@@ -54,8 +54,8 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            feature cache, and switches on only when that is under Problem::kSwitchOnMargin of the unfiltered cost (stays
 //            on while it is cheaper at all), or, past min_iterations, when the best model's termination count exceeds
 //            max_iterations (unfiltered, the run would end short of the confidence). k = min(filter_keep,
-//            max(16, min(rem_u / 16, 64 * 2^b))) after b batches (64 * 2^b while no model is known; 64
-//            throughout where a batch's scores cost more than its examined samples, see score_bound),
+//            max(16, min(rem_u / 16, 64 * 2^b))) after b batches (64 * 2^b while no model is known; 32
+//            throughout where a batch's scores cost more than its examined samples, kScoreBoundKeep),
 //            N = min(filter_batch, 40 k) (kAdaptiveRate); while all-inlier samples are scarce and examining is
 //            dear (kScarceRate), k = 64 and N = min(filter_batch, min(160, 40 * 2^b) k), and a model-less start
 //            credits the filter with min(16, N / k) (kFilterBatchGain) instead of Problem::kFilterPriorGain.
@@ -78,6 +78,11 @@ constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
 // made the batches too costly to switch on).
 constexpr int64_t kAdaptiveRate = 40;
 constexpr int64_t kFirstKeep = 64;  // k of the first adaptive batch (N = 40 k = 2,560)
+// k where a batch's scores cost more than its examined samples (F): the last batch's unexamined tail is the waste,
+// in proportion to k (session 14, F KITTI 06 hard, uniform base, three interleaved runs: median 2.23 -> 2.04 ms
+// at 64 -> 32, 2.09 at 24, AUC@10 unchanged; synthetic scenes at 0.3, 48 validation pairs each: AUC@10 generic /
+// driving / photo 95.9 / 92.0 / 86.5 -> 94.0 / 93.2 / 90.6, same time: those runs are bound by their budget).
+constexpr int64_t kScoreBoundKeep = 32;
 // While all-inlier samples are scarce (no model yet, or the best model's termination count over
 // kScarceCountFactor x max_iterations: p_r under ~7e-5 for E at confidence 0.999) and an unfiltered sample costs
 // over kScarceCostRatio scores, a batch keeps k = kScarceKeep and its rate N / k doubles from kAdaptiveRate with
@@ -215,6 +220,13 @@ class Ransac {
         ++filtered_examined_;
         filtered_samples_ += w;
         base_filtered_ += !guided;
+        if (exam_guided_.capacity() == 0) {  // once, when the filter first runs (not on pairs that never filter)
+          const size_t cap = size_t(std::min<int64_t>(opt_.max_iterations, 4096));
+          exam_pts_.reserve(cap * m);
+          exam_guided_.reserve(cap);
+        }
+        exam_pts_.insert(exam_pts_.end(), sample, sample + m);
+        exam_guided_.push_back(uint8_t(guided));
         if (have) {  // all-inlier with respect to the best model so far? (and how many of its points are)
           int in = 0;
           for (int j = 0; j < m; ++j) in += best_mask_[sample[j]] != 0;
@@ -404,7 +416,7 @@ class Ransac {
         // 3.02 -> 2.84 ms, mean 4.00 -> 3.51, AUC@10 96.85 -> 96.87). E's samples (~8 us against ~4.6 us of
         // scores) keep the doubling: constant batches lost 4.9 AUC@10 on synthetic driving scenes at 0.3.
         const bool score_bound = double(kAdaptiveRate) * c_score > unit;
-        const int64_t grow = scarce ? kScarceKeep : score_bound ? kFirstKeep : kFirstKeep << doubling;
+        const int64_t grow = scarce ? kScarceKeep : score_bound ? kScoreBoundKeep : kFirstKeep << doubling;
         const int64_t want = have ? std::min<int64_t>(grow, int64_t(rem_u / kFilterBatchGain)) : grow;
         const int64_t rate = scarce ? std::min<int64_t>(kScarceRate, kAdaptiveRate << doubling) : kAdaptiveRate;
         k = int(std::min<int64_t>(keep, std::max<int64_t>(16, want)));
@@ -466,6 +478,7 @@ class Ransac {
  public:
   SampleRanker* ranker() const { return ranker_; }
   int64_t samples_filtered() const { return filtered_examined_; }  // examined samples from the ranked batches
+  double filter_hits() const { return filtered_all_inlier_; }       // of those, all-inlier (termination's count)
   double filter_setup_seconds() const { return setup_seconds_; }
 
  private:
@@ -654,8 +667,12 @@ class Ransac {
 
   // Termination with ranked samples (NeFSAC). The samples actually examined are counted: K_u drawn unfiltered,
   // each all-inlier with probability p_r = eps^m, and K_f from the filter, each all-inlier with probability
-  // p_f, estimated on the examined stream itself: the fraction of filtered samples that were all-inlier for the
-  // best model when examined (the point estimate, as eps is in the RANSAC count; never below p_r). The run may
+  // p_f, estimated on the examined stream itself: the fraction of the examined filtered samples that are
+  // all-inlier for the current best model, all of them re-judged at each new best (recount_filtered; the point
+  // estimate, as eps is in the RANSAC count; never below p_r). Session 14: judging each against the model best
+  // when it was examined counted the samples before the model was found, the one that found it included, as
+  // misses; re-judged, 48 synthetic validation pairs per scene at inlier ratio 0.3 (uniform base) took 9-20%
+  // fewer models (E) at the same AUC@10, E at 0.1 AUC@10 +1.5 / +1.5 / +2.2, F models -2 to -9%. The run may
   // stop once (1 - p_r)^K_u (1 - p_f)^K_f < 1 - confidence: for small p_f, once the all-inlier samples expected
   // among the unfiltered ones plus those observed among the filtered ones reach -ln(1 - confidence) (6.9 at
   // 0.999), as many as the RANSAC count examines on average. A random filter gives p_f ~ p_r: the RANSAC count.
@@ -709,7 +726,29 @@ class Ransac {
       k = std::min(k, prosac_needed(mask_sorted_, Problem::kMinimal, opt_.confidence, sprt_.delta(), accept));
     }
     uncapped_needed_ = k;
+    recount_filtered();
     return std::min<int64_t>(k, opt_.max_iterations);
+  }
+  // The examined filtered samples judged again against a new best model (best_mask_): as eps in the RANSAC
+  // count is the inlier fraction of the current best model over all points, p_f is the all-inlier fraction of
+  // all examined filtered samples for the current best, not for whichever model was best when each was examined
+  // (those examined before the model was found, the one that found it included, counted as misses before).
+  void recount_filtered() {
+    constexpr int m = Problem::kMinimal;
+    double hits = 0.0;
+    int64_t base_hits = 0, base_points = 0, base_count = 0;
+    for (size_t s = 0; s < exam_guided_.size(); ++s) {
+      const int* smp = &exam_pts_[s * m];
+      int in = 0;
+      for (int j = 0; j < m; ++j) in += best_mask_[smp[j]] != 0;
+      const bool guided = exam_guided_[s] != 0;
+      hits += (guided ? Problem::kGuidedHitWeight : 1.0) * (in == m);
+      if (!guided) { base_hits += in == m; base_points += in; ++base_count; }
+    }
+    filtered_all_inlier_ = hits;
+    base_all_inlier_ = base_hits;
+    base_inlier_points_ = base_points;
+    base_with_model_ = base_count;
   }
 
   FilterControl filter_;
@@ -729,6 +768,8 @@ class Ransac {
   int64_t unfiltered_verify_count_ = 0;
   double p_random_ = 0.0;
   std::vector<uint8_t> best_mask_;
+  std::vector<int> exam_pts_;          // the examined filtered samples' points (m each), in examination order
+  std::vector<uint8_t> exam_guided_;   // and whether each came from a guided half
   std::vector<int> chk_idx_;  // evaluate / inlier_mask: the inliers before the point check, and their residuals
   std::vector<double> chk_r2_;
   double setup_seconds_ = 0.0;

@@ -40,6 +40,7 @@ struct Stats {
   int64_t filter_batches = 0;     // NeFSAC: batches drawn
   int64_t filter_guided_batches = 0;  // NeFSAC: of those, drawn from the correspondences' votes
   int64_t samples_filtered = 0;   // NeFSAC: examined samples that came from the filter's ranked batches
+  double filter_hits = 0.0;       // NeFSAC: of those, all-inlier for the best model of the loop (guided ones weighted)
   double inlier_ratio = 0.0;      // of the returned model
   double seconds_total = 0.0;
   double seconds_sampling = 0.0;  // drawing samples (and the sample check)
