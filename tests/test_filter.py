@@ -451,13 +451,11 @@ def test_estimators_cache_loaded_models_and_notice_a_changed_file(tmp_path, monk
 
 def test_short_names_take_the_distilled_fast_models():
     # 'driving' / 'photo' resolve to the distilled 32-wide <problem>_<domain>_fast models (nefsac.train.distill)
-    # where one ships, else to the full-width model (F photo: its distilled model lost accuracy, not shipped);
-    # the full-width models stay loadable by their own names.
-    assert SampleFilter.load("photo", problem="F").path.name == "F_photo.npz"
-    for problem, domain in (("E", "driving"), ("E", "photo"), ("F", "driving")):
+    # (all four ship since session 14); the full-width models stay loadable by their own names.
+    for problem, domain in (("E", "driving"), ("E", "photo"), ("F", "driving"), ("F", "photo")):
         f = SampleFilter.load(domain, problem=problem)
         assert f.path.name == f"{problem}_{domain}_fast.npz"
-        narrow = {"width1": 32, "width2": 16, "width_head": 16} if (problem, domain) == ("F", "driving") else \
+        narrow = {"width1": 32, "width2": 16, "width_head": 16} if problem == "F" else \
             {"width1": 32, "width2": 32, "width_head": 32}
         assert f.widths == narrow
         assert f.meta["training"]["distilled_from"] == f"{problem}_{domain}"

@@ -74,12 +74,14 @@ def test_adaptive_filter_keeps_a_margin_before_switching_on():
     # F on synthetic photo scenes at inlier ratio 0.7 (uniform base, F_photo, the full-width model): the cost
     # comparison is close, and switched on as soon as it favoured the filter the rule did so in 10-25% of these
     # pairs (2-5 of 20) for 1.16x the unfiltered time over the easy-pair benchmark; with the switch-on margin
-    # (kSwitchOnMargin 0.5) 1 of 20 here. Timing-based, so with room.
+    # (kSwitchOnMargin 0.5) 1 of 20 here. Timing-based, so with room. (The distilled F_photo_fast behind
+    # filter="photo" since session 14 costs under half as much per score, and the rule switches it on in 11-12 of
+    # these 20 at ~1.04x: bench/results/easy_overhead.md; the margin is tested on the model it was set for.)
     on = 0
     for seed in range(20):
         p = synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.7, noise_px=0.7, seed=seed)
         r = nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2,
-                                        sampler="uniform", filter="photo")
+                                        sampler="uniform", filter="F_photo")
         assert r.success
         on += r.stats["filter_batches"] > 0
     assert on <= 3, on
@@ -314,7 +316,7 @@ def test_f_batches_keep_their_first_size_where_scores_dominate():
 
 def test_f_guides_only_once_a_model_is_known():
     # F guides its batches beyond scarcity, but not before a model: on this synthetic generic pair at inlier ratio
-    # 0.3 (seed 13, F_photo, an off-domain scene) the guided half's votes went astray and halved the base samples
+    # 0.3 (seed 13, F_photo then, an off-domain scene) the guided half's votes went astray and halved the base samples
     # that could find a model: none within the budget. Guided from the first model on, the run finds it as the
     # unguided one does, and E (guided while scarce only) never guides at 0.3.
     p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=13)
