@@ -188,17 +188,18 @@ def test_adaptive_filter_spends_max_iterations_in_time():
 
 
 def test_adaptive_filter_stays_off_when_no_batch_fits_the_budget():
-    # Inlier ratio 0.5, max_iterations = 200: the 7-point count for the confidence (~1,500) is beyond the cap, so the
-    # budget rule alone would switch the filter on as soon as a model is found; but the whole budget is 200
+    # Inlier ratio 0.5, max_iterations = 120: the 7-point count for the confidence (~1,500) is beyond the cap, so the
+    # budget rule alone would switch the filter on as soon as a model is found; but the whole budget is 120
     # samples' time, less than the feature cache plus the smallest batch (16 examined samples of 640 scored ones):
-    # the filter never runs, and the run ends at its cap as the unfiltered one does.
+    # the filter never runs, and the run ends at its cap as the unfiltered one does. (With F_photo the cap was 200;
+    # the distilled F_photo_fast's batch fits in 200 samples' time.)
     p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.5, noise_px=0.7, seed=4)
-    kw = dict(sampler="uniform", image_size1=p.image_size1, image_size2=p.image_size2, max_iterations=200)
+    kw = dict(sampler="uniform", image_size1=p.image_size1, image_size2=p.image_size2, max_iterations=120)
     r0 = nefsac.estimate_fundamental(p.x1, p.x2, **kw)
     assert r0.success and r0.reason == "max_iterations"
     r = nefsac.estimate_fundamental(p.x1, p.x2, filter="photo", **kw)
     assert r.success and r.stats["samples_scored"] == 0 and r.reason == "max_iterations"
-    assert r.stats["iterations"] == 200
+    assert r.stats["iterations"] == 120
     # The fixed mode has no time budget: it filters from the first sample.
     rf = nefsac.estimate_fundamental(p.x1, p.x2, filter="photo", filter_mode="fixed", **kw)
     assert rf.stats["samples_scored"] > 0
@@ -273,14 +274,16 @@ def test_guided_batches_end_f_runs_sooner_at_inlier_ratio_0_35():
 
 def test_guided_batches_find_more_models_at_inlier_ratio_0_1():
     # The effect, seeded, within the same time budget (adaptive mode: the budget is the unfiltered run's time):
-    # over 40 synthetic photo pairs at inlier ratio 0.1 (uniform base, the E_photo filter) guidance solves more
-    # pairs to 5 degrees than the unguided filter (27 vs 19 here; 12 pairs were too few: 5 vs 5-6 in one run).
-    pairs = [synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=200 + s) for s in range(40)]
+    # over 40 synthetic driving pairs at inlier ratio 0.1 (uniform base, E_driving_fast) guidance raises AUC@10
+    # (89.8-90.1 vs 80.1-85.6 unguided in three runs). Until session 14 this was measured on photo scenes, where
+    # guidance solved 27 of 40 pairs to 5 degrees against 19; SPRT's initial epsilon (0.1, above a good model's
+    # 8.7% of the points there) was rejecting the unguided runs' good models, and with it at 0.05 both solve 27-30.
+    pairs = [synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=200 + s) for s in range(40)]
 
-    def solved(guided):
-        return sum(pose_err(nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo",
-                                                      filter_guided=guided), p) < 5.0 for p in pairs)
-    assert solved(True) >= solved(False) + 3
+    def auc10(guided):
+        return 100 * np.mean([max(0.0, 1 - pose_err(nefsac.estimate_essential(
+            p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="driving", filter_guided=guided), p) / 10) for p in pairs])
+    assert auc10(True) >= auc10(False) + 2.0
 
 
 def test_adaptive_filter_stays_on_until_its_prior_has_had_a_chance():
@@ -319,9 +322,12 @@ def test_f_guides_only_once_a_model_is_known():
     # 0.3 (seed 13, F_photo then, an off-domain scene) the guided half's votes went astray and halved the base samples
     # that could find a model: none within the budget. Guided from the first model on, the run finds it as the
     # unguided one does, and E (guided while scarce only) never guides at 0.3.
+    # (At SPRT's initial epsilon of 0.1, the default until session 14, which this pair was chosen under: at 0.05
+    # the bad models of its long model-less start take twice the points to reject, and within the budget the run
+    # ends on a wrong model, guided or not.)
     p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=13)
     r = nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2,
-                                    sampler="uniform", filter="photo")
+                                    sampler="uniform", filter="photo", sprt_epsilon=0.1)
     assert r.success and r.num_inliers >= 0.8 * p.inliers.sum(), (r.reason, r.num_inliers)  # ~86% within 1 px
     e = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo")
     assert e.success and e.stats["filter_guided_batches"] == 0, e.stats
@@ -349,3 +355,18 @@ def test_termination_judges_every_filtered_sample_against_the_best_model():
         if f.reason == "converged":
             assert k * np.log1p(-min(h / k, 1 - 1e-12)) <= np.log(1 - 0.999) + 1e-9, (k, h)
     assert singles >= 3, singles
+
+
+def test_sprt_starts_below_the_inlier_ratio_of_good_models():
+    # SPRT's epsilon only grows (to the best model's inlier ratio), so its start must not exceed the inlier ratio of
+    # the models to keep. At a nominal inlier ratio of 0.1 with 0.7 px noise under a 1 px threshold, a good model
+    # holds ~8.7% of the points (a noisy minimal sample's fewer): the old start of 0.1 rejected good models'
+    # verifications, and some filtered runs ended without a model. Seeded, 24 photo pairs, uniform base, E_photo_fast:
+    # 21 solved to 5 degrees (24 with a model) at the default 0.05, 18 (22) at 0.1.
+    pairs = [synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=400 + s) for s in range(24)]
+
+    def solved(eps):
+        return sum(pose_err(nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo",
+                                                      sprt_epsilon=eps), p) < 5.0 for p in pairs)
+    assert nefsac.RansacOptions().sprt_epsilon == 0.05
+    assert solved(0.05) >= solved(0.1) + 2

@@ -56,7 +56,8 @@ class RansacOptions:
         degensac: fundamental matrix only: DEGENSAC dominant-plane test and plane-and-parallax. Default True.
         prosac_growth_max_samples: PROSAC's T_N [samples]. Default 200000.
         sprt_delta, sprt_epsilon: initial SPRT estimates of the bad-model support rate and of the inlier ratio
-            (both adapted during the run). Defaults 0.05 and 0.1.
+            (both adapted during the run; epsilon only grows, to the best model's inlier ratio, so it must not
+            start above the inlier ratio of the models to keep). Defaults 0.05 and 0.05.
         sprt_time_model: cost of a hypothesis in point verifications (SPRT's t_M). Default 200.
         filter: NeFSAC sample filter: None, a shipped model name ('driving', 'photo': the distilled
             ``<problem>_<domain>_fast`` model where one ships, else ``<problem>_<domain>``; or a full name such as
@@ -95,7 +96,7 @@ class RansacOptions:
     degensac: bool = True
     prosac_growth_max_samples: int = 200000
     sprt_delta: float = 0.05
-    sprt_epsilon: float = 0.1
+    sprt_epsilon: float = 0.05
     sprt_time_model: float = 200.0
     filter: Any = None
     filter_batch: int = 10000

@@ -35,7 +35,13 @@ struct RansacOptions {
   bool degensac = true;          // F only: DEGENSAC homography test + plane-and-parallax
   int prosac_growth_max_samples = 200000;  // PROSAC's T_N
   double sprt_delta = 0.05;      // initial SPRT delta (probability a point fits a bad model), adapted
-  double sprt_epsilon = 0.1;     // initial SPRT epsilon (inlier ratio), adapted
+  // Initial SPRT epsilon (inlier ratio; raised to the best model's as the run finds better ones). It must not exceed
+  // the inlier ratio of the models to keep: at a nominal 0.1 with 0.7 px noise under a 1 px threshold a good model
+  // holds ~8.7% of the points, and at 0.1 the test (A ~7.4, delta measured 0.003-0.005) rejected a good model's
+  // verification often enough that filtered runs ended without one (session 14: 0.1 -> 0.05, E synthetic at
+  // inlier ratio 0.1, 16 pairs x 3 scenes x 2 seed sets, sum of AUC@10 405 -> 435; at 0.3 and on KITTI 06 hard
+  // the same AUC, 1-4% more time rejecting bad models before the first good one).
+  double sprt_epsilon = 0.05;
   double sprt_time_model = 200;  // cost of one hypothesis, in point verifications (SPRT's t_M)
   // NeFSAC filter (the ranker itself is passed to the estimator separately)
   int filter_batch = 10000;      // N: samples drawn and scored per batch

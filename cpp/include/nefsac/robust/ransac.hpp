@@ -220,8 +220,9 @@ class Ransac {
         ++filtered_examined_;
         filtered_samples_ += w;
         base_filtered_ += !guided;
-        if (exam_guided_.capacity() == 0) {  // once, when the filter first runs (not on pairs that never filter)
-          const size_t cap = size_t(std::min<int64_t>(opt_.max_iterations, 4096));
+        if (exam_guided_.capacity() == 0) {  // once, when the filter first runs (not on pairs that never filter):
+          // room for every sample the run may examine (uninitialized, touched as used), up to 2^17 of them
+          const size_t cap = size_t(std::min<int64_t>(opt_.max_iterations, int64_t(1) << 17));
           exam_pts_.reserve(cap * m);
           exam_guided_.reserve(cap);
         }
