@@ -237,7 +237,7 @@ def main():
                  f"GFLOP/s), {peak_cpu:.1f} GFMA/s by the thread CPU clock. `{peak_line}`\n")
     lines.append("Multiply-adds per sample: E cached 47,200, F cached 63,584 (2 image orders x (pooled half "
                  "64x32 + m points x 64x64) + head 64x32 + 32x3); the direct path adds the per-point layers; the "
-                 "distilled *_fast models: E 13,408 (widths 32/32/32), F_driving_fast 4,912 (32/16/16).\n")
+                 "distilled *_fast models: E 13,408 (widths 32/32/32), F_driving_fast and F_photo_fast 4,912 (32/16/16).\n")
     lines.append("| problem | path | best ms | median ms | CPU ms (median) | GMAC/s (best) | % of peak (best) "
                  "| % of window peak | % of peak (CPU) | weights |")
     lines.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---|")
