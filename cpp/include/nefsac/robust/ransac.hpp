@@ -757,7 +757,7 @@ class Ransac {
   int64_t filtered_examined_ = 0;  // examined samples from the ranked batches
   double filtered_samples_ = 0, filtered_all_inlier_ = 0;  // termination: guided ones weighted (kGuidedHitWeight)
   // Steering: the examined base-half samples, those all-inlier to the best model, their inlier points, and
-  // those examined with a model known.
+  // those judged against a model (all of them once one is known: recount_filtered re-judges the earlier ones).
   int64_t base_filtered_ = 0, base_all_inlier_ = 0, base_inlier_points_ = 0, base_with_model_ = 0;
   bool steer_pending_ = false;  // a new best model since the rule last ran
   int64_t last_steer_ = 0;      // the iteration at which it last ran
