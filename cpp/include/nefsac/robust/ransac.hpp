@@ -228,16 +228,7 @@ class Ransac {
         }
         exam_pts_.insert(exam_pts_.end(), sample, sample + m);
         exam_guided_.push_back(uint8_t(guided));
-        if (have) {  // all-inlier with respect to the best model so far? (and how many of its points are)
-          int in = 0;
-          for (int j = 0; j < m; ++j) in += best_mask_[sample[j]] != 0;
-          filtered_all_inlier_ += w * (in == m);
-          if (!guided) {
-            base_all_inlier_ += in == m;
-            base_inlier_points_ += in;
-            ++base_with_model_;
-          }
-        }
+        if (have) judge_filtered(sample, guided);  // against the best model so far (re-judged at the next best)
       }
       if (!ok) { ++st.samples_rejected; count_examined(0.0); continue; }
       const int nsol = P_.solve(sample, &models_);
@@ -735,21 +726,23 @@ class Ransac {
   // all examined filtered samples for the current best, not for whichever model was best when each was examined
   // (those examined before the model was found, the one that found it included, counted as misses before).
   void recount_filtered() {
+    filtered_all_inlier_ = 0.0;
+    base_all_inlier_ = base_inlier_points_ = base_with_model_ = 0;
+    for (size_t s = 0; s < exam_guided_.size(); ++s)
+      judge_filtered(&exam_pts_[s * Problem::kMinimal], exam_guided_[s] != 0);
+  }
+  // One examined filtered sample against the best model (best_mask_): all-inlier? (and how many of its points
+  // are, for the steering's base half). A guided one counts Problem::kGuidedHitWeight of a hit.
+  void judge_filtered(const int* smp, bool guided) {
     constexpr int m = Problem::kMinimal;
-    double hits = 0.0;
-    int64_t base_hits = 0, base_points = 0, base_count = 0;
-    for (size_t s = 0; s < exam_guided_.size(); ++s) {
-      const int* smp = &exam_pts_[s * m];
-      int in = 0;
-      for (int j = 0; j < m; ++j) in += best_mask_[smp[j]] != 0;
-      const bool guided = exam_guided_[s] != 0;
-      hits += (guided ? Problem::kGuidedHitWeight : 1.0) * (in == m);
-      if (!guided) { base_hits += in == m; base_points += in; ++base_count; }
+    int in = 0;
+    for (int j = 0; j < m; ++j) in += best_mask_[smp[j]] != 0;
+    filtered_all_inlier_ += (guided ? Problem::kGuidedHitWeight : 1.0) * (in == m);
+    if (!guided) {
+      base_all_inlier_ += in == m;
+      base_inlier_points_ += in;
+      ++base_with_model_;
     }
-    filtered_all_inlier_ = hits;
-    base_all_inlier_ = base_hits;
-    base_inlier_points_ = base_points;
-    base_with_model_ = base_count;
   }
 
   FilterControl filter_;
