@@ -97,14 +97,25 @@ class EssentialProblem : ProblemBase {
   bool degenerate(const Mat3&, const int*, Mat3*) { return false; }
   // Cheirality of E on every point under mask: how many lie in front of both cameras of the chosen pose.
   int pose_from_inliers(const Mat3& E, const std::vector<uint8_t>& mask, Pose* pose) {
-    const int k = gather_mask(mask);
-    return pose_from_essential(E, g1_.data(), g2_.data(), k, pose);
+    gathered_ = gather_mask(mask);
+    return pose_from_essential(E, g1_.data(), g2_.data(), gathered_, pose);
+  }
+  // The unit rays of the points that the last pose_from_inliers gathered, normalized in place (the gather buffers
+  // are free after it: no second copy of the inliers at n = 10^6); returns their number.
+  int inlier_rays(const Vec3** r1, const Vec3** r2) {
+    for (int k = 0; k < gathered_; ++k) { g1_[size_t(k)].normalize(); g2_[size_t(k)].normalize(); }
+    *r1 = g1_.data();
+    *r2 = g2_.data();
+    const int k = gathered_;
+    gathered_ = 0;
+    return k;
   }
   bool from_homography(const Mat3&, int, int, Mat3*) { return false; }
 
  private:
   Pose check_pose_;
   double min_par2_ = 0.0;
+  int gathered_ = 0;
 };
 
 }  // namespace
@@ -158,12 +169,12 @@ Result estimate_essential(const PairInput& input, const RansacOptions& opt, Rank
       // Orthogonal Procrustes (Kabsch): the rotation R minimizing sum |b2 - R b1|^2 over the inliers' unit rays,
       // refitted twice on the half of them that it maps closest (an outlier among the inliers, with its large
       // displacement, tilts a plain fit: 0.3 degrees off from one of 231 on a generic scene).
-      std::vector<Vec3> r1, r2;  // the inliers' unit rays
-      for (int i = 0; i < d.n; ++i)
-        if (res.inliers[size_t(i)]) { r1.push_back(d.c1(i).normalized()); r2.push_back(d.c2(i).normalized()); }
-      std::vector<int> use(r1.size());
+      const Vec3 *r1 = nullptr, *r2 = nullptr;  // the inliers' unit rays (the problem's gather buffers)
+      const size_t nr = size_t(problem.inlier_rays(&r1, &r2));
+      std::vector<int> use(nr);
       std::iota(use.begin(), use.end(), 0);
       std::vector<std::pair<double, int>> err;
+      err.reserve(nr);
       Mat3 R = Mat3::Identity();
       for (int round = 0; round < 3 && !use.empty(); ++round) {
         Mat3 C = Mat3::Zero();
@@ -172,10 +183,10 @@ Result estimate_essential(const PairInput& input, const RansacOptions& opt, Rank
         Mat3 D = Mat3::Identity();
         if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0) D(2, 2) = -1.0;
         R = svd.matrixU() * D * svd.matrixV().transpose();
-        const size_t half = std::max<size_t>(3, r1.size() / 2);
-        if (round == 2 || half >= r1.size()) break;
+        const size_t half = std::max<size_t>(3, nr / 2);
+        if (round == 2 || half >= nr) break;
         err.clear();
-        for (size_t k = 0; k < r1.size(); ++k) err.emplace_back((r2[k] - R * r1[k]).squaredNorm(), int(k));
+        for (size_t k = 0; k < nr; ++k) err.emplace_back((r2[k] - R * r1[k]).squaredNorm(), int(k));
         std::nth_element(err.begin(), err.begin() + long(half), err.end());
         use.clear();
         for (size_t k = 0; k < half; ++k) use.push_back(err[k].second);
