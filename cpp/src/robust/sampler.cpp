@@ -66,8 +66,7 @@ void RankedSampler::set_guided(bool on, int n) {
     n_ = n;
     votes_.assign(size_t(n), 0.0f);
     seen_.assign(size_t(n), 0.0f);
-    alias_idx_.assign(size_t(n), 0);
-    alias_thr_.assign(size_t(n), 0);
+    alias_.assign(size_t(n), 0);
     small_.reserve(size_t(n));
     large_.reserve(size_t(n));
     weight_.assign(size_t(n), 0.0);
@@ -95,14 +94,14 @@ void RankedSampler::build_alias() {
   while (!small_.empty() && !large_.empty()) {
     const int s = small_.back(), l = large_.back();
     small_.pop_back();
-    alias_thr_[s] = uint32_t(std::clamp(weight_[s], 0.0, 1.0) * 4294967295.0);  // the coin of column s, in 2^-32
-    alias_idx_[s] = l;
+    // the coin of column s, in 2^-32, and its alias
+    alias_[s] = uint64_t(uint32_t(std::clamp(weight_[s], 0.0, 1.0) * 4294967295.0)) << 32 | uint32_t(l);
     weight_[l] -= 1.0 - weight_[s];
     if (weight_[l] < 1.0) { large_.pop_back(); small_.push_back(l); }
   }
   // Probability 1 (the threshold's missing 2^-32 is moot: these columns are their own alias).
-  for (int i : large_) { alias_thr_[i] = UINT32_MAX; alias_idx_[i] = i; }
-  for (int i : small_) { alias_thr_[i] = UINT32_MAX; alias_idx_[i] = i; }  // rounding leftovers
+  for (int i : large_) alias_[i] = uint64_t(UINT32_MAX) << 32 | uint32_t(i);
+  for (int i : small_) alias_[i] = uint64_t(UINT32_MAX) << 32 | uint32_t(i);  // rounding leftovers
 }
 
 void RankedSampler::draw_guided(Rng& rng, int* idx) const {
@@ -110,7 +109,8 @@ void RankedSampler::draw_guided(Rng& rng, int* idx) const {
     for (;;) {
       uint32_t coin;  // one draw per point: the column from its high bits, the coin from its low bits
       const int c0 = int(rng.uniform_with_low(uint32_t(n_), &coin));
-      const int c = coin < alias_thr_[c0] ? c0 : alias_idx_[c0];
+      const uint64_t a = alias_[size_t(c0)];
+      const int c = coin < uint32_t(a >> 32) ? c0 : int(uint32_t(a));
       bool dup = false;
       for (int j = 0; j < i; ++j) dup |= (idx[j] == c);
       if (!dup) { idx[i] = c; break; }

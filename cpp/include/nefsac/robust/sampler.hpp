@@ -119,8 +119,11 @@ class RankedSampler final : public Sampler {
   bool guided_ = false, votes_recorded_ = false;
   int n_ = 0;
   std::vector<float> votes_, seen_;     // per point: top-fraction votes, appearances in scored batches
-  std::vector<uint32_t> alias_thr_;     // Walker / Vose alias table of the weights: coins in 2^-32, aliases
-  std::vector<int> alias_idx_, small_, large_;
+  // Walker / Vose alias table of the weights, one word per column: its coin in 2^-32 (high half) and its alias
+  // (low half), so that a draw reads one word (the guided draws were ~10% of F's filtered runs on synthetic
+  // driving scenes; two arrays cost a second load per point).
+  std::vector<uint64_t> alias_;
+  std::vector<int> small_, large_;
   std::vector<double> weight_;
 };
 
