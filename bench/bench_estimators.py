@@ -6,11 +6,14 @@ views, half resolution), TUM fr2/desk (gaps 1-3). Reports AUC@5/10/20 of max(R, 
 evaluated; writes bench/results/estimators_<problem>.md and .json.
 
     python bench/bench_estimators.py --problem E [--sets synthetic,kitti-easy,kitti-hard,strecha,tum] [--stride 1]
-        [--filter auto | NAME | PATH]
+        [--filter auto | NAME | PATH] [--seeds K]
 
 ``--filter auto`` uses the shipped model of each set's domain: driving for KITTI and synthetic driving scenes,
 photo for Strecha, TUM and synthetic photo and generic scenes (the distilled ``*_fast`` models that these names
 resolve to; the ``-w64`` row uses the full-width model they were distilled from).
+``--seeds K`` runs every method with seeds 0..K-1 on each pair and reports the mean and range of the per-seed AUCs:
+on small sets one seed's luck moves AUC@10 by several points (F on TUM, 54 pairs: nefsac 49.7-54.1 over five
+seeds, PoseLib-F 51.3-53.4).
 """
 from __future__ import annotations
 
@@ -60,7 +63,8 @@ FILTERED = {
 }
 
 
-def run_nefsac(problem: str, cfg: dict, p: common.Problem, threshold: float):
+def run_nefsac(problem: str, cfg: dict, p: common.Problem, threshold: float, seed: int = 0):
+    cfg = {**cfg, "seed": seed} if seed else cfg
     if problem == "E":
         t0 = time.process_time()
         r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, threshold=threshold, **cfg)
@@ -77,9 +81,10 @@ def run_nefsac(problem: str, cfg: dict, p: common.Problem, threshold: float):
     return R, t, dt, r.stats["models_evaluated"]
 
 
-def run_peer(problem: str, name: str, p: common.Problem, threshold: float):
+def run_peer(problem: str, name: str, p: common.Problem, threshold: float, seed: int = 0):
+    # seed: PoseLib's and COLMAP's RNG seeds (OpenCV's and pymagsac's are not exposed per call)
     res = peers.run_peer(name, p.x1, p.x2, p.K1, p.K2, threshold=threshold, problem=problem,
-                         image_size1=p.size1, image_size2=p.size2)
+                         image_size1=p.size1, image_size2=p.size2, seed=seed)
     seconds = res.extra.get("seconds_estimate", res.seconds) if problem == "F" else res.seconds
     return res.R, res.t, seconds, (res.models if res.models is not None else res.iterations)
 
@@ -98,6 +103,10 @@ def main(argv=None):
     ap.add_argument("--filter", default="", help="NeFSAC model (name or path, or 'auto': each set's domain): "
                                                  "adds the filtered configurations")
     ap.add_argument("--no-peers", action="store_true")
+    ap.add_argument("--seeds", type=int, default=1,
+                    help="run every method with RNG seeds 0..K-1 on each pair: AUCs are the means of the per-seed "
+                         "AUCs, with the per-seed AUC@10 range (the spread that the luck of one seed gives); the "
+                         "other columns pool the K runs")
     ap.add_argument("--plots", default=None, help="folder for the per-set CDF PNGs (default: "
                                                    "bench/results/estimators_<problem>_cdf; 'none' to skip)")
     args = ap.parse_args(argv)
@@ -158,21 +167,29 @@ def main(argv=None):
             # pays cold instruction caches and branch predictors, ~0.4 ms at KITTI's 1-2 ms per call when
             # nefsac always came first (KITTI 06 hard: nefsac 2.00 ms vs the same configuration run later 1.64),
             # and with a rotation the call right after a given peer still paid part of it.
-            order = [methods[j] for j in order_rng.permutation(len(methods))]
-            for m in order:
-                if m in ours:
-                    if m in FILTERED:
-                        cfg = dict(ours[m])
-                        cfg["filter"] = flt_teacher if cfg.pop("_teacher", False) else flt
+            for seed in range(args.seeds):
+                order = [methods[j] for j in order_rng.permutation(len(methods))]
+                for m in order:
+                    if m in ours:
+                        if m in FILTERED:
+                            cfg = dict(ours[m])
+                            cfg["filter"] = flt_teacher if cfg.pop("_teacher", False) else flt
+                        else:
+                            cfg = ours[m]
+                        R, t, dt, models = run_nefsac(args.problem, cfg, p, args.threshold, seed)
                     else:
-                        cfg = ours[m]
-                    R, t, dt, models = run_nefsac(args.problem, cfg, p, args.threshold)
-                else:
-                    R, t, dt, models = run_peer(args.problem, m, p, args.threshold)
-                re, te = common.errors(R, t, p)
-                recs[m].append({"R_err": re, "t_err": te, "seconds": dt, "models": models})
+                        R, t, dt, models = run_peer(args.problem, m, p, args.threshold, seed)
+                    re, te = common.errors(R, t, p)
+                    recs[m].append({"R_err": re, "t_err": te, "seconds": dt, "models": models, "seed": seed})
         for m in methods:
             s = summarize(recs[m])
+            if args.seeds > 1:
+                # AUCs: the mean of the per-seed AUCs (the interpolated AUC of the pooled errors differs from it)
+                per = [summarize([r for r in recs[m] if r["seed"] == k]) for k in range(args.seeds)]
+                for key in [k for k in s if k.startswith("auc@")]:
+                    s[key] = float(np.mean([q[key] for q in per]))
+                a10 = [q["auc@10"] for q in per]
+                s["auc10_range"] = f"{min(a10):.2f}-{max(a10):.2f}"
             row = {"set": set_name, "method": m, **s}
             rows.append(row)
             raw.setdefault(set_name, {})[m] = recs[m]
@@ -184,12 +201,17 @@ def main(argv=None):
             ("med t err", "median_t_err", "{:.3f}"), ("med ms", "median_ms", "{:.2f}"), ("mean ms", "mean_ms", "{:.2f}"),
             ("med models", "median_models", "{:.0f}"), ("models", "mean_models", "{:.0f}"),
             ("fail", "failure_rate", "{:.3f}")]
+    if args.seeds > 1:
+        cols.insert(4, (f"AUC@10 per seed ({args.seeds})", "auc10_range", "{}"))
     table = common.markdown_table(rows, cols)
     common.RESULTS.mkdir(parents=True, exist_ok=True)
     out = Path(args.out) if args.out else common.RESULTS / f"estimators_{args.problem}.md"
+    seeds = (f" Each method ran with seeds 0-{args.seeds - 1} on every pair (PoseLib's and COLMAP's seeds too;"
+             f" OpenCV's and pymagsac's are not exposed): AUCs are the means of the per-seed AUCs, 'per seed' their"
+             f" range for AUC@10, the other columns pool the {args.seeds} runs.") if args.seeds > 1 else ""
     out.write_text(f"# Estimators, problem {args.problem}, threshold {args.threshold} px, single thread"
                    f"{', filter ' + args.filter if args.filter else ''}\n\n"
-                   f"AUC in percent.\n\n{table}\n")
+                   f"AUC in percent.{seeds}\n\n{table}\n")
     out.with_suffix(".json").write_text(json.dumps(raw, default=float))
     plots = args.plots or str(common.RESULTS / f"estimators_{args.problem}_cdf")
     if plots != "none":
