@@ -317,23 +317,6 @@ def test_f_batches_keep_their_first_size_where_scores_dominate():
     assert constant >= 4, constant
 
 
-def test_f_batches_stay_score_bound_where_a_model_holds_few_hits():
-    # At inlier ratio 0.3 (0.7 px noise, ~26% of the points within 1 px), F's first models have termination counts
-    # of 10^5-10^9, over 10 x max_iterations: the scarce regime, whose k = 64 batches grow their rate to 160 (N up
-    # to 10,000) where an examined sample costs over kScarceCostRatio scores. F's cost 8-9 of F_driving_fast's
-    # bf16 scores, E's 20-30; at a ratio of 8 the noise of that measurement sent about half of F's runs into
-    # 10,000-sample batches that overshot the ~8 hits they needed. At 16 F keeps its score-bound batches (at most
-    # the first of 2,560, then 1,280), while E's 5-point samples still qualify (the 0.1 guided test).
-    sizes_ok = 0
-    for seed in range(8):
-        p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=1000 + seed)
-        st = nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2,
-                                         sampler="uniform", filter="driving").stats
-        b = st["filter_batches"]
-        sizes_ok += b >= 1 and st["samples_scored"] <= 2560 + 1280 * (b - 1)
-    assert sizes_ok >= 7, sizes_ok
-
-
 def test_f_guides_only_once_a_model_is_known():
     # F guides its batches beyond scarcity, but not before a model: on this synthetic generic pair at inlier ratio
     # 0.3 (seed 13, F_photo then, an off-domain scene) the guided half's votes went astray and halved the base samples

@@ -115,15 +115,15 @@ constexpr int64_t kScoreBoundKeep = 32;
 // only (estimators/essential.cpp: beyond, its guided hits confirmed wrong models on photo scenes).
 constexpr int64_t kScarceRate = 160;
 constexpr int64_t kScarceKeep = 64;
-// Between the two: E's 5-point samples cost 20-30 bf16 scores (~11 in float32), F's 7-point ones ~8-9 in bf16
-// with the distilled *_fast models in the loop (unit 1.3-1.55 us, a score 0.17 us with its draws and ranking; 3-5
-// with the full-width ones). At 8 F went scarce on ~half its hard pairs by the noise of that measurement, and its
-// k = 64 batches of up to 10,000 scores overshot the few hits it needed (session 15, uniform base, paired, 48
-// validation pairs at inlier ratio 0.3, median ms at 8 -> 16: driving 4.83 -> 4.36, 5.18 -> 4.57 and 4.32 -> 3.81
-// in three runs (AUC@10 within 0.8 either way), generic 10.35 -> 10.32, 8.63 -> 6.85; photo within +-7% and its
-// AUC@10 within its noise of +-5; KITTI 06 hard 2.45 -> 2.39). E in float32 at 16 loses the scarce batches: at
-// inlier ratio 0.1 (16 pairs per scene) AUC@10 76.5 / 92.9 / 84.5 -> 75.3 / 93.1 / 84.2, the same time.
-constexpr double kScarceCostRatio = 16.0;
+// Between the two: E's 5-point samples cost 20-30 bf16 scores (~11 in float32), F's 7-point ones 3-5 with the
+// full-width models and 8-9 with the distilled *_fast ones in the loop (unit 1.3-1.55 us, a score 0.17 us with its
+// draws and ranking), so F goes scarce on about half its hard pairs by the noise of that measurement. Tried in
+// session 15: 16 (F never scarce with a model known). Paired, 48 validation pairs at inlier ratio 0.3, uniform
+// base: driving -10% median time in three runs (4.83 -> 4.36, 5.18 -> 4.57, 4.32 -> 3.81 ms), generic 0 to -20%,
+// KITTI 06 hard -2%; but photo scenes, whose budget-bound runs need the deep batches' hits, lost AUC@10 on the
+// benchmark's pairs in two runs of two (91.9 / 92.2 -> 87.4 / 89.5 at the same time), and -1.4 on average over four
+// validation runs. Not kept.
+constexpr double kScarceCostRatio = 8.0;
 constexpr int64_t kScarceCountFactor = 10;
 // Samples drawn unfiltered before the first decision. The prediction below never filters when the remaining
 // work is only the min_iterations floor, so easy pairs stay unfiltered however early the decision comes.
