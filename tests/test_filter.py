@@ -396,10 +396,10 @@ def test_bf16_precision_ranks_like_fp32():
         SampleFilter.load("E_driving", precision="fp16")
     assert SampleFilter.load("E_driving").precision == "fp32"
     if not _core.bfloat16_supported():
-        with pytest.raises(ValueError, match="AMX"):
+        with pytest.raises(ValueError, match="BF16"):
             SampleFilter.load("E_driving", precision="bf16")
         assert SampleFilter.load("E_driving", precision="auto").precision == "fp32"
-        pytest.skip("no AMX-BF16 on this machine: the fallback is what runs")
+        pytest.skip("neither AMX-BF16 nor AVX512-BF16 on this machine: the fallback is what runs")
     rng = np.random.default_rng(5)
     # the full-width models and the distilled ones (widths 32/32/32 and 32/16/16: padded differently for the tiles)
     for name, m in (("E_driving", 5), ("F_driving", 7), ("E_driving_fast", 5), ("E_photo_fast", 5),

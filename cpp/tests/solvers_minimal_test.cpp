@@ -9,6 +9,7 @@
 #include "nefsac/geometry/epipolar.hpp"
 #include "nefsac/solvers/essential_5pt.hpp"
 #include "nefsac/solvers/fundamental_7pt.hpp"
+#include "../src/solvers/nullspace_detail.hpp"
 
 using namespace nefsac;
 
@@ -283,6 +284,60 @@ TEST_CASE("7pt: degenerate samples give no solution and never NaN") {
     solve_fundamental_7pt(e1.data(), e2.data(), &Fs);
     CHECK(all_finite_unit(Fs));
   }
+}
+
+// The null space's fast path (elimination) against the QR, on the solvers' own kind of input: the same
+// subspace (orthogonal projectors equal), orthonormal vectors, and a decline on rank-deficient samples.
+template <int N>
+void check_null_space_paths(std::mt19937& rng, int* declined) {
+  std::normal_distribution<double> g;
+  for (int k = 0; k < 300; ++k) {
+    Scene s = random_scene(rng, N, k % 3 == 0 ? 0.01 : 1.0);
+    for (int i = 0; i < N; ++i) s.x2[size_t(i)] += Vec3(1e-3 * g(rng), 1e-3 * g(rng), 0.0);
+    double a[9 - N][9], b[9 - N][9];
+    const double ra = detail::epipolar_null_space_lu<N>(s.x1.data(), s.x2.data(), a);
+    const double rb = detail::epipolar_null_space_qr<N>(s.x1.data(), s.x2.data(), b);
+    CHECK(rb > 1e-10);
+    if (ra < 0.0) {
+      ++*declined;
+      continue;
+    }
+    CHECK(ra > 1e-10);
+    double worst = 0.0;
+    for (int i = 0; i < 9; ++i)
+      for (int j = 0; j < 9; ++j) {
+        double pa = 0.0, pb = 0.0;
+        for (int f = 0; f < 9 - N; ++f) {
+          pa += a[f][i] * a[f][j];
+          pb += b[f][i] * b[f][j];
+        }
+        worst = std::max(worst, std::abs(pa - pb));
+      }
+    CHECK(worst < 1e-9);
+    for (int f = 0; f < 9 - N; ++f)
+      for (int h = 0; h < 9 - N; ++h) {
+        double d = 0.0;
+        for (int i = 0; i < 9; ++i) d += a[f][i] * a[h][i];
+        CHECK(std::abs(d - (f == h ? 1.0 : 0.0)) < 1e-12);
+      }
+  }
+  // A repeated correspondence: the fast path declines, and the QR reports the rank deficiency.
+  Scene s = random_scene(rng, N);
+  s.x1[size_t(N - 1)] = s.x1[0];
+  s.x2[size_t(N - 1)] = s.x2[0];
+  double a[9 - N][9];
+  CHECK(detail::epipolar_null_space_lu<N>(s.x1.data(), s.x2.data(), a) < 0.0);
+  CHECK(detail::epipolar_null_space<N>(s.x1.data(), s.x2.data(), a) < 1e-10);
+}
+
+TEST_CASE("null space: the elimination path spans the QR's null space, and declines on rank deficiency") {
+  std::mt19937 rng(2024);
+  int declined5 = 0, declined7 = 0;
+  check_null_space_paths<5>(rng, &declined5);
+  check_null_space_paths<7>(rng, &declined7);
+  std::printf("  null space: declined %d / 300 (5x9), %d / 300 (7x9)\n", declined5, declined7);
+  CHECK(declined5 < 30);
+  CHECK(declined7 < 30);
 }
 
 TEST_CASE("timing (informational): 5pt and 7pt per call") {

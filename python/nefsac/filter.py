@@ -403,7 +403,7 @@ class SampleFilter:
         if precision not in ("fp32", "bf16", "auto"):
             raise ValueError(f"precision must be 'fp32', 'bf16' or 'auto', got {precision!r}")
         if precision == "bf16" and not _core.bfloat16_supported():
-            raise ValueError("precision='bf16' needs the AMX-BF16 tile unit, which this build or machine lacks; "
+            raise ValueError("precision='bf16' needs AMX-BF16 or AVX512-BF16, which this build or machine lacks; "
                              "use 'auto' or 'fp32'")
         self._native = _core._NetworkScorer(
             *(checked[k] for k in ARRAY_KEYS),
@@ -417,8 +417,8 @@ class SampleFilter:
         """Load a shipped model by name, a file of ours, or an authors' ``nefsac_{E,F}_*.npz`` (see the module
         docstring). ``problem`` ("E"/"F") is required only for authors' files whose name does not tell it, and is
         checked against the file otherwise. ``precision`` of :meth:`score` / :meth:`branches`: 'fp32' (default;
-        parity with PyTorch to 1e-5), 'bf16' (the per-sample matrix products in bfloat16 on the AMX tile unit, ~2x
-        faster, log-scores within ~1e-3 relative; ValueError where unsupported) or 'auto' (bf16 where supported). The
+        parity with PyTorch to 1e-5), 'bf16' (the per-sample matrix products in bfloat16 on the AMX tile unit or with AVX512-BF16,
+        1.3-2x faster, log-scores within ~1e-3 relative; ValueError where unsupported) or 'auto' (bf16 where supported). The
         estimator's own scorers follow its ``filter_precision`` option instead."""
         path = _resolve(name_or_path, problem)
         arrays, meta = load_weights(path, problem)

@@ -20,6 +20,11 @@
     defined(__linux__) && defined(SYS_arch_prctl)
 #define NEFSAC_HAVE_AMX 1
 #endif
+// bf16 products: on the AMX tile unit, else with AVX512-BF16's VDPBF16PS (AMD Zen 4, Intel Cooper Lake): the
+// same packed operands and float32 accumulation, 32 bf16 multiply-adds per instruction against float32's 16.
+#if defined(NEFSAC_HAVE_AMX) || (defined(__AVX512BF16__) && defined(__AVX512F__))
+#define NEFSAC_HAVE_BF16 1
+#endif
 
 #if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__))
 // GCC 12 reports false -Wmaybe-uninitialized positives from inside its own AVX-512 intrinsic headers.
@@ -493,6 +498,135 @@ void amx_gemm_bf16_rowmax(const uint16_t* A, int S, int R, int kp, const uint16_
   }
 }
 
+#endif  // NEFSAC_HAVE_AMX
+
+#if defined(NEFSAC_HAVE_BF16) && !defined(NEFSAC_HAVE_AMX)
+// The same two products with VDPBF16PS (operands as for the tile unit: A row-major bf16 with kp per row, B
+// pair-interleaved Bv[kp / 2][n][2]). Only the first `pairs` k pairs are read: the rest is zero padding (kp is a
+// multiple of 32, F's mlp2 and head have K = 16). Register tiles of R rows x CB 16-column blocks.
+template <int R, int CB>
+NEFSAC_INLINE void dp_tile(const uint16_t* __restrict a, int kp, int pairs, const uint16_t* __restrict b, int n,
+                           __m512 (&acc)[R][CB]) {
+#pragma GCC unroll 8
+  for (int r = 0; r < R; ++r)
+#pragma GCC unroll 4
+    for (int c = 0; c < CB; ++c) acc[r][c] = _mm512_setzero_ps();
+  for (int p = 0; p < pairs; ++p) {
+    __m512bh bv[CB];
+#pragma GCC unroll 4
+    for (int c = 0; c < CB; ++c)
+      bv[c] = (__m512bh)_mm512_loadu_si512(b + (std::size_t(p) * n + c * 16) * 2);
+#pragma GCC unroll 8
+    for (int r = 0; r < R; ++r) {
+      int32_t pair;
+      std::memcpy(&pair, a + std::size_t(r) * kp + 2 * p, 4);
+      const __m512bh av = (__m512bh)_mm512_set1_epi32(pair);
+#pragma GCC unroll 4
+      for (int c = 0; c < CB; ++c) acc[r][c] = _mm512_dpbf16_ps(acc[r][c], av, bv[c]);
+    }
+  }
+}
+
+template <int R, int CB>
+NEFSAC_INLINE void dp_store(const uint16_t* a, int kp, int pairs, const uint16_t* b, int n, float* c, int ldc) {
+  __m512 acc[R][CB];
+  dp_tile<R, CB>(a, kp, pairs, b, n, acc);
+#pragma GCC unroll 8
+  for (int r = 0; r < R; ++r)
+#pragma GCC unroll 4
+    for (int q = 0; q < CB; ++q) _mm512_storeu_ps(c + std::size_t(r) * ldc + q * 16, acc[r][q]);
+}
+
+template <int CB>
+void dp_gemm_cols(const uint16_t* A, int rows, int kp, int pairs, const uint16_t* b, int n, float* C) {
+  constexpr int RT = CB == 1 ? 8 : CB == 2 ? 6 : 4;
+  int r = 0;
+  for (; r + RT <= rows; r += RT) dp_store<RT, CB>(A + std::size_t(r) * kp, kp, pairs, b, n, C + std::size_t(r) * n, n);
+  for (; r < rows; ++r) dp_store<1, CB>(A + std::size_t(r) * kp, kp, pairs, b, n, C + std::size_t(r) * n, n);
+}
+
+// C[rows x n] = A @ B (rows any, n % 16 == 0).
+void dp_gemm_bf16(const uint16_t* A, int rows, int kp, int pairs, const uint16_t* Bv, int n, float* C) {
+  const int nblocks = n / 16;
+  int nb = 0;
+  for (; nb + 4 <= nblocks; nb += 4) dp_gemm_cols<4>(A, rows, kp, pairs, Bv + nb * 32, n, C + nb * 16);
+  for (; nb + 2 <= nblocks; nb += 2) dp_gemm_cols<2>(A, rows, kp, pairs, Bv + nb * 32, n, C + nb * 16);
+  for (; nb < nblocks; ++nb) dp_gemm_cols<1>(A, rows, kp, pairs, Bv + nb * 32, n, C + nb * 16);
+}
+
+// Z[s][0 : n] = max over rows s R .. s R + R - 1 of (A @ B), for s < S; R = 2m (10 or 14) as two tiles of m rows.
+template <int M, int CB>
+void dp_rowmax_cols(const uint16_t* A, int S, int kp, int pairs, const uint16_t* b, int n, float* Z) {
+  for (int s = 0; s < S; ++s) {
+    const uint16_t* a = A + std::size_t(s) * 2 * M * kp;
+    __m512 acc[M][CB], run[CB];
+    dp_tile<M, CB>(a, kp, pairs, b, n, acc);
+#pragma GCC unroll 4
+    for (int c = 0; c < CB; ++c) {
+      run[c] = acc[0][c];
+#pragma GCC unroll 8
+      for (int r = 1; r < M; ++r) run[c] = _mm512_max_ps(run[c], acc[r][c]);
+    }
+    dp_tile<M, CB>(a + std::size_t(M) * kp, kp, pairs, b, n, acc);
+#pragma GCC unroll 4
+    for (int c = 0; c < CB; ++c) {
+#pragma GCC unroll 8
+      for (int r = 0; r < M; ++r) run[c] = _mm512_max_ps(run[c], acc[r][c]);
+      _mm512_storeu_ps(Z + std::size_t(s) * n + c * 16, run[c]);
+    }
+  }
+}
+
+template <int M>
+void dp_rowmax_m(const uint16_t* A, int S, int kp, int pairs, const uint16_t* Bv, int n, float* Z) {
+  const int nblocks = n / 16;
+  int nb = 0;
+  if constexpr (M <= 5)
+    for (; nb + 2 <= nblocks; nb += 2) dp_rowmax_cols<M, 2>(A, S, kp, pairs, Bv + nb * 32, n, Z + nb * 16);
+  for (; nb < nblocks; ++nb) dp_rowmax_cols<M, 1>(A, S, kp, pairs, Bv + nb * 32, n, Z + nb * 16);
+}
+
+// Any R: through the plain product and a scratch row (R = 2m for m other than 5 and 7).
+void dp_rowmax_generic(const uint16_t* A, int S, int R, int kp, int pairs, const uint16_t* Bv, int n, float* Z,
+                       float* row) {
+  for (int s = 0; s < S; ++s) {
+    float* z = Z + std::size_t(s) * n;
+    for (int r = 0; r < R; ++r) {
+      dp_gemm_bf16(A + (std::size_t(s) * R + r) * kp, 1, kp, pairs, Bv, n, row);
+      for (int v = 0; v < n; v += 16)
+        _mm512_storeu_ps(z + v, r == 0 ? _mm512_loadu_ps(row + v) : _mm512_max_ps(_mm512_loadu_ps(z + v), _mm512_loadu_ps(row + v)));
+    }
+  }
+}
+
+void dp_gemm_bf16_rowmax(const uint16_t* A, int S, int R, int kp, int pairs, const uint16_t* Bv, int n, float* Z,
+                         float* scratch) {
+  if (R == 10) dp_rowmax_m<5>(A, S, kp, pairs, Bv, n, Z);
+  else if (R == 14) dp_rowmax_m<7>(A, S, kp, pairs, Bv, n, Z);
+  else dp_rowmax_generic(A, S, R, kp, pairs, Bv, n, Z, scratch);
+}
+#endif
+
+#if defined(NEFSAC_HAVE_BF16)
+// The products of the bf16 path: the tile unit where present, else VDPBF16PS (`pairs`: the k pairs holding data).
+void gemm_bf16(const uint16_t* A, int rows, int kp, int pairs, const uint16_t* Bv, int n, float* C) {
+#if defined(NEFSAC_HAVE_AMX)
+  (void)pairs;
+  amx_gemm_bf16(A, (rows + 15) / 16 * 16, kp, Bv, n, C);
+#else
+  dp_gemm_bf16(A, rows, kp, pairs, Bv, n, C);
+#endif
+}
+void gemm_bf16_rowmax(const uint16_t* A, int S, int R, int kp, int pairs, const uint16_t* Bv, int n, float* Z,
+                      float* scratch) {
+#if defined(NEFSAC_HAVE_AMX)
+  (void)pairs;
+  amx_gemm_bf16_rowmax(A, S, R, kp, Bv, n, Z, scratch);
+#else
+  dp_gemm_bf16_rowmax(A, S, R, kp, pairs, Bv, n, Z, scratch);
+#endif
+}
+
 // dst[0 .. 16 nv) = bf16(src[0 .. 16 nv)), in pairs of vectors (an odd last vector is padded with zeros).
 NEFSAC_INLINE void store_bf16_row(uint16_t* dst, const float* src, int nv) {
   for (int v = 0; v < nv; v += 2) {
@@ -506,6 +640,8 @@ NEFSAC_INLINE void store_bf16_row(uint16_t* dst, const float* src, int nv) {
 bool NetworkScorer::bfloat16_supported() {
 #if defined(NEFSAC_HAVE_AMX)
   return amx_permitted();
+#elif defined(NEFSAC_HAVE_BF16)
+  return true;
 #else
   return false;
 #endif
@@ -643,16 +779,16 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
         for (int i = 1; i < m; ++i) acc = vmax(acc, vload(Fo + std::size_t(ix[i]) * ldc_ + v * L));
         vstore(g + v * L, acc);
       }
-#if defined(NEFSAC_HAVE_AMX)
+#if defined(NEFSAC_HAVE_BF16)
       if (bf16_) store_bf16_row(reinterpret_cast<uint16_t*>(Gb_.data()) + std::size_t(2 * s + o) * kp1_, g, nv1);
 #endif
     }
   }
   // Pooled half of mlp2's first layer: P = g @ W2a[:, w1:]^T.
-#if defined(NEFSAC_HAVE_AMX)
+#if defined(NEFSAC_HAVE_BF16)
   if (bf16_)
-    amx_gemm_bf16(reinterpret_cast<const uint16_t*>(Gb_.data()), (2 * S + 15) / 16 * 16, kp1_,
-                  reinterpret_cast<const uint16_t*>(w2a_rt_bf16_.data()), w2p_, P);
+    gemm_bf16(reinterpret_cast<const uint16_t*>(Gb_.data()), 2 * S, kp1_, (w1_ + 1) / 2,
+              reinterpret_cast<const uint16_t*>(w2a_rt_bf16_.data()), w2p_, P);
   else
 #endif
     dense<kNone>(G, w1p_, 2 * S, w1_, w2a_rt_.data(), nv2, nullptr, P, w2p_);
@@ -668,7 +804,7 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
         for (int i = 0; i < m; ++i) emit(Ao + std::size_t(ix[i]) * ldc_, p, o * m + i);
       }
     };
-#if defined(NEFSAC_HAVE_AMX)
+#if defined(NEFSAC_HAVE_BF16)
     if (bf16_) {  // the rows straight to bf16, for one tile product over the chunk
       uint16_t* hb = reinterpret_cast<uint16_t*>(Hb_.data()) + std::size_t(s) * 2 * m * kp_;
       each_row([&](const float* a, const float* p, int r) {
@@ -688,11 +824,11 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
     });
     dense_maxpool_lrelu(H, w2p_, 2 * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z + std::size_t(s) * w2p_);
   }
-#if defined(NEFSAC_HAVE_AMX)
+#if defined(NEFSAC_HAVE_BF16)
   if (bf16_) {
     // mlp2's second layer with the max over the 2m rows of a sample, then bias and LReLU (both commute with the max).
-    amx_gemm_bf16_rowmax(reinterpret_cast<const uint16_t*>(Hb_.data()), S, 2 * m, kp_,
-                         reinterpret_cast<const uint16_t*>(w2b_bf16_.data()), w2p_, Z, tileScratch_.data());
+    gemm_bf16_rowmax(reinterpret_cast<const uint16_t*>(Hb_.data()), S, 2 * m, kp_, (w2_ + 1) / 2,
+                     reinterpret_cast<const uint16_t*>(w2b_bf16_.data()), w2p_, Z, tileScratch_.data());
     for (int s = 0; s < S; ++s) {
       float* z = Z + std::size_t(s) * w2p_;
       for (int v = 0; v < nv2; ++v) vstore(z + v * L, lrelu(vadd(vload(z + v * L), vload(b2b_.data() + v * L))));
@@ -700,8 +836,8 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
     }
     // Head's first layer on the tile unit too: U = LReLU(Z @ Wfa^T + bfa).
     float* Uf = Uf_.data();
-    amx_gemm_bf16(reinterpret_cast<const uint16_t*>(Zb_.data()), (S + 15) / 16 * 16, kp_,
-                  reinterpret_cast<const uint16_t*>(wfa_bf16_.data()), whp_, Uf);
+    gemm_bf16(reinterpret_cast<const uint16_t*>(Zb_.data()), S, kp_, (w2_ + 1) / 2,
+              reinterpret_cast<const uint16_t*>(wfa_bf16_.data()), whp_, Uf);
     for (int s = 0; s < S; ++s)
       for (int v = 0; v < nvh; ++v)
         vstore(U + std::size_t(s) * whp_ + v * L,

@@ -401,7 +401,10 @@ int solve_essential_5pt(const Vec3* x1, const Vec3* x2, std::vector<Mat3>* Es) {
 
   // Orthonormal basis of the null space of the 5x9 epipolar constraints: E = x X + y Y + z Z + W.
   double ns[4][9];
-  if (!(detail::epipolar_null_space<5>(x1, x2, ns) > 1e-10)) return 0;  // rank < 5: degenerate sample
+  // The QR's basis: the elimination path's (same subspace, another orthonormal basis) made the polynomial system
+  // below fail to 1e-8 on 0.25% of noise-free random samples and 5-9% of planar or small-baseline ones (none with
+  // the QR's), and it would save ~0.25 of this solver's ~4.5 us.
+  if (!(detail::epipolar_null_space_qr<5>(x1, x2, ns) > 1e-10)) return 0;  // rank < 5: degenerate sample
   Lin E[3][3];
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j)

@@ -68,7 +68,9 @@ class FloatBuffer {
 // Arithmetic of the per-sample matrix products of the cached path (the pooled half of mlp2's first layer, mlp2's
 // second layer on the 2m rows, the head's first layer: 47k of a cached E sample's 47.2k multiply-adds): Float32, or
 // BFloat16 inputs and weights with float32 accumulation on the AMX tile unit (Intel AMX-BF16, Sapphire Rapids and
-// later; Linux grants the tile state on request). The point cache, biases, activations, max-pools and the output
+// later; Linux grants the tile state on request), else with AVX512-BF16's VDPBF16PS (AMD Zen 4, Intel Cooper Lake;
+// E_driving_fast 1.55 -> 1.17 ms, F_driving_fast 1.08 -> 0.86 ms, full-width F_driving 6.85 -> 4.62 ms per 10,000
+// cached samples on a Zen 4 core, session 16). The point cache, biases, activations, max-pools and the output
 // layer stay float32. BFloat16 keeps 8 significant bits of those products' inputs: log-scores move by ~1e-3
 // relative, the ranking (what the filter needs) hardly at all (bench/results/filter_speed.md: precision curves of
 // the shipped models in fp32 and bf16 on held-out KITTI pools). 3x faster per sample (E ~2.2 ms, F ~2.8 ms per
@@ -82,12 +84,12 @@ enum class NetworkPrecision { Float32, BFloat16 };
 // bit for bit).
 class NetworkScorer {
  public:
-  // calls w.check(). BFloat16 where unsupported (no AMX-BF16, or width2 > 64) computes in Float32: precision()
+  // calls w.check(). BFloat16 where unsupported (neither AMX-BF16 nor AVX512-BF16, or width2 > 64) computes in Float32: precision()
   // tells which one is used.
   explicit NetworkScorer(const NetworkWeights& w, NetworkPrecision precision = NetworkPrecision::Float32);
   int sample_size() const { return m_; }
   NetworkPrecision precision() const { return bf16_ ? NetworkPrecision::BFloat16 : NetworkPrecision::Float32; }
-  // True when this build and this machine run the BFloat16 path (AMX-BF16 compiled in, the OS grants it).
+  // True when this build and this machine run the BFloat16 path (AMX-BF16 compiled in and granted by the OS, or AVX512-BF16 compiled in).
   static bool bfloat16_supported();
 
   // samples: (B, m, 4) float32, C order, in the model's input convention.
