@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
+#include <functional>
 #include <limits>
 #include <numeric>
 
@@ -127,6 +129,7 @@ void RankedSampler::refill(Rng& rng) {
     pool_.resize(size_t(capacity_) * m_);
     scores_.resize(capacity_);
     order_.resize(capacity_);
+    keys_.resize(capacity_);
     examined_.reserve(capacity_);
   }
   // Timed from the draws on: drawing N base samples is part of a batch's cost (~8% of it for E at 0.25 us a score).
@@ -145,29 +148,38 @@ void RankedSampler::refill(Rng& rng) {
   }
   for (int b = ng; b < batch_; ++b) base_->next(rng, &pool_[size_t(b) * m_]);
   ranker_->score(pool_.data(), batch_, scores_.data());
-  std::iota(order_.begin(), order_.begin() + batch_, 0);
   // Best k in decreasing score; ties by draw order so the result is deterministic. A NaN score (the network
-  // overflowing float32 on extreme coordinates) ranks last: NaN in the comparison breaks the strict weak order.
-  // The NaNs are set to -inf once, so that the comparison below is a strict total order.
-  float* s = scores_.data();
-  for (int i = 0; i < batch_; ++i)
-    if (!(s[i] == s[i])) s[i] = -std::numeric_limits<float>::infinity();
-  auto better = [s](int a, int b) { return s[a] > s[b] || (s[a] == s[b] && a < b); };
-  // The top `top` of [first, last) in order: selection, then a sort of the selected (a total order: the same
-  // result as std::partial_sort, whose heap cost ~3% of F's filtered runs on KITTI 06 hard).
-  auto top_sorted = [&better](std::vector<int>::iterator first, int top, std::vector<int>::iterator last) {
-    if (top <= 0 || first == last) return;
-    const auto mid = first + std::min<long>(top, last - first);
-    if (mid < last) std::nth_element(first, mid, last, better);
-    std::sort(first, mid, better);
+  // overflowing float32 on extreme coordinates) ranks last, as -inf; -0 and +0 tie. Each sample's (score, draw
+  // order) is one 64-bit key whose integer order is that total order (the score's bits made monotonic, then the
+  // complemented index): selecting on plain integers cost half of the comparator on scores through the indices
+  // (3% of F's filtered CPU time on KITTI 06 hard, session 16).
+  const float* s = scores_.data();
+  uint64_t* keys = keys_.data();
+  for (int i = 0; i < batch_; ++i) {
+    float v = s[i] == s[i] ? s[i] + 0.0f : -std::numeric_limits<float>::infinity();  // NaN -> -inf, -0 -> +0
+    uint32_t u;
+    std::memcpy(&u, &v, 4);
+    u = (u & 0x80000000u) ? ~u : (u | 0x80000000u);  // float order as unsigned order
+    keys[i] = (uint64_t(u) << 32) | uint64_t(~uint32_t(i));
+  }
+  // The top `top` of the samples [first, last), best first, into order_[first, first + top): selection, then a
+  // sort of the selected (the same result as a partial sort).
+  auto top_sorted = [this, keys](int first, int top, int last) {
+    if (top <= 0 || first >= last) return;
+    top = std::min(top, last - first);
+    uint64_t* b = keys + first;
+    uint64_t* e = keys + last;
+    if (b + top < e) std::nth_element(b, b + top, e, std::greater<uint64_t>());
+    std::sort(b, b + top, std::greater<uint64_t>());
+    for (int r = 0; r < top; ++r) order_[size_t(first + r)] = int(~uint32_t(b[r]));
   };
   const int nb = batch_ - ng;                                   // base samples, at order_[ng, batch_)
   const int kg = guide ? std::min(ng, keep_ / 2) : 0;           // examined guided samples
   const int kb = std::min(nb, keep_ - kg);                      // examined base samples
   const int voters = guided_ ? std::min(nb, std::max(1, nb / kVoteRate)) : 0;      // of the base half
   const int gvoters = guide ? std::min(ng, std::max(1, ng / kVoteRate)) : 0;        // of the guided half
-  if (ng > 0) top_sorted(order_.begin(), std::max(kg, gvoters), order_.begin() + ng);
-  top_sorted(order_.begin() + ng, std::max(kb, voters), order_.begin() + batch_);
+  if (ng > 0) top_sorted(0, std::max(kg, gvoters), ng);
+  top_sorted(ng, std::max(kb, voters), batch_);
   if (guided_) {
     // Samples [first, last) of the batch appeared; the top `top` of them (order_[first, first + top)) vote.
     auto tally = [this](int first, int last, int top, float w) {

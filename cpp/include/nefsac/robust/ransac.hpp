@@ -178,6 +178,7 @@ class Ransac {
     res->reason = Reason::MaxIterations;
 
     const bool adaptive = opt_.filter_mode == FilterMode::Adaptive;
+    Clock::time_point last_read = t_start;  // the latest clock read of the loop
     for (int64_t it = 0; it < opt_.max_iterations; ++it) {
       const int64_t need = (have && filtered_examined_ > 0) ? std::min(needed, filtered_needed(it)) : needed;
       if (have && it >= std::max<int64_t>(need, opt_.min_iterations)) { res->reason = Reason::Converged; break; }
@@ -189,7 +190,8 @@ class Ransac {
         const bool due = filter_.ranked->exhausted() &&
                          (!adaptive || filter_.ranked->active() || steer_due(it));
         if (adaptive && (ranker_ || due)) {
-          const double spent = seconds_since(t_start) - st.seconds_lo;
+          // the last clock read stands for now (the loop's bookkeeping since is a few ns): no extra read per sample
+          const double spent = std::chrono::duration<double>(last_read - t_start).count() - st.seconds_lo;
           if (ranker_ && spent >= budget_seconds()) break;
           if (due) steer_filter(it, have, needed, st, spent);
         } else if (due) {
@@ -197,21 +199,22 @@ class Ransac {
         }
       }
       const bool filtered = filter_.ranked && filter_.ranked->active();
-      auto t0 = Clock::now();
+      const auto t0 = last_read;  // the sample's draw and the loop's bookkeeping since the last read
       sampler_.next(rng_, sample);
       // A filtered sample's cost starts after its draw from the ranked pool (where the network's batches run).
       const auto t_examine = filtered ? Clock::now() : t0;
       ++st.iterations;
       const bool ok = P_.sample_ok(sample);
       auto t1 = Clock::now();
+      last_read = t1;
       st.seconds_sampling += std::chrono::duration<double>(t1 - t0).count();
       // Cost of an examined sample (drawing to scoring; LO, paid per new best rather than per sample, apart; the
       // network apart), split into its verification (scoring the models) and the rest: the unit of the time
       // budget (budget_seconds).
-      double lo_seconds = 0.0;
-      auto count_examined = [&](double verify) {
+      // `end`: the clock read that closed the sample's work before any LO (no extra read per sample).
+      auto count_examined = [&](Clock::time_point end, double verify) {
         if (!filter_.ranked || it < kFilterWarmup / 2) return;  // the first samples pay the call's cold caches
-        examined_seconds_ += seconds_since(t_examine) - lo_seconds;
+        examined_seconds_ += std::chrono::duration<double>(end - t_examine).count();
         verify_seconds_ += verify;
         ++examined_count_;
         if (!filtered) { unfiltered_verify_seconds_ += verify; ++unfiltered_verify_count_; }
@@ -237,7 +240,7 @@ class Ransac {
         exam_guided_.push_back(uint8_t(guided));
         if (have) judge_filtered(sample, guided);  // against the best model so far (re-judged at the next best)
       }
-      if (!ok) { ++st.samples_rejected; count_examined(0.0); continue; }
+      if (!ok) { ++st.samples_rejected; count_examined(t1, 0.0); continue; }
       const int nsol = P_.solve(sample, &models_);
       int valid = 0;
       for (int s = 0; s < nsol; ++s) {
@@ -267,6 +270,7 @@ class Ransac {
         }
       }
       auto t3 = Clock::now();
+      last_read = t3;
       const double verify_seconds = std::chrono::duration<double>(t3 - t2).count();
       st.seconds_scoring += verify_seconds;
       if (improved) {
@@ -277,10 +281,10 @@ class Ransac {
         sprt_.update_epsilon(double(best_inliers) / n);
         needed = termination(best);
         steer_pending_ = true;
-        lo_seconds = seconds_since(t3);
-        st.seconds_lo += lo_seconds;
+        last_read = Clock::now();
+        st.seconds_lo += std::chrono::duration<double>(last_read - t3).count();
       }
-      count_examined(verify_seconds);
+      count_examined(t3, verify_seconds);
     }
     if (!have) {
       res->reason = Reason::NoModel;

@@ -110,6 +110,7 @@ class RankedSampler final : public Sampler {
   std::vector<int> pool_;       // batch * m
   std::vector<float> scores_;   // batch
   std::vector<int> order_;      // batch
+  std::vector<uint64_t> keys_;  // batch: (score, draw order) as one sortable integer
   std::vector<int> examined_;   // keep: the order in which the kept samples are handed out
   int cursor_ = 0, available_ = 0;
   int guided_count_ = 0;        // the current batch's guided half: pool entries [0, guided_count_)
