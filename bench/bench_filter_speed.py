@@ -231,7 +231,9 @@ def main():
     lines.append(f"# NeFSAC network speed: {args.samples} samples per call\n")
     lines.append(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs; "
                  f"native code single-threaded (float32, -O3 -march=native).  ")
-    lines.append(f"Single-core fp32 FMA peak (bench/fma_peak.cpp: 16 independent AVX-512 FMA chains, bursts of 128M "
+    isa_m = re.search(r"isa=(\S+)", peak_line or "")
+    isa = {"avx512f": "AVX-512", "avx2+fma": "AVX2"}.get(isa_m.group(1), isa_m.group(1)) if isa_m else "vector"
+    lines.append(f"Single-core fp32 FMA peak (bench/fma_peak.cpp: 16 independent {isa} FMA chains, bursts of 128M "
                  f"multiply-adds, the best of {probe.samples} bursts: 3x100 before and 3x100 after the timings, 10 "
                  f"before every 5th timed native call): **{peak:.1f} GFMA/s** by the wall clock ({2 * peak:.1f} "
                  f"GFLOP/s), {peak_cpu:.1f} GFMA/s by the thread CPU clock. `{peak_line}`\n")

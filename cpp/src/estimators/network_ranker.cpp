@@ -45,7 +45,15 @@ NetworkRankerFactory::NetworkRankerFactory(const NetworkWeights& weights, bool e
     throw std::invalid_argument("filter: the model's sample size does not match the problem");
   const double w1 = weights_.width1, w2 = weights_.width2, wh = weights_.width_head, m = weights_.sample_size;
   const double macs = 2.0 * (w2 * w1 + m * w2 * w2) + wh * w2 + 3.0 * wh;
+#if defined(__AVX512F__)
   score_seconds_ = bf16 ? 0.088e-6 + 5.4e-12 * macs : 0.104e-6 + 13.8e-12 * macs;
+#else
+  // 8-lane float32 kernels (AVX2, or the portable fallback): fitted to bench/results/filter_speed_zen3_s17.md
+  // (AMD EPYC Zen 3, AVX2 only). The 16-lane constants above underrated these 1.8-2.1x, so that easy pairs
+  // switched the filter on: synthetic pairs at inlier ratio 0.7, uniform base, 1.16-1.25x (E) and up to 1.20x (F)
+  // the unfiltered time (session 17).
+  score_seconds_ = 0.13e-6 + 36.7e-12 * macs;
+#endif
 }
 
 SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInput& in) {
