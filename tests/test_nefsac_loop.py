@@ -307,15 +307,15 @@ def test_f_batches_keep_their_first_size_where_scores_dominate():
     # for nothing). At inlier ratio 0.4, clear of the scarce regime (no model yet, or a termination count over
     # 10 x max_iterations: there the rate doubles instead). The rule compares measured costs, so a run whose
     # samples pay a preempted core can read them the other way: most of six pairs must show it.
-    # Once the batches' cost is measured they keep k = 32 (kScoreBoundKeep: the last batch's unexamined tail is the
-    # waste) of N = 640 (F's kScoreBoundRate 20, session 17; 1,280 at the general rate 40); the first batch, sized
-    # on the cost priors and the warm-up's cold samples, may be the general first size (64 of 2,560).
+    # Once the batches' cost is measured they keep k = 32 of N = 1,280 (kScoreBoundKeep: the last batch's
+    # unexamined tail is the waste); the first batch, sized on the cost priors and the warm-up's cold samples,
+    # may be the general first size (64 of 2,560).
     constant = 0
     for seed in range(6):
         p = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.4, noise_px=0.5, seed=seed)
         st = nefsac.estimate_fundamental(p.x1, p.x2, sampler="uniform", filter="driving").stats
         b = st["filter_batches"]
-        constant += (b >= 2 and st["samples_scored"] <= 2560 + 640 * (b - 1)
+        constant += (b >= 2 and st["samples_scored"] <= 2560 + 1280 * (b - 1)
                      and st["samples_filtered"] <= 64 + 32 * (b - 1))
     assert constant >= 4, constant
 

@@ -45,11 +45,6 @@ class EssentialProblem : ProblemBase {
   // and at 0.5 KITTI 06 hard (uniform base) went from 115 to 144 models, 2.28 to 2.79 ms median (same runs'
   // USAC_DEFAULT 14 ms), while E's easy pairs stay within 1.04x without one.
   static constexpr double kSwitchOnMargin = 1.0;
-  // The batches' rate where scores cost more than the examined samples (robust/ransac.hpp; E on AVX2 cores): 40, as
-  // elsewhere. At 20 (session 17, Zen 3): KITTI 06 hard 13-23% faster at the same models, but synthetic scenes at
-  // 0.3 (48 pairs each) generic / driving / photo 372 / 292 / 375 -> 504 / 354 / 578 models, 0.60x / 0.49x / 0.42x
-  // -> 0.64x / 0.57x / 0.60x USAC_DEFAULT's time, driving AUC@10 95.08 -> 94.07.
-  static constexpr int64_t kScoreBoundRate = 40;
 
   // Every inlier must lie in front of both cameras (robust/ransac.hpp, evaluate): the cheirality of each point
   // under the threshold, against the decomposition of E that puts most of the model's first inliers in front.

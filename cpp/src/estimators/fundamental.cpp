@@ -47,13 +47,6 @@ class FundamentalProblem : ProblemBase {
   // 0.7 (uniform base, F_photo) switched on in 10-31% of runs for 1.16x the unfiltered time at 1; at 0.5 5-6%,
   // 1.02-1.06x, and KITTI 06 hard unchanged.
   static constexpr double kSwitchOnMargin = 0.5;
-  // The batches' rate N / k where a batch's scores cost more than its examined samples (robust/ransac.hpp: F
-  // always is): 20, half of kAdaptiveRate. On an AVX2 core (session 17, Zen 3: 0.34 us a score, the filter half of
-  // a filtered run) the scores are what a run pays for: KITTI 06 hard, uniform base, same run: median 0.595x ->
-  // 0.51x USAC_DEFAULT at 135 -> 139 models, AUC@10 96.96 -> 96.92; synthetic scenes at 0.3 (48 pairs each,
-  // budget-bound runs), generic / driving / photo: models 370 / 215 / 592 -> 522 / 322 / 802, AUC@10 96.24 / 89.33
-  // / 89.56 -> 96.01 / 90.50 / 91.19, time -9% / -5% / 0%. At 10: KITTI 06 hard 210-218 models, no faster.
-  static constexpr int64_t kScoreBoundRate = 20;
 
   FundamentalProblem(const Correspondences& d, double h_threshold_cond)
       : ProblemBase(d), h_thr_sq_(h_threshold_cond * h_threshold_cond) {}

@@ -56,10 +56,9 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            max_iterations (unfiltered, the run would end short of the confidence). k = min(filter_keep,
 //            max(16, min(rem_u / 16, 64 * 2^b))) after b batches (64 * 2^b while no model is known; 32
 //            throughout where a batch's scores cost more than its examined samples, kScoreBoundKeep),
-//            N = min(filter_batch, 40 k) (kAdaptiveRate; Problem::kScoreBoundRate k where score-bound); while
-//            all-inlier samples are scarce and examining is dear (kScarceRate), k = 64 and
-//            N = min(filter_batch, min(160, 40 * 2^b) k), and a model-less start credits the filter with
-//            min(16, N / k) (kFilterBatchGain) instead of Problem::kFilterPriorGain.
+//            N = min(filter_batch, 40 k) (kAdaptiveRate); while all-inlier samples are scarce and examining is
+//            dear (kScarceRate), k = 64 and N = min(filter_batch, min(160, 40 * 2^b) k), and a model-less start
+//            credits the filter with min(16, N / k) (kFilterBatchGain) instead of Problem::kFilterPriorGain.
 //            With a uniform base (and filter_guided), while scarce (F: also once a model is known,
 //            kGuideBeyondScarce): the batches
 //            after the first are guided
@@ -139,8 +138,6 @@ constexpr int64_t kFilterDeferCount = 20;
 // The cost comparison switches a filter that is off on only when the predicted filtered cost is under the
 // Problem's kSwitchOnMargin x the unfiltered one (once on, it stays while cheaper at all): E 1, F 0.5
 // (estimators/*.cpp).
-// Where a batch's scores cost more than its examined samples (score-bound), the batches keep the top 1 / the
-// Problem's kScoreBoundRate of what they score: E 40 (kAdaptiveRate), F 20 (estimators/*.cpp).
 
 struct FilterControl {
   RankedSampler* ranked = nullptr;  // null: no filter
@@ -424,9 +421,7 @@ class Ransac {
         const bool score_bound = double(kAdaptiveRate) * c_score > unit;
         const int64_t grow = scarce ? kScarceKeep : score_bound ? kScoreBoundKeep : kFirstKeep << doubling;
         const int64_t want = have ? std::min<int64_t>(grow, int64_t(rem_u / kFilterBatchGain)) : grow;
-        const int64_t rate = scarce        ? std::min<int64_t>(kScarceRate, kAdaptiveRate << doubling)
-                             : score_bound ? Problem::kScoreBoundRate
-                                           : kAdaptiveRate;
+        const int64_t rate = scarce ? std::min<int64_t>(kScarceRate, kAdaptiveRate << doubling) : kAdaptiveRate;
         k = int(std::min<int64_t>(keep, std::max<int64_t>(16, want)));
         N = int(std::min<int64_t>(batch, std::max<int64_t>(k, int64_t(k) * rate)));
         if (scarce && !have) rem_f = rem_u / std::min<double>(kFilterBatchGain, double(N) / k);
