@@ -83,6 +83,11 @@ constexpr int64_t kFirstKeep = 64;  // k of the first adaptive batch (N = 40 k =
 // at 64 -> 32, 2.09 at 24, AUC@10 unchanged; synthetic scenes at 0.3, 48 validation pairs each: AUC@10 generic /
 // driving / photo 95.9 / 92.0 / 86.5 -> 94.0 / 93.2 / 90.6, same time: those runs are bound by their budget).
 constexpr int64_t kScoreBoundKeep = 32;
+// Tried (session 17, AVX2 core, not kept): F's score-bound batches at rate 20 instead of 40. KITTI 06 hard,
+// uniform base: 0.595x -> 0.51x USAC_DEFAULT's median time in one paired run, -5% in three interleaved ones, 0.57x
+// in a third run with the peers; synthetic scenes at 0.3 (48 pairs each) generic / driving / photo: 370 / 215 / 592
+// -> 614 / 350 / 810 models (4.2x / 8.7x / 2.8x -> 2.5x / 5.3x / 2.0x fewer than unfiltered), the time as before
+// (budget-bound). For E at 20: synthetic 0.3 models 372 / 292 / 375 -> 504 / 354 / 578, driving AUC@10 -1.0.
 // While all-inlier samples are scarce (no model yet, or the best model's termination count over
 // kScarceCountFactor x max_iterations: p_r under ~7e-5 for E at confidence 0.999) and an unfiltered sample costs
 // over kScarceCostRatio scores, a batch keeps k = kScarceKeep and its rate N / k doubles from kAdaptiveRate with
