@@ -17,7 +17,7 @@ inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(
     throw nb::value_error("filter: the model's sample size does not match the problem (5 for E, 7 for F)");
   try {
     if (precision == nefsac::FilterPrecision::BFloat16 && !nefsac::NetworkScorer::bfloat16_supported())
-      throw nb::value_error("options.filter_precision: 'bf16' needs the AMX-BF16 tile unit, which this build or "
+      throw nb::value_error("options.filter_precision: 'bf16' needs AMX-BF16 or AVX512-BF16, which this build or "
                             "machine lacks; use 'auto' or 'fp32'");
     return std::make_unique<nefsac::NetworkRankerFactory>(w, sample_size == 5, precision);
   } catch (const std::invalid_argument& e) {

@@ -417,9 +417,9 @@ class SampleFilter:
         """Load a shipped model by name, a file of ours, or an authors' ``nefsac_{E,F}_*.npz`` (see the module
         docstring). ``problem`` ("E"/"F") is required only for authors' files whose name does not tell it, and is
         checked against the file otherwise. ``precision`` of :meth:`score` / :meth:`branches`: 'fp32' (default;
-        parity with PyTorch to 1e-5), 'bf16' (the per-sample matrix products in bfloat16 on the AMX tile unit or with AVX512-BF16,
-        1.3-2x faster, log-scores within ~1e-3 relative; ValueError where unsupported) or 'auto' (bf16 where supported). The
-        estimator's own scorers follow its ``filter_precision`` option instead."""
+        parity with PyTorch to 1e-5), 'bf16' (the per-sample matrix products in bfloat16 on the AMX tile unit or
+        with AVX512-BF16, 1.3-2x faster, log-scores within ~1e-3 relative; ValueError where unsupported) or 'auto'
+        (bf16 where supported). The estimator's own scorers follow its ``filter_precision`` option instead."""
         path = _resolve(name_or_path, problem)
         arrays, meta = load_weights(path, problem)
         return cls(arrays, meta, path, precision=precision)

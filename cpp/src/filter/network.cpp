@@ -593,8 +593,10 @@ void dp_rowmax_generic(const uint16_t* A, int S, int R, int kp, int pairs, const
     float* z = Z + std::size_t(s) * n;
     for (int r = 0; r < R; ++r) {
       dp_gemm_bf16(A + (std::size_t(s) * R + r) * kp, 1, kp, pairs, Bv, n, row);
-      for (int v = 0; v < n; v += 16)
-        _mm512_storeu_ps(z + v, r == 0 ? _mm512_loadu_ps(row + v) : _mm512_max_ps(_mm512_loadu_ps(z + v), _mm512_loadu_ps(row + v)));
+      for (int v = 0; v < n; v += 16) {
+        const __m512 x = _mm512_loadu_ps(row + v);
+        _mm512_storeu_ps(z + v, r == 0 ? x : _mm512_max_ps(_mm512_loadu_ps(z + v), x));
+      }
     }
   }
 }

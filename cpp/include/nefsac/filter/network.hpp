@@ -84,12 +84,13 @@ enum class NetworkPrecision { Float32, BFloat16 };
 // bit for bit).
 class NetworkScorer {
  public:
-  // calls w.check(). BFloat16 where unsupported (neither AMX-BF16 nor AVX512-BF16, or width2 > 64) computes in Float32: precision()
-  // tells which one is used.
+  // calls w.check(). BFloat16 where unsupported (neither AMX-BF16 nor AVX512-BF16, or width2 > 64) computes in
+  // Float32: precision() tells which one is used.
   explicit NetworkScorer(const NetworkWeights& w, NetworkPrecision precision = NetworkPrecision::Float32);
   int sample_size() const { return m_; }
   NetworkPrecision precision() const { return bf16_ ? NetworkPrecision::BFloat16 : NetworkPrecision::Float32; }
-  // True when this build and this machine run the BFloat16 path (AMX-BF16 compiled in and granted by the OS, or AVX512-BF16 compiled in).
+  // True when this build and this machine run the BFloat16 path (AMX-BF16 compiled in and granted by the OS, or
+  // AVX512-BF16 compiled in).
   static bool bfloat16_supported();
 
   // samples: (B, m, 4) float32, C order, in the model's input convention.
