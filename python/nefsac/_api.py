@@ -1,7 +1,6 @@
 """The estimation API: input validation (clear ValueErrors naming the argument), then the native core."""
 from __future__ import annotations
 
-import copy
 import os
 from typing import Any, Iterable, List, Optional, Sequence, Tuple
 
@@ -58,8 +57,11 @@ def _points(name: str, x: Any) -> np.ndarray:
 
 
 def _all_finite(a: np.ndarray) -> bool:
-    # A finite sum proves every element finite (NaN and inf propagate); only an overflowing or non-finite sum
-    # needs the element-wise test. A third of the cost of isfinite().all() on the usual input.
+    # Up to a few thousand points the element-wise test is cheapest (600 points: 2.5 us, where the errstate
+    # context of the sum below costs 2 us alone). Beyond, a finite sum proves every element finite (NaN and inf
+    # propagate) at a third of its cost; only an overflowing or non-finite sum needs the element-wise test.
+    if a.size <= 8192:
+        return bool(np.isfinite(a).all())
     with np.errstate(over="ignore", invalid="ignore"):
         if np.isfinite(a.sum()):
             return True
@@ -137,38 +139,47 @@ def _image_size(name: str, s: Any) -> Tuple[int, int]:
     return (w, h)
 
 
-# Validated options of keyword-only calls, by (name, type, value): building and checking a RansacOptions cost
-# 0.13 ms a call (10% of an easy pair). The type is part of the key so that 1, 1.0 and True (equal, same hash)
-# stay apart; only validated options are stored, and only plain scalars (an array value is not cached).
+# Validated options of keyword-only calls, by (name, type, value), with their native dict: building and
+# checking a RansacOptions cost 0.13 ms a call (10% of an easy pair), its native dict 6 us more. The type is part
+# of the key so that 1, 1.0 and True (equal, same hash) stay apart; only validated options are stored, and only
+# plain scalars (an array value is not cached).
 _OPTIONS_CACHE: dict = {}
 _CACHEABLE = (bool, int, float, str, type(None))
 
 
-def _options(options: Optional[RansacOptions], overrides: dict) -> RansacOptions:
+def _resolve(options: Optional[RansacOptions], overrides: dict, problem: str):
+    """(native options dict, native filter or None) of a call."""
     if options is None:
         # A filter object stays out of the key (a SampleFilter is not kept alive by the cache): the cached
-        # options are filter-free and such a call gets a copy with it, checked as check() does. A filter given
-        # by name or path is a plain string and part of the key (no copy per call).
+        # options are filter-free and the filter goes to the core beside them, checked as check() does (no
+        # copy of the options per call). A filter given by name or path is a plain string and part of the key.
         flt = overrides.get("filter")
         if type(flt) is str:
             flt = None
         rest = {k: v for k, v in overrides.items() if k != "filter"} if flt is not None else overrides
         if not all(type(v) in _CACHEABLE for v in rest.values()):
-            return RansacOptions(**overrides)
+            opts = RansacOptions(**overrides)
+            return opts._native(), _filter(opts.filter, problem)
         key = tuple(sorted((k, type(v), v) for k, v in rest.items()))
         hit = _OPTIONS_CACHE.get(key)
         if hit is None:
-            hit = RansacOptions(**rest)
+            o = RansacOptions(**rest)
+            hit = (o, o._native())
             if len(_OPTIONS_CACHE) >= 256:
                 _OPTIONS_CACHE.clear()
             _OPTIONS_CACHE[key] = hit
         if flt is None:
-            return hit
+            return hit[1], _filter(hit[0].filter, problem)
         if not isinstance(flt, (str, os.PathLike)) and not hasattr(flt, "_native"):
             raise ValueError("filter must be None, a model name, a path or a nefsac.SampleFilter")
-        out = copy.copy(hit)
-        object.__setattr__(out, "filter", flt)
-        return out
+        return hit[1], _filter(flt, problem)
+    opts = _options(options, overrides)
+    return opts._native(), _filter(opts.filter, problem)
+
+
+def _options(options: Optional[RansacOptions], overrides: dict) -> RansacOptions:
+    if options is None:
+        return RansacOptions(**overrides)
     if not isinstance(options, RansacOptions):
         if isinstance(options, dict):
             bad = [k for k in options if not isinstance(k, str)]
@@ -189,8 +200,7 @@ def _pair(x1: Any, x2: Any, minimal: int) -> Tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-def _filter(opts: RansacOptions, problem: str):
-    f = opts.filter
+def _filter(f: Any, problem: str):
     if f is None:
         return None
     from .filter import SampleFilter, load_cached  # the native NeFSAC network
@@ -222,9 +232,8 @@ def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, options: Optional[Ran
     k1 = _intrinsics("K1", K1)
     k2 = _intrinsics("K2", K2)
     q = _quality(quality, a.shape[0])
-    opts = _options(options, overrides)
-    flt = _filter(opts, "E")
-    return _essential_from_native(_core.estimate_essential(a, b, k1, k2, q, opts._native(), flt))
+    native, flt = _resolve(options, overrides, "E")
+    return _essential_from_native(_core.estimate_essential(a, b, k1, k2, q, native, flt))
 
 
 def estimate_fundamental(x1: Any, x2: Any, options: Optional[RansacOptions] = None, quality: Any = None,
@@ -245,10 +254,8 @@ def estimate_fundamental(x1: Any, x2: Any, options: Optional[RansacOptions] = No
     q = _quality(quality, a.shape[0])
     s1 = _image_size("image_size1", image_size1)
     s2 = _image_size("image_size2", image_size2)
-    opts = _options(options, overrides)
-    flt = _filter(opts, "F")
-    return _fundamental_from_native(
-        _core.estimate_fundamental(a, b, q, opts._native(), s1[0], s1[1], s2[0], s2[1], flt))
+    native, flt = _resolve(options, overrides, "F")
+    return _fundamental_from_native(_core.estimate_fundamental(a, b, q, native, s1[0], s1[1], s2[0], s2[1], flt))
 
 
 def _threads(threads: Optional[int]) -> int:
@@ -278,9 +285,8 @@ def estimate_essential_batch(pairs: Iterable[Sequence[Any]], options: Optional[R
         except ValueError as e:
             raise ValueError(f"pairs[{i}]: {e}") from None
         prepared.append((a, b, k1, k2, q))
-    opts = _options(options, overrides)
-    flt = _filter(opts, "E")
-    out = _core.estimate_essential_batch(prepared, opts._native(), _threads(threads), flt)
+    native, flt = _resolve(options, overrides, "E")
+    out = _core.estimate_essential_batch(prepared, native, _threads(threads), flt)
     return [_essential_from_native(d) for d in out]
 
 
@@ -303,7 +309,6 @@ def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], options: Optional
         except ValueError as e:
             raise ValueError(f"pairs[{i}]: {e}") from None
         prepared.append((a, b, q, s1[0], s1[1], s2[0], s2[1]))
-    opts = _options(options, overrides)
-    flt = _filter(opts, "F")
-    out = _core.estimate_fundamental_batch(prepared, opts._native(), _threads(threads), flt)
+    native, flt = _resolve(options, overrides, "F")
+    out = _core.estimate_fundamental_batch(prepared, native, _threads(threads), flt)
     return [_fundamental_from_native(d) for d in out]

@@ -126,7 +126,7 @@ NEFSAC_INLINE V vsel_ge0(V z, V a, V b) { return _mm512_mask_blend_ps(_mm512_cmp
 NEFSAC_INLINE V vround(V a) { return _mm512_roundscale_ps(a, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
 NEFSAC_INLINE V vscale2(V p, V n) { return _mm512_scalef_ps(p, n); }  // p * 2^n, n integral
 #elif defined(__AVX2__) && defined(__FMA__)
-constexpr int L = 8, CBMAX = 2, RMAX = 4;  // 8 accumulators + 2 weights + broadcast + 2 running max (16 ymm)
+constexpr int L = 8, CBMAX = 2, RMAX = 5;  // 10 accumulators + 2 weights + broadcast + 2 running max (16 ymm)
 using V = __m256;
 NEFSAC_INLINE V vload(const float* p) { return _mm256_loadu_ps(p); }
 NEFSAC_INLINE void vstore(float* p, V v) { _mm256_storeu_ps(p, v); }
@@ -747,6 +747,66 @@ void NetworkScorer::compute_point_cache(const float* points, int n, float* C, fl
   }
 }
 
+namespace {
+// g[:NV L] = max_i rows[i][:NV L] (i < m): NV independent max chains over row pointers computed once, where the
+// generic loop below re-derived each row's address per vector (half of the pooling's instructions at F's widths).
+template <int NV>
+NEFSAC_INLINE void pool_rows(const float* const* rows, int m, float* g) {
+  V acc[NV];
+#pragma GCC unroll 8
+  for (int v = 0; v < NV; ++v) acc[v] = vload(rows[0] + v * L);
+  for (int i = 1; i < m; ++i) {
+    const float* r = rows[i];
+#pragma GCC unroll 8
+    for (int v = 0; v < NV; ++v) acc[v] = vmax(acc[v], vload(r + v * L));
+  }
+#pragma GCC unroll 8
+  for (int v = 0; v < NV; ++v) vstore(g + v * L, acc[v]);
+}
+void pool_rows_any(const float* const* rows, int m, int nv, float* g) {
+  for (int v = 0; v < nv; ++v) {
+    V acc = vload(rows[0] + v * L);
+    for (int i = 1; i < m; ++i) acc = vmax(acc, vload(rows[i] + v * L));
+    vstore(g + v * L, acc);
+  }
+}
+// h[i][:NV L] = LReLU(rows[i][:NV L] + p[:NV L]) for i < m, the pooled row p held in registers.
+template <int NV>
+NEFSAC_INLINE void h_rows(const float* const* rows, int m, const float* p, float* h, int ldh) {
+  V pv[NV];
+#pragma GCC unroll 8
+  for (int v = 0; v < NV; ++v) pv[v] = vload(p + v * L);
+  for (int i = 0; i < m; ++i) {
+    const float* a = rows[i];
+    float* hi = h + std::size_t(i) * ldh;
+#pragma GCC unroll 8
+    for (int v = 0; v < NV; ++v) vstore(hi + v * L, lrelu(vadd(vload(a + v * L), pv[v])));
+  }
+}
+void h_rows_any(const float* const* rows, int m, int nv, const float* p, float* h, int ldh) {
+  for (int i = 0; i < m; ++i)
+    for (int v = 0; v < nv; ++v) vstore(h + std::size_t(i) * ldh + v * L, lrelu(vadd(vload(rows[i] + v * L), vload(p + v * L))));
+}
+template <int NV = 8>
+NEFSAC_INLINE void pool_dispatch(const float* const* rows, int m, int nv, float* g) {
+  if constexpr (NV >= 1) {
+    if (nv == NV) pool_rows<NV>(rows, m, g);
+    else pool_dispatch<NV - 1>(rows, m, nv, g);
+  } else {
+    pool_rows_any(rows, m, nv, g);
+  }
+}
+template <int NV = 8>
+NEFSAC_INLINE void h_dispatch(const float* const* rows, int m, int nv, const float* p, float* h, int ldh) {
+  if constexpr (NV >= 1) {
+    if (nv == NV) h_rows<NV>(rows, m, p, h, ldh);
+    else h_dispatch<NV - 1>(rows, m, nv, p, h, ldh);
+  } else {
+    h_rows_any(rows, m, nv, p, h, ldh);
+  }
+}
+}  // namespace
+
 void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float* log_score, float* branches) {
   const int m = m_, nv1 = w1p_ / L, nv2 = w2p_ / L, nvh = whp_ / L;
   float* G = G_.data();
@@ -773,14 +833,13 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
     const int32_t* ix = idx + std::size_t(s) * m;
     if (s + kAhead < S) prefetch_rows(0, w1p_, s + kAhead);
     if (const int t = s - (S - kAheadA); t >= 0 && t < S) prefetch_rows(w1p_, w2p_, t);
+    const float* rows[64];  // m <= 64 (NetworkWeights::check)
+    for (int i = 0; i < m; ++i) rows[i] = C + std::size_t(ix[i]) * ldc_;
     for (int o = 0; o < 2; ++o) {
-      const float* Fo = C + std::size_t(o) * (w1p_ + w2p_);
       float* g = G + std::size_t(2 * s + o) * w1p_;
-      for (int v = 0; v < nv1; ++v) {
-        V acc = vload(Fo + std::size_t(ix[0]) * ldc_ + v * L);
-        for (int i = 1; i < m; ++i) acc = vmax(acc, vload(Fo + std::size_t(ix[i]) * ldc_ + v * L));
-        vstore(g + v * L, acc);
-      }
+      if (o == 1)
+        for (int i = 0; i < m; ++i) rows[i] += w1p_ + w2p_;
+      pool_dispatch(rows, m, nv1, g);
 #if defined(NEFSAC_HAVE_BF16)
       if (bf16_) store_bf16_row(reinterpret_cast<uint16_t*>(Gb_.data()) + std::size_t(2 * s + o) * kp1_, g, nv1);
 #endif
@@ -798,6 +857,7 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
   for (int s = 0; s < S; ++s) {
     const int32_t* ix = idx + std::size_t(s) * m;
     if (s + kAheadA < S) prefetch_rows(w1p_, w2p_, s + kAheadA);
+#if defined(NEFSAC_HAVE_BF16)
     // The sample's 2m rows h = LReLU(A_i + P): emit(A row, P row, row index) for each image order and point.
     auto each_row = [&](auto&& emit) {
       for (int o = 0; o < 2; ++o) {
@@ -806,7 +866,6 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
         for (int i = 0; i < m; ++i) emit(Ao + std::size_t(ix[i]) * ldc_, p, o * m + i);
       }
     };
-#if defined(NEFSAC_HAVE_BF16)
     if (bf16_) {  // the rows straight to bf16, for one tile product over the chunk
       uint16_t* hb = reinterpret_cast<uint16_t*>(Hb_.data()) + std::size_t(s) * 2 * m * kp_;
       each_row([&](const float* a, const float* p, int r) {
@@ -820,10 +879,15 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
       continue;
     }
 #endif
-    each_row([&](const float* a, const float* p, int r) {
-      float* h = H + std::size_t(r) * w2p_;
-      for (int v = 0; v < nv2; ++v) vstore(h + v * L, lrelu(vadd(vload(a + v * L), vload(p + v * L))));
-    });
+    {
+      const float* rows[64];
+      for (int i = 0; i < m; ++i) rows[i] = C + std::size_t(ix[i]) * ldc_ + w1p_;
+      for (int o = 0; o < 2; ++o) {
+        if (o == 1)
+          for (int i = 0; i < m; ++i) rows[i] += w1p_ + w2p_;
+        h_dispatch(rows, m, nv2, P + std::size_t(2 * s + o) * w2p_, H + std::size_t(o) * m * w2p_, w2p_);
+      }
+    }
     dense_maxpool_lrelu(H, w2p_, 2 * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z + std::size_t(s) * w2p_);
   }
 #if defined(NEFSAC_HAVE_BF16)
