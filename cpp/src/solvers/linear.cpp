@@ -76,7 +76,7 @@ bool inverse_iterations(const Mat9& A, double shift, int iters, Vec9* v) {
   return true;
 }
 
-// The fast path, tried first (~1.5 us): inverse iteration on A + s I with s = kFastShift x trace, one Cholesky
+// The fast path, tried first (~1 us): inverse iteration on A + s I with s = kFastShift x trace, one Cholesky
 // factorization, until the vector settles (at most 12 steps). Settling alone does not make the vector unique: with
 // two (near-)zero eigenvalues the iteration enters their plane and stays (8 points of which two coincide). So the
 // gap is certified apart: A + trace v v^T - kSecondTol x trace I (whose eigenvalues are A's but the smallest, lifted
@@ -89,23 +89,28 @@ bool smallest_eigenvector_fast(const Mat9& A, double tr, Vec9* v, double* second
   const double s = kFastShift * tr;
   const Eigen::LLT<Mat9> llt(A + s * Mat9::Identity());
   if (llt.info() != Eigen::Success) return false;
-  // The solves by hand on the fixed-size factor (Eigen's generic triangular solves took twice as long).
-  double L[9][9];
+  // The inverse (A + s I)^-1 = L^-T L^-1 once (L^-1 by columns: independent chains), then each step is a 9 x 9
+  // matrix-vector product: the two triangular solves of a step were dependent chains of divisions and
+  // multiply-adds, about a microsecond of the 8-point fit's 3 in LO (AVX2 core, session 18).
+  double L[9][9], Li[9][9] = {};
   for (int i = 0; i < 9; ++i)
     for (int j = 0; j <= i; ++j) L[i][j] = llt.matrixLLT()(i, j);
-  auto solve = [&L](const Vec9& b, Vec9* x) {
-    double y[9];
-    for (int i = 0; i < 9; ++i) {
-      double acc = b(i);
-      for (int j = 0; j < i; ++j) acc -= L[i][j] * y[j];
-      y[i] = acc / L[i][i];
+  for (int j = 0; j < 9; ++j) {
+    Li[j][j] = 1.0 / L[j][j];
+    for (int i = j + 1; i < 9; ++i) {
+      double acc = 0.0;
+      for (int k = j; k < i; ++k) acc -= L[i][k] * Li[k][j];
+      Li[i][j] = acc / L[i][i];
     }
-    for (int i = 8; i >= 0; --i) {
-      double acc = y[i];
-      for (int j = i + 1; j < 9; ++j) acc -= L[j][i] * (*x)(j);
-      (*x)(i) = acc / L[i][i];
+  }
+  Mat9 Inv;
+  for (int p = 0; p < 9; ++p)
+    for (int q = 0; q <= p; ++q) {
+      double acc = 0.0;
+      for (int k = p; k < 9; ++k) acc += Li[k][p] * Li[k][q];
+      Inv(p, q) = Inv(q, p) = acc;
     }
-  };
+  auto solve = [&Inv](const Vec9& b, Vec9* x) { x->noalias() = Inv * b; };
   for (int i = 0; i < 9; ++i) (*v)(i) = 1.0 + 0.1 * i;  // any start without symmetry
   v->normalize();
   for (int it = 0; it < 12; ++it) {

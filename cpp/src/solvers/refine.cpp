@@ -23,6 +23,10 @@
 #include <cmath>
 #include <limits>
 
+#if defined(__AVX2__) && defined(__FMA__)
+#include <immintrin.h>
+#endif
+
 namespace nefsac {
 namespace detail {
 // Exposed (not in the public header) so that the unit tests can check the analytic Jacobians.
@@ -165,6 +169,118 @@ inline void essential_point(const Mat3& E, const Mat3& R, const Vec3& b1, const 
   *J << jw(0), jw(1), jw(2), b1.dot(jt), b2.dot(jt);
 }
 
+#if defined(__AVX2__) && defined(__FMA__)
+inline __m256d lane4(const Vec3* x, int i, int k) {
+  return _mm256_set_pd(x[i + 3](k), x[i + 2](k), x[i + 1](k), x[i](k));
+}
+// Lanes of the normal equations (lower triangle by columns, then g) of K parameters.
+template <int K>
+struct System4 {
+  __m256d h[K * (K + 1) / 2], g[K];
+  System4() {
+    for (auto& v : h) v = _mm256_setzero_pd();
+    for (auto& v : g) v = _mm256_setzero_pd();
+  }
+  // H += wr J J^T, g += wr r J on each lane.
+  void add(const __m256d (&J)[K], __m256d wr, __m256d r) {
+    __m256d wJ[K];
+    for (int k = 0; k < K; ++k) wJ[k] = _mm256_mul_pd(wr, J[k]);
+    int e = 0;
+    for (int c = 0; c < K; ++c)
+      for (int k = c; k < K; ++k, ++e) h[e] = _mm256_fmadd_pd(wJ[k], J[c], h[e]);
+    for (int k = 0; k < K; ++k) g[k] = _mm256_fmadd_pd(r, wJ[k], g[k]);
+  }
+  // The lanes summed into H (lower triangle) and g.
+  void reduce(Eigen::Matrix<double, K, K>* H, Eigen::Matrix<double, K, 1>* gv) const {
+    alignas(32) double t[4];
+    int e = 0;
+    for (int c = 0; c < K; ++c)
+      for (int k = c; k < K; ++k, ++e) {
+        _mm256_store_pd(t, h[e]);
+        (*H)(k, c) = (t[0] + t[1]) + (t[2] + t[3]);
+      }
+    for (int k = 0; k < K; ++k) {
+      _mm256_store_pd(t, g[k]);
+      (*gv)(k) = (t[0] + t[1]) + (t[2] + t[3]);
+    }
+  }
+};
+// Residual, gradient factors and masks of sampson_grad on four points (lanes): a = M x1, b = M^T x2, r, and
+// p, q with q = -(qn0, qn1, 0). ok: lanes with w_i > 0 and a denominator above 1e-300 (others: finite values,
+// r = 0). Returns the lane mask (bit l: lane l ok).
+struct Sampson4 {
+  __m256d X[3], Y[3], a[3], b[3], r, p[3], qn0, qn1, ok, wi;
+  int mask;
+};
+inline void sampson_grad4(const Mat3& M, const Vec3* x1, const Vec3* x2, const double* w, int i, Sampson4* o) {
+  auto B = [](double v) { return _mm256_set1_pd(v); };
+  for (int k = 0; k < 3; ++k) { o->X[k] = lane4(x1, i, k); o->Y[k] = lane4(x2, i, k); }
+  o->wi = w ? _mm256_loadu_pd(w + i) : B(1.0);
+  for (int k = 0; k < 3; ++k) {
+    o->a[k] = _mm256_fmadd_pd(B(M(k, 0)), o->X[0], _mm256_fmadd_pd(B(M(k, 1)), o->X[1], _mm256_mul_pd(B(M(k, 2)), o->X[2])));
+    o->b[k] = _mm256_fmadd_pd(B(M(0, k)), o->Y[0], _mm256_fmadd_pd(B(M(1, k)), o->Y[1], _mm256_mul_pd(B(M(2, k)), o->Y[2])));
+  }
+  const __m256d num = _mm256_fmadd_pd(o->Y[0], o->a[0], _mm256_fmadd_pd(o->Y[1], o->a[1], _mm256_mul_pd(o->Y[2], o->a[2])));
+  const __m256d den = _mm256_fmadd_pd(o->a[0], o->a[0], _mm256_fmadd_pd(o->a[1], o->a[1],
+                      _mm256_fmadd_pd(o->b[0], o->b[0], _mm256_mul_pd(o->b[1], o->b[1]))));
+  o->ok = _mm256_and_pd(_mm256_cmp_pd(den, B(1e-300), _CMP_GT_OQ), _mm256_cmp_pd(o->wi, B(0.0), _CMP_GT_OQ));
+  o->mask = _mm256_movemask_pd(o->ok);
+  if (o->mask == 0) return;
+  const __m256d inv_s = _mm256_div_pd(B(1.0), _mm256_sqrt_pd(_mm256_blendv_pd(B(1.0), den, o->ok)));
+  o->r = _mm256_and_pd(_mm256_mul_pd(num, inv_s), o->ok);
+  const __m256d c = _mm256_mul_pd(_mm256_mul_pd(o->r, inv_s), inv_s);
+  o->p[0] = _mm256_sub_pd(_mm256_mul_pd(inv_s, o->Y[0]), _mm256_mul_pd(c, o->a[0]));
+  o->p[1] = _mm256_sub_pd(_mm256_mul_pd(inv_s, o->Y[1]), _mm256_mul_pd(c, o->a[1]));
+  o->p[2] = _mm256_mul_pd(inv_s, o->Y[2]);
+  o->qn0 = _mm256_mul_pd(c, o->b[0]);
+  o->qn1 = _mm256_mul_pd(c, o->b[1]);
+}
+// IRLS weight of the ok lanes (0 elsewhere); the costs of the ok lanes into cost, in point order.
+inline __m256d irls_weight4(const Sampson4& o, const Loss& loss, CostSum* cost) {
+  const __m256d r2 = _mm256_mul_pd(o.r, o.r);
+  const __m256d lw = loss.s2 > 0.0
+                         ? _mm256_div_pd(_mm256_set1_pd(1.0), _mm256_fmadd_pd(r2, _mm256_set1_pd(1.0 / loss.s2), _mm256_set1_pd(1.0)))
+                         : _mm256_set1_pd(1.0);
+  alignas(32) double rr[4], ww[4];
+  _mm256_store_pd(rr, r2);
+  _mm256_store_pd(ww, o.wi);
+  for (int l = 0; l < 4; ++l)
+    if (o.mask >> l & 1) cost->add(ww[l], rr[l]);
+  return _mm256_and_pd(_mm256_mul_pd(o.wi, lw), o.ok);
+}
+inline void cross4(const __m256d (&a)[3], const __m256d (&b)[3], __m256d (&c)[3]) {
+  c[0] = _mm256_fmsub_pd(a[1], b[2], _mm256_mul_pd(a[2], b[1]));
+  c[1] = _mm256_fmsub_pd(a[2], b[0], _mm256_mul_pd(a[0], b[2]));
+  c[2] = _mm256_fmsub_pd(a[0], b[1], _mm256_mul_pd(a[1], b[0]));
+}
+// essential_point on four lanes, accumulated into acc.
+inline void essential_point4(const Mat3& E, const Mat3& R, const Vec3& t1, const Vec3& t2, const Vec3* x1,
+                             const Vec3* x2, const double* w, int i, const Loss& loss, System4<5>* acc, CostSum* cost) {
+  auto B = [](double v) { return _mm256_set1_pd(v); };
+  Sampson4 o;
+  sampson_grad4(E, x1, x2, w, i, &o);
+  if (o.mask == 0) return;
+  const __m256d zero = _mm256_setzero_pd();
+  const __m256d q[3] = {_mm256_sub_pd(zero, o.qn0), _mm256_sub_pd(zero, o.qn1), zero};
+  __m256d Etp[3], Rx1[3], Rq[3];
+  for (int k = 0; k < 3; ++k) {
+    Etp[k] = _mm256_fmadd_pd(B(E(0, k)), o.p[0], _mm256_fmadd_pd(B(E(1, k)), o.p[1], _mm256_mul_pd(B(E(2, k)), o.p[2])));
+    Rx1[k] = _mm256_fmadd_pd(B(R(k, 0)), o.X[0], _mm256_fmadd_pd(B(R(k, 1)), o.X[1], _mm256_mul_pd(B(R(k, 2)), o.X[2])));
+    Rq[k] = _mm256_fmadd_pd(B(R(k, 0)), q[0], _mm256_mul_pd(B(R(k, 1)), q[1]));
+  }
+  __m256d jw[3], jw2[3], jt[3], jt2[3];
+  cross4(o.X, Etp, jw);
+  cross4(q, o.b, jw2);
+  cross4(Rx1, o.p, jt);
+  cross4(Rq, o.Y, jt2);
+  __m256d J[5];
+  for (int k = 0; k < 3; ++k) { J[k] = _mm256_add_pd(jw[k], jw2[k]); jt[k] = _mm256_add_pd(jt[k], jt2[k]); }
+  J[3] = _mm256_fmadd_pd(B(t1(0)), jt[0], _mm256_fmadd_pd(B(t1(1)), jt[1], _mm256_mul_pd(B(t1(2)), jt[2])));
+  J[4] = _mm256_fmadd_pd(B(t2(0)), jt[0], _mm256_fmadd_pd(B(t2(1)), jt[1], _mm256_mul_pd(B(t2(2)), jt[2])));
+  acc->add(J, irls_weight4(o, loss, cost), o.r);
+}
+#endif
+
 // Robust cost at (R, t) and, if H != nullptr, the IRLS normal equations H = sum w J J^T, g = sum w r J.
 double essential_system(const Mat3& R, const Vec3& t, const Vec3* x1, const Vec3* x2, const double* w, int n,
                         const Loss& loss, Mat5* H, Vec5* g) {
@@ -176,7 +292,15 @@ double essential_system(const Mat3& R, const Vec3& t, const Vec3* x1, const Vec3
     H->setZero();
     g->setZero();
   }
-  for (int i = 0; i < n; ++i) {
+  int i0 = 0;
+#if defined(__AVX2__) && defined(__FMA__)
+  if (H) {  // four points at a time (the rest, and the cost alone, below)
+    System4<5> acc;
+    for (; i0 + 4 <= n; i0 += 4) essential_point4(E, R, b1, b2, x1, x2, w, i0, loss, &acc, &cost);
+    acc.reduce(H, g);
+  }
+#endif
+  for (int i = i0; i < n; ++i) {
     const double wi = w ? w[i] : 1.0;
     if (!(wi > 0.0)) continue;
     double r;
@@ -237,13 +361,65 @@ double sampson_cost(const Mat3& M, const Vec3* x1, const Vec3* x2, const double*
   return cost.total();
 }
 
+#if defined(__AVX2__) && defined(__FMA__)
+// fundamental_point on four lanes, accumulated into acc (the same arithmetic, fused where the compiler fused it,
+// so the last bits may differ; the lanes of the normal equations are summed at the end).
+inline void fundamental_point4(const Mat3& F, const Mat3& U, double s, const Mat3& V, const Vec3* x1, const Vec3* x2,
+                               const double* w, int i, const Loss& loss, System4<7>* acc, CostSum* cost) {
+  auto B = [](double v) { return _mm256_set1_pd(v); };
+  auto fma = [](__m256d a, __m256d b, __m256d c) { return _mm256_fmadd_pd(a, b, c); };
+  auto mul = [](__m256d a, __m256d b) { return _mm256_mul_pd(a, b); };
+  auto sub = [](__m256d a, __m256d b) { return _mm256_sub_pd(a, b); };
+  Sampson4 o;
+  sampson_grad4(F, x1, x2, w, i, &o);
+  if (o.mask == 0) return;
+  // u1 = U^T p, v1 = V^T x1, u2 = U^T x2, v2 = V^T q.
+  auto tmul = [&](const Mat3& M, int k, const __m256d (&z)[3]) {
+    return fma(B(M(0, k)), z[0], fma(B(M(1, k)), z[1], mul(B(M(2, k)), z[2])));
+  };
+  const __m256d u10 = tmul(U, 0, o.p), u11 = tmul(U, 1, o.p), u12 = tmul(U, 2, o.p);
+  const __m256d v10 = tmul(V, 0, o.X), v11 = tmul(V, 1, o.X), v12 = tmul(V, 2, o.X);
+  const __m256d u20 = tmul(U, 0, o.Y), u21 = tmul(U, 1, o.Y), u22 = tmul(U, 2, o.Y);
+  auto nmul2 = [&](int k) {  // V^T q with q = -(qn0, qn1, 0)
+    return _mm256_xor_pd(fma(B(V(0, k)), o.qn0, mul(B(V(1, k)), o.qn1)), B(-0.0));
+  };
+  const __m256d v20 = nmul2(0), v21 = nmul2(1), v22 = nmul2(2);
+  const __m256d S = B(s);
+  // D x = (x0, s x1, 0); (D x) x y = (s x1 y2, -x0 y2, x0 y1 - s x1 y0).
+  auto cross_d = [&](__m256d x0, __m256d x1, __m256d y0, __m256d y1, __m256d y2, __m256d* c0, __m256d* c1,
+                     __m256d* c2) {
+    const __m256d sx1 = mul(S, x1);
+    *c0 = mul(sx1, y2);
+    *c1 = _mm256_xor_pd(mul(x0, y2), B(-0.0));
+    *c2 = sub(mul(x0, y1), mul(sx1, y0));
+  };
+  __m256d J[7], t0, t1, t2;
+  cross_d(v10, v11, u10, u11, u12, &J[0], &J[1], &J[2]);
+  cross_d(v20, v21, u20, u21, u22, &t0, &t1, &t2);
+  J[0] = _mm256_add_pd(J[0], t0); J[1] = _mm256_add_pd(J[1], t1); J[2] = _mm256_add_pd(J[2], t2);
+  cross_d(u10, u11, v10, v11, v12, &J[3], &J[4], &J[5]);
+  cross_d(u20, u21, v20, v21, v22, &t0, &t1, &t2);
+  J[3] = _mm256_add_pd(J[3], t0); J[4] = _mm256_add_pd(J[4], t1); J[5] = _mm256_add_pd(J[5], t2);
+  J[6] = fma(u11, v11, mul(u21, v21));
+  acc->add(J, irls_weight4(o, loss, cost), o.r);
+}
+#endif
+
 double fundamental_system(const Mat3& U, double s, const Mat3& V, const Vec3* x1, const Vec3* x2,
                           const double* w, int n, const Loss& loss, Mat7* H, Vec7* g) {
   const Mat3 F = compose_f(U, s, V);
   H->setZero();
   g->setZero();
   CostSum cost(loss);
-  for (int i = 0; i < n; ++i) {
+  int i0 = 0;
+#if defined(__AVX2__) && defined(__FMA__)
+  {  // four points at a time, the rest below
+    System4<7> acc;
+    for (; i0 + 4 <= n; i0 += 4) fundamental_point4(F, U, s, V, x1, x2, w, i0, loss, &acc, &cost);
+    acc.reduce(H, g);
+  }
+#endif
+  for (int i = i0; i < n; ++i) {
     const double wi = w ? w[i] : 1.0;
     if (!(wi > 0.0)) continue;
     double r;
