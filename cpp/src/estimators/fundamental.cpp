@@ -84,11 +84,13 @@ class FundamentalProblem : ProblemBase {
   bool point_setup(const Mat3& F, const int* idx, int k) {
     Vec3 e;
     if (!epipole2(F, &e)) return false;
-    chk_F_ = F;
-    chk_e_ = e;
+    // (e x c2_i) . (F c1_i) = -c2_i^T [e]_x F c1_i = p2_i^T N p1_i on the pixel points p = (x, y, 1), with
+    // N = -T2^T [e]_x F T1: one bilinear form per point (the cross and matrix products per point were 5% of a
+    // PROSAC F run).
+    chk_N_ = -(d_.T2.transpose() * skew(e) * F * d_.T1);
     int pos = 0;
     for (int i = 0; i < k; ++i) pos += oriented(idx[i]) > 0.0;
-    if (2 * pos < k) chk_e_ = -e;
+    if (2 * pos < k) chk_N_ = -chk_N_;
     return true;
   }
   bool point_ok(int i) const { return oriented(i) > 0.0; }
@@ -114,9 +116,13 @@ class FundamentalProblem : ProblemBase {
   }
 
  private:
-  double oriented(int i) const { return chk_e_.cross(d_.c2(i)).dot(chk_F_ * d_.c1(i)); }
-  Mat3 chk_F_ = Mat3::Zero();
-  Vec3 chk_e_ = Vec3::Zero();
+  double oriented(int i) const {
+    const Mat3& N = chk_N_;
+    const double x1 = d_.x1[size_t(i)], y1 = d_.y1[size_t(i)], x2 = d_.x2[size_t(i)], y2 = d_.y2[size_t(i)];
+    return x2 * (N(0, 0) * x1 + N(0, 1) * y1 + N(0, 2)) + y2 * (N(1, 0) * x1 + N(1, 1) * y1 + N(1, 2)) +
+           (N(2, 0) * x1 + N(2, 1) * y1 + N(2, 2));
+  }
+  Mat3 chk_N_ = Mat3::Zero();
   double h_thr_sq_;
 };
 
@@ -140,17 +146,20 @@ Result estimate_fundamental(const PairInput& in, const RansacOptions& opt, Ranke
   res.model = res.F;  // F is reported in pixels
   res.success = res.num_inliers >= FundamentalProblem::kMinimal + 1;
   if (!res.success) res.reason = Reason::NoModel;
-  std::vector<double> flow;
+  std::vector<double> flow;  // squared (the median against the squared threshold: no hypot per inlier)
   flow.reserve(size_t(res.num_inliers));
   for (int i = 0; i < d.n; ++i)
-    if (res.inliers[i]) flow.push_back(std::hypot(d.x2[i] - d.x1[i], d.y2[i] - d.y1[i]));
+    if (res.inliers[i]) {
+      const double dx = d.x2[i] - d.x1[i], dy = d.y2[i] - d.y1[i];
+      flow.push_back(dx * dx + dy * dy);
+    }
   if (res.success && input_degenerate(d, opt.threshold, res.inliers.data())) {
     res.success = false;
     res.reason = Reason::DegenerateInput;  // the inliers are collinear in an image: the model is not defined
   }
   if (!flow.empty()) {
     std::nth_element(flow.begin(), flow.begin() + flow.size() / 2, flow.end());
-    if (flow[flow.size() / 2] < opt.threshold) { res.success = false; res.reason = Reason::NoMotion; }
+    if (flow[flow.size() / 2] < opt.threshold * opt.threshold) { res.success = false; res.reason = Reason::NoMotion; }
   }
   to_caller_order(d, &res);
   res.stats.seconds_total = seconds_since(t0);

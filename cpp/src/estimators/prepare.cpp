@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numeric>
 
 namespace nefsac {
@@ -54,7 +55,14 @@ Mat3 hartley_conditioning(const double* x, int n) {
   for (int i = 0; i < n; ++i) { mx += x[2 * i]; my += x[2 * i + 1]; }
   mx /= n; my /= n;
   double dist = 0;
-  for (int i = 0; i < n; ++i) dist += std::hypot(x[2 * i] - mx, x[2 * i + 1] - my);
+  for (int i = 0; i < n; ++i) {
+    const double dx = x[2 * i] - mx, dy = x[2 * i + 1] - my;
+    dist += std::sqrt(dx * dx + dy * dy);
+  }
+  if (!std::isfinite(dist)) {  // squares beyond the double range (coordinates over ~1e154): hypot's scaling
+    dist = 0;
+    for (int i = 0; i < n; ++i) dist += std::hypot(x[2 * i] - mx, x[2 * i + 1] - my);
+  }
   dist /= n;
   const double s = dist > 1e-12 ? std::sqrt(2.0) / dist : 1.0;
   Mat3 T;
@@ -67,14 +75,19 @@ void make_samplers(const PairInput& in, const Correspondences& d, const RansacOp
   s->prosac = opt.sampler == SamplerKind::Prosac && in.quality != nullptr;
   if (s->prosac) {
     s->prosac_order.resize(d.n);
-    std::iota(s->prosac_order.begin(), s->prosac_order.end(), 0);
     const double* q = in.quality;
     const std::vector<int>& orig = d.original;
-    // Decreasing quality; ties by the caller's index (deterministic).
-    std::stable_sort(s->prosac_order.begin(), s->prosac_order.end(), [&](int a, int b) {
-      const double qa = q[orig[a]], qb = q[orig[b]];
-      return qa > qb || (qa == qb && orig[a] < orig[b]);
-    });
+    // Decreasing quality; ties by the caller's index (deterministic: a total order, so std::sort gives what the
+    // stable sort with an indirect comparator gave, at a third of its cost). A NaN quality (the Python API
+    // refuses it; the core may still see one) ranks last, as -inf: the comparator stays a strict weak order.
+    struct Key { double q; int orig, i; };
+    std::vector<Key> keys(size_t(d.n));
+    for (int i = 0; i < d.n; ++i) {
+      const double qi = q[orig[size_t(i)]];
+      keys[size_t(i)] = {qi == qi ? qi : -std::numeric_limits<double>::infinity(), orig[size_t(i)], i};
+    }
+    std::sort(keys.begin(), keys.end(), [](const Key& a, const Key& b) { return a.q > b.q || (a.q == b.q && a.orig < b.orig); });
+    for (int i = 0; i < d.n; ++i) s->prosac_order[size_t(i)] = keys[size_t(i)].i;
     s->base = std::make_unique<ProsacSampler>(s->prosac_order, m, opt.prosac_growth_max_samples);
   } else {
     s->base = std::make_unique<UniformSampler>(d.n, m);

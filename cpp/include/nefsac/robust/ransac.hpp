@@ -513,11 +513,40 @@ class Ransac {
     double llr = 0.0;
     const double* x1 = d_.x1.data(); const double* y1 = d_.y1.data();
     const double* x2 = d_.x2.data(); const double* y2 = d_.y2.data();
-    // Residuals a block at a time (vectorized), the decisions point by point as before.
+    // Residuals a block at a time (vectorized). MSAC: the block's cost, fit count and SPRT ratio summed at once
+    // where neither early exit can fall inside it (the cost only grows, so it stays under best_cost if its end
+    // does; the ratio stays under the SPRT threshold if every point could be a miss and a fit at once), else
+    // point by point, as for MAGSAC++. The decisions are those of the point-by-point loop (to the sums' rounding).
+    const bool msac = scorer_.kind() == ScoreKind::Msac;
+    const double inv_thr2 = scorer_.inv_threshold_sq();
+    const double up = std::max(lf, 0.0) + std::max(lm, 0.0);  // bound on a point's increase of the ratio
     double r2b[kSampsonBlock];
     for (int i0 = 0; i0 < n; i0 += kSampsonBlock) {
       const int b = std::min(kSampsonBlock, n - i0);
       sampson_sq_block(F, x1 + i0, y1 + i0, x2 + i0, y2 + i0, b, r2b);
+      if (msac && (!use_sprt || llr + b * up <= la)) {
+        double bc = 0.0;
+        int nin = 0;
+        for (int j = 0; j < b; ++j) {
+          const bool in = r2b[j] < thr2;
+          bc += in ? r2b[j] * inv_thr2 : 1.0;
+          nin += in;
+        }
+        if (e.cost + bc < best_cost) {
+          if constexpr (Problem::kPointCheck) {
+            int f = e.fits;  // the inliers' indices and residuals, branch-free
+            for (int j = 0; j < b; ++j) {
+              chk_idx_[size_t(f)] = i0 + j;
+              chk_r2_[size_t(f)] = r2b[j];
+              f += r2b[j] < thr2;
+            }
+          }
+          e.fits += nin;
+          e.cost += bc;
+          llr += nin * lf + (b - nin) * lm;
+          continue;
+        }
+      }
       for (int j = 0; j < b; ++j) {
         const double r2 = r2b[j];
         if (r2 < thr2) {

@@ -13,6 +13,7 @@ class Scorer {
   ScoreKind kind() const { return kind_; }
   double threshold() const { return thr_; }
   double threshold_sq() const { return thr2_; }
+  double inv_threshold_sq() const { return inv_thr2_; }  // MSAC's cost(r2) = r2 * inv_threshold_sq() inside
   // Cost of one point from its squared residual, in [0, 1].
   double cost(double r2) const {
     if (r2 >= thr2_) return 1.0;
