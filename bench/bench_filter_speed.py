@@ -7,8 +7,8 @@ Times, for 10,000 E (m = 5) and F (m = 7) samples drawn from 2,000 correspondenc
   * PyTorch forward of nefsac.train.model.NeFSACNet (float32, no_grad) with torch.set_num_threads(1) and (2)
 Native code is single-threaded. Figures: best and median wall clock over repeats, and the median thread CPU
 time (robust to preemption on this shared machine; the percentages of peak are given for both).
-The fp32 FMA peak comes from bench/fma_peak.cpp (built here with g++ -O3 -march=native): 16 independent
-vector FMA chains in ~1 ms bursts, best of many, in GFMA/s (multiply-adds per second; FLOP/s = 2x), sampled
+The fp32 FMA peak comes from bench/fma_peak.cpp (built here with g++ -O3 -march=native): independent
+vector FMA chains (16 with AVX-512, 12 with AVX2: all in registers) in ~1 ms bursts, best of many, in GFMA/s (multiply-adds per second; FLOP/s = 2x), sampled
 before, after and between the native timings (this host's clock drifts: see PeakProbe).
 
 Usage: PYTHONPATH=python .venv/bin/python bench/bench_filter_speed.py [--repeats 30] [--samples 10000]
@@ -41,7 +41,7 @@ REF_DIR = Path(os.environ.get("NEFSAC_REFERENCE_DIR", "/work/shared/reference/ne
 
 class PeakProbe:
     """The single-core fp32 FMA peak, sampled all through the run: bench/fma_peak.cpp (built here with g++ -O3
-    -march=native), bursts of 128M multiply-adds (~1 ms: the length of one timed network call; long bursts on a
+    -march=native), bursts of 500,000 x chains x lanes multiply-adds (~1 ms: the length of one timed network call; long bursts on a
     shared machine rarely get a clean window). ``sample(bursts)`` runs one batch of bursts and keeps the best
     wall-clock and thread-CPU-clock rates seen so far (GFMA/s). The machine's clock rate drifts on this host (the
     best burst of a few seconds can read 98 or 124 GFMA/s), so the timings below sample the peak between their
@@ -233,7 +233,11 @@ def main():
                  f"native code single-threaded (float32, -O3 -march=native).  ")
     isa_m = re.search(r"isa=(\S+)", peak_line or "")
     isa = {"avx512f": "AVX-512", "avx2+fma": "AVX2"}.get(isa_m.group(1), isa_m.group(1)) if isa_m else "vector"
-    lines.append(f"Single-core fp32 FMA peak (bench/fma_peak.cpp: 16 independent {isa} FMA chains, bursts of 128M "
+    chains_m, lanes_m = re.search(r"chains=(\d+)", peak_line or ""), re.search(r"lanes=(\d+)", peak_line or "")
+    chains = int(chains_m.group(1)) if chains_m else 16
+    burst_m = 500000 * chains * (int(lanes_m.group(1)) if lanes_m else 16) / 1e6
+    lines.append(f"Single-core fp32 FMA peak (bench/fma_peak.cpp: {chains} independent {isa} FMA chains, bursts of "
+                 f"{burst_m:.0f}M "
                  f"multiply-adds, the best of {probe.samples} bursts: 3x100 before and 3x100 after the timings, 10 "
                  f"before every 5th timed native call): **{peak:.1f} GFMA/s** by the wall clock ({2 * peak:.1f} "
                  f"GFLOP/s), {peak_cpu:.1f} GFMA/s by the thread CPU clock. `{peak_line}`\n")

@@ -34,22 +34,28 @@ static inline float vsum(V a) {
 #error "fma_peak needs AVX2+FMA or AVX-512 (compile with -march=native on an x86-64 machine that has them)"
 #endif
 
-static constexpr int NACC = 16;  // independent chains: >= FMA latency (4) x FMA ports (2), with margin
+// Independent chains: >= FMA latency (4) x FMA ports (2), with margin, and with the two constants within the
+// register file: 16 of 32 zmm; 12 of 16 ymm on AVX2 (16 chains there spilled three accumulators to the stack, whose
+// store-to-load round trips capped the probe at ~1.3 FMAs a cycle: the peak of sessions 17-18 before this fix,
+// 28.7 GFMA/s on the Zen 3 core, was that cap, not the core's).
+#if defined(__AVX512F__)
+static constexpr int NACC = 16;
+#else
+static constexpr int NACC = 12;
+#endif
 
-// Explicit register variables (an array would be spilled to the stack by GCC and measure the store path).
 __attribute__((noinline)) static float run(long iters, float m, float a) {
   const V vm = vset(m), va = vset(a);
-  V c0 = vset(1.00f), c1 = vset(1.01f), c2 = vset(1.02f), c3 = vset(1.03f), c4 = vset(1.04f), c5 = vset(1.05f),
-    c6 = vset(1.06f), c7 = vset(1.07f), c8 = vset(1.08f), c9 = vset(1.09f), c10 = vset(1.10f), c11 = vset(1.11f),
-    c12 = vset(1.12f), c13 = vset(1.13f), c14 = vset(1.14f), c15 = vset(1.15f);
+  V c[NACC];
+#pragma GCC unroll 16
+  for (int k = 0; k < NACC; ++k) c[k] = vset(1.0f + 0.01f * k);
   for (long it = 0; it < iters; ++it) {
-    c0 = vfma(c0, vm, va); c1 = vfma(c1, vm, va); c2 = vfma(c2, vm, va); c3 = vfma(c3, vm, va);
-    c4 = vfma(c4, vm, va); c5 = vfma(c5, vm, va); c6 = vfma(c6, vm, va); c7 = vfma(c7, vm, va);
-    c8 = vfma(c8, vm, va); c9 = vfma(c9, vm, va); c10 = vfma(c10, vm, va); c11 = vfma(c11, vm, va);
-    c12 = vfma(c12, vm, va); c13 = vfma(c13, vm, va); c14 = vfma(c14, vm, va); c15 = vfma(c15, vm, va);
+#pragma GCC unroll 16
+    for (int k = 0; k < NACC; ++k) c[k] = vfma(c[k], vm, va);
   }
-  V s = vadd(vadd(vadd(vadd(c0, c1), vadd(c2, c3)), vadd(vadd(c4, c5), vadd(c6, c7))),
-             vadd(vadd(vadd(c8, c9), vadd(c10, c11)), vadd(vadd(c12, c13), vadd(c14, c15))));
+  V s = c[0];
+#pragma GCC unroll 16
+  for (int k = 1; k < NACC; ++k) s = vadd(s, c[k]);
   return vsum(s);
 }
 

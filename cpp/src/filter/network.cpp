@@ -127,6 +127,10 @@ NEFSAC_INLINE V vround(V a) { return _mm512_roundscale_ps(a, _MM_FROUND_TO_NEARE
 NEFSAC_INLINE V vscale2(V p, V n) { return _mm512_scalef_ps(p, n); }  // p * 2^n, n integral
 #elif defined(__AVX2__) && defined(__FMA__)
 constexpr int L = 8, CBMAX = 2, RMAX = 5;  // 10 accumulators + 2 weights + broadcast + 2 running max (16 ymm)
+// Tiles of 6 rows too (12 accumulators + 2 weights + broadcast: 15 ymm), so that nrows = 5a + 6b leaves no
+// partial tile (see tile6_count): on the Zen 3 core a 5- or 6-row tile ran at ~97% of the FMA peak in isolation,
+// a 4-row one at ~68%, 2 rows ~50%, 1 row ~30% (8 or fewer independent chains for the 2 FMA pipes).
+#define NEFSAC_TILE56 1
 using V = __m256;
 NEFSAC_INLINE V vload(const float* p) { return _mm256_loadu_ps(p); }
 NEFSAC_INLINE void vstore(float* p, V v) { _mm256_storeu_ps(p, v); }
@@ -264,10 +268,26 @@ NEFSAC_INLINE void dense_tail(int rows, const float* in, int ldi, int K, const f
   }
 }
 
+// Number of 6-row tiles that, with 5-row ones, cover nrows exactly (nrows = 5a + 6b, b = nrows mod 5); 0 where
+// nrows has no such split (1-4, 7-9, 13, 14, 19) or without 6-row tiles.
+inline int tile6_count(int nrows) {
+#if defined(NEFSAC_TILE56)
+  static_assert(RMAX == 5, "the 5 + 6 row schedule");
+  const int b = nrows % 5;
+  return nrows >= 6 * b ? b : 0;
+#else
+  return 0 * nrows;
+#endif
+}
+
 template <int CB, int ACT>
 void dense_rows(const float* in, int ldi, int nrows, int K, const float* wt, int ldw, const float* bias, float* out,
                 int ldo) {
   int r = 0;
+#if defined(NEFSAC_TILE56)
+  for (int t = tile6_count(nrows); t > 0; --t, r += 6)
+    dense_tile<6, CB, ACT>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, bias, out + std::size_t(r) * ldo, ldo);
+#endif
   for (; r + RMAX <= nrows; r += RMAX)
     dense_tile<RMAX, CB, ACT>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, bias, out + std::size_t(r) * ldo, ldo);
   if (r < nrows)
@@ -325,6 +345,9 @@ void maxpool_rows(const float* in, int ldi, int nrows, int K, const float* wt, i
 #pragma GCC unroll 4
   for (int c = 0; c < CB; ++c) run[c] = vset1(-std::numeric_limits<float>::infinity());
   int r = 0;
+#if defined(NEFSAC_TILE56)
+  for (int t = tile6_count(nrows); t > 0; --t, r += 6) maxpool_tile<6, CB>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, bias, run);
+#endif
   for (; r + RMAX <= nrows; r += RMAX) maxpool_tile<RMAX, CB>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, bias, run);
   if (r < nrows) maxpool_tail<CB>(nrows - r, in + std::size_t(r) * ldi, ldi, K, wt, ldw, bias, run);
 #pragma GCC unroll 4
