@@ -371,6 +371,70 @@ void dense_maxpool_lrelu(const float* in, int ldi, int nrows, int K, const float
     maxpool_cols(std::min(CBMAX, nv - c), in, ldi, nrows, K, wt + c * L, ldw, bias + c * L, out + c * L);
 }
 
+#if defined(NEFSAC_TILE56)
+// The max-pooled product over the rows of many samples at once (rows_per rows each, consecutive): tiles of 5 and
+// 6 rows run across sample boundaries and each row's result goes to its own sample's maximum, z[s][:CB L]
+// (initialized by the caller). For 2m = 14 (F) the rows of one sample split only as 5 + 5 + 4.
+template <int R, int CB>
+NEFSAC_INLINE void maxpool_tile_seg(const float* __restrict in, int ldi, int K, const float* __restrict wt, int ldw,
+                                    int row0, int rows_per, float* __restrict z, int ldz) {
+  V acc[R][CB];
+  fma_tile<R, CB>(in, ldi, K, wt, ldw, nullptr, acc);
+  int s = row0 / rows_per;
+  int next = (s + 1) * rows_per;  // the first row of the next sample
+  V m[CB];
+#pragma GCC unroll 4
+  for (int c = 0; c < CB; ++c) m[c] = acc[0][c];
+  auto flush = [&]() {
+#pragma GCC unroll 4
+    for (int c = 0; c < CB; ++c) {
+      float* zc = z + std::size_t(s) * ldz + c * L;
+      vstore(zc, vmax(vload(zc), m[c]));
+    }
+  };
+#pragma GCC unroll 8
+  for (int r = 1; r < R; ++r) {
+    if (row0 + r == next) {
+      flush();
+      ++s;
+      next += rows_per;
+#pragma GCC unroll 4
+      for (int c = 0; c < CB; ++c) m[c] = acc[r][c];
+    } else {
+#pragma GCC unroll 4
+      for (int c = 0; c < CB; ++c) m[c] = vmax(m[c], acc[r][c]);
+    }
+  }
+  flush();
+}
+template <int CB>
+void maxpool_seg_rows(const float* in, int ldi, int nrows, int K, const float* wt, int ldw, int rows_per, float* z,
+                      int ldz) {
+  int r = 0;
+  for (int t = tile6_count(nrows); t > 0; --t, r += 6)
+    maxpool_tile_seg<6, CB>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, r, rows_per, z, ldz);
+  for (; r + RMAX <= nrows; r += RMAX)
+    maxpool_tile_seg<RMAX, CB>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, r, rows_per, z, ldz);
+  for (; r < nrows; ++r) maxpool_tile_seg<1, CB>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, r, rows_per, z, ldz);
+}
+// z[s][:Np] = LReLU(bias + max over sample s's rows of in[r] @ wt), S samples of rows_per rows each.
+void dense_maxpool_lrelu_flat(const float* in, int ldi, int S, int rows_per, int K, const float* wt, int nv,
+                              const float* bias, float* z, int ldz) {
+  const int ldw = nv * L;
+  for (int s = 0; s < S; ++s)
+    for (int v = 0; v < nv; ++v) vstore(z + std::size_t(s) * ldz + v * L, vset1(-std::numeric_limits<float>::infinity()));
+  for (int c = 0; c < nv; c += CBMAX) {
+    if (nv - c >= 2) maxpool_seg_rows<2>(in, ldi, S * rows_per, K, wt + c * L, ldw, rows_per, z + c * L, ldz);
+    else maxpool_seg_rows<1>(in, ldi, S * rows_per, K, wt + c * L, ldw, rows_per, z + c * L, ldz);
+  }
+  for (int s = 0; s < S; ++s)
+    for (int v = 0; v < nv; ++v) {
+      float* zv = z + std::size_t(s) * ldz + v * L;
+      vstore(zv, lrelu(vadd(vload(zv), vload(bias + v * L))));  // bias and LReLU commute with the max
+    }
+}
+#endif
+
 // Transposed copy with zero padding: dst[k][j] = src[j][col0 + k] for j < out, k < kin; dst is kin x outp.
 void transpose_pad(const std::vector<float>& src, int out, int in_total, int col0, int kin, int outp,
                    detail::FloatBuffer& dst, const int* col_perm = nullptr) {
@@ -703,7 +767,7 @@ NetworkScorer::NetworkScorer(const NetworkWeights& w, NetworkPrecision precision
   const int S = kChunk;
   G_.resize(std::size_t(2) * S * w1p_);
   P_.resize(std::size_t(2) * S * w2p_);
-  H_.resize(std::size_t(2) * m_ * w2p_);
+  H_.resize(std::size_t(2) * m_ * w2p_ * (flat_maxpool() ? S : 1));
   Z_.resize(std::size_t(S) * w2p_);
   U_.resize(std::size_t(S) * whp_);
   ldc_ = 2 * (w1p_ + w2p_);
@@ -830,6 +894,17 @@ NEFSAC_INLINE void h_dispatch(const float* const* rows, int m, int nv, const flo
 }
 }  // namespace
 
+// A sample's 2m rows of mlp2's second layer in whole register tiles (5 and 6 rows) where they split so (E: 10),
+// else the chunk's rows at once with tiles across samples (F: 14 = 5 + 5 + 4 per sample, the 4-row tile at ~68%).
+bool NetworkScorer::flat_maxpool() const {
+#if defined(NEFSAC_TILE56)
+  const int rows = 2 * m_;
+  return !bf16_ && rows % 5 != 0 && tile6_count(rows) == 0;
+#else
+  return false;
+#endif
+}
+
 void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float* log_score, float* branches) {
   const int m = m_, nv1 = w1p_ / L, nv2 = w2p_ / L, nvh = whp_ / L;
   float* G = G_.data();
@@ -902,17 +977,23 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
       continue;
     }
 #endif
+    const bool flat = flat_maxpool();
+    float* Hs = flat ? H + std::size_t(s) * 2 * m * w2p_ : H;  // flat: the chunk's rows, pooled after the loop
     {
       const float* rows[64];
       for (int i = 0; i < m; ++i) rows[i] = C + std::size_t(ix[i]) * ldc_ + w1p_;
       for (int o = 0; o < 2; ++o) {
         if (o == 1)
           for (int i = 0; i < m; ++i) rows[i] += w1p_ + w2p_;
-        h_dispatch(rows, m, nv2, P + std::size_t(2 * s + o) * w2p_, H + std::size_t(o) * m * w2p_, w2p_);
+        h_dispatch(rows, m, nv2, P + std::size_t(2 * s + o) * w2p_, Hs + std::size_t(o) * m * w2p_, w2p_);
       }
     }
-    dense_maxpool_lrelu(H, w2p_, 2 * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z + std::size_t(s) * w2p_);
+    if (!flat) dense_maxpool_lrelu(H, w2p_, 2 * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z + std::size_t(s) * w2p_);
   }
+#if defined(NEFSAC_TILE56)
+  if (!bf16_ && flat_maxpool())
+    dense_maxpool_lrelu_flat(H, w2p_, S, 2 * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z, w2p_);
+#endif
 #if defined(NEFSAC_HAVE_BF16)
   if (bf16_) {
     // mlp2's second layer with the max over the 2m rows of a sample, then bias and LReLU (both commute with the max).

@@ -112,6 +112,7 @@ class NetworkScorer {
   void compute_point_cache(const float* points, int n, float* C, float* tmp) const;
   // With bf16_, runs inside an AmxScope (the tile configuration), which its callers hold for the whole batch.
   void score_chunk(const int32_t* idx, int S, const float* C, float* log_score, float* branches);
+  bool flat_maxpool() const;  // mlp2's second layer over a chunk's rows at once (network.cpp)
 
   int m_, w1_, w2_, wh_;      // sample size and true widths
   int w1p_, w2p_, whp_;       // widths padded to the vector length (zero weights / biases in the padding)
