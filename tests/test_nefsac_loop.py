@@ -309,15 +309,21 @@ def test_f_batches_keep_their_first_size_where_scores_dominate():
     # samples pay a preempted core can read them the other way: most of six pairs must show it.
     # Once the batches' cost is measured they keep k = 32 of N = 1,280 (kScoreBoundKeep: the last batch's
     # unexamined tail is the waste); the first batch, sized on the cost priors and the warm-up's cold samples,
-    # may be the general first size (64 of 2,560).
-    constant = 0
-    for seed in range(6):
+    # may be the general first size (64 of 2,560). A run that ends within its first batch shows neither (session 18:
+    # with faster solvers and scoring some pairs stop after a few filtered samples): the first six pairs that drew
+    # two batches or more are judged.
+    constant = judged = 0
+    for seed in range(16):
         p = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.4, noise_px=0.5, seed=seed)
         st = nefsac.estimate_fundamental(p.x1, p.x2, sampler="uniform", filter="driving").stats
         b = st["filter_batches"]
-        constant += (b >= 2 and st["samples_scored"] <= 2560 + 1280 * (b - 1)
-                     and st["samples_filtered"] <= 64 + 32 * (b - 1))
-    assert constant >= 4, constant
+        if b < 2:
+            continue
+        judged += 1
+        constant += st["samples_scored"] <= 2560 + 1280 * (b - 1) and st["samples_filtered"] <= 64 + 32 * (b - 1)
+        if judged == 6:
+            break
+    assert judged == 6 and constant >= 4, (judged, constant)
 
 
 def test_f_guides_only_once_a_model_is_known():

@@ -49,8 +49,8 @@ NetworkRankerFactory::NetworkRankerFactory(const NetworkWeights& weights, bool e
   score_seconds_ = bf16 ? 0.088e-6 + 5.4e-12 * macs : 0.104e-6 + 13.8e-12 * macs;
 #else
   // 8-lane float32 kernels (AVX2, or the portable fallback): fitted to the best times of
-  // bench/results/filter_speed_zen3_s18.md (AMD EPYC Zen 3, AVX2 only; all four shipped distilled and the two
-  // reference models within 10%). The 16-lane constants above underrated these kernels 1.8-2.1x in session 17, so
+  // bench/results/filter_speed_zen3_s18.md (AMD EPYC Zen 3, AVX2 only; the four shipped distilled and the two
+  // reference models within 5-15% of their best times there). The 16-lane constants above underrated these kernels 1.8-2.1x in session 17, so
   // that easy pairs switched the filter on: synthetic pairs at inlier ratio 0.7, uniform base, 1.16-1.25x (E) and
   // up to 1.20x (F) the unfiltered time; session 17's fit (0.13 us + 36.7 ps) is 25-30% above session 18's kernels.
   score_seconds_ = 0.11e-6 + 26e-12 * macs;

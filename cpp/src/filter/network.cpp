@@ -276,7 +276,8 @@ inline int tile6_count(int nrows) {
   const int b = nrows % 5;
   return nrows >= 6 * b ? b : 0;
 #else
-  return 0 * nrows;
+  (void)nrows;
+  return 0;
 #endif
 }
 
