@@ -436,3 +436,18 @@ def test_cached_options_do_not_keep_a_filter():
     assert _options(None, {"filter": "photo"}).filter == "photo" and _options(None, {}).filter is None
     with pytest.raises(ValueError, match="filter must be None"):
         run(filter=3)
+
+
+def test_parsed_native_options_match_the_dict():
+    # The options cache hands the core a parsed _NativeOptions instead of the 29-key dict (parsing it cost ~24 us a
+    # call): both must give the same estimate, and the parsed form must refuse what the dict path refuses.
+    from nefsac import _core
+    p = synthetic.make_pair(kind="generic", n=300, inlier_ratio=0.6, noise_px=0.5, seed=4)
+    d = nefsac.RansacOptions(seed=3, sampler="uniform")._native()
+    a = _core.estimate_fundamental(p.x1, p.x2, None, d, 0, 0, 0, 0, None)
+    b = _core.estimate_fundamental(p.x1, p.x2, None, _core._NativeOptions(d), 0, 0, 0, 0, None)
+    assert a["success"] and np.array_equal(a["model"], b["model"]) and np.array_equal(a["inliers"], b["inliers"])
+    with pytest.raises(ValueError, match="unknown option"):
+        _core._NativeOptions({**d, "bogus": 1})
+    with pytest.raises(ValueError, match="sampler"):
+        _core._NativeOptions({**d, "sampler": "nope"})

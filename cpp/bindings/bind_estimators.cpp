@@ -118,6 +118,13 @@ RansacOptions parse_options(const nb::dict& d) {
   return o;
 }
 
+// Options of a call: a _NativeOptions (parsed once, kept by the Python API's options cache: parsing the 29-key dict
+// cost ~24 us a call) or the dict itself.
+RansacOptions options_in(const nb::handle& o) {
+  if (nb::isinstance<RansacOptions>(o)) return nb::cast<const RansacOptions&>(o);
+  return parse_options(nb::cast<nb::dict>(o));
+}
+
 // The arithmetic the filter's scorers ran in ("none" without a filter).
 const char* filter_precision_name(const RankerFactory* ff) {
   const auto* nf = dynamic_cast<const NetworkRankerFactory*>(ff);
@@ -194,9 +201,9 @@ PairInput pair_in(const Points& x1, const Points& x2, const nb::object& quality)
 
 // Runs a batch with the GIL released and converts the results (shared by the E and F batch bindings).
 template <class Fn>
-nb::list run_batch_out(const std::vector<PairInput>& ins, const nb::dict& options, int threads, const nb::object& filter,
+nb::list run_batch_out(const std::vector<PairInput>& ins, const nb::object& options, int threads, const nb::object& filter,
                        int sample_size, Fn&& estimate_batch) {
-  const RansacOptions opt = parse_options(options);
+  const RansacOptions opt = options_in(options);
   auto ff = filter_factory_from(filter, sample_size, opt.filter_precision);
   std::vector<Result> rs;
   {
@@ -210,13 +217,16 @@ nb::list run_batch_out(const std::vector<PairInput>& ins, const nb::dict& option
 }  // namespace
 
 void bind_estimators(nb::module_& m) {
+  nb::class_<RansacOptions>(m, "_NativeOptions", "Parsed, validated options (the Python API's cache holds these).")
+      .def("__init__", [](RansacOptions* self, const nb::dict& d) { new (self) RansacOptions(parse_options(d)); },
+           nb::arg("options"));
   m.def("estimate_essential",
         [](const Points& x1, const Points& x2, const Mat3In& K1, const Mat3In& K2, nb::object quality,
-           const nb::dict& options, nb::object filter) {
+           const nb::object& options, nb::object filter) {
           PairInput in = pair_in(x1, x2, quality);
           in.K1 = mat_in(K1);
           in.K2 = mat_in(K2);
-          const RansacOptions opt = parse_options(options);
+          const RansacOptions opt = options_in(options);
           auto ff = filter_factory_from(filter, 5, opt.filter_precision);
           Result r;
           {
@@ -228,11 +238,11 @@ void bind_estimators(nb::module_& m) {
         nb::arg("x1"), nb::arg("x2"), nb::arg("K1"), nb::arg("K2"), nb::arg("quality").none(), nb::arg("options"),
         nb::arg("filter").none() = nb::none());
   m.def("estimate_fundamental",
-        [](const Points& x1, const Points& x2, nb::object quality, const nb::dict& options, int w1, int h1, int w2,
+        [](const Points& x1, const Points& x2, nb::object quality, const nb::object& options, int w1, int h1, int w2,
            int h2, nb::object filter) {
           PairInput in = pair_in(x1, x2, quality);
           in.width1 = w1; in.height1 = h1; in.width2 = w2; in.height2 = h2;
-          const RansacOptions opt = parse_options(options);
+          const RansacOptions opt = options_in(options);
           auto ff = filter_factory_from(filter, 7, opt.filter_precision);
           Result r;
           {
@@ -244,7 +254,7 @@ void bind_estimators(nb::module_& m) {
         nb::arg("x1"), nb::arg("x2"), nb::arg("quality").none(), nb::arg("options"), nb::arg("width1") = 0,
         nb::arg("height1") = 0, nb::arg("width2") = 0, nb::arg("height2") = 0, nb::arg("filter").none() = nb::none());
   m.def("estimate_essential_batch",
-        [](const std::vector<nb::tuple>& pairs, const nb::dict& options, int threads, nb::object filter) {
+        [](const std::vector<nb::tuple>& pairs, const nb::object& options, int threads, nb::object filter) {
           std::vector<PairInput> ins;
           ins.reserve(pairs.size());
           for (const auto& p : pairs) {
@@ -258,7 +268,7 @@ void bind_estimators(nb::module_& m) {
         },
         nb::arg("pairs"), nb::arg("options"), nb::arg("threads") = 0, nb::arg("filter").none() = nb::none());
   m.def("estimate_fundamental_batch",
-        [](const std::vector<nb::tuple>& pairs, const nb::dict& options, int threads, nb::object filter) {
+        [](const std::vector<nb::tuple>& pairs, const nb::object& options, int threads, nb::object filter) {
           std::vector<PairInput> ins;
           ins.reserve(pairs.size());
           for (const auto& p : pairs) {

@@ -139,8 +139,9 @@ def _image_size(name: str, s: Any) -> Tuple[int, int]:
     return (w, h)
 
 
-# Validated options of keyword-only calls, by (name, type, value), with their native dict: building and
-# checking a RansacOptions cost 0.13 ms a call (10% of an easy pair), its native dict 6 us more. The type is part
+# Validated options of keyword-only calls, by (name, type, value), with their parsed native form: building and
+# checking a RansacOptions cost 0.13 ms a call (10% of an easy pair), its native dict 6 us and the core's parsing
+# of it 24 us more. The type is part
 # of the key so that 1, 1.0 and True (equal, same hash) stay apart; only validated options are stored, and only
 # plain scalars (an array value is not cached).
 _OPTIONS_CACHE: dict = {}
@@ -148,7 +149,7 @@ _CACHEABLE = (bool, int, float, str, type(None))
 
 
 def _resolve(options: Optional[RansacOptions], overrides: dict, problem: str):
-    """(native options dict, native filter or None) of a call."""
+    """(native options: a parsed _core._NativeOptions or the options dict, native filter or None) of a call."""
     if options is None:
         # A filter object stays out of the key (a SampleFilter is not kept alive by the cache): the cached
         # options are filter-free and the filter goes to the core beside them, checked as check() does (no
@@ -164,7 +165,7 @@ def _resolve(options: Optional[RansacOptions], overrides: dict, problem: str):
         hit = _OPTIONS_CACHE.get(key)
         if hit is None:
             o = RansacOptions(**rest)
-            hit = (o, o._native())
+            hit = (o, _core._NativeOptions(o._native()))  # parsed once by the core
             if len(_OPTIONS_CACHE) >= 256:
                 _OPTIONS_CACHE.clear()
             _OPTIONS_CACHE[key] = hit
