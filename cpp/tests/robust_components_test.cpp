@@ -46,6 +46,26 @@ TEST_CASE("uniform sampler draws distinct indices covering all points") {
   for (int v : seen) CHECK(v > 300);
 }
 
+TEST_CASE("uniform sampler batches: distinct indices, uniform, seeded, as many draws as asked") {
+  // next_batch maps both 32-bit halves of each draw (a network batch's samples): every index in range, distinct
+  // within a sample, each point drawn with probability m / n (7 of 13: the rejection threshold is not zero there).
+  const int n = 13, m = 7, count = 4000;
+  UniformSampler s(n, m);
+  Rng r1(11), r2(11);
+  std::vector<int> a(size_t(count) * m), b(size_t(count) * m, -1);
+  s.next_batch(r1, a.data(), count);
+  s.next_batch(r2, b.data(), count);
+  CHECK(a == b);  // the seed decides
+  std::vector<int> seen(n, 0);
+  for (int k = 0; k < count; ++k) {
+    std::set<int> u(a.begin() + size_t(k) * m, a.begin() + size_t(k + 1) * m);
+    CHECK(u.size() == size_t(m));
+    for (int i : u) { CHECK(i >= 0 && i < n); ++seen[size_t(i)]; }
+  }
+  const double expect = double(count) * m / n;  // 2154; binomial sd ~ 31
+  for (int v : seen) CHECK_MSG(std::abs(v - expect) < 160, "count %d", v);
+}
+
 TEST_CASE("PROSAC starts from the best points and grows to all") {
   const int N = 200, m = 5;
   std::vector<int> order(N);

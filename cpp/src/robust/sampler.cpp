@@ -146,7 +146,7 @@ void RankedSampler::refill(Rng& rng) {
     for (int b = 0; b < ng; ++b) draw_guided(rng, &pool_[size_t(b) * m_]);
     ++guided_batches_;
   }
-  for (int b = ng; b < batch_; ++b) base_->next(rng, &pool_[size_t(b) * m_]);
+  base_->next_batch(rng, &pool_[size_t(ng) * m_], batch_ - ng);
   ranker_->score(pool_.data(), batch_, scores_.data());
   // Best k in decreasing score; ties by draw order so the result is deterministic. A NaN score (the network
   // overflowing float32 on extreme coordinates) ranks last, as -inf; -0 and +0 tie. Each sample's (score, draw

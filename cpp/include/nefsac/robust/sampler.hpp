@@ -10,6 +10,7 @@
 //    from per-correspondence weights built from the votes (Vose's alias method), rank the two halves apart and
 //    hand out their best alternately (see refill).
 #pragma once
+#include <cstddef>
 #include <cstdint>
 #include <vector>
 
@@ -23,6 +24,11 @@ class Sampler {
   virtual int sample_size() const = 0;
   // Writes the next sample's m indices.
   virtual void next(Rng& rng, int* idx) = 0;
+  // Writes count samples (m indices each) for a network batch (RankedSampler): the next() draws by default.
+  virtual void next_batch(Rng& rng, int* idx, int count) {
+    const int m = sample_size();
+    for (int b = 0; b < count; ++b) next(rng, idx + std::size_t(b) * m);
+  }
 };
 
 class UniformSampler final : public Sampler {
@@ -36,6 +42,30 @@ class UniformSampler final : public Sampler {
         bool dup = false;
         for (int j = 0; j < i; ++j) dup |= (idx[j] == c);
         if (!dup) { idx[i] = c; break; }
+      }
+    }
+  }
+  // A batch's samples from both 32-bit halves of each 64-bit draw (Lemire's mapping with rejection on each half,
+  // the threshold computed once): half the generator calls of next() and no virtual call per sample. The draws
+  // of the network's batches were ~8% of a filtered F run's per-score cost. Portable and seeded as next().
+  void next_batch(Rng& rng, int* idx, int count) override {
+    const uint32_t n = uint32_t(n_), t = uint32_t(-n) % n;
+    uint64_t word = 0;
+    bool half = false;  // the low half of word is unused
+    for (int b = 0; b < count; ++b) {
+      int* out = idx + std::size_t(b) * m_;
+      for (int i = 0; i < m_; ++i) {
+        for (;;) {
+          uint32_t x;
+          if (half) { x = uint32_t(word); half = false; }
+          else { word = rng.next(); x = uint32_t(word >> 32); half = true; }
+          const uint64_t mm = uint64_t(x) * n;
+          if (uint32_t(mm) < t) continue;  // rejected: the mapping stays exactly uniform
+          const int c = int(mm >> 32);
+          bool dup = false;
+          for (int j = 0; j < i; ++j) dup |= (out[j] == c);
+          if (!dup) { out[i] = c; break; }
+        }
       }
     }
   }
