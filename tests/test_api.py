@@ -431,9 +431,11 @@ def test_cached_options_do_not_keep_a_filter():
     assert run().stats["samples_scored"] == 0
     assert run(filter="driving").stats["samples_scored"] > 0
     assert run().stats["samples_scored"] == 0  # a filter given by name is part of the cache key, not kept either
-    from nefsac._api import _options
-    assert _options(None, {"filter": "driving"}).filter == "driving"
-    assert _options(None, {"filter": "photo"}).filter == "photo" and _options(None, {}).filter is None
+    from nefsac._api import _resolve
+    from nefsac.filter import load_cached
+    assert _resolve(None, {"filter": "driving"}, "E")[1] is load_cached("driving", problem="E")._native
+    assert _resolve(None, {"filter": "photo"}, "E")[1] is load_cached("photo", problem="E")._native
+    assert _resolve(None, {}, "E")[1] is None
     with pytest.raises(ValueError, match="filter must be None"):
         run(filter=3)
 

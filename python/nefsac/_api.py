@@ -141,9 +141,8 @@ def _image_size(name: str, s: Any) -> Tuple[int, int]:
 
 # Validated options of keyword-only calls, by (name, type, value), with their parsed native form: building and
 # checking a RansacOptions cost 0.13 ms a call (10% of an easy pair), its native dict 6 us and the core's parsing
-# of it 24 us more. The type is part
-# of the key so that 1, 1.0 and True (equal, same hash) stay apart; only validated options are stored, and only
-# plain scalars (an array value is not cached).
+# of it 24 us more. The type is part of the key so that 1, 1.0 and True (equal, same hash) stay apart; only
+# validated options are stored, and only plain scalars (an array value is not cached).
 _OPTIONS_CACHE: dict = {}
 _CACHEABLE = (bool, int, float, str, type(None))
 
@@ -174,13 +173,12 @@ def _resolve(options: Optional[RansacOptions], overrides: dict, problem: str):
         if not isinstance(flt, (str, os.PathLike)) and not hasattr(flt, "_native"):
             raise ValueError("filter must be None, a model name, a path or a nefsac.SampleFilter")
         return hit[1], _filter(flt, problem)
-    opts = _options(options, overrides)
+    opts = _explicit_options(options, overrides)
     return opts._native(), _filter(opts.filter, problem)
 
 
-def _options(options: Optional[RansacOptions], overrides: dict) -> RansacOptions:
-    if options is None:
-        return RansacOptions(**overrides)
+def _explicit_options(options: Any, overrides: dict) -> RansacOptions:
+    """A call's options given as a RansacOptions or a dict, with the keyword overrides applied."""
     if not isinstance(options, RansacOptions):
         if isinstance(options, dict):
             bad = [k for k in options if not isinstance(k, str)]
