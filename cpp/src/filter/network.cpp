@@ -908,6 +908,7 @@ bool NetworkScorer::flat_maxpool() const {
 
 void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float* log_score, float* branches) {
   const int m = m_, nv1 = w1p_ / L, nv2 = w2p_ / L, nvh = whp_ / L;
+  const bool flat = flat_maxpool();  // mlp2's second layer over the chunk's rows after the sample loop
   float* G = G_.data();
   float* P = P_.data();
   float* H = H_.data();
@@ -978,7 +979,6 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
       continue;
     }
 #endif
-    const bool flat = flat_maxpool();
     float* Hs = flat ? H + std::size_t(s) * 2 * m * w2p_ : H;  // flat: the chunk's rows, pooled after the loop
     {
       const float* rows[64];
@@ -992,7 +992,7 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
     if (!flat) dense_maxpool_lrelu(H, w2p_, 2 * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z + std::size_t(s) * w2p_);
   }
 #if defined(NEFSAC_TILE56)
-  if (!bf16_ && flat_maxpool())
+  if (flat)
     dense_maxpool_lrelu_flat(H, w2p_, S, 2 * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z, w2p_);
 #endif
 #if defined(NEFSAC_HAVE_BF16)

@@ -110,12 +110,11 @@ bool smallest_eigenvector_fast(const Mat9& A, double tr, Vec9* v, double* second
       for (int k = p; k < 9; ++k) acc += Li[k][p] * Li[k][q];
       Inv(p, q) = Inv(q, p) = acc;
     }
-  auto solve = [&Inv](const Vec9& b, Vec9* x) { x->noalias() = Inv * b; };
   for (int i = 0; i < 9; ++i) (*v)(i) = 1.0 + 0.1 * i;  // any start without symmetry
   v->normalize();
   for (int it = 0; it < 12; ++it) {
     Vec9 u;
-    solve(*v, &u);
+    u.noalias() = Inv * *v;
     const double nu = u.norm();
     if (!(nu > 0.0) || !std::isfinite(nu)) return false;
     u /= nu;
