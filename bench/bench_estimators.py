@@ -53,6 +53,8 @@ FILTERED = {
     "nefsac+filter-adaptive": {"filter_mode": "adaptive"},
     "nefsac-uniform+filter-fixed": {"sampler": "uniform", "filter_mode": "fixed"},
     "nefsac-uniform+filter-adaptive": {"sampler": "uniform", "filter_mode": "adaptive"},
+    # the adaptive rule on clock-measured costs (filter_costs='measured'; the default counts them)
+    "nefsac-uniform+filter-adaptive-measured": {"sampler": "uniform", "filter_mode": "adaptive", "filter_costs": "measured"},
     # without the vote-guided batches (filter_guided=False: every batch from the base sampler, as in the paper)
     "nefsac-uniform+filter-adaptive-unguided": {"sampler": "uniform", "filter_mode": "adaptive", "filter_guided": False},
     # the same with the full-width model that the default ('driving' / 'photo': the distilled *_fast) learned from

@@ -351,6 +351,7 @@ BAD_OPTIONS = [
     ("filter_keep", 0, "filter_keep must be >= 1"), ("filter_keep", 10**6, "filter_keep must be <= filter_batch"),
     ("filter_mode", "always", "filter_mode must be one of"),
     ("filter_guided", "yes", "filter_guided must be a bool"),
+    ("filter_costs", "clock", "filter_costs must be one of"),
     ("filter", 3, "filter must be None, a model name, a path or a nefsac.SampleFilter"),
 ]
 

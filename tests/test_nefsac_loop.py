@@ -382,3 +382,44 @@ def test_sprt_starts_below_the_inlier_ratio_of_good_models():
                                                       filter_mode="fixed", sprt_epsilon=eps), p) < 5.0 for p in pairs)
     assert nefsac.RansacOptions().sprt_epsilon == 0.05
     assert solved(0.05) >= solved(0.1) + 2
+
+
+def _run_keys(r):
+    s = r.stats
+    return ((r.E if hasattr(r, "E") else r.F).tobytes(), r.inliers.tobytes(), s["iterations"], s["models_evaluated"], s["samples_scored"],
+            s["filter_batches"], s["samples_filtered"], s["points_verified"])
+
+
+@pytest.mark.parametrize("problem", ["E", "F"])
+def test_counted_filter_costs_repeat_bit_for_bit_across_threads(problem):
+    # filter_costs='counted' (the default): the adaptive rule and its budget weigh counted work, not the clock, so
+    # the same seed takes the same path however loaded the machine is; three threads load it here.
+    pairs = [synthetic.make_pair(kind="driving", n=600, inlier_ratio=0.3, noise_px=0.7, seed=40 + s) for s in range(6)]
+    kw = dict(sampler="uniform", filter="driving", filter_mode="adaptive")
+    if problem == "E":
+        args = [(p.x1, p.x2, p.K1, p.K2) for p in pairs]
+        single = [nefsac.estimate_essential(*a, **kw) for a in args]
+        batch = nefsac.estimate_essential_batch(args, threads=3, **kw)
+    else:
+        args = [(p.x1, p.x2) for p in pairs]
+        single = [nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2, **kw)
+                  for p in pairs]
+        batch = nefsac.estimate_fundamental_batch([(p.x1, p.x2, None, p.image_size1, p.image_size2) for p in pairs],
+                                                  threads=3, **kw)
+    assert sum(r.stats["samples_scored"] > 0 for r in single) >= 4  # the filter ran: the rule decided something
+    for a, b in zip(single, batch):
+        assert _run_keys(a) == _run_keys(b)
+
+
+def test_measured_filter_costs_follow_the_clock():
+    # A budget-bound run (max_iterations spent as cost): counted, its length is a function of the seed; measured,
+    # of the clock, so repeated runs stop at different samples.
+    p = synthetic.make_pair(kind="driving", n=600, inlier_ratio=0.12, noise_px=0.7, seed=5)
+    run = lambda costs: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="driving",
+                                                  filter_costs=costs, max_iterations=400, seed=3)
+    counted = [run("counted") for _ in range(4)]
+    assert all(r.reason == "max_iterations" and r.stats["samples_scored"] > 0 for r in counted)
+    assert len({_run_keys(r) for r in counted}) == 1
+    measured = [run("measured") for _ in range(4)]
+    assert all(r.reason == "max_iterations" for r in measured)
+    assert len({r.stats["iterations"] for r in measured + counted[:1]}) >= 2

@@ -51,7 +51,7 @@ RansacOptions parse_options(const nb::dict& d) {
                                 "lo_irls_iterations", "lo_rounds", "lo_threshold_multiplier", "final_lo_rounds",
                                 "final_lo_iterations", "final_refinement",
                                 "refine_iterations", "refine_threshold_multiplier", "degensac", "prosac_growth_max_samples", "sprt_delta",
-                                "sprt_epsilon", "sprt_time_model", "filter_batch", "filter_keep", "filter_mode", "filter_guided", "filter_precision"};
+                                "sprt_epsilon", "sprt_time_model", "filter_batch", "filter_keep", "filter_mode", "filter_guided", "filter_costs", "filter_precision"};
   for (auto item : d) {
     const std::string k = nb::cast<std::string>(item.first);
     bool ok = false;
@@ -110,6 +110,7 @@ RansacOptions parse_options(const nb::dict& d) {
   get_i("filter_batch", o.filter_batch);
   get_i("filter_keep", o.filter_keep);
   get_b("filter_guided", o.filter_guided);
+  o.filter_costs = parse_enum(d, "filter_costs", {{"counted", FilterCosts::Counted}, {"measured", FilterCosts::Measured}}, o.filter_costs);
   o.filter_mode = parse_enum(d, "filter_mode", {{"fixed", FilterMode::Fixed}, {"adaptive", FilterMode::Adaptive}}, o.filter_mode);
   o.filter_precision = parse_enum(d, "filter_precision", {{"auto", FilterPrecision::Auto}, {"fp32", FilterPrecision::Float32},
                                   {"bf16", FilterPrecision::BFloat16}}, o.filter_precision);
@@ -164,6 +165,7 @@ nb::dict result_out(const Result& r, bool essential, const RankerFactory* ff) {
   s["filter_guided_batches"] = st.filter_guided_batches;
   s["samples_filtered"] = st.samples_filtered;
   s["filter_hits"] = st.filter_hits;
+  s["points_verified"] = st.points_verified;
   s["inlier_ratio"] = st.inlier_ratio;
   s["sampler"] = st.sampler_used ? "prosac" : "uniform";
   s["seconds_total"] = st.seconds_total;

@@ -14,6 +14,7 @@ _SAMPLERS = ("uniform", "prosac")
 _SCORES = ("msac", "magsac++")
 _LO = ("none", "lo", "lo+refine")
 _FILTER_MODES = ("fixed", "adaptive")
+_FILTER_COSTS = ("counted", "measured")
 _FILTER_PRECISIONS = ("auto", "fp32", "bf16")
 
 
@@ -69,6 +70,10 @@ class RansacOptions:
         filter_guided: adaptive mode with uniform sampling: draw half of each batch after the first from
             per-correspondence weights that the filter's earlier rankings voted for (beyond the paper; see the
             README). False draws every batch from the base sampler. Default True.
+        filter_costs: what the adaptive rule and its budget weigh: 'counted' (the run's work, counted, at fixed
+            unit costs per sample drawn, solved, point verified and sample scored, calibrated on an AVX2 core:
+            the same seed gives the same result on any load) or 'measured' (the clock: follows the machine, so a
+            loaded or a differently fast machine may take another path). Default 'counted'.
         filter_precision: arithmetic of the network's bulk layer inside the estimator: 'fp32', 'bf16' (bfloat16
             inputs, float32 sums, on the AMX tile unit or with AVX512-BF16's dot products; 1.3-3x faster
             scoring, the same ranking within noise; ValueError where the machine has neither) or 'auto' (bf16 where
@@ -104,6 +109,7 @@ class RansacOptions:
     filter_keep: int = 500
     filter_mode: str = "adaptive"
     filter_guided: bool = True
+    filter_costs: str = "counted"
     filter_precision: str = "auto"
 
     def __init__(self, **kwargs: Any) -> None:  # keyword-only, strict keys
@@ -215,6 +221,7 @@ class RansacOptions:
             raise ValueError("filter_keep must be <= filter_batch")
         choice("filter_mode", _FILTER_MODES)
         boolean("filter_guided")
+        choice("filter_costs", _FILTER_COSTS)
         choice("filter_precision", _FILTER_PRECISIONS)
         f = self.filter
         if f is not None and not isinstance(f, (str, os.PathLike)) and not hasattr(f, "_native"):

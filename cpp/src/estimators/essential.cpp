@@ -45,6 +45,21 @@ class EssentialProblem : ProblemBase {
   // and at 0.5 KITTI 06 hard (uniform base) went from 115 to 144 models, 2.28 to 2.79 ms median (same runs'
   // USAC_DEFAULT 14 ms), while E's easy pairs stay within 1.04x without one.
   static constexpr double kSwitchOnMargin = 1.0;
+  // Unit costs of filter_costs='counted' (robust/ransac.hpp), seconds: a draw with its sample check, a 5-point solve
+  // with its model checks, a verified model and each point it verified, and a scored sample's draw and ranking on
+  // top of the network's own prior (NetworkRankerFactory). Medians of 3 x 238 unfiltered uniform-base runs (KITTI
+  // 06 easy and hard, synthetic generic / driving / photo scenes at 0.3 and 0.7) on the AVX2 core of sessions
+  // 17-19: 0.12 us a draw, 7.0 us a solve (6.7-8.0 across the sets), verification 0.033 us + 9.3 ns a point (the
+  // sets' medians within 0.84-1.32x of it); a scored sample 0.52-0.68 us in filtered runs where the prior says 0.46.
+  static constexpr double kCostDraw = 0.12e-6, kCostSolve = 7.0e-6, kCostModel = 0.033e-6, kCostPoint = 9.3e-9;
+  static constexpr double kCostScored = 0.12e-6;
+  // The prior gain with counted costs: 8. With measured ones the rule's unit at the warm-up (sample 20) carries the
+  // call's cold caches (~0.4 ms at KITTI's sizes, several times a warm sample's 8 us over 20 samples), which made
+  // the filter look dearer to skip; at 4 with counted costs, 83 of KITTI 06 hard's 294 pairs (uniform base) never
+  // switched the filter on (median 208 models, 4.6 ms, against 93 and 3.5 ms measured); at 8 the runs match the
+  // measured rule's (93 models, the same batches and examined samples; 16 reads the same), as on the synthetic
+  // sets at 0.3, and the easy pairs stay within 1.04x (bench/results/easy_overhead_s19.md).
+  static constexpr double kCountedPriorGain = 8.0;
 
   // Every inlier must lie in front of both cameras (robust/ransac.hpp, evaluate): the cheirality of each point
   // under the threshold, against the decomposition of E that puts most of the model's first inliers in front.

@@ -47,6 +47,12 @@ class FundamentalProblem : ProblemBase {
   // 0.7 (uniform base, F_photo) switched on in 10-31% of runs for 1.16x the unfiltered time at 1; at 0.5 5-6%,
   // 1.02-1.06x, and KITTI 06 hard unchanged.
   static constexpr double kSwitchOnMargin = 0.5;
+  // Unit costs of filter_costs='counted' (robust/ransac.hpp; see essential.cpp), seconds, measured the same way:
+  // 0.16 us a draw, 0.9 us a 7-point solve with its checks (0.90-1.12 across the sets), verification 0.11 us +
+  // 7.1 ns a point (0.95-1.40x across the sets); a scored sample 0.25-0.27 us in filtered runs, the prior 0.24.
+  static constexpr double kCostDraw = 0.16e-6, kCostSolve = 0.9e-6, kCostModel = 0.11e-6, kCostPoint = 7.1e-9;
+  static constexpr double kCostScored = 0.02e-6;
+  static constexpr double kCountedPriorGain = kFilterPriorGain;  // the counted rule matches the measured one at 8
 
   FundamentalProblem(const Correspondences& d, double h_threshold_cond)
       : ProblemBase(d), h_thr_sq_(h_threshold_cond * h_threshold_cond) {}

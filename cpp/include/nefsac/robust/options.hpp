@@ -9,6 +9,9 @@ enum class SamplerKind { Uniform, Prosac };
 enum class ScoreKind { Msac, MagsacPP };
 enum class LocalOptKind { None, Lo, LoRefine };  // none | LO-RANSAC (inner LS + IRLS) | LO + nonlinear step
 enum class FilterMode { Fixed, Adaptive };
+// What the adaptive rule weighs: costs counted from the run's work at fixed unit costs (deterministic for a seed),
+// or measured with the clock (follows the machine's load; a loaded run may take another path).
+enum class FilterCosts { Counted, Measured };
 // Arithmetic of the network's bulk layer (nefsac::NetworkPrecision): Auto = BFloat16 where the machine runs it.
 enum class FilterPrecision { Auto, Float32, BFloat16 };
 
@@ -48,6 +51,7 @@ struct RansacOptions {
   int filter_keep = 500;         // k: best samples of a batch that are examined, in order
   FilterMode filter_mode = FilterMode::Adaptive;
   bool filter_guided = true;     // adaptive, uniform base: scarce all-inlier samples -> vote-guided batches
+  FilterCosts filter_costs = FilterCosts::Counted;  // adaptive: the costs its rule and its budget weigh
   FilterPrecision filter_precision = FilterPrecision::Auto;  // read by the NetworkRankerFactory of the bindings
 
   // Empty when valid, else the name of the first bad option and why.

@@ -69,6 +69,11 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            unfiltered examined sample (LO and the network apart; budget_seconds): a batch shrinks to fit what
 //            is left, and the run stops when it is spent, so the filter never makes a run much slower than the
 //            unfiltered one at its cap.
+//            Costs (filter_costs): 'counted' (default) takes every cost above from the run's work at fixed unit
+//            costs (Problem::kCostDraw / kCostSolve / kCostModel / kCostPoint per sample, solve, verified model
+//            and verified point; a score at the network's prior plus Problem::kCostScored), so a seed gives the
+//            same path on any load and any thread count; 'measured' reads them from the clock (it follows the
+//            machine: the first samples' cold caches, a neighbour's load).
 // The prior gain g0 (the precision gain assumed of a filter before its samples are seen) is the Problem's
 // kFilterPriorGain (estimators/*.cpp: E 4, F 8).
 constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
@@ -196,7 +201,8 @@ class Ransac {
                          (!adaptive || filter_.ranked->active() || steer_due(it));
         if (adaptive && (ranker_ || due)) {
           // the last clock read stands for now (the loop's bookkeeping since is a few ns): no extra read per sample
-          const double spent = std::chrono::duration<double>(last_read - t_start).count() - st.seconds_lo;
+          const double spent = counted() ? counted_elapsed()
+                                         : std::chrono::duration<double>(last_read - t_start).count() - st.seconds_lo;
           if (ranker_ && spent >= budget_seconds()) break;
           if (due) steer_filter(it, have, needed, st, spent);
         } else if (due) {
@@ -217,8 +223,20 @@ class Ransac {
       // network apart), split into its verification (scoring the models) and the rest: the unit of the time
       // budget (budget_seconds).
       // `end`: the clock read that closed the sample's work before any LO (no extra read per sample).
+      // filter_costs='counted': the same unit from the work itself (Problem::kCost*), every sample counted.
+      double verify_counted = 0.0;  // this sample's models: kCostModel + kCostPoint x points verified each
       auto count_examined = [&](Clock::time_point end, double verify) {
-        if (!filter_.ranked || it < kFilterWarmup / 2) return;  // the first samples pay the call's cold caches
+        if (!filter_.ranked) return;
+        if (counted()) {
+          const double c = Problem::kCostDraw + (ok ? Problem::kCostSolve : 0.0) + verify_counted;
+          counted_examined_ += c;
+          examined_seconds_ += c;
+          verify_seconds_ += verify_counted;
+          ++examined_count_;
+          if (!filtered) { unfiltered_verify_seconds_ += verify_counted; ++unfiltered_verify_count_; }
+          return;
+        }
+        if (it < kFilterWarmup / 2) return;  // the first samples pay the call's cold caches
         examined_seconds_ += std::chrono::duration<double>(end - t_examine).count();
         verify_seconds_ += verify;
         ++examined_count_;
@@ -258,6 +276,8 @@ class Ransac {
       for (int s = 0; s < valid; ++s) {
         ++st.models_evaluated;
         const Eval ev = evaluate(models_[s], best_cost, opt_.sprt);
+        st.points_verified += ev.tested;
+        verify_counted += Problem::kCostModel + Problem::kCostPoint * double(ev.tested);
         if (ev.stopped) {
           sprt_.update_delta(ev.fits, ev.tested);
           if (ev.by_sprt) ++st.sprt_rejections;
@@ -341,6 +361,17 @@ class Ransac {
   // What remains: samples examined between network batches solve ~15% slower than in a long unfiltered run (E,
   // inlier ratio 0.1: 8.5 vs 7.3 us; the batches evict the solver's caches), and so do the warm-up's unfiltered
   // ones (a unit from those alone: the same 1.14x median overrun, with a 0.95-1.37x spread instead of 1.09-1.16x).
+  bool counted() const { return opt_.filter_costs == FilterCosts::Counted; }
+  // The prior gain: Problem::kFilterPriorGain with measured costs, Problem::kCountedPriorGain with counted ones
+  // (see estimators/essential.cpp: the measured rule's early unit carries the call's cold caches).
+  double prior_gain() const { return counted() ? Problem::kCountedPriorGain : Problem::kFilterPriorGain; }
+  // filter_costs='counted': a scored sample (the network's prior and its draw and ranking), and the run's cost so far
+  // (every examined sample, LO apart, the batches' scores and the feature cache once built).
+  double counted_score_seconds() const { return filter_.score_seconds_per_sample + Problem::kCostScored; }
+  double counted_elapsed() const {
+    return counted_examined_ + double(filter_.ranked->samples_scored()) * counted_score_seconds() +
+           (ranker_ ? filter_.setup_seconds : 0.0);
+  }
   double budget_seconds() const {
     if (examined_count_ == 0) return std::numeric_limits<double>::infinity();
     const double rest = (examined_seconds_ - verify_seconds_) / double(examined_count_);
@@ -382,7 +413,7 @@ class Ransac {
         // base half of guided batches: see the loop). Both from the
         // miss probability of what was examined so far (filtered_needed), never below the min_iterations floor.
         // Without a model yet: the rest of the budget unfiltered, a g0-th of it filtered.
-        const double g0 = Problem::kFilterPriorGain;
+        const double g0 = prior_gain();
         const double floor_left = double(std::max<int64_t>(0, opt_.min_iterations - it));
         double rem_u, rem_f;
         if (have) {
@@ -399,10 +430,13 @@ class Ransac {
         // with each batch, so that a pair the filter solves in one small batch never pays for 10,000 scores.
         // Measured cost of an examined sample (sampling, solver, scoring; the network's batches, timed inside the
         // sampler, excluded; LO too, which is paid per new best either way) and of scoring one sample.
-        const double c_sample = (st.seconds_sampling - rs.seconds_scoring() + st.seconds_solver +
-                                 st.seconds_scoring) / double(std::max<int64_t>(1, it));
-        const double c_score = rs.samples_scored() > 0 ? rs.seconds_scoring() / double(rs.samples_scored())
-                                                       : filter_.score_seconds_per_sample;
+        // filter_costs='counted': the same from the counted work (Problem::kCost*, the network's prior).
+        const double c_sample = counted() ? counted_examined_ / double(std::max<int64_t>(1, it))
+                                          : (st.seconds_sampling - rs.seconds_scoring() + st.seconds_solver +
+                                             st.seconds_scoring) / double(std::max<int64_t>(1, it));
+        const double c_score = counted() ? counted_score_seconds()
+                               : rs.samples_scored() > 0 ? rs.seconds_scoring() / double(rs.samples_scored())
+                                                         : filter_.score_seconds_per_sample;
         // While all-inlier samples are scarce and examining is dear (kScarceRate), k stays at kScarceKeep and the
         // rate doubles with each batch instead; a model-less start then credits the filter with the gain that
         // rate allows (at most kFilterBatchGain) rather than the prior Problem::kFilterPriorGain.
@@ -445,7 +479,7 @@ class Ransac {
         // evidence against the filter (E generic scenes at 0.3, one pair of 24: off after 96 base samples at
         // p_r = 1.2e-3, then 8,500 unfiltered ones, 6x the time of a run whose filter went on to find its hits).
         if (!on && rem_u > 0 && have && rs.batches() >= 1 && base_all_inlier_ == 0 &&
-            double(base_with_model_) * Problem::kFilterPriorGain * clamp_p(p_random_) < 1.0)
+            double(base_with_model_) * prior_gain() * clamp_p(p_random_) < 1.0)
           on = true;
         // Past the min_iterations floor (easy pairs have stopped there), a count that the remaining budget
         // cannot reach means the unfiltered run would end at max_iterations short of the confidence: the
@@ -728,7 +762,7 @@ class Ransac {
   double prior_rate(double pr) const {
     constexpr int m = Problem::kMinimal;
     const double accept = opt_.sprt ? sprt_.acceptance_probability() : 1.0;
-    const double eps_g = std::min(1.0, std::pow(Problem::kFilterPriorGain * pr / accept, 1.0 / m));
+    const double eps_g = std::min(1.0, std::pow(prior_gain() * pr / accept, 1.0 / m));
     const double a = 2.0 * m;
     const double eps_f = (double(base_inlier_points_) + a * eps_g) / (double(m) * double(base_with_model_) + a);
     return clamp_p(std::pow(eps_f, double(m)) * accept);
@@ -801,6 +835,7 @@ class Ransac {
   int64_t last_steer_ = 0;      // the iteration at which it last ran
   int64_t uncapped_needed_ = 0;  // the termination count of the best model before the max_iterations cap
   double examined_seconds_ = 0.0;  // time spent on examined samples (LO and the network apart)
+  double counted_examined_ = 0.0;  // filter_costs='counted': the counted cost of every examined sample
   double verify_seconds_ = 0.0;    // the part of it spent verifying models
   int64_t examined_count_ = 0;
   double unfiltered_verify_seconds_ = 0.0;  // verifying the models of unfiltered samples past half the warm-up

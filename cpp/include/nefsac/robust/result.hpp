@@ -34,6 +34,7 @@ struct Stats {
   int64_t samples_rejected = 0;   // samples refused by the sample check (before solving)
   int64_t models_rejected = 0;    // hypotheses refused by the model check (cheirality, orientation)
   int64_t sprt_rejections = 0;    // hypotheses stopped early by SPRT
+  int64_t points_verified = 0;    // point residuals computed verifying the loop's hypotheses (SPRT stops early)
   int64_t lo_runs = 0;            // local optimizations run
   int64_t degenerate_samples = 0;   // F: 7-point samples flagged by DEGENSAC
   int64_t samples_scored = 0;     // NeFSAC: samples scored by the network
