@@ -75,7 +75,7 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            same path on any load and any thread count; 'measured' reads them from the clock (it follows the
 //            machine: the first samples' cold caches, a neighbour's load).
 // The prior gain g0 (the precision gain assumed of a filter before its samples are seen) is the Problem's
-// kFilterPriorGain (estimators/*.cpp: E 4, F 8).
+// kFilterPriorGain with measured costs (estimators/*.cpp: E 4, F 8), kCountedPriorGain with counted ones (E 8, F 8).
 constexpr double kFilterBatchGain = 16.0;  // gain assumed when sizing a batch
 // Adaptive batches keep the top 1/40 of what they score: small batches need a higher rate than the paper's
 // 500 of 10,000 to put as many good samples at the front (measured on a fifth of the KITTI 06 hard pairs, uniform
