@@ -184,7 +184,7 @@ def main():
             bf16_agree[problem] = (float(np.median(np.abs(a - b) / (1 + np.abs(a)))),
                                    len(set(np.argsort(-a)[:top]) & set(np.argsort(-b)[:top])) / top)
 
-        # The shipped distilled models (widths 32/32/32: what filter='driving' / 'photo' load), cached path only.
+        # The shipped distilled models (widths 32/16/16: what filter='driving' / 'photo' load), cached path only.
         for fast in (f"{problem}_driving_fast", f"{problem}_photo_fast"):
             if fast not in available_models():
                 continue
@@ -243,7 +243,7 @@ def main():
                  f"GFLOP/s), {peak_cpu:.1f} GFMA/s by the thread CPU clock. `{peak_line}`\n")
     lines.append("Multiply-adds per sample: E cached 47,200, F cached 63,584 (2 image orders x (pooled half "
                  "64x32 + m points x 64x64) + head 64x32 + 32x3); the direct path adds the per-point layers; the "
-                 "distilled *_fast models: E 13,408 (widths 32/32/32), F_driving_fast and F_photo_fast 4,912 (32/16/16).\n")
+                 "distilled *_fast models (32/16/16): E 3,888, F 4,912 (E before session 19, E_*_w32: 13,408 at 32/32/32).\n")
     lines.append("| problem | path | best ms | median ms | CPU ms (median) | GMAC/s (best) | % of peak (best) "
                  "| % of window peak | % of peak (CPU) | weights |")
     lines.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---|")

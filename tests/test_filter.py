@@ -450,14 +450,17 @@ def test_estimators_cache_loaded_models_and_notice_a_changed_file(tmp_path, monk
 
 
 def test_short_names_take_the_distilled_fast_models():
-    # 'driving' / 'photo' resolve to the distilled 32-wide <problem>_<domain>_fast models (nefsac.train.distill)
-    # (all four ship since session 14); the full-width models stay loadable by their own names.
+    # 'driving' / 'photo' resolve to the distilled 32/16/16 <problem>_<domain>_fast models (nefsac.train.distill)
+    # (all four ship since session 14, E's at 32/16/16 since session 19); the full-width models, and E's 32/32/32
+    # students before session 19 (E_<domain>_w32), stay loadable by their own names.
     for problem, domain in (("E", "driving"), ("E", "photo"), ("F", "driving"), ("F", "photo")):
         f = SampleFilter.load(domain, problem=problem)
         assert f.path.name == f"{problem}_{domain}_fast.npz"
-        narrow = {"width1": 32, "width2": 16, "width_head": 16} if problem == "F" else \
-            {"width1": 32, "width2": 32, "width_head": 32}
-        assert f.widths == narrow
+        assert f.widths == {"width1": 32, "width2": 16, "width_head": 16}
+        if problem == "E":
+            w32 = SampleFilter.load(f"E_{domain}_w32")
+            assert w32.widths == {"width1": 32, "width2": 32, "width_head": 32}
+            assert w32.meta["training"]["distilled_from"] == f"E_{domain}"
         assert f.meta["training"]["distilled_from"] == f"{problem}_{domain}"
         full = SampleFilter.load(f"{problem}_{domain}")
         assert full.widths["width2"] == 64 and f.sample_size == full.sample_size

@@ -28,10 +28,11 @@ Model names accepted by :meth:`SampleFilter.load`
    ``pretrained_models/`` when PyTorch is installed: its state dict is read by the reference key names);
 2. a shipped model: ``python/nefsac/models/<name>.npz``. Our models are named ``<problem>_<domain>``:
    ``E_driving``, ``E_photo``, ``F_driving``, ``F_photo`` (driving = KITTI-like forward motion, photo = internet
-   photo collections; widths 32/64/32), and ``E_driving_fast``, ``E_photo_fast`` (widths 32/32/32),
-   ``F_driving_fast`` and ``F_photo_fast`` (32/16/16), each distilled from the model of its name
-   (:mod:`nefsac.train.distill`: about the same share of all-inlier samples at the top of the ranking for 3.5x /
-   13x fewer multiply-adds per sample). ``load("driving", problem="E")`` is shorthand for ``E_driving_fast``
+   photo collections; widths 32/64/32), and ``E_driving_fast``, ``E_photo_fast``, ``F_driving_fast`` and
+   ``F_photo_fast`` (32/16/16; since session 19 for E), each distilled from the model of its name
+   (:mod:`nefsac.train.distill`: about the same share of all-inlier samples at the top of the ranking for 12x /
+   13x fewer multiply-adds per sample); ``E_driving_w32``, ``E_photo_w32`` (32/32/32) are the E students before
+   session 19. ``load("driving", problem="E")`` is shorthand for ``E_driving_fast``
    (``<problem>_<domain>`` where no ``_fast`` file is installed); the estimators'
    ``filter="driving"`` resolves the same way. :func:`available_models` lists what is installed;
 3. the authors' pretrained models, ``reference_E_kitti``, ``reference_E_phototourism``, ``reference_F_kitti``,

@@ -50,9 +50,11 @@ class EssentialProblem : ProblemBase {
   // top of the network's own prior (NetworkRankerFactory). Medians of 3 x 238 unfiltered uniform-base runs (KITTI
   // 06 easy and hard, synthetic generic / driving / photo scenes at 0.3 and 0.7) on the AVX2 core of sessions
   // 17-19: 0.12 us a draw, 7.0 us a solve (6.7-8.0 across the sets), verification 0.033 us + 9.3 ns a point (the
-  // sets' medians within 0.84-1.32x of it); a scored sample 0.52-0.68 us in filtered runs where the prior says 0.46.
+  // sets' medians within 0.84-1.32x of it); a scored sample with the shipped 32/16/16 students 0.21-0.24 us in
+  // filtered runs (KITTI 06 hard, synthetic 0.3) where the prior says 0.21, so 0.02 us on top, as for F (the
+  // 32/32/32 students before session 19, whose 512-byte cache rows miss more: 0.52-0.68 us against 0.46).
   static constexpr double kCostDraw = 0.12e-6, kCostSolve = 7.0e-6, kCostModel = 0.033e-6, kCostPoint = 9.3e-9;
-  static constexpr double kCostScored = 0.12e-6;
+  static constexpr double kCostScored = 0.02e-6;
   // The prior gain with counted costs: 8. With measured ones the rule's unit at the warm-up (sample 20) carries the
   // call's cold caches (~0.4 ms at KITTI's sizes, several times a warm sample's 8 us over 20 samples), which made
   // the filter look dearer to skip; at 4 with counted costs, 83 of KITTI 06 hard's 294 pairs (uniform base) never
