@@ -228,9 +228,7 @@ class Ransac {
       auto count_examined = [&](Clock::time_point end, double verify) {
         if (!filter_.ranked) return;
         if (counted()) {
-          const double c = Problem::kCostDraw + (ok ? Problem::kCostSolve : 0.0) + verify_counted;
-          counted_examined_ += c;
-          examined_seconds_ += c;
+          examined_seconds_ += Problem::kCostDraw + (ok ? Problem::kCostSolve : 0.0) + verify_counted;
           verify_seconds_ += verify_counted;
           ++examined_count_;
           if (!filtered) { unfiltered_verify_seconds_ += verify_counted; ++unfiltered_verify_count_; }
@@ -369,7 +367,7 @@ class Ransac {
   // (every examined sample, LO apart, the batches' scores and the feature cache once built).
   double counted_score_seconds() const { return filter_.score_seconds_per_sample + Problem::kCostScored; }
   double counted_elapsed() const {
-    return counted_examined_ + double(filter_.ranked->samples_scored()) * counted_score_seconds() +
+    return examined_seconds_ + double(filter_.ranked->samples_scored()) * counted_score_seconds() +
            (ranker_ ? filter_.setup_seconds : 0.0);
   }
   double budget_seconds() const {
@@ -431,7 +429,7 @@ class Ransac {
         // Measured cost of an examined sample (sampling, solver, scoring; the network's batches, timed inside the
         // sampler, excluded; LO too, which is paid per new best either way) and of scoring one sample.
         // filter_costs='counted': the same from the counted work (Problem::kCost*, the network's prior).
-        const double c_sample = counted() ? counted_examined_ / double(std::max<int64_t>(1, it))
+        const double c_sample = counted() ? examined_seconds_ / double(std::max<int64_t>(1, examined_count_))
                                           : (st.seconds_sampling - rs.seconds_scoring() + st.seconds_solver +
                                              st.seconds_scoring) / double(std::max<int64_t>(1, it));
         const double c_score = counted() ? counted_score_seconds()
@@ -834,8 +832,7 @@ class Ransac {
   bool steer_pending_ = false;  // a new best model since the rule last ran
   int64_t last_steer_ = 0;      // the iteration at which it last ran
   int64_t uncapped_needed_ = 0;  // the termination count of the best model before the max_iterations cap
-  double examined_seconds_ = 0.0;  // time spent on examined samples (LO and the network apart)
-  double counted_examined_ = 0.0;  // filter_costs='counted': the counted cost of every examined sample
+  double examined_seconds_ = 0.0;  // time spent on examined samples (LO and the network apart; counted: every one's)
   double verify_seconds_ = 0.0;    // the part of it spent verifying models
   int64_t examined_count_ = 0;
   double unfiltered_verify_seconds_ = 0.0;  // verifying the models of unfiltered samples past half the warm-up
