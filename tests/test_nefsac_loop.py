@@ -386,7 +386,8 @@ def test_sprt_starts_below_the_inlier_ratio_of_good_models():
 
 def _run_keys(r):
     s = r.stats
-    return ((r.E if hasattr(r, "E") else r.F).tobytes(), r.inliers.tobytes(), s["iterations"], s["models_evaluated"], s["samples_scored"],
+    model = r.E if hasattr(r, "E") else r.F
+    return (model.tobytes(), r.inliers.tobytes(), s["iterations"], s["models_evaluated"], s["samples_scored"],
             s["filter_batches"], s["samples_filtered"], s["points_verified"])
 
 
