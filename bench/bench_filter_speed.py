@@ -83,8 +83,10 @@ def timeit(fn, repeats: int, probe: "PeakProbe | None" = None):
     return statistics.median(wall) * 1e3, min(wall) * 1e3, statistics.median(cput) * 1e3
 
 
-def macs_per_sample(m: int, w1=32, w2=64, wh=32, direct=False) -> int:
-    cached = 2 * (w1 * w2 + m * w2 * w2) + w2 * wh + wh * 3
+def macs_per_sample(m: int, w1=32, w2=64, wh=32, direct=False, passes=2) -> int:
+    """Cached-path multiply-adds of one sample: ``passes`` image orders (2; 1 for a point-symmetric model, whose
+    point features sum both orders' mlp1 in the cache)."""
+    cached = passes * (w1 * w2 + m * w2 * w2) + w2 * wh + wh * 3
     point = 4 * w1 + w1 * w1 + w1 * w2  # mlp1 + point half of mlp2's first layer, per point and image order
     return cached + (2 * m * point if direct else 0)
 
@@ -184,21 +186,24 @@ def main():
             bf16_agree[problem] = (float(np.median(np.abs(a - b) / (1 + np.abs(a)))),
                                    len(set(np.argsort(-a)[:top]) & set(np.argsort(-b)[:top])) / top)
 
-        # The shipped distilled models (widths 32/16/16: what filter='driving' / 'photo' load), cached path only.
-        for fast in (f"{problem}_driving_fast", f"{problem}_photo_fast"):
+        # The shipped distilled models (widths 32/16/16: what filter='driving' / 'photo' load; F's point-symmetric
+        # since session 20, its two-pass students before that as F_<domain>_2pass), cached path only.
+        for fast in (f"{problem}_driving_fast", f"{problem}_photo_fast", f"{problem}_driving_2pass",
+                     f"{problem}_photo_2pass"):
             if fast not in available_models():
                 continue
             ff = SampleFilter.load(fast)
             w = ff.widths
-            macf = macs_per_sample(m, w["width1"], w["width2"], w["width_head"])
+            macf = macs_per_sample(m, w["width1"], w["width2"], w["width_head"], passes=1 if ff.point_symmetric else 2)
             for prec, label in (("fp32", "native cached"), ("bf16", "native cached, bf16 (AMX)")):
                 if prec == "bf16" and not _core.bfloat16_supported():
                     continue
                 nf = SampleFilter(ff.arrays, ff.meta, precision=prec)._native
                 nf.set_points(pts)
                 med, best, cpu = timeit(lambda: nf.score_indices(idx), args.repeats, probe)
-                rows.append((problem, f"{label}, {fast} ({w['width1']}/{w['width2']}/{w['width_head']})", med, best, cpu,
-                             macf, fast))
+                kind = ", point-symmetric" if ff.point_symmetric else ""
+                rows.append((problem, f"{label}, {fast} ({w['width1']}/{w['width2']}/{w['width_head']}{kind})", med,
+                             best, cpu, macf, fast))
                 window[rows[-1][:2]] = probe.window
 
         if not args.no_torch:
@@ -243,7 +248,9 @@ def main():
                  f"GFLOP/s), {peak_cpu:.1f} GFMA/s by the thread CPU clock. `{peak_line}`\n")
     lines.append("Multiply-adds per sample: E cached 47,200, F cached 63,584 (2 image orders x (pooled half "
                  "64x32 + m points x 64x64) + head 64x32 + 32x3); the direct path adds the per-point layers; the "
-                 "distilled *_fast models (32/16/16): E 3,888, F 4,912 (E before session 19, E_*_w32: 13,408 at 32/32/32).\n")
+                 "distilled *_fast models (32/16/16): E 3,888, F 4,912 (E before session 19, E_*_w32: 13,408 at "
+                 "32/32/32); F's point-symmetric *_fast students (one pass, session 20) 2,608, its two-pass ones "
+                 "(F_*_2pass) 4,912.\n")
     lines.append("| problem | path | best ms | median ms | CPU ms (median) | GMAC/s (best) | % of peak (best) "
                  "| % of window peak | % of peak (CPU) | weights |")
     lines.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---|")

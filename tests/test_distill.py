@@ -49,6 +49,23 @@ def test_student_learns_the_teachers_ranking(tmp_path):
     assert res2.val_loss == pytest.approx(res.val_loss, rel=1e-6)
 
 
+def test_point_symmetric_student_exports_and_scores_as_torch(tmp_path):
+    """--point-symmetric: the one-pass student (half the work per sample) trains, keeps the teacher's exponents
+    and exports with the flag, which the native scorer honours."""
+    tf = SampleFilter.load("F_driving_fast")
+    teacher = NeFSACNet.from_arrays(tf.arrays, 7, point_symmetric=tf.point_symmetric)
+    X = distill_inputs(D.synthetic_pairs("driving", 3, seed=3), "F", samples_per_pair=256, seed=0)
+    cfg = DistillConfig(width2=16, width_head=16, max_steps=40, batch_size=128, point_symmetric=True)
+    res = distill(teacher, X, cfg, log=lambda *_: None)
+    assert res.model.point_symmetric and res.steps == 40
+    path = export_student(res, tmp_path / "sym.npz", tf, cfg)
+    f = SampleFilter.load(path)
+    assert f.point_symmetric and f.meta["point_symmetric"] is True
+    with torch.no_grad():
+        ls = res.model(torch.from_numpy(X[:64]))[1].numpy()
+    np.testing.assert_allclose(f.score(X[:64]), ls, rtol=1e-4, atol=1e-4)
+
+
 def test_distill_records_rejects_unknown_domain():
     with pytest.raises(ValueError, match="domain"):
         distill_records("indoor")

@@ -98,7 +98,7 @@ def test_reference_file_directly_and_problem_argument(tmp_path):
 # ---------------------------------------------------------------------------------------------------------------
 # Native paths and invariances (random weights: no reference files needed)
 # ---------------------------------------------------------------------------------------------------------------
-def numpy_forward(arrays, x):
+def numpy_forward(arrays, x, point_symmetric=False):
     def lr(v):
         return np.where(v > 0, v, 0.01 * v)
 
@@ -107,13 +107,17 @@ def numpy_forward(arrays, x):
     def lin(p, h, i):
         return h @ A[f"{p}.layers.{i}.weight"].T + A[f"{p}.layers.{i}.bias"]
 
-    def ext(x):
-        f = lr(lin("mlp1", lr(lin("mlp1", x, 0)), 1))
+    def mlp1(x):
+        return lr(lin("mlp1", lr(lin("mlp1", x, 0)), 1))
+
+    def ext(f):
         h = np.concatenate([f, np.broadcast_to(f.max(1, keepdims=True), f.shape)], -1)
         return lr(lin("mlp2", lr(lin("mlp2", h, 0)), 1)).max(1)
 
     x = x.astype(np.float64)
-    z = lin("mlp_fin", lr(lin("mlp_fin", np.maximum(ext(x), ext(x[..., [2, 3, 0, 1]])), 0)), 1)
+    xs = x[..., [2, 3, 0, 1]]
+    e = ext(mlp1(x) + mlp1(xs)) if point_symmetric else np.maximum(ext(mlp1(x)), ext(mlp1(xs)))
+    z = lin("mlp_fin", lr(lin("mlp_fin", e, 0)), 1)
     log_sig = np.minimum(z, 0) - np.log1p(np.exp(-np.abs(z)))
     return log_sig @ A["aggr_weights"], np.exp(log_sig)
 
@@ -128,6 +132,36 @@ def test_matches_numpy_forward(problem, widths):
     rls, rbr = numpy_forward(arrays, x)
     np.testing.assert_allclose(ls, rls, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(br, rbr, rtol=1e-4, atol=1e-7)
+
+
+@pytest.mark.parametrize("problem,widths", [("E", dict(w2=16, wh=16)), ("F", dict(w2=16, wh=16)), ("F", {}),
+                                            ("E", dict(w1=17, w2=40, wh=9))])
+def test_point_symmetric_model_matches_numpy_forward_and_is_invariant(problem, widths, tmp_path):
+    """The point-symmetric variant (mlp1 summed over both image orders, one pass): the numpy forward, cached ==
+    direct, swap and permutation invariance, another network than the two-pass one, the flag kept by the file."""
+    arrays = random_arrays(8, **widths)
+    filt = SampleFilter(arrays, {"problem": problem, "point_symmetric": True})
+    assert filt.point_symmetric and filt._native.point_symmetric and filt.precision == "fp32"
+    m = filt.sample_size
+    rng = np.random.default_rng(4)
+    x = rng.uniform(-1, 1, (61, m, 4)).astype(np.float32)
+    ls, br = filt.score_and_branches(x)
+    rls, rbr = numpy_forward(arrays, x, point_symmetric=True)
+    np.testing.assert_allclose(ls, rls, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(br, rbr, rtol=1e-4, atol=1e-7)
+    assert np.abs(ls - SampleFilter(arrays, {"problem": problem}).score(x)).max() > 1e-3
+    np.testing.assert_allclose(filt.score(x[..., [2, 3, 0, 1]]), ls, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(filt.score(x[:, ::-1]), ls, rtol=1e-6, atol=1e-6)
+    pts = rng.uniform(-1, 1, (300, 4)).astype(np.float32)
+    idx = rng.integers(0, 300, (77, m))
+    filt.set_points(pts)
+    np.testing.assert_array_equal(filt.score_indices(idx), filt.score(pts[idx]))
+    path = save_weights(tmp_path / "sym", arrays, {"problem": problem, "point_symmetric": True})
+    back = SampleFilter.load(path)
+    assert back.point_symmetric and back.native_args()[1]["point_symmetric"] is True
+    np.testing.assert_array_equal(back.score(x), ls)
+    with pytest.raises(ValueError, match="point_symmetric"):
+        SampleFilter(arrays, {"problem": problem, "point_symmetric": "yes"})
 
 
 @pytest.mark.parametrize("problem", ["E", "F"])
@@ -476,7 +510,7 @@ def test_every_shipped_model_scores_as_pytorch(name):
     from nefsac.train.model import NeFSACNet
 
     f = SampleFilter.load(name)
-    net = NeFSACNet.from_arrays(f.arrays, sample_size=f.sample_size).eval()
+    net = NeFSACNet.from_arrays(f.arrays, sample_size=f.sample_size, point_symmetric=f.point_symmetric).eval()
     x = (np.random.default_rng(3).standard_normal((500, f.sample_size, 4)) * 0.5).astype(np.float32)
     logits, ref = net(torch.from_numpy(x))
     with torch.no_grad():

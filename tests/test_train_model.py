@@ -41,15 +41,18 @@ def test_reference_parity(name):
     assert rel.max() < 1e-4  # torch's float32 kernels (2.3e-5 on E_kitti); the native path is checked to 1e-5
 
 
-def test_matches_native_filter():
+@pytest.mark.parametrize("point_symmetric", [False, True])
+def test_matches_native_filter(point_symmetric):
     pytest.importorskip("nefsac._core")
     from nefsac.filter import SampleFilter
 
     torch.manual_seed(0)
-    net = NeFSACNet(7)
+    net = NeFSACNet(7, point_symmetric=point_symmetric)
     with torch.no_grad():
         net.aggr_weights.copy_(torch.tensor([0.6, 0.9, 0.05]))
-    filt = SampleFilter(net.to_arrays(), {"problem": "F"})
+    filt = SampleFilter(net.to_arrays(), {"problem": "F", "point_symmetric": point_symmetric})
+    back = NeFSACNet.from_arrays({**net.to_arrays(), "__meta__": filt.meta})
+    assert back.point_symmetric == point_symmetric
     x = np.random.default_rng(0).uniform(-1, 1, (300, 7, 4)).astype(np.float32)
     with torch.no_grad():
         logits, log_score = net(torch.from_numpy(x))

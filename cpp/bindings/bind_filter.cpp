@@ -98,11 +98,12 @@ void bind_filter(nb::module_& m) {
              const AnyArray& mlp1_w1, const AnyArray& mlp1_b1, const AnyArray& mlp2_w0, const AnyArray& mlp2_b0,
              const AnyArray& mlp2_w1, const AnyArray& mlp2_b1, const AnyArray& fin_w0, const AnyArray& fin_b0,
              const AnyArray& fin_w1, const AnyArray& fin_b1, int width1, int width2, int width_head,
-             int sample_size, const std::string& precision) {
+             int sample_size, const std::string& precision, bool point_symmetric) {
             if (precision != "fp32" && precision != "bf16")
               throw nb::value_error(("precision must be 'fp32' or 'bf16', got '" + precision + "'").c_str());
             nefsac::NetworkWeights w;
             w.sample_size = sample_size;
+            w.point_symmetric = point_symmetric;
             w.width1 = width1, w.width2 = width2, w.width_head = width_head;
             if (width1 < 1 || width2 < 1 || width_head < 1)
               throw nb::value_error("widths must be positive");
@@ -135,12 +136,15 @@ void bind_filter(nb::module_& m) {
           nb::arg("mlp2_w0"), nb::arg("mlp2_b0"), nb::arg("mlp2_w1"), nb::arg("mlp2_b1"), nb::arg("fin_w0"),
           nb::arg("fin_b0"), nb::arg("fin_w1"), nb::arg("fin_b1"), nb::arg("width1") = 32, nb::arg("width2") = 64,
           nb::arg("width_head") = 32, nb::arg("sample_size") = 5, nb::arg("precision") = "fp32",
-          "Weights in torch layout (W is [out, in]), float32 C-contiguous.")
+          nb::arg("point_symmetric") = false,
+          "Weights in torch layout (W is [out, in]), float32 C-contiguous. point_symmetric: mlp1's features summed "
+          "over both image orders per correspondence, one pass (nefsac.filter docstring).")
       .def_prop_ro("sample_size", [](PyNetworkScorer& s) { return s.scorer->sample_size(); })
       .def_prop_ro("precision", [](PyNetworkScorer& s) {
         return s.scorer->precision() == nefsac::NetworkPrecision::BFloat16 ? "bf16" : "fp32";
       })
       .def_prop_ro("num_points", [](PyNetworkScorer& s) { return s.scorer->num_points(); })
+      .def_prop_ro("point_symmetric", [](PyNetworkScorer& s) { return s.weights.point_symmetric; })
       .def(
           "score_samples",
           [](PyNetworkScorer& s, const AnyArray& samples) {

@@ -1,5 +1,6 @@
 // NetworkScorer: parity with a naive double-precision forward pass, cached == direct, invariances, errors.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <random>
 #include <stdexcept>
@@ -56,17 +57,25 @@ void naive_forward(const NetworkWeights& w, const float* x, double* log_score, d
     return y;
   };
   std::vector<double> z(w2, -1e300);
-  for (int order = 0; order < 2; ++order) {
+  auto mlp1 = [&](std::vector<double> in) {
+    auto h = lin(w.mlp1_w0, w.mlp1_b0, in, w1);
+    for (auto& v : h) v = lrelu(v);
+    auto f = lin(w.mlp1_w1, w.mlp1_b1, h, w1);
+    for (auto& v : f) v = lrelu(v);
+    return f;
+  };
+  // Two passes, one per image order, maxed at the end; point-symmetric: one pass on f(order 0) + f(order 1).
+  for (int order = 0; order < (w.point_symmetric ? 1 : 2); ++order) {
     std::vector<std::vector<double>> f(m);
     std::vector<double> g(w1, -1e300);
     for (int i = 0; i < m; ++i) {
       const float* p = x + 4 * i;
-      std::vector<double> in = order == 0 ? std::vector<double>{p[0], p[1], p[2], p[3]}
-                                          : std::vector<double>{p[2], p[3], p[0], p[1]};
-      auto h = lin(w.mlp1_w0, w.mlp1_b0, in, w1);
-      for (auto& v : h) v = lrelu(v);
-      f[i] = lin(w.mlp1_w1, w.mlp1_b1, h, w1);
-      for (auto& v : f[i]) v = lrelu(v);
+      const std::vector<double> in0{p[0], p[1], p[2], p[3]}, in1{p[2], p[3], p[0], p[1]};
+      f[i] = mlp1(order == 0 ? in0 : in1);
+      if (w.point_symmetric) {
+        const auto f1 = mlp1(in1);
+        for (int k = 0; k < w1; ++k) f[i][k] += f1[k];
+      }
       for (int k = 0; k < w1; ++k) g[k] = std::max(g[k], f[i][k]);
     }
     for (int i = 0; i < m; ++i) {
@@ -114,8 +123,9 @@ std::vector<int32_t> random_indices(int n, int B, int m, unsigned seed) {
 }
 
 double check_parity(int m, int w1, int w2, int wh, int B, NetworkPrecision prec = NetworkPrecision::Float32,
-                    double tol = 1e-4) {
-  const NetworkWeights w = random_weights(m, w1, w2, wh, 7u + m + w1 + w2 + wh);
+                    double tol = 1e-4, bool point_symmetric = false) {
+  NetworkWeights w = random_weights(m, w1, w2, wh, 7u + m + w1 + w2 + wh);
+  w.point_symmetric = point_symmetric;
   NetworkScorer sc(w, prec);
   CHECK(sc.sample_size() == m);
   const std::vector<float> x = random_points(B * m, 11);
@@ -145,9 +155,30 @@ TEST_CASE("odd widths and sample sizes (padding, tails)") {
   check_parity(9, 40, 80, 48, 21);
 }
 
+TEST_CASE("point-symmetric models: the naive forward, every width and tile path, never bf16") {
+  // the 2-pass tile paths differ from the 1-pass ones: m rows (E: 5, a whole tile; F: 7, the flat max-pool)
+  for (auto [m, w1, w2, wh] : {std::array<int, 4>{5, 32, 16, 16}, {7, 32, 16, 16}, {5, 32, 64, 32},
+                               {7, 32, 64, 32}, {1, 3, 5, 7}, {4, 17, 33, 19}, {9, 40, 80, 48}})
+    check_parity(m, w1, w2, wh, 37, NetworkPrecision::Float32, 1e-4, true);
+  NetworkWeights w = random_weights(7, 32, 16, 16, 4);
+  w.point_symmetric = true;
+  CHECK(NetworkScorer(w, NetworkPrecision::BFloat16).precision() == NetworkPrecision::Float32);
+  // and it is another network than the two-pass one on the same arrays
+  NetworkScorer sym(w);
+  w.point_symmetric = false;
+  NetworkScorer two(w);
+  const std::vector<float> x = random_points(7 * 4, 3);
+  std::vector<float> a(4), b(4);
+  sym.score_samples(x.data(), 4, a.data(), nullptr);
+  two.score_samples(x.data(), 4, b.data(), nullptr);
+  CHECK(a != b);
+}
+
 TEST_CASE("cached path equals direct path exactly") {
-  for (int m : {5, 7}) {
-    const NetworkWeights w = random_weights(m, 32, 64, 32, 3u + m);
+  for (int m : {5, 7, -5, -7}) {  // negative: the point-symmetric variant
+    NetworkWeights w = random_weights(std::abs(m), 32, 64, 32, 3u + std::abs(m));
+    w.point_symmetric = m < 0;
+    m = std::abs(m);
     NetworkScorer sc(w);
     const int n = 300, B = 77;
     const std::vector<float> pts = random_points(n, 5);
@@ -215,8 +246,10 @@ TEST_CASE("bfloat16 path: close to the double forward, cached == direct, fp32 fa
 }
 
 TEST_CASE("swap and permutation invariance") {
+  for (const bool point_symmetric : {false, true}) {
   const int m = 5, B = 33;
-  const NetworkWeights w = random_weights(m, 32, 64, 32, 21);
+  NetworkWeights w = random_weights(m, 32, 64, 32, 21);
+  w.point_symmetric = point_symmetric;
   NetworkScorer sc(w);
   const std::vector<float> x = random_points(B * m, 13);
   std::vector<float> swapped(x.size()), permuted(x.size());
@@ -234,7 +267,8 @@ TEST_CASE("swap and permutation invariance") {
   sc.score_samples(permuted.data(), B, p.data(), nullptr);
   double worst = 0;
   for (int b = 0; b < B; ++b) worst = std::max({worst, double(std::fabs(a[b] - s[b])), double(std::fabs(a[b] - p[b]))});
-  CHECK_MSG(worst <= 1e-5, "invariance violated by %g", worst);
+  CHECK_MSG(worst <= 1e-5, "invariance violated by %g (point_symmetric %d)", worst, int(point_symmetric));
+  }
 }
 
 TEST_CASE("log-sigmoid / sigmoid tail over the whole logit range") {

@@ -57,10 +57,17 @@ A NumPy ``.npz`` (written by :func:`save_weights`, read with ``allow_pickle=Fals
        "sample_size": 5 | 7,                        # must match the problem
        "input_normalization": "camera" | "image_unit",
        "widths": {"width1": 32, "width2": 64, "width_head": 32},   # must match the array shapes
+       "point_symmetric": false,                    # optional (default false): the variant below
        "training": {...},                           # free-form summary: data, epochs, losses, metrics, date, commit
        "license": "..."}                            # optional; required in spirit for weights derived from BSD-3 ones
 
   Unknown extra keys are preserved. Readers reject a larger ``format_version``.
+
+``point_symmetric: true`` (beyond the paper; our distilled ``*_fast`` F students since session 20) marks the
+point-symmetric variant of the same arrays: each correspondence's mlp1 feature is summed over both image orders,
+``f_i = mlp1(x1, y1, x2, y2) + mlp1(x2, y2, x1, y1)``, and one pass of the rest follows (pool, mlp2, max, head),
+instead of two passes maxed at the end: image-swap invariant by construction, at half the per-sample arithmetic
+(``nefsac.train.model.NeFSACNet(point_symmetric=True)``; cpp/include/nefsac/filter/network.hpp).
 
 The authors' files (``nefsac_{E,F}_{kitti,phototourism}.npz``) have the same 13 arrays and no ``__meta__``; the
 problem is taken from the file name (``nefsac_E_*`` / ``nefsac_F_*``) or the ``problem=`` argument (the arrays
@@ -208,6 +215,8 @@ def _normalize_meta(meta: Mapping[str, Any], widths: Mapping[str, int], where: s
         raise ValueError(f"{where}: __meta__ widths must map width1, width2, width_head to integers, "
                          f"got {meta['widths']!r}")
     meta["widths"] = {k: int(v) for k, v in dict(meta["widths"]).items()}
+    if not isinstance(meta.setdefault("point_symmetric", False), bool):
+        raise ValueError(f"{where}: __meta__ point_symmetric must be true or false, got {meta['point_symmetric']!r}")
     meta.setdefault("training", {})
     return meta
 
@@ -410,6 +419,7 @@ class SampleFilter:
             *(checked[k] for k in ARRAY_KEYS),
             width1=widths["width1"], width2=widths["width2"], width_head=widths["width_head"],
             sample_size=self.sample_size, precision="fp32" if precision == "fp32" else "bf16",
+            point_symmetric=self.point_symmetric,
         )
 
     @classmethod
@@ -440,6 +450,11 @@ class SampleFilter:
         return self._native.precision
 
     @property
+    def point_symmetric(self) -> bool:
+        """True for the point-symmetric variant (mlp1 features summed over both image orders, one pass)."""
+        return bool(self._meta.get("point_symmetric", False))
+
+    @property
     def input_normalization(self) -> str:
         return self._meta["input_normalization"]
 
@@ -465,7 +480,8 @@ class SampleFilter:
         the same argument order other native bindings can accept to build per-thread scorers."""
         w = self._meta["widths"]
         return tuple(self._arrays[k] for k in ARRAY_KEYS), dict(
-            width1=w["width1"], width2=w["width2"], width_head=w["width_head"], sample_size=self.sample_size)
+            width1=w["width1"], width2=w["width2"], width_head=w["width_head"], sample_size=self.sample_size,
+            point_symmetric=self.point_symmetric)
 
     def __repr__(self) -> str:
         src = f", path={str(self.path)!r}" if self.path else ""

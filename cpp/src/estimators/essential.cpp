@@ -62,6 +62,9 @@ class EssentialProblem : ProblemBase {
   // measured rule's (93 models, the same batches and examined samples; 16 reads the same), as on the synthetic
   // sets at 0.3, and the easy pairs stay within 1.04x (bench/results/easy_overhead_s19.md).
   static constexpr double kCountedPriorGain = 8.0;
+  // Scarce batches (robust/ransac.hpp) where an unfiltered examined sample costs over this many scores: E's
+  // 5-point samples cost 20-30 scores of the 32/16/16 students, so its hard pairs at low inlier ratios go deep.
+  static constexpr double kScarceCostRatio = 8.0;
 
   // Every inlier must lie in front of both cameras (robust/ransac.hpp, evaluate): the cheirality of each point
   // under the threshold, against the decomposition of E that puts most of the model's first inliers in front.

@@ -53,6 +53,15 @@ class FundamentalProblem : ProblemBase {
   static constexpr double kCostDraw = 0.16e-6, kCostSolve = 0.9e-6, kCostModel = 0.11e-6, kCostPoint = 7.1e-9;
   static constexpr double kCostScored = 0.02e-6;
   static constexpr double kCountedPriorGain = kFilterPriorGain;  // the counted rule matches the measured one at 8
+  // Scarce batches (robust/ransac.hpp) where an unfiltered examined sample costs over this many scores. F's
+  // 7-point samples cost 3-5 scores of the full-width models, 8-9 of the two-pass 32/16/16 students and 14-17 of
+  // the point-symmetric ones shipped since session 20 (0.125 against 0.215 us a score). At 8 those went scarce
+  // on their hard pairs, scored 1.6-2.4x as many samples in deeper batches, and lost the cheaper scores' gain
+  // (validation pairs at inlier ratio 0.3, uniform base: driving 17,680 against 10,780 scored, 0.995x the time of
+  // the two-pass student; photo 1.11x, 5 of 96 pairs over 10 degrees against 1); at 16 their runs take the
+  // two-pass student's path (the same decisions as with its cost prior), and the two-pass students' runs are
+  // unchanged (the same batches on the same pairs, synthetic photo and generic scenes at 0.3).
+  static constexpr double kScarceCostRatio = 16.0;
 
   FundamentalProblem(const Correspondences& d, double h_threshold_cond)
       : ProblemBase(d), h_thr_sq_(h_threshold_cond * h_threshold_cond) {}

@@ -746,6 +746,7 @@ NetworkScorer::NetworkScorer(const NetworkWeights& w, NetworkPrecision precision
   w1_ = w.width1, w2_ = w.width2, wh_ = w.width_head;
   w1p_ = padded(w1_), w2p_ = padded(w2_), whp_ = padded(wh_);
   for (int i = 0; i < 3; ++i) aggr_[i] = w.aggr[i];
+  orders_ = w.point_symmetric ? 1 : 2;
   static const int kId[4] = {0, 1, 2, 3}, kSwap[4] = {2, 3, 0, 1};  // image order 1 reads (x2, y2, x1, y1)
   transpose_pad(w.mlp1_w0, w1_, 4, 0, 4, w1p_, w1a_t_[0], kId);
   transpose_pad(w.mlp1_w0, w1_, 4, 0, 4, w1p_, w1a_t_[1], kSwap);
@@ -766,14 +767,13 @@ NetworkScorer::NetworkScorer(const NetworkWeights& w, NetworkPrecision precision
   copy_pad(w.fin_b1, 3, 3, bfb_);
 
   const int S = kChunk;
-  G_.resize(std::size_t(2) * S * w1p_);
-  P_.resize(std::size_t(2) * S * w2p_);
-  H_.resize(std::size_t(2) * m_ * w2p_ * (flat_maxpool() ? S : 1));
+  G_.resize(std::size_t(orders_) * S * w1p_);
+  P_.resize(std::size_t(orders_) * S * w2p_);
   Z_.resize(std::size_t(S) * w2p_);
   U_.resize(std::size_t(S) * whp_);
-  ldc_ = 2 * (w1p_ + w2p_);
+  ldc_ = orders_ * (w1p_ + w2p_);
   locCache_.resize(std::size_t(S) * m_ * ldc_);
-  locTmp_.resize(std::size_t(kRowBlock) * w1p_);
+  locTmp_.resize(std::size_t(2) * kRowBlock * w1p_);  // a point-symmetric model's second order uses the upper half
   std::fill(locTmp_.data(), locTmp_.data() + locTmp_.size(), 0.f);
   sp_ = (S + L - 1) / L * L;
   Lg_.resize(std::size_t(3) * sp_);
@@ -784,7 +784,9 @@ NetworkScorer::NetworkScorer(const NetworkWeights& w, NetworkPrecision precision
 
   kp_ = (w2p_ + 31) / 32 * 32;
   kp1_ = (w1p_ + 31) / 32 * 32;
-  bf16_ = precision == NetworkPrecision::BFloat16 && bfloat16_supported() && L == 16 && kp_ <= 64 && kp1_ <= 64;
+  bf16_ = precision == NetworkPrecision::BFloat16 && bfloat16_supported() && L == 16 && kp_ <= 64 && kp1_ <= 64 &&
+          orders_ == 2;
+  H_.resize(std::size_t(orders_) * m_ * w2p_ * (flat_maxpool() ? S : 1));  // flat_maxpool() reads bf16_
   if (bf16_) {
     rows_ = (S * 2 * m_ + 15) / 16 * 16;
     rowsG_ = (2 * S + 15) / 16 * 16;
@@ -822,6 +824,24 @@ NetworkScorer::NetworkScorer(const NetworkWeights& w, NetworkPrecision precision
 // the random row accesses of the scoring loop touch few pages and whole cache-line pairs.
 void NetworkScorer::compute_point_cache(const float* points, int n, float* C, float* tmp) const {
   const int nv1 = w1p_ / L, nv2 = w2p_ / L;
+  if (orders_ == 1) {  // point-symmetric: f = mlp1(order 0) + mlp1(order 1), then A from the sum
+    float* f1 = tmp + std::size_t(kRowBlock) * w1p_;
+    for (int r0 = 0; r0 < n; r0 += kRowBlock) {
+      const int rows = std::min(kRowBlock, n - r0);
+      float* Fr = C + std::size_t(r0) * ldc_;
+      dense<kLRelu>(points + std::size_t(r0) * 4, 4, rows, 4, w1a_t_[0].data(), nv1, b1a_.data(), tmp, w1p_);
+      dense<kLRelu>(tmp, w1p_, rows, w1_, w1b_t_.data(), nv1, b1b_.data(), Fr, ldc_);
+      dense<kLRelu>(points + std::size_t(r0) * 4, 4, rows, 4, w1a_t_[1].data(), nv1, b1a_.data(), tmp, w1p_);
+      dense<kLRelu>(tmp, w1p_, rows, w1_, w1b_t_.data(), nv1, b1b_.data(), f1, w1p_);
+      for (int r = 0; r < rows; ++r)
+        for (int v = 0; v < nv1; ++v) {
+          float* d = Fr + std::size_t(r) * ldc_ + v * L;
+          vstore(d, vadd(vload(d), vload(f1 + std::size_t(r) * w1p_ + v * L)));
+        }
+      dense<kNone>(Fr, ldc_, rows, w1_, w2a_lt_.data(), nv2, b2a_.data(), Fr + w1p_, ldc_);
+    }
+    return;
+  }
   for (int o = 0; o < 2; ++o) {
     float* Fo = C + std::size_t(o) * (w1p_ + w2p_);
     float* Ao = Fo + w1p_;
@@ -899,7 +919,7 @@ NEFSAC_INLINE void h_dispatch(const float* const* rows, int m, int nv, const flo
 // else the chunk's rows at once with tiles across samples (F: 14 = 5 + 5 + 4 per sample, the 4-row tile at ~68%).
 bool NetworkScorer::flat_maxpool() const {
 #if defined(NEFSAC_TILE56)
-  const int rows = 2 * m_;
+  const int rows = orders_ * m_;
   return !bf16_ && rows % 5 != 0 && tile6_count(rows) == 0;
 #else
   return false;
@@ -916,9 +936,10 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
   float* U = U_.data();
   // Rows of the point cache are random accesses: prefetch them a little ahead of use.
   // off/len: the part of a cache row to fetch (floats): F rows for the pooling, A rows for the points.
+  const int no = orders_;
   auto prefetch_rows = [&](int off, int len, int s) {
     const int32_t* ix = idx + std::size_t(s) * m;
-    for (int o = 0; o < 2; ++o)
+    for (int o = 0; o < no; ++o)
       for (int i = 0; i < m; ++i) {
         const char* a = reinterpret_cast<const char*>(C + std::size_t(ix[i]) * ldc_ + o * (w1p_ + w2p_) + off);
         for (int b = 0; b < len * int(sizeof(float)); b += 64) __builtin_prefetch(a + b);
@@ -935,8 +956,8 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
     if (const int t = s - (S - kAheadA); t >= 0 && t < S) prefetch_rows(w1p_, w2p_, t);
     const float* rows[64];  // m <= 64 (NetworkWeights::check)
     for (int i = 0; i < m; ++i) rows[i] = C + std::size_t(ix[i]) * ldc_;
-    for (int o = 0; o < 2; ++o) {
-      float* g = G + std::size_t(2 * s + o) * w1p_;
+    for (int o = 0; o < no; ++o) {
+      float* g = G + std::size_t(no * s + o) * w1p_;
       if (o == 1)
         for (int i = 0; i < m; ++i) rows[i] += w1p_ + w2p_;
       pool_dispatch(rows, m, nv1, g);
@@ -952,7 +973,7 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
               reinterpret_cast<const uint16_t*>(w2a_rt_bf16_.data()), w2p_, P);
   else
 #endif
-    dense<kNone>(G, w1p_, 2 * S, w1_, w2a_rt_.data(), nv2, nullptr, P, w2p_);
+    dense<kNone>(G, w1p_, no * S, w1_, w2a_rt_.data(), nv2, nullptr, P, w2p_);
   // Per sample: h = LReLU(A_i + P) on 2m rows, mlp2's second layer, max over points and image orders.
   for (int s = 0; s < S; ++s) {
     const int32_t* ix = idx + std::size_t(s) * m;
@@ -979,21 +1000,21 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
       continue;
     }
 #endif
-    float* Hs = flat ? H + std::size_t(s) * 2 * m * w2p_ : H;  // flat: the chunk's rows, pooled after the loop
+    float* Hs = flat ? H + std::size_t(s) * no * m * w2p_ : H;  // flat: the chunk's rows, pooled after the loop
     {
       const float* rows[64];
       for (int i = 0; i < m; ++i) rows[i] = C + std::size_t(ix[i]) * ldc_ + w1p_;
-      for (int o = 0; o < 2; ++o) {
+      for (int o = 0; o < no; ++o) {
         if (o == 1)
           for (int i = 0; i < m; ++i) rows[i] += w1p_ + w2p_;
-        h_dispatch(rows, m, nv2, P + std::size_t(2 * s + o) * w2p_, Hs + std::size_t(o) * m * w2p_, w2p_);
+        h_dispatch(rows, m, nv2, P + std::size_t(no * s + o) * w2p_, Hs + std::size_t(o) * m * w2p_, w2p_);
       }
     }
-    if (!flat) dense_maxpool_lrelu(H, w2p_, 2 * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z + std::size_t(s) * w2p_);
+    if (!flat) dense_maxpool_lrelu(H, w2p_, no * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z + std::size_t(s) * w2p_);
   }
 #if defined(NEFSAC_TILE56)
   if (flat)
-    dense_maxpool_lrelu_flat(H, w2p_, S, 2 * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z, w2p_);
+    dense_maxpool_lrelu_flat(H, w2p_, S, no * m, w2_, w2b_t_.data(), nv2, b2b_.data(), Z, w2p_);
 #endif
 #if defined(NEFSAC_HAVE_BF16)
   if (bf16_) {
@@ -1055,7 +1076,7 @@ void NetworkScorer::set_points(const float* points, int n) {
   if (n < 0) throw std::invalid_argument("NetworkScorer::set_points: negative number of points");
   if (n > 0 && !points) throw std::invalid_argument("NetworkScorer::set_points: null points");
   cache_.resize(std::size_t(std::max(n, 1)) * ldc_);
-  cacheTmp_.resize(std::size_t(kRowBlock) * w1p_);
+  cacheTmp_.resize(std::size_t(2) * kRowBlock * w1p_);  // a point-symmetric model's second order: upper half
   n_ = n;
   if (n > 0) compute_point_cache(points, n, cache_.data(), cacheTmp_.data());
 }

@@ -51,6 +51,7 @@ class DistillConfig:
     seed: int = 0
     threads: int = 1
     copy_mlp1: bool = True         # start the student's mlp1 from the teacher's (same width1 only)
+    point_symmetric: bool = False  # the point-symmetric student (NeFSACNet(point_symmetric=True)): half the work
 
 
 @dataclass
@@ -119,7 +120,7 @@ def _load_teacher(name_or_path: str):
     from ..filter import SampleFilter  # noqa: PLC0415
     from .model import NeFSACNet  # noqa: PLC0415
     filt = SampleFilter.load(name_or_path)
-    return filt, NeFSACNet.from_arrays(filt.arrays, filt.sample_size)
+    return filt, NeFSACNet.from_arrays(filt.arrays, filt.sample_size, point_symmetric=filt.point_symmetric)
 
 
 def distill(teacher, inputs: np.ndarray, config: DistillConfig = DistillConfig(), log=print) -> DistillResult:
@@ -133,7 +134,7 @@ def distill(teacher, inputs: np.ndarray, config: DistillConfig = DistillConfig()
     rng = np.random.default_rng(cfg.seed)
     zt, lt = teacher_outputs(teacher, inputs)
     m = inputs.shape[1]
-    student = NeFSACNet(m, cfg.width1, cfg.width2, cfg.width_head)
+    student = NeFSACNet(m, cfg.width1, cfg.width2, cfg.width_head, point_symmetric=cfg.point_symmetric)
     with torch.no_grad():
         student.aggr_weights.copy_(teacher.aggr_weights.detach())
         if cfg.copy_mlp1 and cfg.width1 == teacher.width1:
@@ -199,6 +200,7 @@ def export_student(result: DistillResult, path, teacher_filter, config: DistillC
     net = result.model
     meta = {"problem": teacher_filter.problem, "input_normalization": teacher_filter.input_normalization,
             "widths": {"width1": net.width1, "width2": net.width2, "width_head": net.width_head},
+            "point_symmetric": bool(net.point_symmetric),
             "training": {"distilled_from": Path(teacher_filter.path).stem if teacher_filter.path else "arrays",
                          "config": asdict(config), "steps": result.steps, "seconds": round(result.seconds, 1),
                          "val_loss": result.val_loss, "val_top40_overlap": result.val_top_overlap,
@@ -222,6 +224,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--point-symmetric", action="store_true",
+                    help="the point-symmetric student: mlp1 summed over both image orders, one pass (half the work)")
     a = ap.parse_args(argv)
     tf, teacher = _load_teacher(a.teacher)
     t0 = time.time()
@@ -229,7 +233,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     X = distill_inputs(recs, tf.problem, a.samples_per_pair, seed=a.seed)
     print(f"{len(recs)} pairs, {len(X)} samples ({time.time() - t0:.0f} s)")
     cfg = DistillConfig(width2=a.width2, width_head=a.width_head, minutes=a.minutes, max_steps=a.max_steps, lr=a.lr,
-                        seed=a.seed, threads=a.threads)
+                        seed=a.seed, threads=a.threads, point_symmetric=a.point_symmetric)
     res = distill(teacher, X, cfg)
     sources: Dict[str, int] = {}
     for r in recs:

@@ -12,6 +12,10 @@ Same architecture and parameter names as the authors' model (Cavalli et al., ECC
     log_score = sum_i aggr_weights[i] * log_sigmoid(logit_i)
 
 LeakyReLU slope 0.01. Default widths (32, 64, 32) give 11,718 parameters.
+
+``point_symmetric=True`` (beyond the paper; the distilled F students): the swap per correspondence instead,
+``f_i = mlp1(x_i) + mlp1(swap(x_i))``, then one pass of pool, mlp2 and max: the same arrays, invariant by
+construction, half the per-sample arithmetic (``point_symmetric`` in the weight file's ``__meta__``).
 """
 from __future__ import annotations
 
@@ -58,7 +62,8 @@ class NeFSACNet(nn.Module):
     (the paper does not propagate the aggregate loss into the branches).
     """
 
-    def __init__(self, sample_size: Optional[int] = 5, width1: int = 32, width2: int = 64, width_head: int = 32):
+    def __init__(self, sample_size: Optional[int] = 5, width1: int = 32, width2: int = 64, width_head: int = 32,
+                 point_symmetric: bool = False):
         super().__init__()
         if sample_size is not None and int(sample_size) < 1:
             raise ValueError(f"sample_size must be positive, got {sample_size}")
@@ -67,6 +72,7 @@ class NeFSACNet(nn.Module):
                 raise ValueError(f"{name} must be positive, got {w}")
         self.sample_size = None if sample_size is None else int(sample_size)
         self.width1, self.width2, self.width_head = int(width1), int(width2), int(width_head)
+        self.point_symmetric = bool(point_symmetric)
         self.mlp1 = _MLP(4, self.width1, self.width1)
         self.mlp2 = _MLP(2 * self.width1, self.width2, self.width2)
         self.mlp_fin = _MLP(self.width2, self.width_head, 3, final_act=False)
@@ -83,7 +89,12 @@ class NeFSACNet(nn.Module):
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """Image-swap-invariant sample feature (B, width2)."""
-        return torch.maximum(self.extract(x), self.extract(x.index_select(-1, self._swap)))
+        xs = x.index_select(-1, self._swap)
+        if self.point_symmetric:
+            f = self.mlp1(x) + self.mlp1(xs)
+            g = f.max(dim=1, keepdim=True).values.expand_as(f)
+            return self.mlp2(torch.cat([f, g], dim=-1)).max(dim=1).values
+        return torch.maximum(self.extract(x), self.extract(xs))
 
     def forward(self, x: torch.Tensor, detach_branches: bool = False) -> Tuple[torch.Tensor, torch.Tensor]:
         if x.ndim != 3 or x.shape[-1] != 4 or (self.sample_size is not None and x.shape[1] != self.sample_size):
@@ -103,9 +114,11 @@ class NeFSACNet(nn.Module):
         return {k: sd[k].detach().cpu().to(torch.float32).numpy().copy() for k in ARRAY_KEYS}
 
     @classmethod
-    def from_arrays(cls, arrays: Mapping[str, Any], sample_size: Optional[int] = None) -> "NeFSACNet":
+    def from_arrays(cls, arrays: Mapping[str, Any], sample_size: Optional[int] = None,
+                    point_symmetric: bool = False) -> "NeFSACNet":
         """Build from the 13 arrays (reference key names; widths inferred from the shapes). ``sample_size``
-        defaults to ``arrays['__meta__']['sample_size']`` when present (an npz of ours), else None (any m)."""
+        defaults to ``arrays['__meta__']['sample_size']`` when present (an npz of ours), else None (any m);
+        ``point_symmetric`` likewise (the meta's, when an ``__meta__`` is given)."""
         missing = [k for k in ARRAY_KEYS if k not in arrays]
         if missing:
             raise ValueError(f"from_arrays: missing arrays {missing}")
@@ -115,10 +128,11 @@ class NeFSACNet(nn.Module):
             meta = arrays["__meta__"]
             meta = json.loads(str(np.asarray(meta)[()])) if not isinstance(meta, Mapping) else meta
             sample_size = meta.get("sample_size")
+            point_symmetric = bool(meta.get("point_symmetric", point_symmetric))
         w1 = int(np.shape(arrays["mlp1.layers.0.weight"])[0])
         w2 = int(np.shape(arrays["mlp2.layers.0.weight"])[0])
         wh = int(np.shape(arrays["mlp_fin.layers.0.weight"])[0])
-        net = cls(sample_size, w1, w2, wh)
+        net = cls(sample_size, w1, w2, wh, point_symmetric=point_symmetric)
         sd = net.state_dict()
         new_sd = {}
         for k in ARRAY_KEYS:

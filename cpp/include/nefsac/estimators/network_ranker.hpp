@@ -19,7 +19,7 @@ class NetworkRankerFactory final : public RankerFactory {
   void release(SampleRanker* r) override;
   // Predicted cost of make() for n points and of scoring one sample, in seconds (used by the adaptive rule before
   // its own measurements). Per sample: a + b x the cached path's multiply-adds (2 image orders x (w2 w1 + m w2^2)
-  // + wh w2 + 3 wh), a and b fitted to bench/results/filter_speed.md (the reference and the distilled models,
+  // + wh w2 + 3 wh; one order for a point-symmetric model, whose a is half: a is per pass), a and b fitted to bench/results/filter_speed.md (the reference and the distilled models,
   // 4.9k-63.6k multiply-adds): float32 0.104 us + 13.8 ps per multiply-add, bfloat16 0.088 us + 5.4 ps; within
   // 10-25% of the measured cost of all four shipped models. Builds without AVX-512 (8-lane kernels): 0.11 us +
   // 26 ps, fitted to bench/results/filter_speed_zen3_s18.md (AVX2; session 17's kernels: 0.13 us + 36.7 ps). Setup: ~0.05-0.085 us per point measured

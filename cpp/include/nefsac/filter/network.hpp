@@ -10,6 +10,11 @@
 //   log_score = sum_j aggr_j * log_sigmoid(l_j)                        (score = prod_j sigmoid(l_j)^aggr_j)
 // LReLU has slope 0.01.
 //
+// Point-symmetric variant (NetworkWeights::point_symmetric; beyond the paper, for distilled students): the
+// image swap is absorbed per correspondence, f_i = mlp1(x1, y1, x2, y2) + mlp1(x2, y2, x1, y1), and one pass of
+// the rest follows (g, y_i, e as above, z = e): image-swap invariant by construction, at half the per-sample work
+// of the two passes (one pooled row, m rows of mlp2's second layer instead of 2m), and half the point cache.
+//
 // Input conventions (the weights decide, nothing is normalised here): essential-matrix models take camera
 // coordinates (K^-1 applied to pixels); fundamental-matrix models take each image's pixels mapped to [-1, 1] by
 // that image's own width and height (x' = 2x/W - 1, y' = 2y/H - 1).
@@ -44,6 +49,7 @@ struct NetworkWeights {
   std::vector<float> mlp2_w0, mlp2_b0, mlp2_w1, mlp2_b1;  // [width2, 2*width1], [width2], [width2, width2], [width2]
   std::vector<float> fin_w0, fin_b0, fin_w1, fin_b1;      // [width_head, width2], [width_head], [3, width_head], [3]
   float aggr[3] = {1.f, 1.f, 1.f};                        // branch exponents of the score
+  bool point_symmetric = false;  // f_i summed over both image orders, one pass (see the top of this file)
 
   // Throws std::invalid_argument with a message naming the offending array on wrong sizes, non-positive or
   // absurd widths / sample size, or non-finite values.
@@ -84,8 +90,8 @@ enum class NetworkPrecision { Float32, BFloat16 };
 // bit for bit).
 class NetworkScorer {
  public:
-  // calls w.check(). BFloat16 where unsupported (neither AMX-BF16 nor AVX512-BF16, or width2 > 64) computes in
-  // Float32: precision() tells which one is used.
+  // calls w.check(). BFloat16 where unsupported (neither AMX-BF16 nor AVX512-BF16, or width2 > 64, or a
+  // point-symmetric model) computes in Float32: precision() tells which one is used.
   explicit NetworkScorer(const NetworkWeights& w, NetworkPrecision precision = NetworkPrecision::Float32);
   int sample_size() const { return m_; }
   NetworkPrecision precision() const { return bf16_ ? NetworkPrecision::BFloat16 : NetworkPrecision::Float32; }
@@ -115,11 +121,13 @@ class NetworkScorer {
   bool flat_maxpool() const;  // mlp2's second layer over a chunk's rows at once (network.cpp)
 
   int m_, w1_, w2_, wh_;      // sample size and true widths
+  int orders_ = 2;            // image orders evaluated per sample: 2, or 1 for a point-symmetric model
   int w1p_, w2p_, whp_;       // widths padded to the vector length (zero weights / biases in the padding)
   float aggr_[3];
   // Transposed, padded weights: WT[k * ld + out].
   detail::FloatBuffer w1a_t_[2], b1a_, w1b_t_, b1b_, w2a_lt_, w2a_rt_, b2a_, w2b_t_, b2b_, wfa_t_, bfa_, wfb_, bfb_;
-  // Point cache (set_points): per point [f(o=0) | A(o=0) | f(o=1) | A(o=1)], ldc_ floats.
+  // Point cache (set_points): per point [f(o=0) | A(o=0) | f(o=1) | A(o=1)], ldc_ floats ([f | A] with f summed
+  // over the orders for a point-symmetric model).
   int n_ = 0, ldc_ = 0;
   detail::FloatBuffer cache_, cacheTmp_;
   // Per-chunk scratch.

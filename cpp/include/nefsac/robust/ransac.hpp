@@ -95,7 +95,7 @@ constexpr int64_t kScoreBoundKeep = 32;
 // (budget-bound). For E at 20: synthetic 0.3 models 372 / 292 / 375 -> 504 / 354 / 578, driving AUC@10 -1.0.
 // While all-inlier samples are scarce (no model yet, or the best model's termination count over
 // kScarceCountFactor x max_iterations: p_r under ~7e-5 for E at confidence 0.999) and an unfiltered sample costs
-// over kScarceCostRatio scores, a batch keeps k = kScarceKeep and its rate N / k doubles from kAdaptiveRate with
+// over Problem::kScarceCostRatio scores, a batch keeps k = kScarceKeep and its rate N / k doubles from kAdaptiveRate with
 // each batch up to kScarceRate (the first batch is the same small probe), instead of k doubling at rate 40 (down to
 // 20 at k = 500 of 10,000). Where a batch holds few all-inlier samples, the trained filters still put them far up:
 // E synthetic scenes at inlier ratio 0.1 (p_r ~1e-5), share of the all-inlier samples among 300,000 scored found in
@@ -133,7 +133,8 @@ constexpr int64_t kScarceKeep = 64;
 // KITTI 06 hard -2%; but photo scenes, whose budget-bound runs need the deep batches' hits, lost AUC@10 on the
 // benchmark's pairs in two runs of two (91.9 / 92.2 -> 87.4 / 89.5 at the same time), and -1.4 on average over four
 // validation runs. Not kept.
-constexpr double kScarceCostRatio = 8.0;
+// The ratio is the Problem's kScarceCostRatio (estimators/*.cpp): E 8, F 16 since session 20 (F's point-symmetric
+// students score at about half the two-pass students' cost, which at 8 put F's hard pairs in the scarce regime).
 constexpr int64_t kScarceCountFactor = 10;
 // Samples drawn unfiltered before the first decision. The prediction below never filters when the remaining
 // work is only the min_iterations floor, so easy pairs stay unfiltered however early the decision comes.
@@ -440,7 +441,7 @@ class Ransac {
         // rate allows (at most kFilterBatchGain) rather than the prior Problem::kFilterPriorGain.
         const double unit = examined_count_ > 0 ? budget_seconds() / double(opt_.max_iterations) : c_sample;
         const bool scarce = (!have || uncapped_needed_ > kScarceCountFactor * opt_.max_iterations) &&
-                            unit > kScarceCostRatio * c_score;
+                            unit > Problem::kScarceCostRatio * c_score;
         // Uniform base: the batches after the first are drawn half from the correspondences' votes
         // (RankedSampler::set_guided): at inlier ratio 0.1 a uniform batch of 10,000 holds ~0.1 all-inlier
         // samples. Beyond scarcity where the Problem asks (kGuideBeyondScarce: F) and once a model is known: at
