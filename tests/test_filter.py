@@ -436,8 +436,10 @@ def test_bf16_precision_ranks_like_fp32():
         pytest.skip("neither AMX-BF16 nor AVX512-BF16 on this machine: the fallback is what runs")
     rng = np.random.default_rng(5)
     # the full-width models and the distilled ones (widths 32/32/32 and 32/16/16: padded differently for the tiles)
+    # a point-symmetric model (F_driving_fast since session 20) computes in float32 whatever it is asked
+    assert SampleFilter.load("F_driving_fast", precision="bf16").precision == "fp32"
     for name, m in (("E_driving", 5), ("F_driving", 7), ("E_driving_fast", 5), ("E_photo_fast", 5),
-                    ("F_driving_fast", 7)):
+                    ("F_driving_2pass", 7)):
         f32 = SampleFilter.load(name)
         f16 = SampleFilter.load(name, precision="bf16")
         assert f16.precision == "bf16" and SampleFilter.load(name, precision="auto").precision == "bf16"
@@ -491,6 +493,12 @@ def test_short_names_take_the_distilled_fast_models():
         f = SampleFilter.load(domain, problem=problem)
         assert f.path.name == f"{problem}_{domain}_fast.npz"
         assert f.widths == {"width1": 32, "width2": 16, "width_head": 16}
+        # F_driving_fast is point-symmetric since session 20 (one pass); its two-pass predecessor is F_driving_2pass
+        assert f.point_symmetric == (problem == "F" and domain == "driving")
+        if problem == "F" and domain == "driving":
+            two = SampleFilter.load("F_driving_2pass")
+            assert not two.point_symmetric and two.widths == f.widths
+            assert two.meta["training"]["distilled_from"] == "F_driving"
         if problem == "E":
             w32 = SampleFilter.load(f"E_{domain}_w32")
             assert w32.widths == {"width1": 32, "width2": 32, "width_head": 32}

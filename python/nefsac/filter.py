@@ -31,8 +31,9 @@ Model names accepted by :meth:`SampleFilter.load`
    photo collections; widths 32/64/32), and ``E_driving_fast``, ``E_photo_fast``, ``F_driving_fast`` and
    ``F_photo_fast`` (32/16/16; since session 19 for E), each distilled from the model of its name
    (:mod:`nefsac.train.distill`: about the same share of all-inlier samples at the top of the ranking for 12x /
-   13x fewer multiply-adds per sample); ``E_driving_w32``, ``E_photo_w32`` (32/32/32) are the E students before
-   session 19. ``load("driving", problem="E")`` is shorthand for ``E_driving_fast``
+   13x fewer multiply-adds per sample; ``F_driving_fast`` point-symmetric since session 20, 24x, see below);
+   ``E_driving_w32``, ``E_photo_w32`` (32/32/32) are the E students before session 19, ``F_driving_2pass`` the
+   two-pass F driving student before session 20. ``load("driving", problem="E")`` is shorthand for ``E_driving_fast``
    (``<problem>_<domain>`` where no ``_fast`` file is installed); the estimators'
    ``filter="driving"`` resolves the same way. :func:`available_models` lists what is installed;
 3. the authors' pretrained models, ``reference_E_kitti``, ``reference_E_phototourism``, ``reference_F_kitti``,
@@ -63,7 +64,7 @@ A NumPy ``.npz`` (written by :func:`save_weights`, read with ``allow_pickle=Fals
 
   Unknown extra keys are preserved. Readers reject a larger ``format_version``.
 
-``point_symmetric: true`` (beyond the paper; our distilled ``*_fast`` F students since session 20) marks the
+``point_symmetric: true`` (beyond the paper; ``F_driving_fast`` since session 20) marks the
 point-symmetric variant of the same arrays: each correspondence's mlp1 feature is summed over both image orders,
 ``f_i = mlp1(x1, y1, x2, y2) + mlp1(x2, y2, x1, y1)``, and one pass of the rest follows (pool, mlp2, max, head),
 instead of two passes maxed at the end: image-swap invariant by construction, at half the per-sample arithmetic

@@ -77,7 +77,8 @@ class RansacOptions:
         filter_precision: arithmetic of the network's bulk layer inside the estimator: 'fp32', 'bf16' (bfloat16
             inputs, float32 sums, on the AMX tile unit or with AVX512-BF16's dot products; 1.3-3x faster
             scoring, the same ranking within noise; ValueError where the machine has neither) or 'auto' (bf16 where
-            available). Default 'auto'.
+            available). A point-symmetric model (F's shipped students since session 20) always runs in fp32.
+            Default 'auto'.
     """
 
     threshold: float = 1.0
