@@ -142,6 +142,7 @@ def test_point_symmetric_model_matches_numpy_forward_and_is_invariant(problem, w
     arrays = random_arrays(8, **widths)
     filt = SampleFilter(arrays, {"problem": problem, "point_symmetric": True})
     assert filt.point_symmetric and filt._native.point_symmetric and filt.precision == "fp32"
+    assert "point_symmetric=True" in repr(filt) and "point_symmetric" not in repr(make_filter(problem))
     m = filt.sample_size
     rng = np.random.default_rng(4)
     x = rng.uniform(-1, 1, (61, m, 4)).astype(np.float32)

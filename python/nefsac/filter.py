@@ -486,7 +486,8 @@ class SampleFilter:
 
     def __repr__(self) -> str:
         src = f", path={str(self.path)!r}" if self.path else ""
-        return f"SampleFilter(problem={self.problem!r}, sample_size={self.sample_size}{src})"
+        sym = ", point_symmetric=True" if self.point_symmetric else ""
+        return f"SampleFilter(problem={self.problem!r}, sample_size={self.sample_size}{sym}{src})"
 
     # --- scoring ----------------------------------------------------------------------------------------------
     def _samples(self, samples) -> np.ndarray:

@@ -915,8 +915,9 @@ NEFSAC_INLINE void h_dispatch(const float* const* rows, int m, int nv, const flo
 }
 }  // namespace
 
-// A sample's 2m rows of mlp2's second layer in whole register tiles (5 and 6 rows) where they split so (E: 10),
-// else the chunk's rows at once with tiles across samples (F: 14 = 5 + 5 + 4 per sample, the 4-row tile at ~68%).
+// A sample's 2m rows of mlp2's second layer (m for a point-symmetric model) in whole register tiles (5 and 6 rows)
+// where they split so (E: 10, or 5), else the chunk's rows at once with tiles across samples (F: 14 = 5 + 5 + 4 per
+// sample, the 4-row tile at ~68%; or 7).
 bool NetworkScorer::flat_maxpool() const {
 #if defined(NEFSAC_TILE56)
   const int rows = orders_ * m_;
@@ -974,7 +975,8 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
   else
 #endif
     dense<kNone>(G, w1p_, no * S, w1_, w2a_rt_.data(), nv2, nullptr, P, w2p_);
-  // Per sample: h = LReLU(A_i + P) on 2m rows, mlp2's second layer, max over points and image orders.
+  // Per sample: h = LReLU(A_i + P) on orders x m rows (2m; m for a point-symmetric model), mlp2's second layer,
+  // max over points and image orders.
   for (int s = 0; s < S; ++s) {
     const int32_t* ix = idx + std::size_t(s) * m;
     if (s + kAheadA < S) prefetch_rows(w1p_, w2p_, s + kAheadA);

@@ -104,7 +104,7 @@ class NetworkScorer {
   void score_samples(const float* samples, int B, float* log_score, float* branches);
 
   // Cached path for the RANSAC loop: set the n correspondences once, (n, 4) float32 in the input convention
-  // (allocates the cache: ~(width1 + width2) * 2 floats per point) ...
+  // (allocates the cache: ~(width1 + width2) * 2 floats per point, half that for a point-symmetric model) ...
   void set_points(const float* points, int n);
   int num_points() const { return n_; }
   // ... then score B index tuples, (B, m) int32 indices into those points. Throws std::out_of_range on an index
