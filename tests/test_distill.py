@@ -58,6 +58,8 @@ def test_point_symmetric_student_exports_and_scores_as_torch(tmp_path):
     cfg = DistillConfig(width2=16, width_head=16, max_steps=40, batch_size=128, point_symmetric=True)
     res = distill(teacher, X, cfg, log=lambda *_: None)
     assert res.model.point_symmetric and res.steps == 40
+    np.testing.assert_allclose(res.model.aggr_weights.detach().numpy(), teacher.aggr_weights.detach().numpy(),
+                               rtol=1e-6)  # the teacher's exponents, copied and frozen
     path = export_student(res, tmp_path / "sym.npz", tf, cfg)
     f = SampleFilter.load(path)
     assert f.point_symmetric and f.meta["point_symmetric"] is True

@@ -2,7 +2,6 @@
 exactly the public functions the built module has, with the same parameter names (regenerate with
 ``python -m nanobind.stubgen -m nefsac._core -o python/nefsac/_core.pyi`` after changing a binding)."""
 import ast
-import inspect
 from pathlib import Path
 
 import pytest
@@ -24,15 +23,13 @@ def test_stub_lists_the_public_native_functions():
     public = sorted(n for n in dir(_core) if not n.startswith("_") and callable(getattr(_core, n)))
     assert sorted(stub) == public
     for name, params in stub.items():
-        sig = getattr(_core, name).__nb_signature__[0][0] if hasattr(getattr(_core, name), "__nb_signature__") else ""
+        sig = getattr(_core, name).__nb_signature__[0][0]  # nanobind's own signature of the built function
         for p in params:
-            assert p in sig or not sig, (name, p, sig)
+            assert f"{p}:" in sig, (name, p, sig)
 
 
-def test_stub_matches_a_fresh_stubgen(tmp_path):
+def test_stub_matches_a_fresh_stubgen():
     stubgen = pytest.importorskip("nanobind.stubgen")
-    out = tmp_path / "_core.pyi"
     sg = stubgen.StubGen(_core)
     sg.put(_core)
-    out.write_text(sg.get())
-    assert _stub_functions(out.read_text()) == _stub_functions(STUB.read_text())
+    assert _stub_functions(sg.get()) == _stub_functions(STUB.read_text())
