@@ -125,3 +125,42 @@ def test_concurrent_python_threads_are_safe(pairs):
         t.join()
     assert not errors, errors[:5]
     assert all(r is not None for r in results)
+
+
+def test_filtered_calls_independent_of_earlier_calls_on_the_thread():
+    """Each thread keeps its last network ranker and batch buffers for the next filtered call (session 21): a call's
+    result must not depend on what ran before it on that thread. The same calls, each on a fresh thread (nothing
+    kept), against one thread running them back to back with other models, problems, point counts and batch
+    sizes in between."""
+    fd, fp, ed = (SampleFilter.load(n, problem=p) for n, p in (("driving", "F"), ("photo", "F"), ("driving", "E")))
+    p1 = synthetic.make_pair(kind="driving", n=900, inlier_ratio=0.35, noise_px=0.7, seed=3)
+    p2 = synthetic.make_pair(kind="photo", n=400, inlier_ratio=0.4, noise_px=0.7, seed=4)
+    p3 = synthetic.make_pair(kind="driving", n=700, inlier_ratio=0.35, noise_px=0.7, seed=5)
+    base = dict(sampler="uniform", filter_mode="fixed", threshold=1.0, max_iterations=3000)
+
+    def f_call(p, flt, **kw):
+        return lambda: nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2,
+                                                   filter=flt, **{**base, **kw})
+
+    def e_call(p, flt, **kw):
+        return lambda: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter=flt, **{**base, **kw})
+
+    p4 = synthetic.make_pair(kind="photo", n=500, inlier_ratio=0.35, noise_px=0.7, seed=6)
+    # consecutive calls with one model and other points (the kept ranker reused), then other models and sizes
+    calls = [f_call(p1, fd), f_call(p2, fd), f_call(p2, fp, filter_batch=3000, filter_keep=100), f_call(p1, fp),
+             e_call(p3, ed), e_call(p4, ed, filter_batch=20000, filter_keep=400), f_call(p1, fd), e_call(p3, ed)]
+
+    def sig(r):
+        return signature(r) + str((r.stats["samples_scored"], r.stats["filter_batches"])).encode()
+
+    fresh = []
+    for c in calls:
+        out = {}
+        t = threading.Thread(target=lambda: out.update(r=c()))
+        t.start()
+        t.join()
+        fresh.append(sig(out["r"]))
+    again = [sig(c()) for c in calls]
+    assert len(set(fresh)) >= 6  # the calls differ from each other (the checks below can fail)
+    differing = [i for i in range(len(calls)) if fresh[i] != again[i]]
+    assert not differing, f"calls {differing} changed with what ran before them on the thread"

@@ -2,6 +2,7 @@
 #include <algorithm>
 #include <cmath>
 #include <set>
+#include <vector>
 
 #include "check.hpp"
 #include "nefsac/robust/rng.hpp"
@@ -181,6 +182,72 @@ TEST_CASE("guided batches draw from the votes: more all-inlier samples, base sam
   // some of the examined samples hold outliers even though guided ones rarely do).
   for (int it = 0; it < k; ++it) { rs.next(rng, idx); base_like += 1 - all_inlier(idx, m, n_in); }
   CHECK(base_like >= k / 4);
+}
+
+namespace {
+// Draws `count` samples from a fresh RankedSampler (batch N, keep k, guided on) over n points.
+std::vector<int> ranked_draws(int n, int m, int N, int k, int count, uint64_t seed) {
+  UniformSampler base(n, m);
+  InlierCountRanker rk(m, n / 5);
+  RankedSampler rs(&base, &rk, N, k);
+  rs.set_guided(true, n);
+  Rng rng(seed);
+  std::vector<int> out(size_t(count) * m);
+  for (int it = 0; it < count; ++it) rs.next(rng, &out[size_t(it) * m]);
+  return out;
+}
+}  // namespace
+
+TEST_CASE("ranked samplers reuse the thread's batch buffers without carrying anything over") {
+  // A RankedSampler takes the thread's spare batch buffers and hands its own back at destruction: a sampler's
+  // draws must not depend on the samplers before it (other sample sizes, larger and smaller batches).
+  const std::vector<int> a = ranked_draws(300, 7, 500, 40, 400, 3);
+  const std::vector<int> b = ranked_draws(900, 5, 4000, 100, 300, 4);  // larger batch, smaller m
+  const std::vector<int> f = ranked_draws(900, 7, 4000, 100, 300, 4);  // the same batch, larger m
+  const std::vector<int> c = ranked_draws(300, 7, 500, 40, 400, 3);
+  const std::vector<int> d = ranked_draws(50, 9, 100, 10, 200, 5);     // smaller batch, larger m
+  const std::vector<int> e = ranked_draws(300, 7, 500, 40, 400, 3);
+  CHECK(a == c);
+  CHECK(a == e);
+  CHECK(a != b);
+  CHECK(b == ranked_draws(900, 5, 4000, 100, 300, 4));
+  CHECK(d == ranked_draws(50, 9, 100, 10, 200, 5));
+  CHECK(f == ranked_draws(900, 7, 4000, 100, 300, 4));
+  for (size_t i = 0; i < d.size(); ++i) CHECK(d[i] >= 0 && d[i] < 50);
+}
+
+TEST_CASE("uniform batches follow the documented mapping for every sample size") {
+  // next_batch: each 64-bit draw gives two 32-bit variates (high half first), each mapped by Lemire's
+  // multiply-shift with rejection below 2^32 mod n; a duplicate within the sample is redrawn. m = 5 and 7 run
+  // compile-time-sized code, other m the generic loop: all must match this reference.
+  for (int m : {2, 5, 6, 7, 8}) {
+    const int n = 37, count = 300;
+    UniformSampler s(n, m);
+    Rng r1(21), r2(21);
+    std::vector<int> got(size_t(count) * m);
+    s.next_batch(r1, got.data(), count);
+    std::vector<int> ref(size_t(count) * m);
+    const uint32_t t = uint32_t(-uint32_t(n)) % uint32_t(n);
+    uint64_t word = 0;
+    bool half = false;
+    for (int b = 0; b < count; ++b)
+      for (int i = 0; i < m; ++i)
+        for (;;) {
+          uint32_t x;
+          if (half) { x = uint32_t(word); half = false; }
+          else { word = r2.next(); x = uint32_t(word >> 32); half = true; }
+          const uint64_t mm = uint64_t(x) * uint32_t(n);
+          if (uint32_t(mm) < t) continue;
+          const int c = int(mm >> 32);
+          if (std::find(ref.begin() + size_t(b) * m, ref.begin() + size_t(b) * m + i, c) !=
+              ref.begin() + size_t(b) * m + i)
+            continue;
+          ref[size_t(b) * m + i] = c;
+          break;
+        }
+    CHECK_MSG(got == ref, "m = %d", m);
+    CHECK(r1.next() == r2.next());  // and the generator advanced by as many draws
+  }
 }
 
 TEST_CASE("SPRT design and adaptation") {

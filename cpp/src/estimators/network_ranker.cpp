@@ -1,6 +1,8 @@
 #include "nefsac/estimators/network_ranker.hpp"
 
 #include <algorithm>
+#include <cstring>
+#include <memory>
 #include <stdexcept>
 #include <vector>
 
@@ -8,12 +10,29 @@
 
 namespace nefsac {
 namespace {
+bool same_floats(const std::vector<float>& a, const std::vector<float>& b) {
+  return a.size() == b.size() && (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0);
+}
+bool same_weights(const NetworkWeights& a, const NetworkWeights& b) {
+  return a.sample_size == b.sample_size && a.width1 == b.width1 && a.width2 == b.width2 &&
+         a.width_head == b.width_head && a.point_symmetric == b.point_symmetric &&
+         std::memcmp(a.aggr, b.aggr, sizeof(a.aggr)) == 0 && same_floats(a.mlp1_w0, b.mlp1_w0) &&
+         same_floats(a.mlp1_b0, b.mlp1_b0) && same_floats(a.mlp1_w1, b.mlp1_w1) && same_floats(a.mlp1_b1, b.mlp1_b1) &&
+         same_floats(a.mlp2_w0, b.mlp2_w0) && same_floats(a.mlp2_b0, b.mlp2_b0) && same_floats(a.mlp2_w1, b.mlp2_w1) &&
+         same_floats(a.mlp2_b1, b.mlp2_b1) && same_floats(a.fin_w0, b.fin_w0) && same_floats(a.fin_b0, b.fin_b0) &&
+         same_floats(a.fin_w1, b.fin_w1) && same_floats(a.fin_b1, b.fin_b1);
+}
+
 class NetworkRanker final : public SampleRanker {
  public:
   NetworkRanker(const NetworkWeights& w, NetworkPrecision p, const std::vector<float>& points, int n)
-      : scorer_(w, p) {
-    scorer_.set_points(points.data(), n);
+      : scorer_(w, p), weights_(w), precision_(p) {
+    set_points(points, n);
   }
+  // Whether this ranker computes what a new one from (w, p) would: the same weights, bit for bit.
+  bool same(const NetworkWeights& w, NetworkPrecision p) const { return p == precision_ && same_weights(w, weights_); }
+  void set_points(const std::vector<float>& points, int n) { scorer_.set_points(points.data(), n); }
+  std::size_t bytes() const { return scorer_.memory_bytes(); }
   void score(const int* idx, int B, float* scores) override {
     static_assert(sizeof(int) == sizeof(int32_t), "indices are passed as int32");
     scorer_.score_indices(reinterpret_cast<const int32_t*>(idx), B, scores, nullptr);
@@ -21,7 +40,17 @@ class NetworkRanker final : public SampleRanker {
 
  private:
   NetworkScorer scorer_;
+  NetworkWeights weights_;
+  NetworkPrecision precision_;
 };
+
+// The last released ranker of this thread, kept for the next make() with the same weights and precision (the
+// bindings build a factory per call, from the SampleFilter's weights): a new one costs its weights' layout and
+// fresh scratch and point-cache pages, whose page faults were 2% of a filtered F run on 1,000 points (synthetic
+// driving scenes at 0.3, paired, session 21). set_points recomputes the whole cache, so nothing carries over
+// between calls (tests/test_threads.py).
+thread_local std::unique_ptr<NetworkRanker> t_spare;
+constexpr std::size_t kSpareMaxBytes = std::size_t(16) << 20;  // larger ones (huge point sets) are freed
 
 // Scale of one image to [-1, 1]: x' = 2 x / W - 1 (bounding box of the points when W, H are unknown).
 void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int W, int H, double* sx, double* sy) {
@@ -80,9 +109,19 @@ SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInp
       pts[4 * i + 2] = float(d.x2[i] * sx2 - 1.0); pts[4 * i + 3] = float(d.y2[i] * sy2 - 1.0);
     }
   }
+  if (t_spare && t_spare->same(weights_, precision_)) {
+    std::unique_ptr<NetworkRanker> r = std::move(t_spare);
+    r->set_points(pts, d.n);
+    return r.release();
+  }
   return new NetworkRanker(weights_, precision_, pts, d.n);
 }
 
-void NetworkRankerFactory::release(SampleRanker* r) { delete r; }
+void NetworkRankerFactory::release(SampleRanker* r) {
+  auto* nr = static_cast<NetworkRanker*>(r);  // made by make()
+  if (!nr) return;
+  if (nr->bytes() > kSpareMaxBytes) { delete nr; return; }
+  t_spare.reset(nr);  // frees the previous spare, if any
+}
 
 }  // namespace nefsac

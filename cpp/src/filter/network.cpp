@@ -1074,6 +1074,16 @@ void NetworkScorer::score_chunk(const int32_t* idx, int S, const float* C, float
       for (int j = 0; j < 3; ++j) branches[std::size_t(s) * 3 + j] = BR[j * Sp + s];
 }
 
+std::size_t NetworkScorer::memory_bytes() const {
+  std::size_t floats = 0;
+  for (const detail::FloatBuffer* b :
+       {&w1a_t_[0], &w1a_t_[1], &b1a_, &w1b_t_, &b1b_, &w2a_lt_, &w2a_rt_, &b2a_, &w2b_t_, &b2b_, &wfa_t_, &bfa_, &wfb_,
+        &bfb_, &cache_, &cacheTmp_, &G_, &P_, &H_, &Z_, &U_, &Lg_, &LS_, &BR_, &locCache_, &locTmp_, &w2b_bf16_,
+        &w2a_rt_bf16_, &wfa_bf16_, &Hb_, &Gb_, &Zb_, &tileScratch_, &Uf_})
+    floats += b->size();
+  return floats * sizeof(float) + locIdx_.capacity() * sizeof(int32_t);
+}
+
 void NetworkScorer::set_points(const float* points, int n) {
   if (n < 0) throw std::invalid_argument("NetworkScorer::set_points: negative number of points");
   if (n > 0 && !points) throw std::invalid_argument("NetworkScorer::set_points: null points");
@@ -1088,11 +1098,16 @@ void NetworkScorer::score_indices(const int32_t* idx, int B, float* log_score, f
   if (B == 0) return;
   if (!idx || !log_score) throw std::invalid_argument("NetworkScorer::score_indices: null pointer");
   const std::size_t total = std::size_t(B) * m_;
-  for (std::size_t i = 0; i < total; ++i)
-    if (idx[i] < 0 || idx[i] >= n_)
-      throw std::out_of_range("NetworkScorer::score_indices: index " + std::to_string(idx[i]) + " at flat position " +
-                              std::to_string(i) + " is outside [0, " + std::to_string(n_) +
-                              ") (call set_points first)");
+  // One branch-free pass (vectorised: the per-index branch was ~3% of a small model's scoring), then the position
+  // of the first bad index only when there is one.
+  uint32_t bad = 0;
+  for (std::size_t i = 0; i < total; ++i) bad |= uint32_t(uint32_t(idx[i]) >= uint32_t(n_));
+  if (bad)
+    for (std::size_t i = 0; i < total; ++i)
+      if (idx[i] < 0 || idx[i] >= n_)
+        throw std::out_of_range("NetworkScorer::score_indices: index " + std::to_string(idx[i]) +
+                                " at flat position " + std::to_string(i) + " is outside [0, " + std::to_string(n_) +
+                                ") (call set_points first)");
 #if defined(NEFSAC_HAVE_AMX)
   const AmxScope amx(bf16_);  // score_chunk's tile products run inside it
 #endif

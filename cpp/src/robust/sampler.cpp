@@ -6,6 +6,7 @@
 #include <cstring>
 #include <functional>
 #include <limits>
+#include <memory>
 #include <numeric>
 
 namespace nefsac {
@@ -52,9 +53,37 @@ void ProsacSampler::next(Rng& rng, int* idx) {
   idx[m_ - 1] = order_[n_ - 1];
 }
 
+namespace {
+// One spare set of batch buffers per thread (the last RankedSampler's, when not over kSpareMaxBytes).
+thread_local std::unique_ptr<RankedSampler::BatchBuffers> t_spare_buffers;
+constexpr std::size_t kSpareMaxBytes = std::size_t(16) << 20;
+}  // namespace
+
+void RankedSampler::BatchBuffers::swap(BatchBuffers& o) noexcept {
+  pool.swap(o.pool);
+  scores.swap(o.scores);
+  order.swap(o.order);
+  keys.swap(o.keys);
+  examined.swap(o.examined);
+}
+std::size_t RankedSampler::BatchBuffers::bytes() const {
+  return pool.capacity() * sizeof(int) + scores.capacity() * sizeof(float) + order.capacity() * sizeof(int) +
+         keys.capacity() * sizeof(uint64_t) + examined.capacity() * sizeof(int);
+}
+
 RankedSampler::RankedSampler(Sampler* base, SampleRanker* ranker, int batch, int keep)
     : base_(base), ranker_(ranker), m_(base->sample_size()), capacity_(std::max(1, batch)) {
   set_batch(batch, keep);
+  if (t_spare_buffers) {
+    buf_.swap(*t_spare_buffers);
+    t_spare_buffers.reset();
+  }
+}
+
+RankedSampler::~RankedSampler() {
+  if (buf_.bytes() == 0 || buf_.bytes() > kSpareMaxBytes) return;
+  if (!t_spare_buffers) t_spare_buffers = std::make_unique<BatchBuffers>();
+  buf_.swap(*t_spare_buffers);
 }
 
 void RankedSampler::set_batch(int batch, int keep) {
@@ -106,31 +135,97 @@ void RankedSampler::build_alias() {
   for (int i : small_) alias_[i] = uint64_t(UINT32_MAX) << 32 | uint32_t(i);  // rounding leftovers
 }
 
-void RankedSampler::draw_guided(Rng& rng, int* idx) const {
-  for (int i = 0; i < m_; ++i) {
-    for (;;) {
-      uint32_t coin;  // one draw per point: the column from its high bits, the coin from its low bits
-      const int c0 = int(rng.uniform_with_low(uint32_t(n_), &coin));
-      const uint64_t a = alias_[size_t(c0)];
-      const int c = coin < uint32_t(a >> 32) ? c0 : int(uint32_t(a));
-      bool dup = false;
-      for (int j = 0; j < i; ++j) dup |= (idx[j] == c);
-      if (!dup) { idx[i] = c; break; }
+// The batch draws below work on a local copy of the generator (its state then stays in registers: through the
+// reference, every output store may alias it, and each draw reloaded and stored the state) and, for m = 5 and 7,
+// with m a compile-time constant (the duplicate checks unrolled, the drawn indices held in registers). The same
+// sequence of generator calls and the same samples as the loops before session 21, at 0.95x the time of a
+// filtered F run on synthetic driving scenes at 0.3 (paired).
+template <int M>
+void RankedSampler::draw_guided(Rng& rng_io, int* idx, int count) const {
+  const int m = M > 0 ? M : m_;
+  Rng rng = rng_io;
+  const uint32_t n = uint32_t(n_);
+  const uint64_t* alias = alias_.data();
+  for (int b = 0; b < count; ++b) {
+    int* out = idx + size_t(b) * m;
+    int local[M > 0 ? M : 1];
+    int* v = M > 0 ? local : out;  // m at compile time: the drawn indices in registers
+#pragma GCC unroll 8
+    for (int i = 0; i < m; ++i) {
+      for (;;) {
+        uint32_t coin;  // one draw per point: the column from its high bits, the coin from its low bits
+        const int c0 = int(rng.uniform_with_low(n, &coin));
+        const uint64_t a = alias[size_t(c0)];
+        const int c = coin < uint32_t(a >> 32) ? c0 : int(uint32_t(a));
+        bool dup = false;
+#pragma GCC unroll 8
+        for (int j = 0; j < i; ++j) dup |= (v[j] == c);
+        if (!dup) { v[i] = c; break; }
+      }
+    }
+    if constexpr (M > 0) {
+#pragma GCC unroll 8
+      for (int i = 0; i < m; ++i) out[i] = v[i];
     }
   }
+  rng_io = rng;
+}
+
+namespace {
+template <int M>
+void uniform_batch(Rng& rng_io, uint32_t n, int m_rt, int* idx, int count) {
+  const int m = M > 0 ? M : m_rt;
+  Rng rng = rng_io;
+  const uint32_t t = uint32_t(-n) % n;
+  uint64_t word = 0;
+  bool half = false;  // the low half of word is unused
+  for (int b = 0; b < count; ++b) {
+    int* out = idx + size_t(b) * m;
+    int local[M > 0 ? M : 1];
+    int* v = M > 0 ? local : out;
+#pragma GCC unroll 8
+    for (int i = 0; i < m; ++i) {
+      for (;;) {
+        uint32_t x;
+        if (half) { x = uint32_t(word); half = false; }
+        else { word = rng.next(); x = uint32_t(word >> 32); half = true; }
+        const uint64_t mm = uint64_t(x) * n;
+        if (uint32_t(mm) < t) continue;  // rejected: the mapping stays exactly uniform
+        const int c = int(mm >> 32);
+        bool dup = false;
+#pragma GCC unroll 8
+        for (int j = 0; j < i; ++j) dup |= (v[j] == c);
+        if (!dup) { v[i] = c; break; }
+      }
+    }
+    if constexpr (M > 0) {
+#pragma GCC unroll 8
+      for (int i = 0; i < m; ++i) out[i] = v[i];
+    }
+  }
+  rng_io = rng;
+}
+}  // namespace
+
+void UniformSampler::next_batch(Rng& rng, int* idx, int count) {
+  if (m_ == 7) uniform_batch<7>(rng, uint32_t(n_), m_, idx, count);
+  else if (m_ == 5) uniform_batch<5>(rng, uint32_t(n_), m_, idx, count);
+  else uniform_batch<0>(rng, uint32_t(n_), m_, idx, count);
 }
 
 void RankedSampler::refill(Rng& rng) {
   // The buffers are sized at the first batch, for the largest batch seen (the constructor's, which the adaptive
   // filter never exceeds): a call whose filter never switches on does not pay for them (280 KB at N = 10,000, zeroed:
   // a few percent of an easy pair).
-  if (int(scores_.size()) < batch_) {
+  // Buffers handed over from an earlier call on this thread may be larger, or sized for another sample size.
+  if (scores_.size() < size_t(batch_) || pool_.size() < size_t(batch_) * m_) {
     capacity_ = std::max(capacity_, batch_);
-    pool_.resize(size_t(capacity_) * m_);
-    scores_.resize(capacity_);
-    order_.resize(capacity_);
-    keys_.resize(capacity_);
-    examined_.reserve(capacity_);
+    const size_t cap = size_t(capacity_);
+    pool_.resize(std::max(pool_.size(), cap * m_));
+    scores_.resize(std::max(scores_.size(), cap));
+    order_.resize(std::max(order_.size(), cap));
+    keys_.resize(std::max(keys_.size(), cap));
+    examined_.reserve(cap);
   }
   // Timed from the draws on: drawing N base samples is part of a batch's cost (~8% of it for E at 0.25 us a score).
   const auto t0 = std::chrono::steady_clock::now();
@@ -143,7 +238,9 @@ void RankedSampler::refill(Rng& rng) {
   guided_count_ = ng;
   if (guide) {
     build_alias();
-    for (int b = 0; b < ng; ++b) draw_guided(rng, &pool_[size_t(b) * m_]);
+    if (m_ == 7) draw_guided<7>(rng, pool_.data(), ng);
+    else if (m_ == 5) draw_guided<5>(rng, pool_.data(), ng);
+    else draw_guided<0>(rng, pool_.data(), ng);
     ++guided_batches_;
   }
   base_->next_batch(rng, &pool_[size_t(ng) * m_], batch_ - ng);

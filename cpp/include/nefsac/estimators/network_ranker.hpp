@@ -15,7 +15,9 @@ class NetworkRankerFactory final : public RankerFactory {
   // and height (the points' bounding box when the image size is unknown).
   // precision: Auto runs the BFloat16 path where NetworkScorer::bfloat16_supported(), else Float32.
   NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision = FilterPrecision::Auto);
-  SampleRanker* make(const Correspondences& data, const PairInput& input) override;  // thread-safe
+  // Thread-safe. release() keeps the ranker as this thread's spare (one per thread, up to 16 MB), which the
+  // next make() on that thread with the same weights and precision reuses with the new points.
+  SampleRanker* make(const Correspondences& data, const PairInput& input) override;
   void release(SampleRanker* r) override;
   // Predicted cost of make() for n points and of scoring one sample, in seconds (used by the adaptive rule before
   // its own measurements). Per sample: a + b x the cached path's multiply-adds (2 image orders x (w2 w1 + m w2^2)

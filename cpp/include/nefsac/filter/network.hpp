@@ -107,6 +107,8 @@ class NetworkScorer {
   // (allocates the cache: ~(width1 + width2) * 2 floats per point, half that for a point-symmetric model) ...
   void set_points(const float* points, int n);
   int num_points() const { return n_; }
+  // Heap bytes held (weights, scratch and the point cache).
+  std::size_t memory_bytes() const;
   // ... then score B index tuples, (B, m) int32 indices into those points. Throws std::out_of_range on an index
   // outside [0, n) (before writing any output).
   void score_indices(const int32_t* idx, int B, float* log_score, float* branches);

@@ -48,27 +48,7 @@ class UniformSampler final : public Sampler {
   // A batch's samples from both 32-bit halves of each 64-bit draw (Lemire's mapping with rejection on each half,
   // the threshold computed once): half the generator calls of next() and no virtual call per sample. The draws
   // of the network's batches were ~8% of a filtered F run's per-score cost. Portable and seeded as next().
-  void next_batch(Rng& rng, int* idx, int count) override {
-    const uint32_t n = uint32_t(n_), t = uint32_t(-n) % n;
-    uint64_t word = 0;
-    bool half = false;  // the low half of word is unused
-    for (int b = 0; b < count; ++b) {
-      int* out = idx + std::size_t(b) * m_;
-      for (int i = 0; i < m_; ++i) {
-        for (;;) {
-          uint32_t x;
-          if (half) { x = uint32_t(word); half = false; }
-          else { word = rng.next(); x = uint32_t(word >> 32); half = true; }
-          const uint64_t mm = uint64_t(x) * n;
-          if (uint32_t(mm) < t) continue;  // rejected: the mapping stays exactly uniform
-          const int c = int(mm >> 32);
-          bool dup = false;
-          for (int j = 0; j < i; ++j) dup |= (out[j] == c);
-          if (!dup) { out[i] = c; break; }
-        }
-      }
-    }
-  }
+  void next_batch(Rng& rng, int* idx, int count) override;
 
  private:
   int n_, m_;
@@ -103,6 +83,22 @@ class SampleRanker {
 class RankedSampler final : public Sampler {
  public:
   RankedSampler(Sampler* base, SampleRanker* ranker, int batch, int keep);
+  ~RankedSampler() override;  // hands the batch buffers back to this thread's spare set (BatchBuffers)
+  // The batch buffers, taken from this thread's spare set at construction and handed back at destruction (up to
+  // 16 MB), so that consecutive calls on one thread reuse them: fresh ones (~0.45 MB at N = 10,000, F) cost their
+  // page faults and zeroing on every call, 9% of a filtered F run on synthetic driving scenes at 0.3 (8.4 -> 7.6 ms
+  // median, paired, session 21). Sized in refill; their contents never carry over.
+  struct BatchBuffers {
+    std::vector<int> pool;       // batch * m
+    std::vector<float> scores;   // batch
+    std::vector<int> order;      // batch
+    std::vector<uint64_t> keys;  // batch: (score, draw order) as one sortable integer
+    std::vector<int> examined;   // keep: the order in which the kept samples are handed out
+    void swap(BatchBuffers& o) noexcept;
+    std::size_t bytes() const;
+  };
+  RankedSampler(const RankedSampler&) = delete;
+  RankedSampler& operator=(const RankedSampler&) = delete;
   int sample_size() const override { return m_; }
   void next(Rng& rng, int* idx) override;
   void set_ranker(SampleRanker* r) { ranker_ = r; }
@@ -132,16 +128,18 @@ class RankedSampler final : public Sampler {
  private:
   void refill(Rng& rng);
   void build_alias();
-  void draw_guided(Rng& rng, int* idx) const;
+  template <int M>
+  void draw_guided(Rng& rng, int* idx, int count) const;  // count samples; M: m at compile time (0: m_)
   Sampler* base_;
   SampleRanker* ranker_;
   int m_, batch_, keep_;
   int capacity_;                // buffer size in samples, allocated at the first batch
-  std::vector<int> pool_;       // batch * m
-  std::vector<float> scores_;   // batch
-  std::vector<int> order_;      // batch
-  std::vector<uint64_t> keys_;  // batch: (score, draw order) as one sortable integer
-  std::vector<int> examined_;   // keep: the order in which the kept samples are handed out
+  BatchBuffers buf_;
+  std::vector<int>& pool_ = buf_.pool;
+  std::vector<float>& scores_ = buf_.scores;
+  std::vector<int>& order_ = buf_.order;
+  std::vector<uint64_t>& keys_ = buf_.keys;
+  std::vector<int>& examined_ = buf_.examined;
   int cursor_ = 0, available_ = 0;
   int guided_count_ = 0;        // the current batch's guided half: pool entries [0, guided_count_)
   int64_t scored_ = 0, batches_ = 0, guided_batches_ = 0;
