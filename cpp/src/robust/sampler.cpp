@@ -135,50 +135,16 @@ void RankedSampler::build_alias() {
   for (int i : small_) alias_[i] = uint64_t(UINT32_MAX) << 32 | uint32_t(i);  // rounding leftovers
 }
 
-// The batch draws below work on a local copy of the generator (its state then stays in registers: through the
-// reference, every output store may alias it, and each draw reloaded and stored the state) and, for m = 5 and 7,
-// with m a compile-time constant (the duplicate checks unrolled, the drawn indices held in registers). The same
+// The batch draws: samples of m distinct indices, each index from draw() and redrawn when it repeats one of the
+// sample's. Callers run draw() on a local copy of the generator (its state then stays in registers: through a
+// reference every output store may alias it, and each draw reloaded and stored the state); for m = 5 and 7 the
+// loop is compile-time-sized (the duplicate checks unrolled, the drawn indices held in registers). The same
 // sequence of generator calls and the same samples as the loops before session 21, at 0.95x the time of a
 // filtered F run on synthetic driving scenes at 0.3 (paired).
-template <int M>
-void RankedSampler::draw_guided(Rng& rng_io, int* idx, int count) const {
-  const int m = M > 0 ? M : m_;
-  Rng rng = rng_io;
-  const uint32_t n = uint32_t(n_);
-  const uint64_t* alias = alias_.data();
-  for (int b = 0; b < count; ++b) {
-    int* out = idx + size_t(b) * m;
-    int local[M > 0 ? M : 1];
-    int* v = M > 0 ? local : out;  // m at compile time: the drawn indices in registers
-#pragma GCC unroll 8
-    for (int i = 0; i < m; ++i) {
-      for (;;) {
-        uint32_t coin;  // one draw per point: the column from its high bits, the coin from its low bits
-        const int c0 = int(rng.uniform_with_low(n, &coin));
-        const uint64_t a = alias[size_t(c0)];
-        const int c = coin < uint32_t(a >> 32) ? c0 : int(uint32_t(a));
-        bool dup = false;
-#pragma GCC unroll 8
-        for (int j = 0; j < i; ++j) dup |= (v[j] == c);
-        if (!dup) { v[i] = c; break; }
-      }
-    }
-    if constexpr (M > 0) {
-#pragma GCC unroll 8
-      for (int i = 0; i < m; ++i) out[i] = v[i];
-    }
-  }
-  rng_io = rng;
-}
-
 namespace {
-template <int M>
-void uniform_batch(Rng& rng_io, uint32_t n, int m_rt, int* idx, int count) {
+template <int M, class Draw>
+inline void distinct_samples_m(int m_rt, int* idx, int count, Draw& draw) {
   const int m = M > 0 ? M : m_rt;
-  Rng rng = rng_io;
-  const uint32_t t = uint32_t(-n) % n;
-  uint64_t word = 0;
-  bool half = false;  // the low half of word is unused
   for (int b = 0; b < count; ++b) {
     int* out = idx + size_t(b) * m;
     int local[M > 0 ? M : 1];
@@ -186,12 +152,7 @@ void uniform_batch(Rng& rng_io, uint32_t n, int m_rt, int* idx, int count) {
 #pragma GCC unroll 8
     for (int i = 0; i < m; ++i) {
       for (;;) {
-        uint32_t x;
-        if (half) { x = uint32_t(word); half = false; }
-        else { word = rng.next(); x = uint32_t(word >> 32); half = true; }
-        const uint64_t mm = uint64_t(x) * n;
-        if (uint32_t(mm) < t) continue;  // rejected: the mapping stays exactly uniform
-        const int c = int(mm >> 32);
+        const int c = draw();
         bool dup = false;
 #pragma GCC unroll 8
         for (int j = 0; j < i; ++j) dup |= (v[j] == c);
@@ -203,14 +164,43 @@ void uniform_batch(Rng& rng_io, uint32_t n, int m_rt, int* idx, int count) {
       for (int i = 0; i < m; ++i) out[i] = v[i];
     }
   }
-  rng_io = rng;
+}
+template <class Draw>
+void distinct_samples(int m, int* idx, int count, Draw&& draw) {
+  if (m == 7) distinct_samples_m<7>(m, idx, count, draw);
+  else if (m == 5) distinct_samples_m<5>(m, idx, count, draw);
+  else distinct_samples_m<0>(m, idx, count, draw);
 }
 }  // namespace
 
-void UniformSampler::next_batch(Rng& rng, int* idx, int count) {
-  if (m_ == 7) uniform_batch<7>(rng, uint32_t(n_), m_, idx, count);
-  else if (m_ == 5) uniform_batch<5>(rng, uint32_t(n_), m_, idx, count);
-  else uniform_batch<0>(rng, uint32_t(n_), m_, idx, count);
+void RankedSampler::draw_guided(Rng& rng_io, int* idx, int count) const {
+  Rng rng = rng_io;
+  const uint32_t n = uint32_t(n_);
+  const uint64_t* alias = alias_.data();
+  distinct_samples(m_, idx, count, [&]() {
+    uint32_t coin;  // one draw per point: the column from its high bits, the coin from its low bits
+    const int c0 = int(rng.uniform_with_low(n, &coin));
+    const uint64_t a = alias[size_t(c0)];
+    return coin < uint32_t(a >> 32) ? c0 : int(uint32_t(a));
+  });
+  rng_io = rng;
+}
+
+void UniformSampler::next_batch(Rng& rng_io, int* idx, int count) {
+  Rng rng = rng_io;
+  const uint32_t n = uint32_t(n_), t = uint32_t(-n) % n;
+  uint64_t word = 0;
+  bool half = false;  // the low half of word is unused
+  distinct_samples(m_, idx, count, [&]() {
+    for (;;) {
+      uint32_t x;
+      if (half) { x = uint32_t(word); half = false; }
+      else { word = rng.next(); x = uint32_t(word >> 32); half = true; }
+      const uint64_t mm = uint64_t(x) * n;
+      if (uint32_t(mm) >= t) return int(mm >> 32);  // below t: rejected, so that the mapping stays exactly uniform
+    }
+  });
+  rng_io = rng;
 }
 
 void RankedSampler::refill(Rng& rng) {
@@ -238,9 +228,7 @@ void RankedSampler::refill(Rng& rng) {
   guided_count_ = ng;
   if (guide) {
     build_alias();
-    if (m_ == 7) draw_guided<7>(rng, pool_.data(), ng);
-    else if (m_ == 5) draw_guided<5>(rng, pool_.data(), ng);
-    else draw_guided<0>(rng, pool_.data(), ng);
+    draw_guided(rng, pool_.data(), ng);
     ++guided_batches_;
   }
   base_->next_batch(rng, &pool_[size_t(ng) * m_], batch_ - ng);

@@ -128,8 +128,7 @@ class RankedSampler final : public Sampler {
  private:
   void refill(Rng& rng);
   void build_alias();
-  template <int M>
-  void draw_guided(Rng& rng, int* idx, int count) const;  // count samples; M: m at compile time (0: m_)
+  void draw_guided(Rng& rng, int* idx, int count) const;  // count samples from the vote weights
   Sampler* base_;
   SampleRanker* ranker_;
   int m_, batch_, keep_;
