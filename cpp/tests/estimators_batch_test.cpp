@@ -2,7 +2,9 @@
 // here), equal to the single-call API, plus a fuzz-ish stress of hostile but finite inputs (coincident,
 // collinear, duplicated, tiny, huge, zero motion, minimal n). Built by scripts/sanitize with
 // -DNEFSAC_SANITIZE=thread (data races in run_batch or in shared state) and address,undefined.
+#include <algorithm>
 #include <cmath>
+#include <numeric>
 #include <cstdint>
 #include <cstring>
 #include <limits>
@@ -12,6 +14,7 @@
 
 #include "check.hpp"
 #include "nefsac/estimators/estimators.hpp"
+#include "nefsac/estimators/prepare.hpp"
 
 using namespace nefsac;
 
@@ -172,6 +175,37 @@ TEST_CASE("batches from several threads at once (shared options, shared inputs)"
     int differing = 0;
     for (size_t i = 0; i < ins.size(); ++i) differing += !identical(out[t][i], ref[i]);
     CHECK_MSG(differing == 0, "caller %d: %d pairs differ", t, differing);
+  }
+}
+
+TEST_CASE("PROSAC order: decreasing quality, ties by the caller's index, NaN last, -0 ties +0") {
+  // prosac_order_by_quality (a radix sort) against the comparison sort it replaced, on qualities with many ties,
+  // NaNs, infinities, signed zeros and subnormals, in a random storage order.
+  std::mt19937 gen(7);
+  const double special[] = {0.0, -0.0, std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity(),
+                            -std::numeric_limits<double>::infinity(), 4.9e-324, -4.9e-324, 1e308, -1e308};
+  for (int n : {0, 1, 2, 7, 100, 1000, 3000}) {
+    std::vector<double> q(static_cast<size_t>(n));
+    for (int j = 0; j < n; ++j) {
+      const int r = int(gen() % 10);
+      q[size_t(j)] = r < 3 ? special[gen() % 9] : r < 6 ? double(int(gen() % 5) - 2) * 0.25
+                                                        : std::ldexp(double(gen()) - 2147483648.0, int(gen() % 40) - 20);
+    }
+    std::vector<int> original(static_cast<size_t>(n));
+    std::iota(original.begin(), original.end(), 0);
+    std::shuffle(original.begin(), original.end(), gen);
+    struct Key { double q; int orig, i; };
+    std::vector<Key> keys(static_cast<size_t>(n));
+    for (int i = 0; i < n; ++i) {
+      const double qi = q[size_t(original[size_t(i)])];
+      keys[size_t(i)] = {qi == qi ? qi : -std::numeric_limits<double>::infinity(), original[size_t(i)], i};
+    }
+    std::sort(keys.begin(), keys.end(),
+              [](const Key& a, const Key& b) { return a.q > b.q || (a.q == b.q && a.orig < b.orig); });
+    std::vector<int> ref(static_cast<size_t>(n)), got;
+    for (int i = 0; i < n; ++i) ref[size_t(i)] = keys[size_t(i)].i;
+    prosac_order_by_quality(q.data(), original, &got);
+    CHECK_MSG(got == ref, "n = %d", n);
   }
 }
 

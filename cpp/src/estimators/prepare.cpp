@@ -2,8 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <numeric>
+#include <vector>
 
 namespace nefsac {
 
@@ -70,24 +72,45 @@ Mat3 hartley_conditioning(const double* x, int n) {
   return T;
 }
 
+void prosac_order_by_quality(const double* q, const std::vector<int>& original, std::vector<int>* order) {
+  // Decreasing quality; ties by the caller's index (a total order: deterministic). A NaN quality (the Python API
+  // refuses it; the core may still see one) ranks last, as -inf; -0 and +0 tie. A stable LSD radix sort over a
+  // 64-bit key whose integer order is the decreasing order of the quality, its input in increasing caller index
+  // (so ties keep that order), passes whose byte is the same for every key skipped: the comparison sort it
+  // replaces took 1-2% of an easy PROSAC call on 1,000 points (paired, session 21).
+  const int n = int(original.size());
+  std::vector<uint64_t> key(static_cast<size_t>(n)), key2(static_cast<size_t>(n));
+  std::vector<int> at(static_cast<size_t>(n)), at2(static_cast<size_t>(n));
+  for (int i = 0; i < n; ++i) at2[size_t(original[size_t(i)])] = i;  // storage index of each caller index
+  for (int j = 0; j < n; ++j) {
+    const double qj = q[j] == q[j] ? q[j] + 0.0 : -std::numeric_limits<double>::infinity();  // NaN -> -inf, -0 -> +0
+    uint64_t u;
+    std::memcpy(&u, &qj, sizeof(u));
+    u = (u >> 63) ? ~u : (u | (uint64_t(1) << 63));  // double order as unsigned order
+    key[size_t(j)] = ~u;                               // decreasing quality first
+    at[size_t(j)] = at2[size_t(j)];
+  }
+  for (int shift = 0; shift < 64; shift += 8) {
+    size_t count[257] = {0};
+    for (int j = 0; j < n; ++j) ++count[((key[size_t(j)] >> shift) & 0xff) + 1];
+    if (n > 0 && count[((key[0] >> shift) & 0xff) + 1] == size_t(n)) continue;  // one byte value: order unchanged
+    for (int b = 0; b < 256; ++b) count[b + 1] += count[b];
+    for (int j = 0; j < n; ++j) {
+      const size_t dst = count[(key[size_t(j)] >> shift) & 0xff]++;
+      key2[dst] = key[size_t(j)];
+      at2[dst] = at[size_t(j)];
+    }
+    key.swap(key2);
+    at.swap(at2);
+  }
+  order->swap(at);
+}
+
 void make_samplers(const PairInput& in, const Correspondences& d, const RansacOptions& opt, int m,
                    bool ranked, SamplerSet* s) {
   s->prosac = opt.sampler == SamplerKind::Prosac && in.quality != nullptr;
   if (s->prosac) {
-    s->prosac_order.resize(d.n);
-    const double* q = in.quality;
-    const std::vector<int>& orig = d.original;
-    // Decreasing quality; ties by the caller's index (deterministic: a total order, so std::sort gives what the
-    // stable sort with an indirect comparator gave, at a third of its cost). A NaN quality (the Python API
-    // refuses it; the core may still see one) ranks last, as -inf: the comparator stays a strict weak order.
-    struct Key { double q; int orig, i; };
-    std::vector<Key> keys(size_t(d.n));
-    for (int i = 0; i < d.n; ++i) {
-      const double qi = q[orig[size_t(i)]];
-      keys[size_t(i)] = {qi == qi ? qi : -std::numeric_limits<double>::infinity(), orig[size_t(i)], i};
-    }
-    std::sort(keys.begin(), keys.end(), [](const Key& a, const Key& b) { return a.q > b.q || (a.q == b.q && a.orig < b.orig); });
-    for (int i = 0; i < d.n; ++i) s->prosac_order[size_t(i)] = keys[size_t(i)].i;
+    prosac_order_by_quality(in.quality, d.original, &s->prosac_order);
     s->base = std::make_unique<ProsacSampler>(s->prosac_order, m, opt.prosac_growth_max_samples);
   } else {
     s->base = std::make_unique<UniformSampler>(d.n, m);

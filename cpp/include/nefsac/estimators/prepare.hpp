@@ -1,6 +1,7 @@
 // Shared set-up of an estimate: storage order, conditioning, input degeneracy, samplers.
 #pragma once
 #include <memory>
+#include <vector>
 
 #include "nefsac/estimators/estimators.hpp"
 #include "nefsac/robust/data.hpp"
@@ -18,6 +19,10 @@ bool input_degenerate(const Correspondences& data, double tol_px, const uint8_t*
 
 // Hartley's isotropic conditioning of one image's points (centroid to 0, mean distance sqrt 2).
 Mat3 hartley_conditioning(const double* x, int n);
+
+// PROSAC's order: the storage indices (original[i] = the caller's index of storage index i) by decreasing
+// quality q (in the caller's order), ties by increasing caller index, a NaN quality last.
+void prosac_order_by_quality(const double* q, const std::vector<int>& original, std::vector<int>* order);
 
 // Sampler set-up shared by E and F: PROSAC when a quality is given (and asked for), else uniform; wrapped by
 // the ranked sampler of the NeFSAC filter.
