@@ -98,8 +98,8 @@ void RankedSampler::set_guided(bool on, int n) {
     votes_.assign(size_t(n), 0.0f);
     seen_.assign(size_t(n), 0.0f);
     alias_.assign(size_t(n), 0);
-    small_.reserve(size_t(n));
-    large_.reserve(size_t(n));
+    small_.assign(size_t(n), 0);
+    large_.assign(size_t(n), 0);
     weight_.assign(size_t(n), 0.0);
   }
 }
@@ -108,31 +108,41 @@ void RankedSampler::set_guided(bool on, int n) {
 // IEEE TSE 1991): O(n) to build, O(1) per draw.
 void RankedSampler::build_alias() {
   static_assert(kVotePower == 2.0, "the weights below are squared");
+  // Plain arrays and counters, the weights in a loop of their own (vectorised) and the split into small and large
+  // columns without a branch (it was unpredictable): the same table as the push_back version before session 21.
   const int n = n_;
+  double* w = weight_.data();
+  const float* votes = votes_.data();
+  const float* seen = seen_.data();
+  for (int i = 0; i < n; ++i) {
+    const double r = (double(votes[i]) + 0.5) / (double(seen[i]) + 0.5 * kVoteRate);
+    w[i] = r * r;
+  }
   double total = 0.0;
-  for (int i = 0; i < n; ++i) {
-    const double r = (double(votes_[i]) + 0.5) / (double(seen_[i]) + 0.5 * kVoteRate);
-    weight_[i] = r * r;
-    total += weight_[i];
-  }
+  for (int i = 0; i < n; ++i) total += w[i];  // in index order
   const double mix = kVoteUniform / n, scale = (1.0 - kVoteUniform) / total;
-  small_.clear();
-  large_.clear();
+  int* small = small_.data();
+  int* large = large_.data();
+  int ns = 0, nl = 0;
   for (int i = 0; i < n; ++i) {
-    weight_[i] = (weight_[i] * scale + mix) * n;  // mean 1
-    (weight_[i] < 1.0 ? small_ : large_).push_back(i);
+    const double wi = (w[i] * scale + mix) * n;  // mean 1
+    w[i] = wi;
+    const int is_small = wi < 1.0;
+    small[ns] = i;
+    large[nl] = i;
+    ns += is_small;
+    nl += 1 - is_small;
   }
-  while (!small_.empty() && !large_.empty()) {
-    const int s = small_.back(), l = large_.back();
-    small_.pop_back();
+  while (ns > 0 && nl > 0) {
+    const int s = small[--ns], l = large[nl - 1];
     // the coin of column s, in 2^-32, and its alias
-    alias_[s] = uint64_t(uint32_t(std::clamp(weight_[s], 0.0, 1.0) * 4294967295.0)) << 32 | uint32_t(l);
-    weight_[l] -= 1.0 - weight_[s];
-    if (weight_[l] < 1.0) { large_.pop_back(); small_.push_back(l); }
+    alias_[s] = uint64_t(uint32_t(std::clamp(w[s], 0.0, 1.0) * 4294967295.0)) << 32 | uint32_t(l);
+    w[l] -= 1.0 - w[s];
+    if (w[l] < 1.0) { --nl; small[ns++] = l; }
   }
   // Probability 1 (the threshold's missing 2^-32 is moot: these columns are their own alias).
-  for (int i : large_) alias_[i] = uint64_t(UINT32_MAX) << 32 | uint32_t(i);
-  for (int i : small_) alias_[i] = uint64_t(UINT32_MAX) << 32 | uint32_t(i);  // rounding leftovers
+  for (int j = 0; j < nl; ++j) alias_[size_t(large[j])] = uint64_t(UINT32_MAX) << 32 | uint32_t(large[j]);
+  for (int j = 0; j < ns; ++j) alias_[size_t(small[j])] = uint64_t(UINT32_MAX) << 32 | uint32_t(small[j]);  // rounding leftovers
 }
 
 // The batch draws: samples of m distinct indices, each index from draw() and redrawn when it repeats one of the

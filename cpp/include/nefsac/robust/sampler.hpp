@@ -151,7 +151,7 @@ class RankedSampler final : public Sampler {
   // (low half), so that a draw reads one word (the guided draws were ~10% of F's filtered runs on synthetic
   // driving scenes; two arrays cost a second load per point).
   std::vector<uint64_t> alias_;
-  std::vector<int> small_, large_;
+  std::vector<int> small_, large_;  // n each: the alias construction's stacks
   std::vector<double> weight_;
 };
 
