@@ -81,14 +81,13 @@ void prosac_order_by_quality(const double* q, const std::vector<int>& original, 
   const int n = int(original.size());
   std::vector<uint64_t> key(static_cast<size_t>(n)), key2(static_cast<size_t>(n));
   std::vector<int> at(static_cast<size_t>(n)), at2(static_cast<size_t>(n));
-  for (int i = 0; i < n; ++i) at2[size_t(original[size_t(i)])] = i;  // storage index of each caller index
+  for (int i = 0; i < n; ++i) at[size_t(original[size_t(i)])] = i;  // storage index of each caller index
   for (int j = 0; j < n; ++j) {
     const double qj = q[j] == q[j] ? q[j] + 0.0 : -std::numeric_limits<double>::infinity();  // NaN -> -inf, -0 -> +0
     uint64_t u;
     std::memcpy(&u, &qj, sizeof(u));
     u = (u >> 63) ? ~u : (u | (uint64_t(1) << 63));  // double order as unsigned order
     key[size_t(j)] = ~u;                               // decreasing quality first
-    at[size_t(j)] = at2[size_t(j)];
   }
   for (int shift = 0; shift < 64; shift += 8) {
     size_t count[257] = {0};
