@@ -6,6 +6,7 @@ import pytest
 
 import nefsac
 from nefsac import synthetic
+from nefsac.eval import peers
 from nefsac.eval.metrics import rotation_error_deg, translation_error_deg
 
 
@@ -334,7 +335,8 @@ OPTION_CHANGES = [
     ("local_optimization", "none", "E"), ("local_optimization", "lo", "E"), ("lo_iterations", 0, "E"),
     ("lo_sample_size", 9, "E"), ("lo_irls_iterations", 0, "E"), ("lo_rounds", 8, "E"), ("lo_threshold_multiplier", 1.0, "E"),
     ("final_lo_rounds", 0, "E"), ("final_lo_iterations", 60, "E"),
-    ("final_refinement", False, "E"), ("refine_iterations", 1, "E"), ("refine_threshold_multiplier", 1.0, "E"), ("prosac_growth_max_samples", 50, "E"),
+    ("final_refinement", False, "E"), ("refine_iterations", 1, "E"), ("refine_threshold_multiplier", 1.0, "E"), ("refine_noise_sigmas", 1.0, "F"),
+    ("refine_noise_sigmas", 1.0, "E"), ("prosac_growth_max_samples", 50, "E"),
     ("sprt_delta", 0.45, "E"), ("sprt_epsilon", 0.6, "E"), ("sprt_time_model", 5.0, "E"),
     ("degensac", False, "F"),
 ]
@@ -388,6 +390,52 @@ def test_final_polish_lowers_forward_motion_errors():
         assert len(its) == 1  # the same sampling loop
     off, on = np.mean(err[0]), np.mean(err[4])
     assert on < 0.85 * off, (off, on)
+
+
+def _sampson_px(F, x1, x2):
+    h1, h2 = np.c_[x1, np.ones(len(x1))], np.c_[x2, np.ones(len(x2))]
+    a, b = h1 @ F.T, h2 @ F
+    return np.abs(np.sum(h2 * a, 1)) / np.sqrt(a[:, 0] ** 2 + a[:, 1] ** 2 + b[:, 0] ** 2 + b[:, 1] ** 2)
+
+
+def test_refinement_runs_at_the_inliers_noise():
+    """refine_noise_sigmas: with 0.25 px of noise under a 2 px threshold the polish and the final refinement run
+    at ~2.5 x 0.25 px (stats['refine_threshold']) and the poses come out closer to the truth than at the
+    threshold; the returned mask stays the threshold's (it is recomputed from F here); the sampling loop is the
+    same. Measured when it landed (session 22), these 16 pairs: mean max(R, t) error 0.251 -> 0.135 degrees, end
+    thresholds 0.54-0.72 px."""
+    err = {0.0: [], 2.5: []}
+    for seed in range(16):
+        p = synthetic.make_pair(kind="generic", n=600, inlier_ratio=0.5, noise_px=0.25, seed=700 + seed)
+        its = set()
+        for k in err:
+            r = nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, threshold=2.0, refine_noise_sigmas=k)
+            assert r.success
+            its.add((r.stats["iterations"], r.stats["models_evaluated"], r.stats["lo_runs"]))
+            if k == 0.0:
+                assert r.stats["refine_threshold"] == 2.0
+            else:
+                assert 0.4 < r.stats["refine_threshold"] < 0.9, r.stats["refine_threshold"]
+            d = _sampson_px(r.F, p.x1, p.x2)
+            inl = r.inliers.astype(bool)
+            assert inl.sum() == r.num_inliers and np.all(d[inl] < 2.0)
+            assert np.mean(d[~inl] < 2.0) < 0.01  # all but the orientation check's rejects lie beyond 2 px
+            R, t, _ = peers.pose_from_fundamental(r.F, p.x1, p.x2, p.K1, p.K2, r.inliers)
+            err[k].append(max(rotation_error_deg(R, p.R), translation_error_deg(t, p.t)))
+        assert len(its) == 1
+    off, on = np.mean(err[0.0]), np.mean(err[2.5])
+    assert on < 0.75 * off, (off, on)
+
+
+def test_refinement_keeps_the_threshold_where_the_noise_fills_it():
+    """Noise that fills the band (0.8 px under 1 px) or the MAGSAC++ score: the end threshold is the threshold
+    and the result is that of refine_noise_sigmas=0, bit for bit."""
+    p = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.4, noise_px=0.8, seed=3)
+    for kw in ({}, {"score": "magsac++"}):
+        a = nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, refine_noise_sigmas=0.0, **kw)
+        b = nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, **kw)
+        assert b.stats["refine_threshold"] == 1.0
+        assert np.array_equal(a.F, b.F) and np.array_equal(a.inliers, b.inliers)
 
 
 def test_final_polish_needs_local_optimization():

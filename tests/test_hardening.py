@@ -341,6 +341,8 @@ BAD_OPTIONS = [
     ("lo_threshold_multiplier", 0.5, "lo_threshold_multiplier must be >= 1"),
     ("final_refinement", "no", "final_refinement must be a bool"),
     ("refine_iterations", -1, "refine_iterations must be >= 0"), ("refine_iterations", 2**31, "refine_iterations must be <="),
+    ("refine_noise_sigmas", -0.5, "refine_noise_sigmas must be >= 0"), ("refine_noise_sigmas", float("nan"), "refine_noise_sigmas must be finite"),
+    ("refine_noise_sigmas", "2", "refine_noise_sigmas must be a number"),
     ("degensac", None, "degensac must be a bool"),
     ("prosac_growth_max_samples", 0, "prosac_growth_max_samples must be >= 1"),
     ("prosac_growth_max_samples", 2**31, "prosac_growth_max_samples must be <="),

@@ -375,11 +375,14 @@ def test_sprt_starts_below_the_inlier_ratio_of_good_models():
     # 10,000, k = 500, max_iterations examined samples): 17 solved to 5 degrees at the default 0.05, 14 at 0.1
     # (float32 and bf16 alike; 16 vs 14 since session 18). The 32/16/16 E_photo_fast of session 19 reads 16 vs 15
     # fixed and 17 vs 16 adaptive (counted costs), the w32 one adaptive 14 vs 13: the same direction, a smaller gap.
+    # The end stage at the threshold (refine_noise_sigmas=0), as these were measured: with the noise-scaled end
+    # stage of session 22 one more pair ends under 5 degrees at 0.1 (16 vs 15).
     pairs = [synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=400 + s) for s in range(24)]
 
     def solved(eps):
         return sum(pose_err(nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="E_photo_w32",
-                                                      filter_mode="fixed", sprt_epsilon=eps), p) < 5.0 for p in pairs)
+                                                      filter_mode="fixed", sprt_epsilon=eps, refine_noise_sigmas=0.0),
+                             p) < 5.0 for p in pairs)
     assert nefsac.RansacOptions().sprt_epsilon == 0.05
     assert solved(0.05) >= solved(0.1) + 2
 

@@ -50,7 +50,7 @@ RansacOptions parse_options(const nb::dict& d) {
                                 "score", "sprt", "local_optimization", "lo_iterations", "lo_sample_size",
                                 "lo_irls_iterations", "lo_rounds", "lo_threshold_multiplier", "final_lo_rounds",
                                 "final_lo_iterations", "final_refinement",
-                                "refine_iterations", "refine_threshold_multiplier", "degensac", "prosac_growth_max_samples", "sprt_delta",
+                                "refine_iterations", "refine_threshold_multiplier", "refine_noise_sigmas", "degensac", "prosac_growth_max_samples", "sprt_delta",
                                 "sprt_epsilon", "sprt_time_model", "filter_batch", "filter_keep", "filter_mode", "filter_guided", "filter_costs", "filter_precision"};
   for (auto item : d) {
     const std::string k = nb::cast<std::string>(item.first);
@@ -102,6 +102,7 @@ RansacOptions parse_options(const nb::dict& d) {
   get_b("final_refinement", o.final_refinement);
   get_i("refine_iterations", o.refine_iterations);
   get_d("refine_threshold_multiplier", o.refine_threshold_multiplier);
+  get_d("refine_noise_sigmas", o.refine_noise_sigmas);
   get_b("degensac", o.degensac);
   get_i("prosac_growth_max_samples", o.prosac_growth_max_samples);
   get_d("sprt_delta", o.sprt_delta);
@@ -174,6 +175,7 @@ nb::dict result_out(const Result& r, bool essential, const RankerFactory* ff) {
   s["seconds_scoring"] = st.seconds_scoring;
   s["seconds_lo"] = st.seconds_lo;
   s["seconds_refine"] = st.seconds_refine;
+  s["refine_threshold"] = st.refine_threshold;
   s["seconds_filter"] = st.seconds_filter;
   s["filter_precision"] = filter_precision_name(ff);
   out["stats"] = s;

@@ -245,6 +245,7 @@ TEST_CASE("stress: hostile finite inputs give well-formed results") {
     o.sprt = it % 4 != 1;
     o.lo_sample_size = (it % 8 == 2) ? 5 : 0;
     o.sampler = it % 3 ? SamplerKind::Prosac : SamplerKind::Uniform;
+    o.refine_noise_sigmas = (it % 6 == 2) ? 0.0 : (it % 6 == 3 ? 1e5 : 2.5);
     CHECK(o.check().empty());
     for (int problem = 0; problem < 2; ++problem) {
       const PairInput in = input_of(p, it % 2 == 0);
@@ -258,9 +259,26 @@ TEST_CASE("stress: hostile finite inputs give well-formed results") {
       CHECK_MSG(count == r.num_inliers, "it %d: num_inliers %d != mask %d", it, r.num_inliers, count);
       if (r.success) CHECK_MSG(r.F.allFinite() && r.model.allFinite() && std::isfinite(r.cost), "it %d", it);
       CHECK(r.stats.iterations <= o.max_iterations);
+      // The end stage's threshold: within [threshold / 4, threshold] for MSAC, the threshold otherwise.
+      if (r.success) {
+        const double t_end = r.stats.refine_threshold, t = o.threshold;
+        if (o.score == ScoreKind::Msac && o.refine_noise_sigmas > 0.0)
+          CHECK_MSG(t_end >= 0.25 * t && t_end <= t, "it %d: refine_threshold %g of %g", it, t_end, t);
+        else
+          CHECK_MSG(t_end == t, "it %d: refine_threshold %g != %g", it, t_end, t);
+      }
     }
   }
   CHECK(calls == 480);
+  {
+    RansacOptions o;
+    o.refine_noise_sigmas = -1.0;
+    CHECK(!o.check().empty());
+    o.refine_noise_sigmas = std::numeric_limits<double>::quiet_NaN();
+    CHECK(!o.check().empty());
+    o.refine_noise_sigmas = 0.0;
+    CHECK(o.check().empty());
+  }
   // Fewer points than a minimal sample.
   const PairData p = make_pair(3, 6, 1.0, 0);
   PairInput in = input_of(p, false);

@@ -54,6 +54,14 @@ class RansacOptions:
         refine_threshold_multiplier: the final refinement fits the points within this multiple of
             ``threshold`` with a robust (Cauchy) loss, which avoids the bias of truncating at the threshold.
             Default 2.0.
+        refine_noise_sigmas: with score 'msac', the final polish and the final refinement run at
+            min(threshold, refine_noise_sigmas x the inliers' noise scale) [pixels], the scale read from the loop's
+            best model (median inlier Sampson error / 0.6745), at least threshold / 4; 0 runs them at ``threshold``.
+            ``threshold`` bounds an inlier's residual and is usually a few times the actual noise: at the noise's
+            own scale the polish and the refinement see the inliers' core, not the band's edge (F on Strecha:
+            AUC@10 95.0 -> 98.2; README, "Benchmarks"). Where the noise fills the band it changes nothing. The
+            returned inliers and cost are at ``threshold`` either way; ``stats['refine_threshold']`` gives the
+            threshold used. Default 2.5.
         degensac: fundamental matrix only: DEGENSAC dominant-plane test and plane-and-parallax. Default True.
         prosac_growth_max_samples: PROSAC's T_N [samples]. Default 200000.
         sprt_delta, sprt_epsilon: initial SPRT estimates of the bad-model support rate and of the inlier ratio
@@ -100,6 +108,7 @@ class RansacOptions:
     final_refinement: bool = True
     refine_iterations: int = 20
     refine_threshold_multiplier: float = 2.0
+    refine_noise_sigmas: float = 2.5
     degensac: bool = True
     prosac_growth_max_samples: int = 200000
     sprt_delta: float = 0.05
@@ -211,6 +220,7 @@ class RansacOptions:
         boolean("final_refinement")
         integer("refine_iterations", 0)
         num("refine_threshold_multiplier", 1.0, 1e6, lo_open=False)
+        num("refine_noise_sigmas", 0.0, 1e6, lo_open=False)
         boolean("degensac")
         integer("prosac_growth_max_samples", 1)
         num("sprt_delta", 0.0, 1.0)

@@ -26,7 +26,8 @@ class EssentialResult:
             filter_batches, filter_guided_batches (of those, drawn from the correspondences' votes),
             samples_filtered (examined samples that came from the filter's batches), filter_hits (of those, the
             all-inlier ones for the loop's best model, which termination counts; a guided one weighted 0.5 for E),
-            filter_precision (NeFSAC), sampler, inlier_ratio and seconds per stage (seconds_total, _sampling,
+            filter_precision (NeFSAC), sampler, inlier_ratio, refine_threshold (pixels: the threshold of the final
+            polish and refinement, see ``refine_noise_sigmas``) and seconds per stage (seconds_total, _sampling,
             _solver, _scoring, _lo, _refine, _filter).
     """
 

@@ -35,6 +35,10 @@ struct RansacOptions {
   bool final_refinement = true;  // nonlinear refinement on the final inliers (E: on (R, t); F: rank 2)
   int refine_iterations = 20;    // LM iterations of the final refinement
   double refine_threshold_multiplier = 2.0;  // the final refinement uses points within this x threshold
+  // MSAC: the polish and the final refinement run at min(threshold, this x the inliers' noise scale), the scale
+  // read from the loop's best model (median inlier Sampson error / 0.6745), at least threshold / 4; 0: at the
+  // threshold. The returned inlier mask and cost are at the threshold either way.
+  double refine_noise_sigmas = 2.5;
   bool degensac = true;          // F only: DEGENSAC homography test + plane-and-parallax
   int prosac_growth_max_samples = 200000;  // PROSAC's T_N
   double sprt_delta = 0.05;      // initial SPRT delta (probability a point fits a bad model), adapted
@@ -70,6 +74,7 @@ struct RansacOptions {
     if (!(lo_threshold_multiplier >= 1.0)) return "lo_threshold_multiplier must be >= 1";
     if (refine_iterations < 0) return "refine_iterations must be >= 0";
     if (!(refine_threshold_multiplier >= 1.0 && refine_threshold_multiplier < 1e6)) return "refine_threshold_multiplier must be >= 1";
+    if (!(refine_noise_sigmas >= 0.0 && refine_noise_sigmas < 1e6)) return "refine_noise_sigmas must be >= 0 (0: off)";
     if (prosac_growth_max_samples < 1) return "prosac_growth_max_samples must be >= 1";
     if (!(sprt_delta > 0.0 && sprt_delta < 1.0)) return "sprt_delta must be in (0, 1)";
     if (!(sprt_epsilon > 0.0 && sprt_epsilon < 1.0)) return "sprt_epsilon must be in (0, 1)";

@@ -321,6 +321,17 @@ class Ransac {
     // robust loss does not. A result is kept unless it loses more than 5% of the inliers; the second round runs
     // only when the first changed the inlier count by more than 0.5%.
     const auto t_ref = Clock::now();  // the polish and the refinement: stats.seconds_refine
+    // The polish and the refinement at the inliers' noise (refine_noise_sigmas), then the scorer back at the
+    // threshold for the returned mask and cost.
+    const double end_thr = end_threshold(best);
+    st.refine_threshold = end_thr;
+    const bool narrowed = end_thr < opt_.threshold;
+    if (narrowed) {
+      scorer_ = Scorer(ScoreKind::Msac, end_thr);
+      const Eval ev = evaluate(best, std::numeric_limits<double>::infinity(), false);
+      best_cost = ev.cost;
+      best_inliers = ev.fits;
+    }
     polish(&best, &best_cost, &best_inliers);
     if (opt_.final_refinement && best_inliers >= Problem::kNonMinimal) {
       const double mult = opt_.refine_threshold_multiplier;
@@ -335,6 +346,10 @@ class Ransac {
         best = M; best_cost = ev.cost; best_inliers = ev.fits;
         if (settled) break;
       }
+    }
+    if (narrowed) {
+      scorer_ = Scorer(opt_.score, opt_.threshold);
+      best_cost = evaluate(best, std::numeric_limits<double>::infinity(), false).cost;
     }
     st.seconds_refine = seconds_since(t_ref);
     res->model = best / best.norm();
@@ -641,7 +656,36 @@ class Ransac {
     return k;
   }
 
-  double loss_scale() const { return opt_.threshold * d_.cond_per_px; }
+  double loss_scale() const { return scorer_.threshold() * d_.cond_per_px; }
+
+  // The threshold of the polish and the final refinement (pixels): with MSAC and refine_noise_sigmas > 0,
+  // min(threshold, refine_noise_sigmas x sigma), sigma the noise scale of M's inliers (their median Sampson error
+  // / 0.6745, the MAD scale of a zero-mean residual; truncation at the threshold only lowers it where it would
+  // not count), at least threshold / 4; else the threshold. Why: the MSAC threshold is the user's bound on an
+  // inlier's residual, usually a few times the actual noise. The polish then compares models by inlier
+  // counts at the band's edge, and the refinement's window admits the outliers that lie within it. At the
+  // noise's own scale both see the inliers' core. F, Strecha: AUC@10 95.0 -> 98.2 (3 seeds), TUM fr2/desk
+  // 50.4 -> 53.9; where the noise fills the band (synthetic scenes at 0.7 px against 1 px) it stays at the
+  // threshold: the same results. Uses w_buf_ as scratch.
+  double end_threshold(const Mat3& M) {
+    const double t = opt_.threshold;
+    if (!(opt_.refine_noise_sigmas > 0.0) || scorer_.kind() != ScoreKind::Msac) return t;
+    const Mat3 F = d_.to_pixels(M);
+    const double thr2 = scorer_.threshold_sq();
+    double r2b[kSampsonBlock];
+    int k = 0;
+    for (int i0 = 0; i0 < d_.n; i0 += kSampsonBlock) {
+      const int b = std::min(kSampsonBlock, d_.n - i0);
+      sampson_sq_block(F, d_.x1.data() + i0, d_.y1.data() + i0, d_.x2.data() + i0, d_.y2.data() + i0, b, r2b);
+      for (int j = 0; j < b; ++j)
+        if (r2b[j] < thr2) w_buf_[size_t(k++)] = r2b[j];
+    }
+    if (k < kMinNoisePoints) return t;
+    std::nth_element(w_buf_.begin(), w_buf_.begin() + k / 2, w_buf_.begin() + k);
+    const double sigma = std::sqrt(w_buf_[size_t(k / 2)]) / 0.6745;
+    return std::min(t, std::max(0.25 * t, opt_.refine_noise_sigmas * sigma));
+  }
+  static constexpr int kMinNoisePoints = 16;  // inliers needed to read the noise scale
 
   // LO-RANSAC (Chum, Matas, Kittler 2003; LO+ of Lebeda, Matas, Chum 2012): inner RANSAC on non-minimal
   // samples of the inliers, iteratively reweighted least squares with a shrinking threshold, then (mode

@@ -43,6 +43,7 @@ struct Stats {
   int64_t samples_filtered = 0;   // NeFSAC: examined samples that came from the filter's ranked batches
   double filter_hits = 0.0;       // NeFSAC: of those, all-inlier for the best model of the loop (guided ones weighted)
   double inlier_ratio = 0.0;      // of the returned model
+  double refine_threshold = 0.0;  // pixels: the threshold the polish and the final refinement ran at (refine_noise_sigmas)
   double seconds_total = 0.0;
   double seconds_sampling = 0.0;  // drawing samples (and the sample check)
   double seconds_solver = 0.0;    // minimal solvers + model checks
