@@ -2,6 +2,7 @@
 #include <algorithm>
 #include <cmath>
 #include <set>
+#include <thread>
 #include <vector>
 
 #include "check.hpp"
@@ -299,6 +300,22 @@ TEST_CASE("MSAC and MAGSAC++ costs and weights") {
   // Scale-free: the cost depends on r / threshold only.
   Scorer mg2(ScoreKind::MagsacPP, 1.0);
   CHECK_NEAR(mg.cost(1.0), mg2.cost(0.25), 1e-6);
+  // The tables are shared by every scorer (built once): copies, reassignments and scorers made on other
+  // threads at once read the same values.
+  Scorer copy = msac;
+  copy = mg;
+  std::vector<double> ref;
+  for (int i = 0; i <= 64; ++i) ref.push_back(mg.cost(4.0 * i / 64.0) + mg.weight(4.0 * i / 64.0));
+  for (int i = 0; i <= 64; ++i) CHECK(copy.cost(4.0 * i / 64.0) + copy.weight(4.0 * i / 64.0) == ref[size_t(i)]);
+  std::vector<std::vector<double>> got(4);
+  std::vector<std::thread> th;
+  for (int k = 0; k < 4; ++k)
+    th.emplace_back([&got, k] {
+      const Scorer s(ScoreKind::MagsacPP, 2.0);
+      for (int i = 0; i <= 64; ++i) got[size_t(k)].push_back(s.cost(4.0 * i / 64.0) + s.weight(4.0 * i / 64.0));
+    });
+  for (auto& t : th) t.join();
+  for (const auto& g : got) CHECK(g == ref);
 }
 
 TEST_CASE("termination counts") {

@@ -1104,7 +1104,7 @@ def cmd_pose(args) -> int:
             print(f"rotation angle: {rot_deg:.3f} deg")
         st = r.stats
         keys = ("iterations", "models_evaluated", "samples_scored", "lo_runs", "sprt_rejections", "sampler",
-                "inlier_ratio")
+                "inlier_ratio", "refine_threshold")
         print("stats: " + ", ".join(f"{k}={st[k]:.3f}" if isinstance(st.get(k), float) else f"{k}={st.get(k)}"
                                     for k in keys if k in st))
         stages = [(k[len('seconds_'):], 1e3 * v) for k, v in st.items() if k.startswith("seconds_") and v]

@@ -2,7 +2,6 @@
 // CVPR 2020: the loss marginalized over a uniform noise scale up to sigma_max). Both are costs in [0, n]
 // (an outlier costs 1), lower is better; residuals are Sampson errors in pixels.
 #pragma once
-#include <vector>
 
 #include "nefsac/robust/options.hpp"
 
@@ -37,6 +36,9 @@ class Scorer {
  private:
   ScoreKind kind_;
   double thr_, thr2_, inv_thr2_, table_scale_ = 0.0;
-  std::vector<double> loss_, weight_;  // MAGSAC++ tables, uniform in r^2 over [0, thr^2]
+  // MAGSAC++ tables, uniform in (r / threshold)^2 over [0, 1]: the same for every threshold, built once per
+  // process and shared (building them took ~0.4 ms, a third of a MAGSAC++ F call on KITTI 06 hard).
+  const double* loss_ = nullptr;
+  const double* weight_ = nullptr;
 };
 }  // namespace nefsac
