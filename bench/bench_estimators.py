@@ -99,6 +99,9 @@ def main(argv=None):
     ap.add_argument("--synthetic-count", type=int, default=20)
     ap.add_argument("--synthetic-kinds", default="generic,driving,photo")
     ap.add_argument("--synthetic-ratios", default="0.1,0.3,0.5,0.7")
+    ap.add_argument("--synthetic-noise", type=float, default=0.7,
+                    help="pixel noise of the synthetic correspondences (default 0.7 px, under the 1 px threshold; "
+                         "sets at other noise levels are named synth-<kind>-<ratio>-n<noise>)")
     ap.add_argument("--threshold", type=float, default=1.0)
     ap.add_argument("--methods", default="", help="comma list to restrict methods")
     ap.add_argument("--out", default="")
@@ -124,7 +127,9 @@ def main(argv=None):
         if s == "synthetic":
             for kind in args.synthetic_kinds.split(","):
                 for ratio in (float(r) for r in args.synthetic_ratios.split(",")):
-                    sets[f"synth-{kind}-{ratio}"] = common.synthetic_set(kind, ratio, args.synthetic_count)
+                    tag = "" if args.synthetic_noise == 0.7 else f"-n{args.synthetic_noise:g}"
+                    sets[f"synth-{kind}-{ratio}{tag}"] = common.synthetic_set(kind, ratio, args.synthetic_count,
+                                                                              noise=args.synthetic_noise)
         elif not common.have_shared():
             print(f"skipping {s}: ../shared/data not found", file=sys.stderr)
         elif s == "kitti-easy":

@@ -315,8 +315,8 @@ class Ransac {
       st.seconds_total = seconds_since(t_start);
       return;
     }
-    // Final refinement: LM (robust Cauchy loss at the threshold) on the points within
-    // refine_threshold_multiplier x threshold, twice (re-selecting the points). The truncation at exactly the
+    // Final refinement: LM (robust Cauchy loss at the end threshold: the threshold, or the inliers' noise scale
+    // below) on the points within refine_threshold_multiplier x that, twice (re-selecting the points). The truncation at exactly the
     // threshold would bias the fit towards the points it already explains; the wider selection with the
     // robust loss does not. A result is kept unless it loses more than 5% of the inliers; the second round runs
     // only when the first changed the inlier count by more than 0.5%.
@@ -660,13 +660,13 @@ class Ransac {
 
   // The threshold of the polish and the final refinement (pixels): with MSAC and refine_noise_sigmas > 0,
   // min(threshold, refine_noise_sigmas x sigma), sigma the noise scale of M's inliers (their median Sampson error
-  // / 0.6745, the MAD scale of a zero-mean residual; truncation at the threshold only lowers it where it would
-  // not count), at least threshold / 4; else the threshold. Why: the MSAC threshold is the user's bound on an
-  // inlier's residual, usually a few times the actual noise. The polish then compares models by inlier
-  // counts at the band's edge, and the refinement's window admits the outliers that lie within it. At the
-  // noise's own scale both see the inliers' core. F, Strecha: AUC@10 95.0 -> 98.2 (3 seeds), TUM fr2/desk
-  // 50.4 -> 53.9; where the noise fills the band (synthetic scenes at 0.7 px against 1 px) it stays at the
-  // threshold: the same results. Uses w_buf_ as scratch.
+  // / 0.6745, the MAD scale of a zero-mean residual; the truncation at the threshold lowers it noticeably only
+  // where 2.5 sigma, the default multiple, exceeds the threshold anyway), at least threshold / 4; else the
+  // threshold. Why: the MSAC threshold is the user's bound on an inlier's residual, usually a few times the
+  // actual noise. The polish then compares models by inlier counts at the band's edge, and the refinement's
+  // window admits the outliers that lie within it. At the noise's own scale both see the inliers' core. F,
+  // Strecha: AUC@10 95.0 -> 98.2 (3 seeds), TUM fr2/desk 50.4 -> 53.9; where the noise fills the band (synthetic
+  // scenes at 0.7 px against 1 px) it stays at the threshold: the same results. Uses w_buf_ as scratch.
   double end_threshold(const Mat3& M) {
     const double t = opt_.threshold;
     if (!(opt_.refine_noise_sigmas > 0.0) || scorer_.kind() != ScoreKind::Msac) return t;
