@@ -74,7 +74,7 @@ struct RansacOptions {
     if (!(lo_threshold_multiplier >= 1.0)) return "lo_threshold_multiplier must be >= 1";
     if (refine_iterations < 0) return "refine_iterations must be >= 0";
     if (!(refine_threshold_multiplier >= 1.0 && refine_threshold_multiplier < 1e6)) return "refine_threshold_multiplier must be >= 1";
-    if (!(refine_noise_sigmas >= 0.0 && refine_noise_sigmas < 1e6)) return "refine_noise_sigmas must be >= 0 (0: off)";
+    if (!(refine_noise_sigmas >= 0.0 && refine_noise_sigmas < 1e6)) return "refine_noise_sigmas must be in [0, 1e6) (0: off)";
     if (prosac_growth_max_samples < 1) return "prosac_growth_max_samples must be >= 1";
     if (!(sprt_delta > 0.0 && sprt_delta < 1.0)) return "sprt_delta must be in (0, 1)";
     if (!(sprt_epsilon > 0.0 && sprt_epsilon < 1.0)) return "sprt_epsilon must be in (0, 1)";
