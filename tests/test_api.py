@@ -392,12 +392,6 @@ def test_final_polish_lowers_forward_motion_errors():
     assert on < 0.85 * off, (off, on)
 
 
-def _sampson_px(F, x1, x2):
-    h1, h2 = np.c_[x1, np.ones(len(x1))], np.c_[x2, np.ones(len(x2))]
-    a, b = h1 @ F.T, h2 @ F
-    return np.abs(np.sum(h2 * a, 1)) / np.sqrt(a[:, 0] ** 2 + a[:, 1] ** 2 + b[:, 0] ** 2 + b[:, 1] ** 2)
-
-
 def test_refinement_runs_at_the_inliers_noise():
     """refine_noise_sigmas: with 0.25 px of noise under a 2 px threshold the polish and the final refinement run
     at ~2.5 x 0.25 px (stats['refine_threshold']) and the poses come out closer to the truth than at the
@@ -416,7 +410,7 @@ def test_refinement_runs_at_the_inliers_noise():
                 assert r.stats["refine_threshold"] == 2.0
             else:
                 assert 0.4 < r.stats["refine_threshold"] < 0.9, r.stats["refine_threshold"]
-            d = _sampson_px(r.F, p.x1, p.x2)
+            d = sampson_px(r.F, p.x1, p.x2)
             inl = r.inliers.astype(bool)
             assert inl.sum() == r.num_inliers and np.all(d[inl] < 2.0)
             assert np.mean(d[~inl] < 2.0) < 0.01  # all but the orientation check's rejects lie beyond 2 px
