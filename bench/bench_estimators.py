@@ -55,6 +55,9 @@ FILTERED = {
     "nefsac-uniform+filter-adaptive": {"sampler": "uniform", "filter_mode": "adaptive"},
     # the adaptive rule on clock-measured costs (filter_costs='measured'; the default counts them)
     "nefsac-uniform+filter-adaptive-measured": {"sampler": "uniform", "filter_mode": "adaptive", "filter_costs": "measured"},
+    # without the correspondence prior (filter_prior=False: the guided batches weighted by the votes alone, as
+    # before session 23)
+    "nefsac-uniform+filter-adaptive-noprior": {"sampler": "uniform", "filter_mode": "adaptive", "filter_prior": False},
     # without the vote-guided batches (filter_guided=False: every batch from the base sampler, as in the paper)
     "nefsac-uniform+filter-adaptive-unguided": {"sampler": "uniform", "filter_mode": "adaptive", "filter_guided": False},
     # the same with the full-width model that the default ('driving' / 'photo': the distilled *_fast) learned from

@@ -511,7 +511,7 @@ def test_short_names_take_the_distilled_fast_models():
 
 
 @pytest.mark.parametrize("name", sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "python" / "nefsac"
-                                                         / "models").glob("*.npz")))
+                                                         / "models").glob("*.npz") if not p.stem.startswith("prior_")))
 def test_every_shipped_model_scores_as_pytorch(name):
     # native float32 vs the PyTorch forward of the same arrays, whatever the widths (the distilled models are
     # 32/32/32 and 32/16/16, padded differently from 32/64/32)

@@ -243,13 +243,16 @@ def test_adaptive_filter_raises_its_rate_while_all_inlier_samples_are_scarce():
 
 def test_guided_batches_with_a_uniform_base_only():
     # E at inlier ratio 0.1, uniform base: the batches after the first draw half their samples from the
-    # correspondences' votes (filter_guided, the default). Off: none; with PROSAC (match quality given), in fixed
-    # mode, or on an easy pair (which never filters): none either.
+    # correspondences' votes (filter_guided, the default); with the correspondence prior (filter_prior, the
+    # default) the first one too. Off: none; with PROSAC (match quality given), in fixed mode, or on an easy pair
+    # (which never filters): none either.
     p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=1)
     run = lambda **kw: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter="driving", **kw).stats
-    st = run(sampler="uniform")
+    st = run(sampler="uniform", filter_prior=False)
     assert st["filter_batches"] >= 2 and st["filter_guided_batches"] >= 1, st
     assert st["filter_guided_batches"] <= st["filter_batches"] - 1  # the first batch votes, it is not guided
+    st = run(sampler="uniform")
+    assert st["filter_guided_batches"] == st["filter_batches"] >= 1, st  # the prior guides the first batch
     off = run(sampler="uniform", filter_guided=False)
     assert off["filter_batches"] >= 2 and off["filter_guided_batches"] == 0
     assert run(sampler="uniform", filter_mode="fixed", max_iterations=2000)["filter_guided_batches"] == 0
@@ -315,7 +318,8 @@ def test_f_batches_keep_their_first_size_where_scores_dominate():
     constant = judged = 0
     for seed in range(16):
         p = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.4, noise_px=0.5, seed=seed)
-        st = nefsac.estimate_fundamental(p.x1, p.x2, sampler="uniform", filter="driving").stats
+        # without the prior: with it these runs end within their first batch
+        st = nefsac.estimate_fundamental(p.x1, p.x2, sampler="uniform", filter="driving", filter_prior=False).stats
         b = st["filter_batches"]
         if b < 2:
             continue
@@ -330,7 +334,8 @@ def test_f_guides_only_once_a_model_is_known():
     # F guides its batches beyond scarcity, but not before a model: on this synthetic generic pair at inlier ratio
     # 0.3 (seed 13, F_photo then, an off-domain scene) the guided half's votes went astray and halved the base samples
     # that could find a model: none within the budget. Guided from the first model on, the run finds it as the
-    # unguided one does, and E (guided while scarce only) never guides at 0.3.
+    # unguided one does, and E (guided while scarce only) does not guide at 0.3 beyond its model-less first batch,
+    # which the correspondence prior guides (filter_prior; without it, none).
     # (At SPRT's initial epsilon of 0.1, the default until session 14, which this pair was chosen under: at 0.05
     # the bad models of its long model-less start take twice the points to reject, and within the budget the run
     # ends on a wrong model, guided or not.)
@@ -338,8 +343,10 @@ def test_f_guides_only_once_a_model_is_known():
     r = nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2,
                                     sampler="uniform", filter="photo", sprt_epsilon=0.1)
     assert r.success and r.num_inliers >= 0.8 * p.inliers.sum(), (r.reason, r.num_inliers)  # ~86% within 1 px
-    e = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo")
+    e = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo", filter_prior=False)
     assert e.success and e.stats["filter_guided_batches"] == 0, e.stats
+    e = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo")
+    assert e.success and e.stats["filter_guided_batches"] <= 1 and e.stats["filter_batches"] >= 2, e.stats
 
 
 def test_termination_judges_every_filtered_sample_against_the_best_model():

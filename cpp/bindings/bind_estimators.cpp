@@ -206,9 +206,9 @@ PairInput pair_in(const Points& x1, const Points& x2, const nb::object& quality)
 // Runs a batch with the GIL released and converts the results (shared by the E and F batch bindings).
 template <class Fn>
 nb::list run_batch_out(const std::vector<PairInput>& ins, const nb::object& options, int threads, const nb::object& filter,
-                       int sample_size, Fn&& estimate_batch) {
+                       const nb::object& prior, int sample_size, Fn&& estimate_batch) {
   const RansacOptions opt = options_in(options);
-  auto ff = filter_factory_from(filter, sample_size, opt.filter_precision);
+  auto ff = filter_factory_from(filter, sample_size, opt.filter_precision, prior);
   std::vector<Result> rs;
   {
     nb::gil_scoped_release release;
@@ -226,12 +226,12 @@ void bind_estimators(nb::module_& m) {
            nb::arg("options"));
   m.def("estimate_essential",
         [](const Points& x1, const Points& x2, const Mat3In& K1, const Mat3In& K2, nb::object quality,
-           const nb::object& options, nb::object filter) {
+           const nb::object& options, nb::object filter, nb::object prior) {
           PairInput in = pair_in(x1, x2, quality);
           in.K1 = mat_in(K1);
           in.K2 = mat_in(K2);
           const RansacOptions opt = options_in(options);
-          auto ff = filter_factory_from(filter, 5, opt.filter_precision);
+          auto ff = filter_factory_from(filter, 5, opt.filter_precision, prior);
           Result r;
           {
             nb::gil_scoped_release release;
@@ -240,14 +240,14 @@ void bind_estimators(nb::module_& m) {
           return result_out(r, true, ff.get());
         },
         nb::arg("x1"), nb::arg("x2"), nb::arg("K1"), nb::arg("K2"), nb::arg("quality").none(), nb::arg("options"),
-        nb::arg("filter").none() = nb::none());
+        nb::arg("filter").none() = nb::none(), nb::arg("prior").none() = nb::none());
   m.def("estimate_fundamental",
         [](const Points& x1, const Points& x2, nb::object quality, const nb::object& options, int w1, int h1, int w2,
-           int h2, nb::object filter) {
+           int h2, nb::object filter, nb::object prior) {
           PairInput in = pair_in(x1, x2, quality);
           in.width1 = w1; in.height1 = h1; in.width2 = w2; in.height2 = h2;
           const RansacOptions opt = options_in(options);
-          auto ff = filter_factory_from(filter, 7, opt.filter_precision);
+          auto ff = filter_factory_from(filter, 7, opt.filter_precision, prior);
           Result r;
           {
             nb::gil_scoped_release release;
@@ -256,9 +256,11 @@ void bind_estimators(nb::module_& m) {
           return result_out(r, false, ff.get());
         },
         nb::arg("x1"), nb::arg("x2"), nb::arg("quality").none(), nb::arg("options"), nb::arg("width1") = 0,
-        nb::arg("height1") = 0, nb::arg("width2") = 0, nb::arg("height2") = 0, nb::arg("filter").none() = nb::none());
+        nb::arg("height1") = 0, nb::arg("width2") = 0, nb::arg("height2") = 0, nb::arg("filter").none() = nb::none(),
+        nb::arg("prior").none() = nb::none());
   m.def("estimate_essential_batch",
-        [](const std::vector<nb::tuple>& pairs, const nb::object& options, int threads, nb::object filter) {
+        [](const std::vector<nb::tuple>& pairs, const nb::object& options, int threads, nb::object filter,
+           nb::object prior) {
           std::vector<PairInput> ins;
           ins.reserve(pairs.size());
           for (const auto& p : pairs) {
@@ -268,11 +270,13 @@ void bind_estimators(nb::module_& m) {
             in.K2 = mat_in(nb::cast<Mat3In>(p[3]));
             ins.push_back(in);
           }
-          return run_batch_out(ins, options, threads, filter, 5, estimate_essential_batch);
+          return run_batch_out(ins, options, threads, filter, prior, 5, estimate_essential_batch);
         },
-        nb::arg("pairs"), nb::arg("options"), nb::arg("threads") = 0, nb::arg("filter").none() = nb::none());
+        nb::arg("pairs"), nb::arg("options"), nb::arg("threads") = 0, nb::arg("filter").none() = nb::none(),
+        nb::arg("prior").none() = nb::none());
   m.def("estimate_fundamental_batch",
-        [](const std::vector<nb::tuple>& pairs, const nb::object& options, int threads, nb::object filter) {
+        [](const std::vector<nb::tuple>& pairs, const nb::object& options, int threads, nb::object filter,
+           nb::object prior) {
           std::vector<PairInput> ins;
           ins.reserve(pairs.size());
           for (const auto& p : pairs) {
@@ -282,7 +286,8 @@ void bind_estimators(nb::module_& m) {
             in.width2 = nb::cast<int>(p[5]); in.height2 = nb::cast<int>(p[6]);
             ins.push_back(in);
           }
-          return run_batch_out(ins, options, threads, filter, 7, estimate_fundamental_batch);
+          return run_batch_out(ins, options, threads, filter, prior, 7, estimate_fundamental_batch);
         },
-        nb::arg("pairs"), nb::arg("options"), nb::arg("threads") = 0, nb::arg("filter").none() = nb::none());
+        nb::arg("pairs"), nb::arg("options"), nb::arg("threads") = 0, nb::arg("filter").none() = nb::none(),
+        nb::arg("prior").none() = nb::none());
 }

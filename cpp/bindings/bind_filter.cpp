@@ -15,6 +15,7 @@
 
 #include "bindings.hpp"
 #include "nefsac/filter/network.hpp"
+#include "nefsac/filter/prior.hpp"
 
 namespace {
 
@@ -75,6 +76,10 @@ struct PyNetworkScorer {
   std::mutex mu;  // NetworkScorer owns scratch buffers: serialise concurrent calls from Python threads
 };
 
+struct PyPriorNetwork {
+  std::shared_ptr<const nefsac::PriorNetwork> net;  // shared with the estimators' ranker factories
+};
+
 }  // namespace
 
 // For other binding files (declare it there): the weights of a nefsac._core._NetworkScorer instance, e.g.
@@ -86,7 +91,60 @@ const nefsac::NetworkWeights& nefsac_network_weights(nb::handle obj) {
   return nb::cast<PyNetworkScorer&>(obj).weights;
 }
 
+// The network of a nefsac._core._PriorNetwork (CorrespondencePrior._native), for the estimators. Throws
+// nb::type_error if obj is not one. Call with the GIL held.
+std::shared_ptr<const nefsac::PriorNetwork> nefsac_prior_network(nb::handle obj) {
+  if (!nb::isinstance<PyPriorNetwork>(obj))
+    throw nb::type_error("expected a nefsac._core._PriorNetwork (CorrespondencePrior._native)");
+  return nb::cast<PyPriorNetwork&>(obj).net;
+}
+
 void bind_filter(nb::module_& m) {
+  nb::class_<PyPriorNetwork>(m, "_PriorNetwork",
+                             "Native correspondence prior (see nefsac/filter/prior.hpp). Not for direct use: "
+                             "nefsac.prior.CorrespondencePrior wraps it.")
+      .def(
+          "__init__",
+          [](PyPriorNetwork* self, int width, int blocks, const AnyArray& in_w, const AnyArray& in_b,
+             const AnyArray& layer_w, const AnyArray& scale, const AnyArray& shift, const AnyArray& out_w,
+             float out_b) {
+            if (width < 1 || width > 1024 || blocks < 0 || blocks > 64)
+              throw nb::value_error("width must be in [1, 1024] and blocks in [0, 64]");
+            const long C = width, L = 2L * blocks;
+            nefsac::PriorWeights w;
+            w.width = width;
+            w.blocks = blocks;
+            w.in_w = to_vec(in_w, "in_w", {C, 4});
+            w.in_b = to_vec(in_b, "in_b", {C});
+            w.layer_w = to_vec(layer_w, "layer_w", {L, C, C});
+            w.scale = to_vec(scale, "scale", {L, C});
+            w.shift = to_vec(shift, "shift", {L, C});
+            w.out_w = to_vec(out_w, "out_w", {C});
+            w.out_b = out_b;
+            try {
+              auto net = std::make_shared<const nefsac::PriorNetwork>(std::move(w));
+              new (self) PyPriorNetwork{std::move(net)};
+            } catch (const std::invalid_argument& e) {
+              throw nb::value_error(e.what());
+            }
+          },
+          nb::arg("width"), nb::arg("blocks"), nb::arg("in_w"), nb::arg("in_b"), nb::arg("layer_w"),
+          nb::arg("scale"), nb::arg("shift"), nb::arg("out_w"), nb::arg("out_b"))
+      .def(
+          "logits",
+          [](PyPriorNetwork& s, const AnyArray& points) {
+            const float* x = checked<float>(points, "points", {-1, 4});
+            const size_t n = points.shape(0);
+            if (n > size_t(1) << 28) throw nb::value_error("points: too many points");
+            std::unique_ptr<float[]> out(new float[std::max<size_t>(n, 1)]);
+            {
+              nb::gil_scoped_release release;
+              s.net->logits(x, int(n), out.get());
+            }
+            return make_out(out.release(), {n});
+          },
+          nb::arg("points"), "points: float32 (n, 4) correspondences in the model's input convention -> (n,) logits.");
+
   m.def("bfloat16_supported", &nefsac::NetworkScorer::bfloat16_supported,
         "True when the native network can run its bf16 (AMX) path on this machine.");
   nb::class_<PyNetworkScorer>(m, "_NetworkScorer",

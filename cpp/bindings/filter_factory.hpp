@@ -8,9 +8,11 @@
 #include "nefsac/estimators/network_ranker.hpp"
 
 const nefsac::NetworkWeights& nefsac_network_weights(nb::handle obj);  // bind_filter.cpp
+std::shared_ptr<const nefsac::PriorNetwork> nefsac_prior_network(nb::handle obj);  // bind_filter.cpp
 
 inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(
-    const nb::object& filter, int sample_size, nefsac::FilterPrecision precision = nefsac::FilterPrecision::Auto) {
+    const nb::object& filter, int sample_size, nefsac::FilterPrecision precision = nefsac::FilterPrecision::Auto,
+    const nb::object& prior = nb::none()) {
   if (filter.is_none()) return nullptr;
   const nefsac::NetworkWeights& w = nefsac_network_weights(filter);
   if (w.sample_size != sample_size)
@@ -19,7 +21,8 @@ inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(
     if (precision == nefsac::FilterPrecision::BFloat16 && !nefsac::NetworkScorer::bfloat16_supported())
       throw nb::value_error("options.filter_precision: 'bf16' needs AMX-BF16 or AVX512-BF16, which this build or "
                             "machine lacks; use 'auto' or 'fp32'");
-    return std::make_unique<nefsac::NetworkRankerFactory>(w, sample_size == 5, precision);
+    std::shared_ptr<const nefsac::PriorNetwork> pn = prior.is_none() ? nullptr : nefsac_prior_network(prior);
+    return std::make_unique<nefsac::NetworkRankerFactory>(w, sample_size == 5, precision, std::move(pn));
   } catch (const std::invalid_argument& e) {
     throw nb::value_error(e.what());
   }

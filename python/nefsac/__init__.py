@@ -11,12 +11,15 @@ __version__ = "0.1.0"
 
 __all__ = [
     "estimate_essential", "estimate_fundamental", "estimate_essential_batch", "estimate_fundamental_batch",
-    "RansacOptions", "EssentialResult", "FundamentalResult", "SampleFilter",
+    "RansacOptions", "EssentialResult", "FundamentalResult", "SampleFilter", "CorrespondencePrior",
 ]
 
 
-def __getattr__(name):  # SampleFilter is imported lazily (it needs nothing beyond numpy)
+def __getattr__(name):  # SampleFilter and CorrespondencePrior are imported lazily (they need nothing beyond numpy)
     if name == "SampleFilter":
         from .filter import SampleFilter
         return SampleFilter
+    if name == "CorrespondencePrior":
+        from .prior import CorrespondencePrior
+        return CorrespondencePrior
     raise AttributeError(f"module 'nefsac' has no attribute {name!r}")

@@ -148,7 +148,8 @@ _CACHEABLE = (bool, int, float, str, type(None))
 
 
 def _resolve(options: Optional[RansacOptions], overrides: dict, problem: str):
-    """(native options: a parsed _core._NativeOptions or the options dict, native filter or None) of a call."""
+    """(native options: a parsed _core._NativeOptions or the options dict, native filter or None, native prior or
+    None) of a call."""
     if options is None:
         # A filter object stays out of the key (a SampleFilter is not kept alive by the cache): the cached
         # options are filter-free and the filter goes to the core beside them, checked as check() does (no
@@ -159,7 +160,7 @@ def _resolve(options: Optional[RansacOptions], overrides: dict, problem: str):
         rest = {k: v for k, v in overrides.items() if k != "filter"} if flt is not None else overrides
         if not all(type(v) in _CACHEABLE for v in rest.values()):
             opts = RansacOptions(**overrides)
-            return opts._native(), _filter(opts.filter, problem)
+            return _with_filter(opts._native(), opts.filter, opts.filter_prior, problem)
         key = tuple(sorted((k, type(v), v) for k, v in rest.items()))
         hit = _OPTIONS_CACHE.get(key)
         if hit is None:
@@ -169,12 +170,28 @@ def _resolve(options: Optional[RansacOptions], overrides: dict, problem: str):
                 _OPTIONS_CACHE.clear()
             _OPTIONS_CACHE[key] = hit
         if flt is None:
-            return hit[1], _filter(hit[0].filter, problem)
+            return _with_filter(hit[1], hit[0].filter, hit[0].filter_prior, problem)
         if not isinstance(flt, (str, os.PathLike)) and not hasattr(flt, "_native"):
             raise ValueError("filter must be None, a model name, a path or a nefsac.SampleFilter")
-        return hit[1], _filter(flt, problem)
+        return _with_filter(hit[1], flt, hit[0].filter_prior, problem)
     opts = _explicit_options(options, overrides)
-    return opts._native(), _filter(opts.filter, problem)
+    return _with_filter(opts._native(), opts.filter, opts.filter_prior, problem)
+
+
+def _with_filter(native, f: Any, prior: Any, problem: str):
+    flt = _filter(f, problem)
+    return native, flt, (_prior(prior, problem) if flt is not None else None)
+
+
+def _prior(p: Any, problem: str):
+    if p is None or p is False:
+        return None
+    from .prior import CorrespondencePrior, load_cached  # noqa: PLC0415
+    if not isinstance(p, CorrespondencePrior):
+        p = load_cached(p, problem)
+    if p.problem != problem:
+        raise ValueError(f"filter_prior is a prior for {p.problem}, not for {problem}")
+    return p._native
 
 
 def _explicit_options(options: Any, overrides: dict) -> RansacOptions:
@@ -231,8 +248,8 @@ def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, options: Optional[Ran
     k1 = _intrinsics("K1", K1)
     k2 = _intrinsics("K2", K2)
     q = _quality(quality, a.shape[0])
-    native, flt = _resolve(options, overrides, "E")
-    return _essential_from_native(_core.estimate_essential(a, b, k1, k2, q, native, flt))
+    native, flt, pri = _resolve(options, overrides, "E")
+    return _essential_from_native(_core.estimate_essential(a, b, k1, k2, q, native, flt, pri))
 
 
 def estimate_fundamental(x1: Any, x2: Any, options: Optional[RansacOptions] = None, quality: Any = None,
@@ -253,8 +270,9 @@ def estimate_fundamental(x1: Any, x2: Any, options: Optional[RansacOptions] = No
     q = _quality(quality, a.shape[0])
     s1 = _image_size("image_size1", image_size1)
     s2 = _image_size("image_size2", image_size2)
-    native, flt = _resolve(options, overrides, "F")
-    return _fundamental_from_native(_core.estimate_fundamental(a, b, q, native, s1[0], s1[1], s2[0], s2[1], flt))
+    native, flt, pri = _resolve(options, overrides, "F")
+    return _fundamental_from_native(_core.estimate_fundamental(a, b, q, native, s1[0], s1[1], s2[0], s2[1], flt,
+                                                                pri))
 
 
 def _threads(threads: Optional[int]) -> int:
@@ -284,8 +302,8 @@ def estimate_essential_batch(pairs: Iterable[Sequence[Any]], options: Optional[R
         except ValueError as e:
             raise ValueError(f"pairs[{i}]: {e}") from None
         prepared.append((a, b, k1, k2, q))
-    native, flt = _resolve(options, overrides, "E")
-    out = _core.estimate_essential_batch(prepared, native, _threads(threads), flt)
+    native, flt, pri = _resolve(options, overrides, "E")
+    out = _core.estimate_essential_batch(prepared, native, _threads(threads), flt, pri)
     return [_essential_from_native(d) for d in out]
 
 
@@ -308,6 +326,6 @@ def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], options: Optional
         except ValueError as e:
             raise ValueError(f"pairs[{i}]: {e}") from None
         prepared.append((a, b, q, s1[0], s1[1], s2[0], s2[1]))
-    native, flt = _resolve(options, overrides, "F")
-    out = _core.estimate_fundamental_batch(prepared, native, _threads(threads), flt)
+    native, flt, pri = _resolve(options, overrides, "F")
+    out = _core.estimate_fundamental_batch(prepared, native, _threads(threads), flt, pri)
     return [_fundamental_from_native(d) for d in out]

@@ -87,6 +87,12 @@ class RansacOptions:
             scoring, the same ranking within noise; ValueError where the machine has neither) or 'auto' (bf16 where
             available). A point-symmetric model (F's shipped students since session 20) always runs in fp32.
             Default 'auto'.
+        filter_prior: correspondence prior of the guided batches (beyond the paper; :mod:`nefsac.prior`): a
+            per-correspondence inlier classifier run once per call when the filter switches on (~0.5 ms per
+            1,000 correspondences); its squared probabilities weight the guided half of every batch, the first
+            included, on top of the votes. True: the shipped prior of the problem (``prior_E`` / ``prior_F``);
+            False or None: the votes alone (sessions 11-22); a path or a :class:`nefsac.CorrespondencePrior`.
+            Only used with a filter, ``filter_guided``, adaptive mode and the uniform base sampler. Default True.
     """
 
     threshold: float = 1.0
@@ -121,6 +127,7 @@ class RansacOptions:
     filter_guided: bool = True
     filter_costs: str = "counted"
     filter_precision: str = "auto"
+    filter_prior: Any = True
 
     def __init__(self, **kwargs: Any) -> None:  # keyword-only, strict keys
         names = {f.name for f in dataclasses.fields(self)}
@@ -237,8 +244,12 @@ class RansacOptions:
         f = self.filter
         if f is not None and not isinstance(f, (str, os.PathLike)) and not hasattr(f, "_native"):
             raise ValueError("filter must be None, a model name, a path or a nefsac.SampleFilter")
+        pr = self.filter_prior
+        if not (pr is None or isinstance(pr, (bool, str, os.PathLike)) or hasattr(pr, "_native")):
+            raise ValueError("filter_prior must be True, False, None, a path or a nefsac.CorrespondencePrior")
 
     def _native(self) -> Dict[str, Any]:
         d = self.to_dict()
         d.pop("filter")
+        d.pop("filter_prior")
         return d

@@ -1,6 +1,7 @@
 #include "nefsac/estimators/network_ranker.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <memory>
 #include <stdexcept>
@@ -10,6 +11,9 @@
 
 namespace nefsac {
 namespace {
+// The correspondence prior's predicted cost on the AVX2 core (session 23), for setup_seconds.
+constexpr double kPriorSecondsPerMac = 3.0e-11;
+constexpr double kPriorSecondsPerPoint = 5.0e-8;
 bool same_floats(const std::vector<float>& a, const std::vector<float>& b) {
   return a.size() == b.size() && (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0);
 }
@@ -32,6 +36,30 @@ class NetworkRanker final : public SampleRanker {
   // Whether this ranker computes what a new one from (w, p) would: the same weights, bit for bit.
   bool same(const NetworkWeights& w, NetworkPrecision p) const { return p == precision_ && same_weights(w, weights_); }
   void set_points(const std::vector<float>& points, int n) { scorer_.set_points(points.data(), n); }
+  // The correspondence prior (null: none) and its input, the points in the model's convention; its weights are
+  // computed on the first point_weights() call, i.e. when the sampler first draws a guided batch: an estimate
+  // whose filtered batches are never guided (E beyond scarcity) never pays for the prior (~0.5 ms per 1,000
+  // points, E KITTI 06 hard: 3.41 -> 3.91 ms median when it ran in make()).
+  void set_prior(const PriorNetwork* prior, const std::vector<float>& points, int n) {
+    prior_ = prior;
+    n_ = n;
+    point_weights_.clear();
+    if (prior_) prior_points_ = points;
+  }
+  const double* point_weights() const override {
+    if (!prior_) return nullptr;
+    if (point_weights_.empty()) {
+      // The prior's probabilities, squared, floored so that no correspondence's weight vanishes.
+      std::vector<float> lg(static_cast<size_t>(n_));
+      prior_->logits(prior_points_.data(), n_, lg.data());
+      point_weights_.resize(size_t(n_));
+      for (int i = 0; i < n_; ++i) {
+        const double p = 1.0 / (1.0 + std::exp(-std::clamp(double(lg[size_t(i)]), -30.0, 30.0)));
+        point_weights_[size_t(i)] = std::max(p * p, 1e-6);
+      }
+    }
+    return point_weights_.data();
+  }
   std::size_t bytes() const { return scorer_.memory_bytes(); }
   void score(const int* idx, int B, float* scores) override {
     static_assert(sizeof(int) == sizeof(int32_t), "indices are passed as int32");
@@ -42,6 +70,10 @@ class NetworkRanker final : public SampleRanker {
   NetworkScorer scorer_;
   NetworkWeights weights_;
   NetworkPrecision precision_;
+  const PriorNetwork* prior_ = nullptr;  // owned by the factory, which outlives the ranker's use in a call
+  int n_ = 0;
+  std::vector<float> prior_points_;
+  mutable std::vector<double> point_weights_;  // the prior's, once computed (empty: not yet)
 };
 
 // The last released ranker of this thread, kept for the next make() with the same weights and precision (the
@@ -64,8 +96,16 @@ void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int 
 }
 }  // namespace
 
-NetworkRankerFactory::NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision)
-    : weights_(weights), essential_(essential) {
+NetworkRankerFactory::NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision,
+                                           std::shared_ptr<const PriorNetwork> prior)
+    : weights_(weights), essential_(essential), prior_(std::move(prior)) {
+  if (prior_ && !essential_) {
+    // F guides its batches once a model is known, so its filtered runs pay for the prior; E guides only while
+    // all-inlier samples are scarce, where the budget, not this cost, decides. kPriorSecondsPerMac per
+    // multiply-add (2 blocks C^2 + 4 C per point).
+    const double C = prior_->weights().width, L = 2.0 * prior_->weights().blocks;
+    prior_seconds_per_point_ = kPriorSecondsPerMac * (L * C * C + 4.0 * C) + kPriorSecondsPerPoint;
+  }
   // A point-symmetric model always computes in float32 (NetworkScorer).
   const bool bf16 = (precision == FilterPrecision::BFloat16 ||
                      (precision == FilterPrecision::Auto && NetworkScorer::bfloat16_supported())) &&
@@ -112,9 +152,12 @@ SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInp
   if (t_spare && t_spare->same(weights_, precision_)) {
     std::unique_ptr<NetworkRanker> r = std::move(t_spare);
     r->set_points(pts, d.n);
+    r->set_prior(prior_.get(), pts, d.n);
     return r.release();
   }
-  return new NetworkRanker(weights_, precision_, pts, d.n);
+  auto* r = new NetworkRanker(weights_, precision_, pts, d.n);
+  r->set_prior(prior_.get(), pts, d.n);
+  return r;
 }
 
 void NetworkRankerFactory::release(SampleRanker* r) {

@@ -118,6 +118,9 @@ void RankedSampler::build_alias() {
     const double r = (double(votes[i]) + 0.5) / (double(seen[i]) + 0.5 * kVoteRate);
     w[i] = r * r;
   }
+  // The ranker's per-correspondence weights (the correspondence prior), multiplied in.
+  if (const double* pw = ranker_ ? ranker_->point_weights() : nullptr)
+    for (int i = 0; i < n; ++i) w[i] *= pw[i];
   double total = 0.0;
   for (int i = 0; i < n; ++i) total += w[i];  // in index order
   const double mix = kVoteUniform / n, scale = (1.0 - kVoteUniform) / total;
@@ -233,7 +236,7 @@ void RankedSampler::refill(Rng& rng) {
   // ranked on its own and the examined samples alternate between the two, so guided samples (which the network
   // tends to like, being built from points it liked) never crowd the base samples out of the top k; the guided
   // half's votes count kGuidedVoteWeight, so the weights can sharpen without feeding on themselves.
-  const bool guide = guided_ && votes_recorded_;
+  const bool guide = guided_ && (votes_recorded_ || (ranker_ && ranker_->point_weights()));
   const int ng = guide ? batch_ / 2 : 0;
   guided_count_ = ng;
   if (guide) {

@@ -5,6 +5,7 @@
 
 #include "nefsac/estimators/estimators.hpp"
 #include "nefsac/filter/network.hpp"
+#include "nefsac/filter/prior.hpp"
 #include "nefsac/robust/options.hpp"
 
 namespace nefsac {
@@ -14,7 +15,10 @@ class NetworkRankerFactory final : public RankerFactory {
   // essential: the model takes K^-1-normalized coordinates; otherwise each image scaled to [-1, 1] by its width
   // and height (the points' bounding box when the image size is unknown).
   // precision: Auto runs the BFloat16 path where NetworkScorer::bfloat16_supported(), else Float32.
-  NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision = FilterPrecision::Auto);
+  // prior: optional correspondence prior (same input convention); its squared probabilities become the rankers'
+  // point_weights() (RankedSampler's guided half).
+  NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision = FilterPrecision::Auto,
+                       std::shared_ptr<const PriorNetwork> prior = nullptr);
   // Thread-safe. release() keeps the ranker as this thread's spare (one per thread, up to 16 MB), which the
   // next make() on that thread with the same weights and precision reuses with the new points.
   SampleRanker* make(const Correspondences& data, const PairInput& input) override;
@@ -29,12 +33,12 @@ class NetworkRankerFactory final : public RankerFactory {
   // 4e-7 s per point) overstated the distilled models' costs 4-6x, so that the rule waited to switch them on.
   double setup_seconds(int n) const {
 #if defined(__AVX512F__)
-    return 9e-8 * n + 2e-5;
+    return 9e-8 * n + 2e-5 + prior_seconds_per_point_ * n;
 #else
-    return 1.6e-7 * n + 2e-5;  // AVX2, distilled models: 0.12-0.21 us per point measured (600-1,000 points)
+    return 1.6e-7 * n + 2e-5 + prior_seconds_per_point_ * n;  // AVX2, distilled models: 0.12-0.21 us per point measured (600-1,000 points)
 #endif
   }
-  double score_seconds_per_sample() const { return score_seconds_; }
+  double score_seconds_per_sample() const override { return score_seconds_; }
   NetworkPrecision precision() const { return precision_; }
 
  private:
@@ -42,6 +46,8 @@ class NetworkRankerFactory final : public RankerFactory {
   bool essential_;
   NetworkPrecision precision_;
   double score_seconds_ = 1e-6;
+  std::shared_ptr<const PriorNetwork> prior_;
+  double prior_seconds_per_point_ = 0.0;  // the prior's predicted cost per correspondence (see the constructor)
 };
 
 }  // namespace nefsac

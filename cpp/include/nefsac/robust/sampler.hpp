@@ -78,6 +78,9 @@ class SampleRanker {
   virtual ~SampleRanker() = default;
   // idx: B * m storage indices; writes B scores.
   virtual void score(const int* idx, int B, float* scores) = 0;
+  // Optional per-correspondence sampling weights for the guided half of the batches (storage order, n values,
+  // positive), e.g. a correspondence prior's squared probabilities; nullptr: none.
+  virtual const double* point_weights() const { return nullptr; }
 };
 
 class RankedSampler final : public Sampler {
