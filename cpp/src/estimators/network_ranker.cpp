@@ -46,6 +46,11 @@ class NetworkRanker final : public SampleRanker {
     point_weights_.clear();
     if (prior_) prior_points_ = points;
   }
+  // Kept as this thread's spare past the call, whose factory owns the prior: forget it.
+  void clear_prior() {
+    prior_ = nullptr;
+    point_weights_.clear();
+  }
   const double* point_weights() const override {
     if (!prior_) return nullptr;
     if (point_weights_.empty()) {
@@ -164,6 +169,7 @@ void NetworkRankerFactory::release(SampleRanker* r) {
   auto* nr = static_cast<NetworkRanker*>(r);  // made by make()
   if (!nr) return;
   if (nr->bytes() > kSpareMaxBytes) { delete nr; return; }
+  nr->clear_prior();
   t_spare.reset(nr);  // frees the previous spare, if any
 }
 

@@ -1,10 +1,10 @@
 #include "nefsac/filter/prior.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <utility>
 
-#include <algorithm>
 #if defined(__AVX2__) && defined(__FMA__)
 #include <immintrin.h>
 #endif

@@ -272,20 +272,24 @@ def _pair_settings(rng, domain, inlier_ratio=None, points=None):
     return st
 
 
-def synthetic_pairs(domain: str, count: int, seed: int = 0) -> List[PairRecord]:
+def synthetic_record(rng, kind: str, domain: str, name: str, inlier_ratio=None) -> Optional[PairRecord]:
+    """One synthetic scene of ``kind`` with the ``domain``'s random settings (``inlier_ratio``: a (lo, hi) range
+    instead of the domain's) and SIFT-like outliers; None where the generator cannot place the scene."""
     from ..synthetic import make_pair  # noqa: PLC0415
+    st = _pair_settings(rng, domain, inlier_ratio)
+    ir = st.pop("inlier_ratio")
+    try:
+        sp = make_pair(kind, inlier_ratio=1.0, seed=int(rng.integers(1 << 31)), **st)
+    except RuntimeError:
+        return None
+    return _from_synthetic(sp, rng, ir, name, "synthetic")
+
+
+def synthetic_pairs(domain: str, count: int, seed: int = 0) -> List[PairRecord]:
     kind = {"driving": "driving", "photo": "photo"}.get(domain, "generic")
     rng = np.random.default_rng([seed, 11])
-    out = []
-    for i in range(count):
-        st = _pair_settings(rng, domain)
-        ir = st.pop("inlier_ratio")
-        try:
-            sp = make_pair(kind, inlier_ratio=1.0, seed=int(rng.integers(1 << 31)), **st)
-        except RuntimeError:
-            continue
-        out.append(_from_synthetic(sp, rng, ir, f"synthetic/{kind}/{seed}/{i}", "synthetic"))
-    return out
+    recs = (synthetic_record(rng, kind, domain, f"synthetic/{kind}/{seed}/{i}") for i in range(count))
+    return [r for r in recs if r is not None]
 
 
 PHOTO_TEST_MODULUS = 10

@@ -94,20 +94,12 @@ def PriorNet(width: int = 32, blocks: int = 6):  # noqa: N802 (a factory: torch 
 def prior_records(count: int, seed: int = 0, inlier_ratio=(0.05, 0.9)) -> List:
     """Training pairs: a third synthetic scenes (driving, photo, generic in turn), two thirds real motion with
     synthetic structure (driving: KITTI 02-10 but 06; photo: YFCC / MegaDepth training poses), SIFT-like outliers."""
-    from ..synthetic import make_pair  # noqa: PLC0415
-    from .dataset import _from_synthetic, _pair_settings, pose_pairs  # noqa: PLC0415
+    from .dataset import pose_pairs, synthetic_record  # noqa: PLC0415
     rng = np.random.default_rng([seed, 41])
-    out = []
     kinds = ("driving", "photo", "generic")
-    for i in range(count // 3):
-        kind = kinds[i % 3]
-        st = _pair_settings(rng, "driving" if kind == "driving" else "photo", inlier_ratio)
-        ir = st.pop("inlier_ratio")
-        try:
-            sp = make_pair(kind, inlier_ratio=1.0, seed=int(rng.integers(1 << 31)), **st)
-        except RuntimeError:
-            continue
-        out.append(_from_synthetic(sp, rng, ir, f"synthetic/{kind}/{seed}/{i}", "synthetic"))
+    recs = (synthetic_record(rng, kinds[i % 3], "driving" if i % 3 == 0 else "photo",
+                             f"synthetic/{kinds[i % 3]}/{seed}/{i}", inlier_ratio) for i in range(count // 3))
+    out = [r for r in recs if r is not None]
     rest = count - len(out)
     out += pose_pairs("driving", rest // 2, seed=seed, inlier_ratio=inlier_ratio)
     out += pose_pairs("photo", rest - rest // 2, seed=seed, inlier_ratio=inlier_ratio, split="train")

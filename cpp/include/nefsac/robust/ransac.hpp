@@ -61,8 +61,9 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            credits the filter with min(16, N / k) (kFilterBatchGain) instead of Problem::kFilterPriorGain.
 //            With a uniform base (and filter_guided), while scarce (F: also once a model is known,
 //            kGuideBeyondScarce): the batches
-//            after the first are guided
-//            (RankedSampler::set_guided): half drawn from the correspondences' votes, the halves ranked apart;
+//            after the first are guided, the first too with a correspondence prior (filter_prior)
+//            (RankedSampler::set_guided): half drawn from the correspondences' votes (times the prior's squared
+//            probabilities), the halves ranked apart;
 //            a guided sample counts Problem::kGuidedHitWeight of a base one in termination; the steering
 //            judges the base half alone.
 //            Budget: max_iterations is spent in time, as max_iterations samples at the measured cost of an

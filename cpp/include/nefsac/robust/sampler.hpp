@@ -110,7 +110,8 @@ class RankedSampler final : public Sampler {
   bool exhausted() const { return cursor_ >= available_; }
   // Changes N and k for the next batch (the adaptive filter uses this).
   void set_batch(int batch, int keep);
-  // Guided batches: from the next batch on (once a batch has voted), draw from the vote weights, n points.
+  // Guided batches: from the next batch on (once a batch has voted, or at once where the ranker gives
+  // point_weights), draw from the vote weights (times the ranker's point_weights), n points.
   void set_guided(bool on, int n);
   int64_t guided_batches() const { return guided_batches_; }
   // Whether the sample handed out last came from a batch's guided half.
@@ -120,7 +121,8 @@ class RankedSampler final : public Sampler {
   // Voting: the top 1/kVoteRate of a batch's base samples vote for their points (the guided half's top with
   // weight kGuidedVoteWeight); weight_i = (votes_i + 1/2) /
   // (appearances_i + kVoteRate / 2) (the base rate 1/kVoteRate when a point has no record), raised to
-  // kVotePower, mixed with kVoteUniform of the uniform distribution so that no point's weight vanishes.
+  // kVotePower, times the ranker's point_weights() where it gives them (the correspondence prior), mixed with
+  // kVoteUniform of the uniform distribution so that no point's weight vanishes.
   static constexpr int kVoteRate = 40;
   static constexpr double kVotePower = 2.0;
   static constexpr double kVoteUniform = 0.3;
