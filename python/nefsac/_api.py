@@ -188,7 +188,7 @@ def _prior(p: Any, problem: str):
         return None
     from .prior import CorrespondencePrior, load_cached  # noqa: PLC0415
     if not isinstance(p, CorrespondencePrior):
-        p = load_cached(p, problem)
+        return load_cached(p, problem)._native  # checks the problem
     if p.problem != problem:
         raise ValueError(f"filter_prior is a prior for {p.problem}, not for {problem}")
     return p._native

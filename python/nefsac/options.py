@@ -88,8 +88,8 @@ class RansacOptions:
             available). A point-symmetric model (F's shipped students since session 20) always runs in fp32.
             Default 'auto'.
         filter_prior: correspondence prior of the guided batches (beyond the paper; :mod:`nefsac.prior`): a
-            per-correspondence inlier classifier run once per call when the filter switches on (~0.5 ms per
-            1,000 correspondences); its squared probabilities weight the guided half of every batch, the first
+            per-correspondence inlier classifier run once per call, when the first guided batch is drawn
+            (0.5-0.8 ms per 1,000 correspondences); its squared probabilities weight the guided half of every batch, the first
             included, on top of the votes. True: the shipped prior of the problem (``prior_E`` / ``prior_F``);
             False or None: the votes alone (sessions 11-22); a path or a :class:`nefsac.CorrespondencePrior`.
             Only used with a filter, ``filter_guided``, adaptive mode and the uniform base sampler. Default True.

@@ -33,18 +33,10 @@ from typing import Any, Dict, Mapping, Optional, Union
 
 import numpy as np
 
-__all__ = ["CorrespondencePrior", "save_prior", "load_prior_arrays", "load_prior_cached", "reference_logits"]
+__all__ = ["CorrespondencePrior", "save_prior", "load_prior_arrays", "load_cached", "reference_logits"]
 
 FORMAT_VERSION = 1
 _MODELS = Path(__file__).resolve().parent / "models"
-
-
-def _keys(blocks: int):
-    ks = ["in.weight", "in.bias", "out.weight", "out.bias"]
-    for b in range(blocks):
-        for j in range(2):
-            ks += [f"block{b}.{j}.weight", f"block{b}.{j}.scale", f"block{b}.{j}.shift"]
-    return ks
 
 
 def _shapes(width: int, blocks: int) -> Dict[str, tuple]:
@@ -154,16 +146,14 @@ class CorrespondencePrior:
         self.path = path
         from . import _core  # noqa: PLC0415
         a = self._arrays
-        B = int(meta["blocks"])
-        self._native = _core._PriorNetwork(
-            int(meta["width"]), B, a["in.weight"], a["in.bias"],
-            np.stack([a[f"block{b}.{j}.weight"] for b in range(B) for j in range(2)]) if B else
-            np.zeros((0, int(meta["width"]), int(meta["width"])), np.float32),
-            np.stack([a[f"block{b}.{j}.scale"] for b in range(B) for j in range(2)]) if B else
-            np.zeros((0, int(meta["width"])), np.float32),
-            np.stack([a[f"block{b}.{j}.shift"] for b in range(B) for j in range(2)]) if B else
-            np.zeros((0, int(meta["width"])), np.float32),
-            a["out.weight"], float(a["out.bias"][0]))
+        C, B = int(meta["width"]), int(meta["blocks"])
+
+        def layers(name, shape):  # the 2 B layers' arrays stacked, layer l = 2 b + j
+            return np.ascontiguousarray(np.stack([a[f"block{b}.{j}.{name}"] for b in range(B) for j in range(2)])
+                                        if B else np.zeros((0, *shape), np.float32))
+        self._native = _core._PriorNetwork(C, B, a["in.weight"], a["in.bias"], layers("weight", (C, C)),
+                                           layers("scale", (C,)), layers("shift", (C,)), a["out.weight"],
+                                           float(a["out.bias"][0]))
 
     @classmethod
     def load(cls, name_or_path: Union[str, os.PathLike]) -> "CorrespondencePrior":
@@ -243,5 +233,3 @@ def load_cached(name_or_path: Union[str, os.PathLike, bool], problem: str) -> Co
         _CACHE[key] = (str(path), (st.st_mtime_ns, st.st_size), prior)
     return prior
 
-
-load_prior_cached = load_cached
