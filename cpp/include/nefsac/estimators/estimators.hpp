@@ -30,6 +30,7 @@ class RankerFactory {
   virtual void release(SampleRanker* r) = 0;
   virtual double setup_seconds(int n) const { return 0.0; }          // predicted cost of make()
   virtual double score_seconds_per_sample() const { return 1e-6; }  // predicted cost of scoring
+  virtual bool has_prior() const { return false; }  // whose rankers give point_weights() (a correspondence prior)
 };
 
 Result estimate_essential(const PairInput& in, const RansacOptions& opt, RankerFactory* filter = nullptr);

@@ -39,6 +39,7 @@ class NetworkRankerFactory final : public RankerFactory {
 #endif
   }
   double score_seconds_per_sample() const override { return score_seconds_; }
+  bool has_prior() const override { return prior_ != nullptr; }
   NetworkPrecision precision() const { return precision_; }
 
  private:

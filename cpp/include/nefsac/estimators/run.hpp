@@ -17,6 +17,7 @@ void run_robust(Problem& problem, const PairInput& in, const Correspondences& d,
     fc.make = [&]() { return filter->make(d, in); };
     fc.setup_seconds = filter->setup_seconds(d.n);
     fc.score_seconds_per_sample = filter->score_seconds_per_sample();
+    fc.prior = filter->has_prior();
   }
   Ransac<Problem> ransac(problem, d, opt, *samplers.sampler, rng, samplers.prosac ? &samplers.prosac_order : nullptr,
                          models_per_sample, std::move(fc));

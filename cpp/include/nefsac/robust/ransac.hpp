@@ -56,7 +56,8 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            max_iterations (unfiltered, the run would end short of the confidence). k = min(filter_keep,
 //            max(16, min(rem_u / 16, 64 * 2^b))) after b batches (64 * 2^b while no model is known; 32
 //            throughout where a batch's scores cost more than its examined samples, kScoreBoundKeep),
-//            N = min(filter_batch, 40 k) (kAdaptiveRate); while all-inlier samples are scarce and examining is
+//            N = min(filter_batch, 40 k) (kAdaptiveRate; 20 k for guided batches beyond scarcity that a
+//            correspondence prior weights, kPriorRate); while all-inlier samples are scarce and examining is
 //            dear (kScarceRate), k = 64 and N = min(filter_batch, min(160, 40 * 2^b) k), and a model-less start
 //            credits the filter with min(16, N / k) (kFilterBatchGain) instead of Problem::kFilterPriorGain.
 //            With a uniform base (and filter_guided), while scarce (F: also once a model is known,
@@ -89,6 +90,17 @@ constexpr int64_t kFirstKeep = 64;  // k of the first adaptive batch (N = 40 k =
 // at 64 -> 32, 2.09 at 24, AUC@10 unchanged; synthetic scenes at 0.3, 48 validation pairs each: AUC@10 generic /
 // driving / photo 95.9 / 92.0 / 86.5 -> 94.0 / 93.2 / 90.6, same time: those runs are bound by their budget).
 constexpr int64_t kScoreBoundKeep = 32;
+// Beyond scarcity, guided batches whose guided half is weighted by a correspondence prior (filter_prior; F, whose
+// batches are guided once a model is known) keep the top 1/20 of what they score: the prior's weights already
+// put a third to a half of the guided samples' points among the inliers, so the network's ranking needs less
+// depth there, and F's batches cost more in scores than in examined samples (score-bound). Session 24, uniform
+// base, interleaved, F synthetic scenes at 0.3 (24 benchmark pairs, then 48 validation pairs, seeds 400+), rate 40
+// -> 20: median time generic 8.80 -> 6.60 / 7.18 -> 6.06 ms, photo 4.99 -> 3.93 / 5.49 -> 4.88, driving 3.38 ->
+// 3.18 / 4.49 -> 4.49, KITTI 06 hard 3.30 -> 2.87; AUC@10 generic 96.70 -> 96.60 / 95.90 -> 96.37, photo 95.70 ->
+// 95.50 / 86.29 -> 90.46, driving 92.79 -> 94.35 / 94.67 -> 91.82, KITTI 97.02 -> 96.94. Rate 10 lost photo pairs
+// (95.70 -> 88.15) and 5 needed more models than it saved in scores. E's scarce batches keep their rule (rate 20
+// there: no change beyond the noise at inlier ratio 0.1, where the budget binds).
+constexpr int64_t kPriorRate = 20;
 // Tried (session 17, AVX2 core, not kept): F's score-bound batches at rate 20 instead of 40. KITTI 06 hard,
 // uniform base: 0.595x -> 0.51x USAC_DEFAULT's median time in one paired run, -5% in three interleaved ones, 0.57x
 // in a third run with the peers; synthetic scenes at 0.3 (48 pairs each) generic / driving / photo: 370 / 215 / 592
@@ -156,6 +168,7 @@ struct FilterControl {
   std::function<SampleRanker*()> make;  // builds the ranker on first use (caches per-point features)
   double score_seconds_per_sample = 1e-6;  // prior of the network's cost, refined from measurements
   double setup_seconds = 0.0;              // predicted cost of make()
+  bool prior = false;                      // the rankers weight the guided half by a correspondence prior
 };
 
 template <class Problem>
@@ -475,7 +488,10 @@ class Ransac {
         const bool score_bound = double(kAdaptiveRate) * c_score > unit;
         const int64_t grow = scarce ? kScarceKeep : score_bound ? kScoreBoundKeep : kFirstKeep << doubling;
         const int64_t want = have ? std::min<int64_t>(grow, int64_t(rem_u / kFilterBatchGain)) : grow;
-        const int64_t rate = scarce ? std::min<int64_t>(kScarceRate, kAdaptiveRate << doubling) : kAdaptiveRate;
+        // Guided batches weighted by a correspondence prior, beyond scarcity (F), keep 1/kPriorRate of what they
+        // score instead of 1/kAdaptiveRate (see kPriorRate).
+        const int64_t base_rate = (filter_.prior && guide && !scarce) ? kPriorRate : kAdaptiveRate;
+        const int64_t rate = scarce ? std::min<int64_t>(kScarceRate, kAdaptiveRate << doubling) : base_rate;
         k = int(std::min<int64_t>(keep, std::max<int64_t>(16, want)));
         N = int(std::min<int64_t>(batch, std::max<int64_t>(k, int64_t(k) * rate)));
         if (scarce && !have) rem_f = rem_u / std::min<double>(kFilterBatchGain, double(N) / k);
