@@ -169,6 +169,16 @@ def main():
         med, best, cpu = timeit(lambda: nat.score_samples(samples), args.repeats, probe)
         rows.append((problem, "native direct (score_samples)", med, best, cpu, macs_per_sample(m, direct=True), wname))
         window[rows[-1][:2]] = probe.window
+        # The same on two native threads (SampleFilter.score(..., threads=2)): the batch split in two halves, as
+        # PyTorch's best row uses two threads. % of peak for these rows is against twice the one-core peak.
+        med, best, cpu = timeit(lambda: nat.score_indices(idx, 2), args.repeats, probe)
+        rows.append((problem, "native cached (score_indices), 2 threads", med, best, float("nan"), mac, wname))
+        window[rows[-1][:2]] = probe.window
+        med, best, cpu = timeit(lambda: nat.score_samples(samples, 2), args.repeats, probe)
+        rows.append((problem, "native direct (score_samples), 2 threads", med, best, float("nan"),
+                     macs_per_sample(m, direct=True), wname))
+        window[rows[-1][:2]] = probe.window
+        assert np.array_equal(nat.score_indices(idx, 2)[0], nat.score_indices(idx)[0])
         med, best, cpu = timeit(lambda: nat.set_points(pts), 10)
         rows.append((problem, f"native set_points ({args.points} points)", med, best, cpu, 0, wname))
         if _core.bfloat16_supported():  # mlp2's second layer in bf16 on the AMX tile unit
@@ -235,7 +245,7 @@ def main():
     lines = []
     lines.append(f"# NeFSAC network speed: {args.samples} samples per call\n")
     lines.append(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs; "
-                 f"native code single-threaded (float32, -O3 -march=native).  ")
+                 f"native code single-threaded unless a row says 2 threads (float32, -O3 -march=native).  ")
     isa_m = re.search(r"isa=(\S+)", peak_line or "")
     isa = {"avx512f": "AVX-512", "avx2+fma": "AVX2"}.get(isa_m.group(1), isa_m.group(1)) if isa_m else "vector"
     chains_m, lanes_m = re.search(r"chains=(\d+)", peak_line or ""), re.search(r"lanes=(\d+)", peak_line or "")
@@ -261,8 +271,9 @@ def main():
             if "1 thread" in path:
                 torch_cpu[problem] = cpu
         rate = mac * args.samples / (best * 1e-3) * 1e-9 if mac and best == best else float("nan")
-        pct = f"{100 * rate / peak:.0f}%" if rate == rate else ""
-        wpk = window.get((problem, path), 0.0)
+        cores = 2 if path.startswith("native") and "2 threads" in path else 1
+        pct = f"{100 * rate / (cores * peak):.0f}%" if rate == rate else ""
+        wpk = window.get((problem, path), 0.0) * cores
         pct_w = f"{100 * rate / wpk:.0f}% of {wpk:.1f}" if rate == rate and wpk > 0 else ""
         rate_cpu = mac * args.samples / (cpu * 1e-3) * 1e-9 if mac and cpu == cpu else float("nan")
         pct_cpu = f"{100 * rate_cpu / peak_cpu:.0f}%" if rate_cpu == rate_cpu else ""
@@ -274,12 +285,15 @@ def main():
     for problem in ("E", "F"):
         cached = [r for r in rows if r[0] == problem and r[1].startswith("native cached")]
         direct = [r for r in rows if r[0] == problem and r[1].startswith("native direct")]
+        two = [r for r in rows if r[0] == problem and r[1].startswith("native") and "2 threads" in r[1]]
         if problem in torch_cpu and cached:
             lines.append(f"- {problem}: native cached / direct are {torch_best[problem] / cached[0][3]:.1f}x / "
                          f"{torch_best[problem] / direct[0][3]:.1f}x faster than the best PyTorch forward "
                          f"(best times; by thread CPU time {torch_cpu[problem] / cached[0][4]:.1f}x / "
                          f"{torch_cpu[problem] / direct[0][4]:.1f}x vs 1-thread torch); "
-                         f"max |log-score difference| vs PyTorch {parity.get(problem, float('nan')):.2e}.")
+                         f"max |log-score difference| vs PyTorch {parity.get(problem, float('nan')):.2e}." +
+                         (f" On two threads, as PyTorch's best: cached / direct {torch_best[problem] / two[0][3]:.1f}x / "
+                          f"{torch_best[problem] / two[1][3]:.1f}x (same scores bit for bit)." if len(two) == 2 else ""))
     for problem, (rel, overlap) in bf16_agree.items():
         c32 = [r for r in rows if r[0] == problem and r[1].startswith("native cached (")][0]
         c16 = [r for r in rows if r[0] == problem and r[1].startswith("native cached, bf16")][0]

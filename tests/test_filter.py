@@ -211,6 +211,43 @@ def test_threads_share_a_filter():
         np.testing.assert_array_equal(r, expected)
 
 
+@pytest.mark.parametrize("problem", ["E", "F"])
+def test_native_threads_split_the_batch_with_the_same_scores(problem):
+    """threads > 1 splits a batch between native threads; each sample is scored alone, so the scores are the same
+    bit for bit, the other threads' scorers follow set_points, and bad indices still raise."""
+    filt = make_filter(problem, seed=7)
+    m = filt.sample_size
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-1, 1, (400, 4)).astype(np.float32)
+    idx = rng.integers(0, 400, (1537, m))
+    filt.set_points(pts)
+    one = filt.score_indices(idx, return_branches=True)
+    for threads in (2, 3, 0):
+        many = filt.score_indices(idx, return_branches=True, threads=threads)
+        np.testing.assert_array_equal(many[0], one[0])
+        np.testing.assert_array_equal(many[1], one[1])
+        np.testing.assert_array_equal(filt.score_and_branches(pts[idx], threads=threads)[1], one[1])
+    np.testing.assert_array_equal(filt.score(pts[idx], threads=2), one[0])
+    np.testing.assert_array_equal(filt.branches(pts[idx], threads=2), one[1])
+    # new points: the second thread's scorer must score against them, not its old cache
+    pts2 = rng.uniform(-1, 1, (300, 4)).astype(np.float32)
+    idx2 = rng.integers(0, 300, (1200, m))
+    filt.set_points(pts2)
+    np.testing.assert_array_equal(filt.score_indices(idx2, threads=2), filt.score_indices(idx2))
+    np.testing.assert_array_equal(filt.score_indices(idx2, threads=2), filt.score(pts2[idx2]))
+    bad = idx2.copy()
+    bad[-1, 0] = 300  # in the second thread's half
+    with pytest.raises(ValueError, match="indices"):
+        filt.score_indices(bad, threads=2)
+    with pytest.raises(IndexError):
+        filt._native.score_indices(np.ascontiguousarray(bad, dtype=np.int32), 2)
+    for t in (-1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="threads"):
+            filt.score(pts2[idx2], threads=t)
+        with pytest.raises(ValueError, match="threads"):
+            filt.score_indices(idx2, threads=t)
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # Input errors
 # ---------------------------------------------------------------------------------------------------------------

@@ -6,6 +6,7 @@
 #include <mutex>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <nanobind/ndarray.h>
@@ -74,7 +75,48 @@ struct PyNetworkScorer {
   nefsac::NetworkWeights weights;  // kept so that other bindings can build their own (per-thread) scorers
   std::unique_ptr<nefsac::NetworkScorer> scorer;
   std::mutex mu;  // NetworkScorer owns scratch buffers: serialise concurrent calls from Python threads
+  // threads > 1: scorers for the other threads (their own scratch), built on first use; each takes the points of
+  // the latest set_points (kept in `points`) when its version is behind points_version.
+  nefsac::NetworkPrecision precision = nefsac::NetworkPrecision::Float32;
+  std::vector<std::unique_ptr<nefsac::NetworkScorer>> workers;
+  std::vector<int64_t> worker_version;
+  std::vector<float> points;
+  int64_t points_version = 0;
 };
+
+// Samples per thread below which a call does not split (thread start-up ~20-50 us against ~0.2-2 us a sample).
+constexpr size_t kMinSamplesPerThread = 256;
+
+// Runs fn(scorer, begin, end) over [0, B) on up to `threads` threads (s.mu held by the caller): contiguous
+// ranges, the first on the calling thread with the main scorer. Every sample is scored alone, so the results do
+// not depend on the split.
+template <class Fn>
+void split_batch(PyNetworkScorer& s, size_t B, int threads, bool cached, Fn fn) {
+  const size_t T = std::max<size_t>(1, std::min<size_t>(size_t(std::max(threads, 1)), B / kMinSamplesPerThread));
+  if (T <= 1) { fn(*s.scorer, size_t(0), B); return; }
+  while (s.workers.size() < T - 1) {
+    s.workers.push_back(std::make_unique<nefsac::NetworkScorer>(s.weights, s.precision));
+    s.worker_version.push_back(-1);
+  }
+  for (size_t t = 0; t + 1 < T; ++t) {
+    if (cached && s.worker_version[t] != s.points_version) {
+      s.workers[t]->set_points(s.points.data(), int(s.points.size() / 4));
+      s.worker_version[t] = s.points_version;
+    }
+  }
+  std::vector<std::thread> pool;
+  std::vector<std::exception_ptr> errors(T);
+  for (size_t t = 1; t < T; ++t) {
+    const size_t b0 = B * t / T, b1 = B * (t + 1) / T;
+    pool.emplace_back([&, t, b0, b1] {
+      try { fn(*s.workers[t - 1], b0, b1); } catch (...) { errors[t] = std::current_exception(); }
+    });
+  }
+  try { fn(*s.scorer, size_t(0), B / T); } catch (...) { errors[0] = std::current_exception(); }
+  for (auto& th : pool) th.join();
+  for (auto& e : errors)
+    if (e) std::rethrow_exception(e);
+}
 
 struct PyPriorNetwork {
   std::shared_ptr<const nefsac::PriorNetwork> net;  // shared with the estimators' ranker factories
@@ -183,8 +225,9 @@ void bind_filter(nb::module_& m) {
             new (self) PyNetworkScorer();
             try {
               self->weights = w;
-              self->scorer = std::make_unique<nefsac::NetworkScorer>(  // NetworkWeights::check -> ValueError
-                  w, precision == "bf16" ? nefsac::NetworkPrecision::BFloat16 : nefsac::NetworkPrecision::Float32);
+              self->precision =
+                  precision == "bf16" ? nefsac::NetworkPrecision::BFloat16 : nefsac::NetworkPrecision::Float32;
+              self->scorer = std::make_unique<nefsac::NetworkScorer>(w, self->precision);  // check -> ValueError
             } catch (...) {
               self->~PyNetworkScorer();
               throw;
@@ -205,7 +248,7 @@ void bind_filter(nb::module_& m) {
       .def_prop_ro("point_symmetric", [](PyNetworkScorer& s) { return s.weights.point_symmetric; })
       .def(
           "score_samples",
-          [](PyNetworkScorer& s, const AnyArray& samples) {
+          [](PyNetworkScorer& s, const AnyArray& samples, int threads) {
             const long mm = s.scorer->sample_size();
             const float* x = checked<float>(samples, "samples", {-1, mm, 4});
             const size_t B = samples.shape(0);
@@ -214,12 +257,15 @@ void bind_filter(nb::module_& m) {
             {
               nb::gil_scoped_release release;
               std::lock_guard<std::mutex> lock(s.mu);
-              s.scorer->score_samples(x, int(B), ls.get(), br.get());
+              split_batch(s, B, threads, false, [&](nefsac::NetworkScorer& sc, size_t b0, size_t b1) {
+                sc.score_samples(x + b0 * size_t(mm) * 4, int(b1 - b0), ls.get() + b0, br.get() + 3 * b0);
+              });
             }
             return std::make_pair(make_out(ls.release(), {B}), make_out(br.release(), {B, 3}));
           },
-          nb::arg("samples"),
-          "samples: float32 (B, m, 4) -> (log_score (B,), branches (B, 3)).")
+          nb::arg("samples"), nb::arg("threads") = 1,
+          "samples: float32 (B, m, 4) -> (log_score (B,), branches (B, 3)); threads > 1 splits the batch "
+          "(at least 256 samples a thread), with the same results.")
       .def(
           "set_points",
           [](PyNetworkScorer& s, const AnyArray& points) {
@@ -229,11 +275,13 @@ void bind_filter(nb::module_& m) {
             nb::gil_scoped_release release;
             std::lock_guard<std::mutex> lock(s.mu);
             s.scorer->set_points(x, int(n));
+            s.points.assign(x, x + 4 * n);  // for the other threads' scorers, on their next use
+            ++s.points_version;
           },
           nb::arg("points"), "points: float32 (n, 4) correspondences in the model's input convention (cached).")
       .def(
           "score_indices",
-          [](PyNetworkScorer& s, const AnyArray& indices) {
+          [](PyNetworkScorer& s, const AnyArray& indices, int threads) {
             const long mm = s.scorer->sample_size();
             const int32_t* ix = checked<int32_t>(indices, "indices", {-1, mm});
             const size_t B = indices.shape(0);
@@ -242,10 +290,14 @@ void bind_filter(nb::module_& m) {
             {
               nb::gil_scoped_release release;
               std::lock_guard<std::mutex> lock(s.mu);
-              s.scorer->score_indices(ix, int(B), ls.get(), br.get());  // std::out_of_range -> IndexError
+              split_batch(s, B, threads, true, [&](nefsac::NetworkScorer& sc, size_t b0, size_t b1) {
+                // std::out_of_range -> IndexError
+                sc.score_indices(ix + b0 * size_t(mm), int(b1 - b0), ls.get() + b0, br.get() + 3 * b0);
+              });
             }
             return std::make_pair(make_out(ls.release(), {B}), make_out(br.release(), {B, 3}));
           },
-          nb::arg("indices"),
-          "indices: int32 (B, m) into the points of set_points -> (log_score (B,), branches (B, 3)).");
+          nb::arg("indices"), nb::arg("threads") = 1,
+          "indices: int32 (B, m) into the points of set_points -> (log_score (B,), branches (B, 3)); threads as "
+          "in score_samples.");
 }

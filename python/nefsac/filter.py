@@ -503,17 +503,21 @@ class SampleFilter:
             raise ValueError("samples: non-finite coordinates")
         return x
 
-    def score_and_branches(self, samples) -> Tuple[np.ndarray, np.ndarray]:
-        """samples (B, m, 4) in the input convention -> (log_score (B,) float32, branches (B, 3) float32)."""
-        return self._native.score_samples(self._samples(samples))
+    def score_and_branches(self, samples, threads: int = 1) -> Tuple[np.ndarray, np.ndarray]:
+        """samples (B, m, 4) in the input convention -> (log_score (B,) float32, branches (B, 3) float32).
 
-    def score(self, samples) -> np.ndarray:
+        ``threads``: native threads that share the batch (0: all cores; a thread takes at least 256 samples), with
+        the same results as one thread.
+        """
+        return self._native.score_samples(self._samples(samples), _score_threads(threads))
+
+    def score(self, samples, threads: int = 1) -> np.ndarray:
         """samples (B, m, 4) -> log-score (B,) float32: ``sum_i w_i log_sigmoid(z_i)`` (higher = better)."""
-        return self.score_and_branches(samples)[0]
+        return self.score_and_branches(samples, threads)[0]
 
-    def branches(self, samples) -> np.ndarray:
+    def branches(self, samples, threads: int = 1) -> np.ndarray:
         """samples (B, m, 4) -> branch probabilities (B, 3) float32: no outliers / accurate pose / motion prior."""
-        return self.score_and_branches(samples)[1]
+        return self.score_and_branches(samples, threads)[1]
 
     def set_points(self, points) -> None:
         """Cache n correspondences (n, 4) in the input convention for :meth:`score_indices`."""
@@ -525,8 +529,9 @@ class SampleFilter:
             raise ValueError("points: non-finite coordinates")
         self._native.set_points(x)
 
-    def score_indices(self, indices, return_branches: bool = False):
-        """indices (B, m) into the points of :meth:`set_points` -> log-score (B,) (and branches (B, 3))."""
+    def score_indices(self, indices, return_branches: bool = False, threads: int = 1):
+        """indices (B, m) into the points of :meth:`set_points` -> log-score (B,) (and branches (B, 3));
+        ``threads`` as in :meth:`score_and_branches`."""
         ix = np.asarray(indices)
         m = self.sample_size
         if ix.dtype.kind not in "iu" or ix.ndim != 2 or ix.shape[1] != m:
@@ -534,8 +539,14 @@ class SampleFilter:
         n = self._native.num_points
         if ix.size and (ix.min() < 0 or ix.max() >= n):
             raise ValueError(f"indices: values must lie in [0, {n}) (the points given to set_points)")
-        ls, br = self._native.score_indices(np.ascontiguousarray(ix, dtype=np.int32))
+        ls, br = self._native.score_indices(np.ascontiguousarray(ix, dtype=np.int32), _score_threads(threads))
         return (ls, br) if return_branches else ls
+
+
+def _score_threads(threads) -> int:
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
+        raise ValueError(f"threads must be a non-negative integer (0: all cores), got {threads!r}")
+    return int(min(threads, 256)) if threads > 0 else max(1, os.cpu_count() or 1)
 
 
 # ---------------------------------------------------------------------------------------------------------------
