@@ -133,8 +133,8 @@ float centered_squares(const float* v, int n, float center) {
   return t;
 }
 
-// This thread's activations (three C x np buffers and the row sums' lanes), kept between calls: no allocation per estimate once the
-// largest pair has been seen.
+// This thread's activations (three C x np buffers and the row sums' lanes), kept between calls: no allocation
+// per estimate once the largest pair (up to the cap in logits) has been seen.
 std::vector<float>& scratch() {
   thread_local std::vector<float> s;
   return s;
@@ -146,8 +146,12 @@ void PriorNetwork::logits(const float* pts, int n, float* out) const {
   const int C = w_.width;
   const int np = (n + kTile - 1) / kTile * kTile;  // points padded to whole tiles (the pad is finite, unused)
   const size_t plane = size_t(C) * np;
-  std::vector<float>& buf = scratch();
   const size_t need = 3 * plane + size_t(C) * kLanes;
+  // Kept for the thread's next call up to 16 MB (n ~ 40,000 at C = 32), as the estimators' other per-thread
+  // buffers; a larger pair's activations are freed on return.
+  constexpr size_t kKeepFloats = size_t(4) << 20;
+  std::vector<float> local;
+  std::vector<float>& buf = need <= kKeepFloats ? scratch() : local;
   if (buf.size() < need) buf.resize(need);
   // Activations as C rows of np points: the context normalisation's mean and deviation run along rows.
   float* x = buf.data();
