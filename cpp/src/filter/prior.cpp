@@ -8,6 +8,11 @@
 #if defined(__AVX2__) && defined(__FMA__)
 #include <immintrin.h>
 #endif
+#if defined(__GNUC__)  // GCC and Clang: the three vectors become opaque register values (an empty asm)
+#define NEFSAC_IN_REGISTERS(a, b, c) __asm__("" : "+x"(a), "+x"(b), "+x"(c))
+#else
+#define NEFSAC_IN_REGISTERS(a, b, c) ((void)0)
+#endif
 
 namespace nefsac {
 namespace {
@@ -41,7 +46,8 @@ constexpr int kTile = 24;   // points per product tile (three AVX2 vectors)
 // the output channels), tiles of 4 output channels: 12 accumulators, each k three loads of 8 inputs and four
 // broadcasts of W for 12 FMAs. The 4 x 16 tile it replaced (session 23) took 12 loads for 8 FMAs (GCC folds the
 // input loads into the FMAs' operands) and streamed the whole input from L2 once per channel tile; this one is
-// 1.4x faster for the whole network (n = 1,000, interleaved: median 1,089 -> 764 us).
+// 1.4x faster for the whole network (n = 1,000, interleaved: median 1,089 -> 764 us), and the inputs kept in
+// registers (below) another 1.4x for the product alone (best 40 -> 28 us a layer at n = 1,000: ~80% of the peak).
 // Also adds each output channel's sum over the first n points to sums[c] (the context normalisation's mean), so
 // the normalisation reads each row twice (deviation, then the affine map and ReLU) instead of three times.
 // lane_sums: scratch of C x kLanes floats.
@@ -60,7 +66,10 @@ void channel_product(const float* W, const float* in, float* out, int C, int n, 
       __m256 a2 = a0, b2 = a0, d2 = a0, a3 = a0, b3 = a0, d3 = a0;
       const float* x = in + j;
       for (int k = 0; k < C; ++k, x += np) {
-        const __m256 x0 = _mm256_loadu_ps(x), x1 = _mm256_loadu_ps(x + 8), x2 = _mm256_loadu_ps(x + 16);
+        __m256 x0 = _mm256_loadu_ps(x), x1 = _mm256_loadu_ps(x + 8), x2 = _mm256_loadu_ps(x + 16);
+        // Opaque to the compiler from here: GCC would otherwise fold the three loads into each of the 12 FMAs'
+        // operands (16 loads for 12 FMAs, past the two loads a cycle; 7 with the inputs in registers).
+        NEFSAC_IN_REGISTERS(x0, x1, x2);
         __m256 w = _mm256_broadcast_ss(w0 + k);
         a0 = _mm256_fmadd_ps(w, x0, a0); b0 = _mm256_fmadd_ps(w, x1, b0); d0 = _mm256_fmadd_ps(w, x2, d0);
         w = _mm256_broadcast_ss(w0 + C + k);
