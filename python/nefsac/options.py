@@ -89,7 +89,7 @@ class RansacOptions:
             Default 'auto'.
         filter_prior: correspondence prior of the guided batches (beyond the paper; :mod:`nefsac.prior`): a
             per-correspondence inlier classifier run once per call, when the first guided batch is drawn
-            (0.5-0.8 ms per 1,000 correspondences); its squared probabilities weight the guided half of every batch, the first
+            (~0.5 ms per 1,000 correspondences on an AVX2 core); its squared probabilities weight the guided half of every batch, the first
             included, on top of the votes. True: the shipped prior of the problem (``prior_E`` / ``prior_F``);
             False or None: the votes alone (sessions 11-22); a path or a :class:`nefsac.CorrespondencePrior`.
             Only used with a filter, ``filter_guided``, adaptive mode and the uniform base sampler. Default True.

@@ -11,7 +11,8 @@
 
 namespace nefsac {
 namespace {
-// The correspondence prior's predicted cost on the AVX2 core (session 23), for setup_seconds.
+// The correspondence prior's predicted cost on the AVX2 core (session 23), for setup_seconds: 0.42 ms for 1,000
+// points at C = 32, 6 blocks, which session 24's kernel measures (0.45-0.5 ms; session 23's took 0.8-1.1).
 constexpr double kPriorSecondsPerMac = 3.0e-11;
 constexpr double kPriorSecondsPerPoint = 5.0e-8;
 bool same_floats(const std::vector<float>& a, const std::vector<float>& b) {

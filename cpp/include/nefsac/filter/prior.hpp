@@ -9,7 +9,7 @@
 //   CN(z): each row (channel) minus its mean over the n columns, over (its population std + 1e-3)
 //
 // float32 throughout, the channel products in 4 x 24 AVX2 FMA tiles (a portable loop elsewhere); O(blocks C^2 n):
-// 12.3M multiply-adds for C = 32, 6 blocks, n = 1,000 (0.5-0.8 ms on this project's AVX2 core), paid once per
+// 12.3M multiply-adds for C = 32, 6 blocks, n = 1,000 (~0.5 ms on this project's AVX2 core), paid once per
 // estimate, when the sampler first draws a guided batch (estimators/network_ranker.cpp).
 #pragma once
 #include <vector>
