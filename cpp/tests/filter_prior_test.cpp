@@ -75,23 +75,33 @@ std::vector<double> naive(const PriorWeights& w, const std::vector<float>& pts, 
 
 }  // namespace
 
+namespace {
+// The native logits of n random points (seeded by n) against the naive forward pass: max error and the scale of
+// the logits (at least 1).
+struct Deviation { double err = 0.0, scale = 1.0; };
+Deviation deviation_from_naive(const PriorNetwork& net, int n) {
+  std::mt19937 rng{unsigned(n)};
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  std::vector<float> pts(std::size_t(n) * 4);
+  for (auto& v : pts) v = u(rng);
+  std::vector<float> got(n, -1.f);
+  net.logits(pts.data(), n, got.data());
+  const std::vector<double> want = naive(net.weights(), pts, n);
+  Deviation d;
+  for (double v : want) d.scale = std::max(d.scale, std::abs(v));
+  for (int i = 0; i < n; ++i) d.err = std::max(d.err, std::abs(got[i] - want[i]));
+  return d;
+}
+}  // namespace
+
 TEST_CASE("prior logits match a naive double forward pass") {
   for (int C : {32, 6, 1}) {
     for (int blocks : {0, 2, 6}) {
       const PriorNetwork net(random_prior(C, blocks, unsigned(C * 10 + blocks)));
       for (int n : {1, 2, 15, 16, 17, 23, 24, 25, 47, 300}) {  // around the 24-point tiles
-        std::mt19937 rng{unsigned(n)};
-        std::uniform_real_distribution<float> u(-1.f, 1.f);
-        std::vector<float> pts(std::size_t(n) * 4);
-        for (auto& v : pts) v = u(rng);
-        std::vector<float> got(n, -1.f);
-        net.logits(pts.data(), n, got.data());
-        const std::vector<double> want = naive(net.weights(), pts, n);
-        double scale = 1.0;
-        for (double v : want) scale = std::max(scale, std::abs(v));
-        double err = 0;
-        for (int i = 0; i < n; ++i) err = std::max(err, std::abs(got[i] - want[i]));
-        CHECK_MSG(err <= 2e-5 * scale, "C=%d blocks=%d n=%d: max error %.3g (scale %.3g)", C, blocks, n, err, scale);
+        const Deviation d = deviation_from_naive(net, n);
+        CHECK_MSG(d.err <= 2e-5 * d.scale, "C=%d blocks=%d n=%d: max error %.3g (scale %.3g)", C, blocks, n, d.err,
+                  d.scale);
       }
     }
   }
@@ -101,17 +111,8 @@ TEST_CASE("prior logits on a pair too large for the kept scratch, then a small o
   // 3 x 8 x 180,000 floats is over the 4M floats a thread keeps: the large pair's activations are its own.
   const PriorNetwork net(random_prior(8, 2, 3));
   for (int n : {180000, 40}) {
-    std::mt19937 rng{unsigned(n)};
-    std::uniform_real_distribution<float> u(-1.f, 1.f);
-    std::vector<float> pts(std::size_t(n) * 4);
-    for (auto& v : pts) v = u(rng);
-    std::vector<float> got(n, -1.f);
-    net.logits(pts.data(), n, got.data());
-    const std::vector<double> want = naive(net.weights(), pts, n);
-    double scale = 1.0, err = 0.0;
-    for (double v : want) scale = std::max(scale, std::abs(v));
-    for (int i = 0; i < n; ++i) err = std::max(err, std::abs(got[i] - want[i]));
-    CHECK_MSG(err <= 1e-4 * scale, "n=%d: max error %.3g (scale %.3g)", n, err, scale);
+    const Deviation d = deviation_from_naive(net, n);
+    CHECK_MSG(d.err <= 1e-4 * d.scale, "n=%d: max error %.3g (scale %.3g)", n, d.err, d.scale);
   }
 }
 
