@@ -138,12 +138,7 @@ def main(argv=None):
     ap.add_argument("--out", default="")
     ap.add_argument("--plots", default="", help="folder for the PNGs (default: next to --out)")
     args = ap.parse_args(argv)
-    peers._clock = time.process_time
-    try:
-        import cv2
-        cv2.setNumThreads(1)
-    except ImportError:
-        pass
+    common.time_peers_single_threaded()
     budgets = [int(b) for b in args.budgets.split(",")]
     slow_budgets = [int(b) for b in args.peer_budgets.split(",")] if args.peer_budgets else budgets
     methods = list(OURS) + [m for m in PEERS[args.problem] if m in peers.available_peers(args.problem)]

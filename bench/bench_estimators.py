@@ -118,13 +118,7 @@ def main(argv=None):
     ap.add_argument("--plots", default=None, help="folder for the per-set CDF PNGs (default: "
                                                    "bench/results/estimators_<problem>_cdf; 'none' to skip)")
     args = ap.parse_args(argv)
-    # CPU time of the process (all its threads): robust to a loaded machine, and it would count helper threads.
-    peers._clock = time.process_time
-    try:
-        import cv2
-        cv2.setNumThreads(1)
-    except ImportError:
-        pass
+    common.time_peers_single_threaded()
     sets = {}
     for s in args.sets.split(","):
         if s == "synthetic":

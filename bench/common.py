@@ -104,6 +104,18 @@ def have_shared() -> bool:
     return (SHARED / "kitti").exists()
 
 
+def time_peers_single_threaded() -> None:
+    """Peers timed as the benchmarks compare them: process CPU time (all the process's threads, robust to a loaded
+    machine, and it would count helper threads) and OpenCV on one thread."""
+    from nefsac.eval import peers  # noqa: PLC0415
+    peers._clock = time.process_time
+    try:
+        import cv2  # noqa: PLC0415
+        cv2.setNumThreads(1)
+    except ImportError:
+        pass
+
+
 def errors(R, t, p: Problem):
     from nefsac.eval.metrics import rotation_error_deg, translation_error_deg
     if R is None or t is None:

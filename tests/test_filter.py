@@ -165,14 +165,19 @@ def test_point_symmetric_model_matches_numpy_forward_and_is_invariant(problem, w
         SampleFilter(arrays, {"problem": problem, "point_symmetric": "yes"})
 
 
+def _cached_filter(problem, seed, rng_seed, n, B):
+    """A random filter with n random points cached, and B random index samples into them."""
+    filt = make_filter(problem, seed=seed)
+    rng = np.random.default_rng(rng_seed)
+    pts = rng.uniform(-1, 1, (n, 4)).astype(np.float32)
+    idx = rng.integers(0, n, (B, filt.sample_size))
+    filt.set_points(pts)
+    return filt, pts, idx, rng
+
+
 @pytest.mark.parametrize("problem", ["E", "F"])
 def test_cached_equals_direct(problem):
-    filt = make_filter(problem, seed=4)
-    m = filt.sample_size
-    rng = np.random.default_rng(2)
-    pts = rng.uniform(-1, 1, (500, 4)).astype(np.float32)
-    idx = rng.integers(0, 500, (1003, m))
-    filt.set_points(pts)
+    filt, pts, idx, _ = _cached_filter(problem, 4, 2, 500, 1003)
     ls_c, br_c = filt.score_indices(idx, return_branches=True)
     ls_d, br_d = filt.score_and_branches(pts[idx])
     np.testing.assert_array_equal(ls_c, ls_d)
@@ -215,12 +220,8 @@ def test_threads_share_a_filter():
 def test_native_threads_split_the_batch_with_the_same_scores(problem):
     """threads > 1 splits a batch between native threads; each sample is scored alone, so the scores are the same
     bit for bit, the other threads' scorers follow set_points, and bad indices still raise."""
-    filt = make_filter(problem, seed=7)
+    filt, pts, idx, rng = _cached_filter(problem, 7, 5, 400, 1537)
     m = filt.sample_size
-    rng = np.random.default_rng(5)
-    pts = rng.uniform(-1, 1, (400, 4)).astype(np.float32)
-    idx = rng.integers(0, 400, (1537, m))
-    filt.set_points(pts)
     one = filt.score_indices(idx, return_branches=True)
     for threads in (2, 3, 0):
         many = filt.score_indices(idx, return_branches=True, threads=threads)
