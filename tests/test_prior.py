@@ -157,3 +157,56 @@ def test_shipped_prior_cards_document_their_training():
         assert m["problem"] == problem and m["kind"] == "prior"
         assert "validation" in m["training"] and m["training"]["validation"]["auc"] > 0.8
         json.dumps(m)
+
+
+def test_filter_cascade_changes_the_run_and_is_checked():
+    """The prior cascade (filter_cascade): the network scores about that share of each batch, the rest is ranked
+    by the prior alone; 1 scores every sample; without a prior, or with PROSAC, it changes nothing."""
+    p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=11)
+    run = lambda **kw: nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1,
+                                                   image_size2=p.image_size2, sampler="uniform", filter="photo", **kw)
+    key = lambda r: (r.stats["iterations"], r.stats["models_evaluated"], r.stats["samples_scored"],
+                     r.stats["samples_network"], r.inliers.tobytes())
+    auto, tenth, quarter, full = run(), run(filter_cascade=0.1), run(filter_cascade=0.25), run(filter_cascade=1.0)
+    assert key(auto) == key(tenth)  # F_photo_fast recommends no share: the default 0.1
+    assert full.stats["samples_network"] == full.stats["samples_scored"] > 0
+    for r, share in ((tenth, 0.1), (quarter, 0.25)):
+        assert r.success and r.stats["samples_scored"] > 0
+        # per batch half: ceil(share x half), at least 32 (NetworkRankerFactory::kCascadeMin)
+        assert r.stats["samples_network"] <= share * r.stats["samples_scored"] + 64 * r.stats["filter_batches"]
+        assert r.stats["samples_network"] >= share * r.stats["samples_scored"]
+    assert len({key(tenth), key(quarter), key(full)}) == 3
+    # nothing to rank by without a prior; PROSAC's batches and the fixed mode's never use the prior
+    assert key(run(filter_prior=False, filter_cascade=0.1)) == key(run(filter_prior=False, filter_cascade=1.0))
+    pq = lambda c: nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, image_size1=p.image_size1,
+                                               image_size2=p.image_size2, filter="photo", filter_cascade=c,
+                                               filter_mode="fixed", filter_batch=2000, filter_keep=50)
+    assert pq(0.1).stats["samples_network"] == pq(0.1).stats["samples_scored"] > 0
+    assert key(pq(0.1)) == key(pq(1.0))
+    fx = lambda c: run(filter_cascade=c, filter_mode="fixed", filter_batch=2000, filter_keep=50)
+    assert key(fx(0.1)) == key(fx(1.0))
+    for bad in (0, 0.0, -0.5, 1.5, float("nan"), "0.1", True):
+        with pytest.raises(ValueError, match="filter_cascade"):
+            run(filter_cascade=bad)
+
+
+def test_models_recommend_their_cascade_share(tmp_path):
+    """A model's metadata may recommend its share (``cascade``); filter_cascade=None (the default) takes it, else
+    0.1. The shipped E_driving models recommend 0.25."""
+    from nefsac.filter import SampleFilter, load_weights  # noqa: PLC0415
+    drv, pho = SampleFilter.load("driving", problem="E"), SampleFilter.load("photo", problem="E")
+    assert drv.cascade == 0.25 and pho.cascade is None
+    p = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.2, noise_px=0.7, seed=4)
+    run = lambda **kw: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=drv, **kw)
+    key = lambda r: (r.stats["iterations"], r.stats["samples_scored"], r.stats["samples_network"], r.inliers.tobytes())
+    auto = run()
+    assert auto.stats["samples_scored"] > 0 and key(auto) == key(run(filter_cascade=0.25))
+    assert auto.stats["samples_network"] >= 0.25 * auto.stats["samples_scored"]
+    arrays, meta = load_weights(drv.path, "E")
+    for bad in (0, 1.5, "x", True):
+        with pytest.raises(ValueError, match="cascade"):
+            SampleFilter(arrays, {**meta, "cascade": bad})
+    mine = SampleFilter(arrays, {**meta, "cascade": 1.0})
+    assert mine.cascade == 1.0
+    r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=mine)
+    assert r.stats["samples_network"] == r.stats["samples_scored"]

@@ -51,7 +51,8 @@ RansacOptions parse_options(const nb::dict& d) {
                                 "lo_irls_iterations", "lo_rounds", "lo_threshold_multiplier", "final_lo_rounds",
                                 "final_lo_iterations", "final_refinement",
                                 "refine_iterations", "refine_threshold_multiplier", "refine_noise_sigmas", "degensac", "prosac_growth_max_samples", "sprt_delta",
-                                "sprt_epsilon", "sprt_time_model", "filter_batch", "filter_keep", "filter_mode", "filter_guided", "filter_costs", "filter_precision"};
+                                "sprt_epsilon", "sprt_time_model", "filter_batch", "filter_keep", "filter_mode", "filter_guided", "filter_costs", "filter_precision",
+                                "filter_cascade"};
   for (auto item : d) {
     const std::string k = nb::cast<std::string>(item.first);
     bool ok = false;
@@ -115,6 +116,7 @@ RansacOptions parse_options(const nb::dict& d) {
   o.filter_mode = parse_enum(d, "filter_mode", {{"fixed", FilterMode::Fixed}, {"adaptive", FilterMode::Adaptive}}, o.filter_mode);
   o.filter_precision = parse_enum(d, "filter_precision", {{"auto", FilterPrecision::Auto}, {"fp32", FilterPrecision::Float32},
                                   {"bf16", FilterPrecision::BFloat16}}, o.filter_precision);
+  get_d("filter_cascade", o.filter_cascade);
   const std::string err = o.check();
   if (!err.empty()) throw nb::value_error(("options." + err).c_str());
   return o;
@@ -162,6 +164,7 @@ nb::dict result_out(const Result& r, bool essential, const RankerFactory* ff) {
   s["lo_runs"] = st.lo_runs;
   s["degenerate_samples"] = st.degenerate_samples;
   s["samples_scored"] = st.samples_scored;
+  s["samples_network"] = st.samples_network;
   s["filter_batches"] = st.filter_batches;
   s["filter_guided_batches"] = st.filter_guided_batches;
   s["samples_filtered"] = st.samples_filtered;
@@ -208,7 +211,7 @@ template <class Fn>
 nb::list run_batch_out(const std::vector<PairInput>& ins, const nb::object& options, int threads, const nb::object& filter,
                        const nb::object& prior, int sample_size, Fn&& estimate_batch) {
   const RansacOptions opt = options_in(options);
-  auto ff = filter_factory_from(filter, sample_size, opt.filter_precision, prior);
+  auto ff = filter_factory_from(filter, sample_size, opt.filter_precision, prior, opt.filter_cascade);
   std::vector<Result> rs;
   {
     nb::gil_scoped_release release;
@@ -231,7 +234,7 @@ void bind_estimators(nb::module_& m) {
           in.K1 = mat_in(K1);
           in.K2 = mat_in(K2);
           const RansacOptions opt = options_in(options);
-          auto ff = filter_factory_from(filter, 5, opt.filter_precision, prior);
+          auto ff = filter_factory_from(filter, 5, opt.filter_precision, prior, opt.filter_cascade);
           Result r;
           {
             nb::gil_scoped_release release;
@@ -247,7 +250,7 @@ void bind_estimators(nb::module_& m) {
           PairInput in = pair_in(x1, x2, quality);
           in.width1 = w1; in.height1 = h1; in.width2 = w2; in.height2 = h2;
           const RansacOptions opt = options_in(options);
-          auto ff = filter_factory_from(filter, 7, opt.filter_precision, prior);
+          auto ff = filter_factory_from(filter, 7, opt.filter_precision, prior, opt.filter_cascade);
           Result r;
           {
             nb::gil_scoped_release release;

@@ -82,6 +82,7 @@ struct PyNetworkScorer {
   std::vector<int64_t> worker_version;
   std::vector<float> points;
   int64_t points_version = 0;
+  double cascade = 0.0;  // the model's recommended prior-cascade share (its metadata; 0: none)
 };
 
 // Samples per thread below which a call does not split (thread start-up ~20-50 us against ~0.2-2 us a sample).
@@ -131,6 +132,10 @@ const nefsac::NetworkWeights& nefsac_network_weights(nb::handle obj) {
   if (!nb::isinstance<PyNetworkScorer>(obj))
     throw nb::type_error("expected a nefsac._core._NetworkScorer (SampleFilter._native)");
   return nb::cast<PyNetworkScorer&>(obj).weights;
+}
+double nefsac_network_cascade(nb::handle obj) {
+  nefsac_network_weights(obj);  // the type check
+  return nb::cast<PyNetworkScorer&>(obj).cascade;
 }
 
 // The network of a nefsac._core._PriorNetwork (CorrespondencePrior._native), for the estimators. Throws
@@ -246,6 +251,13 @@ void bind_filter(nb::module_& m) {
       })
       .def_prop_ro("num_points", [](PyNetworkScorer& s) { return s.scorer->num_points(); })
       .def_prop_ro("point_symmetric", [](PyNetworkScorer& s) { return s.weights.point_symmetric; })
+      .def_prop_rw(
+          "cascade", [](PyNetworkScorer& s) { return s.cascade; },
+          [](PyNetworkScorer& s, double c) {
+            if (!(c >= 0.0 && c <= 1.0)) throw nb::value_error("cascade must be in [0, 1] (0: none recommended)");
+            s.cascade = c;
+          },
+          "The model's recommended share for the estimators' prior cascade (options.filter_cascade=None); 0: none.")
       .def(
           "score_samples",
           [](PyNetworkScorer& s, const AnyArray& samples, int threads) {

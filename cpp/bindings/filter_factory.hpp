@@ -9,10 +9,14 @@
 
 const nefsac::NetworkWeights& nefsac_network_weights(nb::handle obj);  // bind_filter.cpp
 std::shared_ptr<const nefsac::PriorNetwork> nefsac_prior_network(nb::handle obj);  // bind_filter.cpp
+double nefsac_network_cascade(nb::handle obj);  // bind_filter.cpp: the model's recommended cascade share (0: none)
+
+// cascade: options.filter_cascade; 0 (the default, None in Python) takes the model's recommendation (its metadata),
+// else NetworkRankerFactory::kDefaultCascade.
 
 inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(
     const nb::object& filter, int sample_size, nefsac::FilterPrecision precision = nefsac::FilterPrecision::Auto,
-    const nb::object& prior = nb::none()) {
+    const nb::object& prior = nb::none(), double cascade = 0.0) {
   if (filter.is_none()) return nullptr;
   const nefsac::NetworkWeights& w = nefsac_network_weights(filter);
   if (w.sample_size != sample_size)
@@ -22,7 +26,11 @@ inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(
       throw nb::value_error("options.filter_precision: 'bf16' needs AMX-BF16 or AVX512-BF16, which this build or "
                             "machine lacks; use 'auto' or 'fp32'");
     std::shared_ptr<const nefsac::PriorNetwork> pn = prior.is_none() ? nullptr : nefsac_prior_network(prior);
-    return std::make_unique<nefsac::NetworkRankerFactory>(w, sample_size == 5, precision, std::move(pn));
+    if (!(cascade > 0.0)) {
+      const double rec = nefsac_network_cascade(filter);
+      cascade = rec > 0.0 ? rec : nefsac::NetworkRankerFactory::kDefaultCascade;
+    }
+    return std::make_unique<nefsac::NetworkRankerFactory>(w, sample_size == 5, precision, std::move(pn), cascade);
   } catch (const std::invalid_argument& e) {
     throw nb::value_error(e.what());
   }

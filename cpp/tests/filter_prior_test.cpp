@@ -7,32 +7,14 @@
 #include <vector>
 
 #include "check.hpp"
+#include "random_models.hpp"
 #include "nefsac/filter/prior.hpp"
 
 using nefsac::PriorNetwork;
 using nefsac::PriorWeights;
+using nefsac_test::random_prior;
 
 namespace {
-
-PriorWeights random_prior(int C, int blocks, unsigned seed) {
-  std::mt19937 rng(seed);
-  std::normal_distribution<float> nd(0.f, 1.f);
-  auto fill = [&](std::vector<float>& v, std::size_t n, float s) {
-    v.resize(n);
-    for (auto& x : v) x = s * nd(rng);
-  };
-  PriorWeights w;
-  w.width = C;
-  w.blocks = blocks;
-  fill(w.in_w, std::size_t(C) * 4, 0.5f);
-  fill(w.in_b, C, 0.5f);
-  fill(w.layer_w, std::size_t(2 * blocks) * C * C, 1.f / std::sqrt(float(C)));
-  fill(w.scale, std::size_t(2 * blocks) * C, 1.f);
-  fill(w.shift, std::size_t(2 * blocks) * C, 0.5f);
-  fill(w.out_w, C, 0.5f);
-  w.out_b = 0.25f;
-  return w;
-}
 
 // The network as documented in prior.hpp, in double, one point at a time where it can be.
 std::vector<double> naive(const PriorWeights& w, const std::vector<float>& pts, int n) {

@@ -1103,8 +1103,8 @@ def cmd_pose(args) -> int:
             print("t = " + "[" + "  ".join(f"{v: .6f}" for v in t) + "]  (unit norm, x2 = R x1 + t)")
             print(f"rotation angle: {rot_deg:.3f} deg")
         st = r.stats
-        keys = ("iterations", "models_evaluated", "samples_scored", "lo_runs", "sprt_rejections", "sampler",
-                "inlier_ratio", "refine_threshold")
+        keys = ("iterations", "models_evaluated", "samples_scored", "samples_network", "lo_runs", "sprt_rejections",
+                "sampler", "inlier_ratio", "refine_threshold")
         print("stats: " + ", ".join(f"{k}={st[k]:.3f}" if isinstance(st.get(k), float) else f"{k}={st.get(k)}"
                                     for k in keys if k in st))
         stages = [(k[len('seconds_'):], 1e3 * v) for k, v in st.items() if k.startswith("seconds_") and v]

@@ -53,7 +53,8 @@ def main(argv=None) -> int:
         print(f" rotation error {_rot_err(res.R, pair.R):.3f} deg, translation error {_t_err(res.t, pair.t):.3f} deg")
         print(f" inliers {res.num_inliers} (true inliers found {tp}/{int(pair.inliers.sum())}); "
               f"{st['iterations']} samples, {st['models_evaluated']} models evaluated, "
-              f"{st['samples_scored']} samples scored by the filter, {1e3 * st['seconds_total']:.2f} ms")
+              f"{st['samples_scored']} samples ranked by the filter ({st['samples_network']} by its network), "
+              f"{1e3 * st['seconds_total']:.2f} ms")
     return 0
 
 

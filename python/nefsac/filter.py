@@ -218,6 +218,9 @@ def _normalize_meta(meta: Mapping[str, Any], widths: Mapping[str, int], where: s
     meta["widths"] = {k: int(v) for k, v in dict(meta["widths"]).items()}
     if not isinstance(meta.setdefault("point_symmetric", False), bool):
         raise ValueError(f"{where}: __meta__ point_symmetric must be true or false, got {meta['point_symmetric']!r}")
+    c = meta.get("cascade")  # optional: the recommended share of the estimators' prior cascade (filter_cascade)
+    if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float)) or not 0.0 < c <= 1.0):
+        raise ValueError(f"{where}: __meta__ cascade must be a number in (0, 1], got {c!r}")
     meta.setdefault("training", {})
     return meta
 
@@ -422,6 +425,8 @@ class SampleFilter:
             sample_size=self.sample_size, precision="fp32" if precision == "fp32" else "bf16",
             point_symmetric=self.point_symmetric,
         )
+        if self.cascade is not None:
+            self._native.cascade = self.cascade
 
     @classmethod
     def load(cls, name_or_path: Union[str, os.PathLike], problem: Optional[str] = None,
@@ -454,6 +459,13 @@ class SampleFilter:
     def point_symmetric(self) -> bool:
         """True for the point-symmetric variant (mlp1 features summed over both image orders, one pass)."""
         return bool(self._meta.get("point_symmetric", False))
+
+    @property
+    def cascade(self) -> Optional[float]:
+        """The share of the estimators' prior cascade this model recommends (its metadata; the estimators use it
+        where ``filter_cascade`` is None), or None."""
+        c = self._meta.get("cascade")
+        return None if c is None else float(c)
 
     @property
     def input_normalization(self) -> str:

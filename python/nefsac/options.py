@@ -87,6 +87,15 @@ class RansacOptions:
             scoring, the same ranking within noise; ValueError where the machine has neither) or 'auto' (bf16 where
             available). A point-symmetric model (F's shipped students since session 20) always runs in fp32.
             Default 'auto'.
+        filter_cascade: the prior cascade (beyond the paper; with ``filter_prior``, adaptive mode, the uniform base
+            sampler and ``filter_guided``): the share, in (0, 1], of each batch half that the network scores, after the
+            correspondence prior has ranked the half's samples by the product of their points' probabilities;
+            the rest rank below every scored sample. The prior is then computed before the first batch. The
+            network costs about a tenth, and the prior's ranking adds to its own (README, "Session 25": at inlier
+            ratio 0.3 0.6-0.9x the time at the same AUC@10, at 0.1 far higher AUC@10). 1 scores every sample with
+            the network (the behaviour before session 25). None: the filter model's recommendation (its
+            metadata's ``cascade``: 0.25 for the shipped E_driving models), else 0.1. PROSAC runs, the fixed
+            mode (the paper's scheme) and runs without a prior are unaffected. Default None.
         filter_prior: correspondence prior of the guided batches (beyond the paper; :mod:`nefsac.prior`): a
             per-correspondence inlier classifier run once per call, when the first guided batch is drawn
             (~0.5 ms per 1,000 correspondences on an AVX2 core); its squared probabilities weight the guided half of every batch, the first
@@ -127,6 +136,7 @@ class RansacOptions:
     filter_guided: bool = True
     filter_costs: str = "counted"
     filter_precision: str = "auto"
+    filter_cascade: Optional[float] = None
     filter_prior: Any = True
 
     def __init__(self, **kwargs: Any) -> None:  # keyword-only, strict keys
@@ -241,6 +251,8 @@ class RansacOptions:
         boolean("filter_guided")
         choice("filter_costs", _FILTER_COSTS)
         choice("filter_precision", _FILTER_PRECISIONS)
+        if self.filter_cascade is not None:
+            num("filter_cascade", 0.0, 1.0, hi_open=False)
         f = self.filter
         if f is not None and not isinstance(f, (str, os.PathLike)) and not hasattr(f, "_native"):
             raise ValueError("filter must be None, a model name, a path or a nefsac.SampleFilter")
@@ -252,4 +264,6 @@ class RansacOptions:
         d = self.to_dict()
         d.pop("filter")
         d.pop("filter_prior")
+        if d["filter_cascade"] is None:
+            d["filter_cascade"] = 0.0  # native: the model's recommendation
         return d

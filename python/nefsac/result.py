@@ -22,9 +22,10 @@ class EssentialResult:
         success: whether a model was found; when False, ``reason`` says why.
         reason: 'converged', 'max_iterations', 'too_few_points', 'degenerate_input', 'no_model' or 'no_motion'.
         stats: iterations, models_evaluated, samples_rejected, models_rejected, sprt_rejections,
-            points_verified (point residuals computed verifying the loop's hypotheses), lo_runs, samples_scored,
-            filter_batches, filter_guided_batches (of those, drawn from the correspondences' votes),
-            samples_filtered (examined samples that came from the filter's batches), filter_hits (of those, the
+            points_verified (point residuals computed verifying the loop's hypotheses), lo_runs, samples_scored
+            (drawn into the filter's batches and ranked), samples_network (of those, scored by the network itself:
+            about ``filter_cascade`` of them with the prior cascade), filter_batches, filter_guided_batches (of
+            those, drawn from the correspondences' votes), samples_filtered (examined samples that came from the filter's batches), filter_hits (of those, the
             all-inlier ones for the loop's best model, which termination counts; a guided one weighted 0.5 for E),
             filter_precision (NeFSAC), sampler, inlier_ratio, refine_threshold (pixels: the threshold of the final
             polish and refinement, see ``refine_noise_sigmas``) and seconds per stage (seconds_total, _sampling,

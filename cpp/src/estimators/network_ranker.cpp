@@ -2,7 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
+#include <functional>
+#include <limits>
 #include <memory>
 #include <stdexcept>
 #include <vector>
@@ -28,6 +31,11 @@ bool same_weights(const NetworkWeights& a, const NetworkWeights& b) {
          same_floats(a.fin_w1, b.fin_w1) && same_floats(a.fin_b1, b.fin_b1);
 }
 
+// The prior cascade's own cost per sample (the log-weight sums of a sample's points, its key, the selection and
+// the gather), on top of the network's share: on the AVX2 core (session 25, batches of 640 F samples of 1,000
+// points, 32/16/16 network) 42-48 ns a sample at a share of 0.1 against 320 ns for the network alone.
+constexpr double kCascadeSecondsPerSample = 1.2e-8;
+
 class NetworkRanker final : public SampleRanker {
  public:
   NetworkRanker(const NetworkWeights& w, NetworkPrecision p, const std::vector<float>& points, int n)
@@ -36,21 +44,29 @@ class NetworkRanker final : public SampleRanker {
   }
   // Whether this ranker computes what a new one from (w, p) would: the same weights, bit for bit.
   bool same(const NetworkWeights& w, NetworkPrecision p) const { return p == precision_ && same_weights(w, weights_); }
-  void set_points(const std::vector<float>& points, int n) { scorer_.set_points(points.data(), n); }
+  void set_points(const std::vector<float>& points, int n) {
+    scorer_.set_points(points.data(), n);
+    evaluated_ = 0;
+  }
+  int64_t samples_evaluated() const override { return evaluated_; }
   // The correspondence prior (null: none) and its input, the points in the model's convention; its weights are
   // computed on the first point_weights() call, i.e. when the sampler first draws a guided batch: an estimate
   // whose filtered batches are never guided (E beyond scarcity) never pays for the prior (~0.5 ms per 1,000
   // points, E KITTI 06 hard: 3.41 -> 3.91 ms median when it ran in make()).
-  void set_prior(const PriorNetwork* prior, const std::vector<float>& points, int n) {
+  void set_prior(const PriorNetwork* prior, const std::vector<float>& points, int n, double cascade) {
     prior_ = prior;
     n_ = n;
+    cascade_ = prior ? cascade : 1.0;
     point_weights_.clear();
+    log_weights_.clear();
     if (prior_) prior_points_ = points;
   }
   // Kept as this thread's spare past the call, whose factory owns the prior: forget it.
   void clear_prior() {
     prior_ = nullptr;
+    cascade_ = 1.0;
     point_weights_.clear();
+    log_weights_.clear();
   }
   const double* point_weights() const override {
     if (!prior_) return nullptr;
@@ -59,9 +75,11 @@ class NetworkRanker final : public SampleRanker {
       std::vector<float> lg(static_cast<size_t>(n_));
       prior_->logits(prior_points_.data(), n_, lg.data());
       point_weights_.resize(size_t(n_));
+      log_weights_.resize(size_t(n_));
       for (int i = 0; i < n_; ++i) {
         const double p = 1.0 / (1.0 + std::exp(-std::clamp(double(lg[size_t(i)]), -30.0, 30.0)));
         point_weights_[size_t(i)] = std::max(p * p, 1e-6);
+        log_weights_[size_t(i)] = float(std::log(point_weights_[size_t(i)]));
       }
     }
     return point_weights_.data();
@@ -69,7 +87,40 @@ class NetworkRanker final : public SampleRanker {
   std::size_t bytes() const { return scorer_.memory_bytes(); }
   void score(const int* idx, int B, float* scores) override {
     static_assert(sizeof(int) == sizeof(int32_t), "indices are passed as int32");
-    scorer_.score_indices(reinterpret_cast<const int32_t*>(idx), B, scores, nullptr);
+    const int32_t* ix = reinterpret_cast<const int32_t*>(idx);
+    const int top = cascade_ < 1.0 ? std::max(NetworkRankerFactory::kCascadeMin, int(std::ceil(cascade_ * B))) : B;
+    // The cascade runs once the sampler uses the point weights (a guided batch drew from them): it never
+    // computes the prior on its own.
+    if (top >= B || log_weights_.empty()) {
+      scorer_.score_indices(ix, B, scores, nullptr);
+      evaluated_ += B;
+      return;
+    }
+    // The prior's ranking: (the sum of the points' log weights as monotone bits, then the complemented draw
+    // index) as one 64-bit key, as RankedSampler ranks the network's scores; its top `top` go to the network.
+    const int m = scorer_.sample_size();
+    const float* lw = log_weights_.data();
+    keys_.resize(size_t(B));
+    for (int b = 0; b < B; ++b) {
+      float v = 0.0f;
+      for (int i = 0; i < m; ++i) v += lw[ix[size_t(b) * m + i]];
+      uint32_t u;
+      std::memcpy(&u, &v, 4);
+      u = (u & 0x80000000u) ? ~u : (u | 0x80000000u);
+      keys_[size_t(b)] = (uint64_t(u) << 32) | uint64_t(~uint32_t(b));
+    }
+    std::nth_element(keys_.begin(), keys_.begin() + (top - 1), keys_.end(), std::greater<uint64_t>());
+    sel_.resize(size_t(top) * m);
+    sel_scores_.resize(size_t(top));
+    for (int j = 0; j < top; ++j) {
+      const int b = int(~uint32_t(keys_[size_t(j)]));
+      std::memcpy(&sel_[size_t(j) * m], ix + size_t(b) * m, sizeof(int32_t) * size_t(m));
+    }
+    scorer_.score_indices(sel_.data(), top, sel_scores_.data(), nullptr);
+    evaluated_ += top;
+    // The rest rank below every network score (the lowest float; ties by draw order in the sampler).
+    std::fill(scores, scores + B, std::numeric_limits<float>::lowest());
+    for (int j = 0; j < top; ++j) scores[int(~uint32_t(keys_[size_t(j)]))] = sel_scores_[size_t(j)];
   }
 
  private:
@@ -80,6 +131,12 @@ class NetworkRanker final : public SampleRanker {
   int n_ = 0;
   std::vector<float> prior_points_;
   mutable std::vector<double> point_weights_;  // the prior's, once computed (empty: not yet)
+  mutable std::vector<float> log_weights_;     // their logarithms (the cascade's per-point scores)
+  double cascade_ = 1.0;                       // the share the network scores (1: all)
+  std::vector<uint64_t> keys_;                 // cascade scratch: the prior's keys, the selected samples' indices
+  std::vector<int32_t> sel_;                   // and their network scores (grown to the largest call, then kept)
+  std::vector<float> sel_scores_;
+  int64_t evaluated_ = 0;                      // samples the network scored since set_points
 };
 
 // The last released ranker of this thread, kept for the next make() with the same weights and precision (the
@@ -103,12 +160,13 @@ void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int 
 }  // namespace
 
 NetworkRankerFactory::NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision,
-                                           std::shared_ptr<const PriorNetwork> prior)
+                                           std::shared_ptr<const PriorNetwork> prior, double cascade)
     : weights_(weights), essential_(essential), prior_(std::move(prior)) {
-  if (prior_ && !essential_) {
-    // F guides its batches once a model is known, so its filtered runs pay for the prior; E guides only while
-    // all-inlier samples are scarce, where the budget, not this cost, decides. kPriorSecondsPerMac per
-    // multiply-add (2 blocks C^2 + 4 C per point).
+  if (!(cascade > 0.0 && cascade <= 1.0)) throw std::invalid_argument("filter_cascade must be in (0, 1]");
+  cascade_ = prior_ ? cascade : 1.0;
+  if (prior_) {
+    // kPriorSecondsPerMac per multiply-add (2 blocks C^2 + 4 C per point); run_robust adds it to the setup cost
+    // where the run pays for the prior (see there).
     const double C = prior_->weights().width, L = 2.0 * prior_->weights().blocks;
     prior_seconds_per_point_ = kPriorSecondsPerMac * (L * C * C + 4.0 * C) + kPriorSecondsPerPoint;
   }
@@ -136,6 +194,7 @@ NetworkRankerFactory::NetworkRankerFactory(const NetworkWeights& weights, bool e
   // this gives 0.123 and 0.238.
   score_seconds_ = 0.055e-6 * passes + 26e-12 * macs;
 #endif
+  cascade_score_seconds_ = cascade_ < 1.0 ? kCascadeSecondsPerSample + cascade_ * score_seconds_ : score_seconds_;
 }
 
 SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInput& in) {
@@ -158,11 +217,11 @@ SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInp
   if (t_spare && t_spare->same(weights_, precision_)) {
     std::unique_ptr<NetworkRanker> r = std::move(t_spare);
     r->set_points(pts, d.n);
-    r->set_prior(prior_.get(), pts, d.n);
+    r->set_prior(prior_.get(), pts, d.n, cascade_);
     return r.release();
   }
   auto* r = new NetworkRanker(weights_, precision_, pts, d.n);
-  r->set_prior(prior_.get(), pts, d.n);
+  r->set_prior(prior_.get(), pts, d.n, cascade_);
   return r;
 }
 

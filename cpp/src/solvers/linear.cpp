@@ -4,7 +4,12 @@
 #include "nefsac/solvers/linear.hpp"
 
 #include <Eigen/Cholesky>
+#include <algorithm>
 #include <cmath>
+
+#if defined(__AVX2__) && defined(__FMA__)
+#include <immintrin.h>
+#endif
 
 namespace nefsac {
 namespace {
@@ -200,6 +205,95 @@ bool conditioning(const Vec3* x, const double* w, int n, Mat3* T) {
   return true;
 }
 
+// M = sum_i w_i r_i r_i^T over the points of positive weight, r_i = kron(T2 x2_i, T1 x1_i) (symmetric, full).
+// With AVX2: chunks of up to kChunk points gathered into structure-of-arrays rows r_p (zero-padded to a multiple
+// of 4), then M's lower triangle as 45 four-lane dot products, a row of accumulators in registers at a time
+// (the scalar loop's 45 multiply-adds per point were ~1.5 us of a 49-point LO fit's ~5 on the Zen 3 core). The
+// sums round differently from the point-by-point ones, in the last bits.
+#if defined(__AVX2__) && defined(__FMA__)
+template <int P>
+inline void normal_row(const double (&r)[9][64], const double (&wr)[9][64], int c, __m256d* acc) {
+  __m256d row[P + 1];
+  for (int q = 0; q <= P; ++q) row[q] = _mm256_setzero_pd();
+  for (int j = 0; j < c; j += 4) {
+    const __m256d wp = _mm256_load_pd(&wr[P][j]);
+    for (int q = 0; q <= P; ++q) row[q] = _mm256_fmadd_pd(wp, _mm256_load_pd(&r[q][j]), row[q]);
+  }
+  for (int q = 0; q <= P; ++q) acc[q] = _mm256_add_pd(acc[q], row[q]);
+}
+#endif
+
+void normal_matrix(const Vec3* x1, const Vec3* x2, const double* w, int n, const Mat3& T1, const Mat3& T2,
+                   double (&M)[9][9]) {
+#if defined(__AVX2__) && defined(__FMA__)
+  constexpr int kChunk = 64;
+  alignas(32) double ab[7][kChunk];  // a = T1 x1 (3 rows), b = T2 x2 (3 rows), w
+  alignas(32) double r[9][kChunk], wr[9][kChunk];
+  __m256d acc[45];
+  for (int k = 0; k < 45; ++k) acc[k] = _mm256_setzero_pd();
+  for (int i0 = 0; i0 < n; i0 += kChunk) {
+    const int end = std::min(n, i0 + kChunk);
+    int c = 0;
+    for (int i = i0; i < end; ++i) {
+      const double wi = weight(w, i);
+      if (!(wi > 0.0)) continue;
+      const Vec3 a = T1 * x1[i];
+      const Vec3 b = T2 * x2[i];
+      ab[0][c] = a(0), ab[1][c] = a(1), ab[2][c] = a(2);
+      ab[3][c] = b(0), ab[4][c] = b(1), ab[5][c] = b(2);
+      ab[6][c] = wi;
+      ++c;
+    }
+    for (; c % 4; ++c)
+      for (int p = 0; p < 7; ++p) ab[p][c] = 0.0;
+    for (int j = 0; j < c; j += 4) {
+      const __m256d wv = _mm256_load_pd(&ab[6][j]);
+      for (int p = 0; p < 3; ++p) {
+        const __m256d bp = _mm256_load_pd(&ab[3 + p][j]);
+        for (int q = 0; q < 3; ++q) {
+          const __m256d v = _mm256_mul_pd(bp, _mm256_load_pd(&ab[q][j]));
+          _mm256_store_pd(&r[3 * p + q][j], v);
+          _mm256_store_pd(&wr[3 * p + q][j], _mm256_mul_pd(wv, v));
+        }
+      }
+    }
+    normal_row<0>(r, wr, c, acc + 0);
+    normal_row<1>(r, wr, c, acc + 1);
+    normal_row<2>(r, wr, c, acc + 3);
+    normal_row<3>(r, wr, c, acc + 6);
+    normal_row<4>(r, wr, c, acc + 10);
+    normal_row<5>(r, wr, c, acc + 15);
+    normal_row<6>(r, wr, c, acc + 21);
+    normal_row<7>(r, wr, c, acc + 28);
+    normal_row<8>(r, wr, c, acc + 36);
+  }
+  int k = 0;
+  for (int p = 0; p < 9; ++p)
+    for (int q = 0; q <= p; ++q, ++k) {
+      const __m128d h = _mm_add_pd(_mm256_castpd256_pd128(acc[k]), _mm256_extractf128_pd(acc[k], 1));
+      M[p][q] = M[q][p] = _mm_cvtsd_f64(_mm_add_sd(h, _mm_unpackhi_pd(h, h)));
+    }
+#else
+  for (int p = 0; p < 9; ++p)
+    for (int q = 0; q < 9; ++q) M[p][q] = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const double wi = weight(w, i);
+    if (!(wi > 0.0)) continue;
+    const Vec3 a = T1 * x1[i];
+    const Vec3 b = T2 * x2[i];
+    double r[9];
+    for (int p = 0; p < 3; ++p)
+      for (int q = 0; q < 3; ++q) r[3 * p + q] = b(p) * a(q);
+    for (int p = 0; p < 9; ++p) {
+      const double wr = wi * r[p];
+      for (int q = 0; q <= p; ++q) M[p][q] += wr * r[q];
+    }
+  }
+  for (int p = 0; p < 9; ++p)
+    for (int q = p + 1; q < 9; ++q) M[p][q] = M[q][p];
+#endif
+}
+
 // Conditioned weighted 8-point: the least-squares G (unit norm) for the conditioned coordinates, and T1, T2.
 bool fit_conditioned(const Vec3* x1, const Vec3* x2, const double* w, int n, Mat3* G, Mat3* T1, Mat3* T2) {
   if (n < 8 || !x1 || !x2) return false;
@@ -214,22 +308,8 @@ bool fit_conditioned(const Vec3* x1, const Vec3* x2, const double* w, int n, Mat
   }
   if (npos < 8) return false;
   if (!conditioning(x1, w, n, T1) || !conditioning(x2, w, n, T2)) return false;
-  double M[9][9] = {};
-  for (int i = 0; i < n; ++i) {
-    const double wi = weight(w, i);
-    if (!(wi > 0.0)) continue;
-    const Vec3 a = *T1 * x1[i];
-    const Vec3 b = *T2 * x2[i];
-    double r[9];
-    for (int p = 0; p < 3; ++p)
-      for (int q = 0; q < 3; ++q) r[3 * p + q] = b(p) * a(q);
-    for (int p = 0; p < 9; ++p) {
-      const double wr = wi * r[p];
-      for (int q = 0; q <= p; ++q) M[p][q] += wr * r[q];
-    }
-  }
-  for (int p = 0; p < 9; ++p)
-    for (int q = p + 1; q < 9; ++q) M[p][q] = M[q][p];
+  double M[9][9];
+  normal_matrix(x1, x2, w, n, *T1, *T2, M);
   {
     Vec9 v;
     double second;

@@ -17,8 +17,16 @@ class NetworkRankerFactory final : public RankerFactory {
   // precision: Auto runs the BFloat16 path where NetworkScorer::bfloat16_supported(), else Float32.
   // prior: optional correspondence prior (same input convention); its squared probabilities become the rankers'
   // point_weights() (RankedSampler's guided half).
+  // cascade (with a prior, in (0, 1]; RansacOptions::filter_cascade): once its point weights are computed, a
+  // ranker scores a call's samples by the prior first (the sum of their points' log weights) and runs the network
+  // on the top `cascade` share of them only (at least kCascadeMin); the rest rank below every network score. 1
+  // or no prior: the network scores every sample.
   NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision = FilterPrecision::Auto,
-                       std::shared_ptr<const PriorNetwork> prior = nullptr);
+                       std::shared_ptr<const PriorNetwork> prior = nullptr, double cascade = kDefaultCascade);
+  static constexpr int kCascadeMin = 32;  // calls of up to this many samples are scored by the network alone
+  // The default share (README, "Session 25": synthetic scenes at inlier ratios 0.1 to 0.5, E and F); the shipped
+  // E_driving models recommend 0.25 in their metadata (E on synthetic driving scenes at 0.1 lost AUC at 0.1).
+  static constexpr double kDefaultCascade = 0.1;
   // Thread-safe. release() keeps the ranker as this thread's spare (one per thread, up to 16 MB), which the
   // next make() on that thread with the same weights and precision reuses with the new points.
   SampleRanker* make(const Correspondences& data, const PairInput& input) override;
@@ -33,12 +41,16 @@ class NetworkRankerFactory final : public RankerFactory {
   // 4e-7 s per point) overstated the distilled models' costs 4-6x, so that the rule waited to switch them on.
   double setup_seconds(int n) const {
 #if defined(__AVX512F__)
-    return 9e-8 * n + 2e-5 + prior_seconds_per_point_ * n;
+    return 9e-8 * n + 2e-5;
 #else
-    return 1.6e-7 * n + 2e-5 + prior_seconds_per_point_ * n;  // AVX2, distilled models: 0.12-0.21 us per point measured (600-1,000 points)
+    return 1.6e-7 * n + 2e-5;  // AVX2, distilled models: 0.12-0.21 us per point measured (600-1,000 points)
 #endif
   }
+  double prior_seconds(int n) const override { return prior_seconds_per_point_ * n; }
   double score_seconds_per_sample() const override { return score_seconds_; }
+  double cascade_score_seconds_per_sample() const override { return cascade_score_seconds_; }
+  bool has_cascade() const override { return cascade_ < 1.0; }
+  double cascade() const { return cascade_; }  // 1 without a prior
   bool has_prior() const override { return prior_ != nullptr; }
   NetworkPrecision precision() const { return precision_; }
 
@@ -46,8 +58,9 @@ class NetworkRankerFactory final : public RankerFactory {
   NetworkWeights weights_;
   bool essential_;
   NetworkPrecision precision_;
-  double score_seconds_ = 1e-6;
+  double score_seconds_ = 1e-6, cascade_score_seconds_ = 1e-6;
   std::shared_ptr<const PriorNetwork> prior_;
+  double cascade_ = 1.0;
   double prior_seconds_per_point_ = 0.0;  // the prior's predicted cost per correspondence (see the constructor)
 };
 

@@ -15,8 +15,17 @@ void run_robust(Problem& problem, const PairInput& in, const Correspondences& d,
   if (filter) {
     fc.ranked = samplers.ranked.get();
     fc.make = [&]() { return filter->make(d, in); };
-    fc.setup_seconds = filter->setup_seconds(d.n);
+    // The prior's cost counts as set-up where the run pays for it: F guides its batches once a model is known
+    // (whichever base: kGuideBeyondScarce), the prior cascade asks for it before the first batch (a uniform base,
+    // filter_guided); E otherwise guides only while all-inlier samples are scarce, where the budget, not this
+    // cost, decides.
+    const bool cascade_runs = filter->has_cascade() && !samplers.prosac && opt.filter_guided &&
+                              opt.filter_mode == FilterMode::Adaptive;
+    fc.setup_seconds = filter->setup_seconds(d.n) +
+                       (Problem::kGuideBeyondScarce || cascade_runs ? filter->prior_seconds(d.n) : 0.0);
     fc.score_seconds_per_sample = filter->score_seconds_per_sample();
+    fc.cascade_score_seconds_per_sample = filter->cascade_score_seconds_per_sample();
+    fc.cascade = filter->has_cascade();
     fc.prior = filter->has_prior();
   }
   Ransac<Problem> ransac(problem, d, opt, *samplers.sampler, rng, samplers.prosac ? &samplers.prosac_order : nullptr,
@@ -25,6 +34,8 @@ void run_robust(Problem& problem, const PairInput& in, const Correspondences& d,
   res->stats.sampler_used = samplers.prosac ? 1 : 0;
   if (samplers.ranked) {
     res->stats.samples_scored = samplers.ranked->samples_scored();
+    const int64_t evaluated = ransac.ranker() ? ransac.ranker()->samples_evaluated() : 0;
+    res->stats.samples_network = evaluated >= 0 ? evaluated : res->stats.samples_scored;
     res->stats.filter_batches = samplers.ranked->batches();
     res->stats.filter_guided_batches = samplers.ranked->guided_batches();
     res->stats.samples_filtered = ransac.samples_filtered();

@@ -57,6 +57,11 @@ struct RansacOptions {
   bool filter_guided = true;     // adaptive, uniform base: scarce all-inlier samples -> vote-guided batches
   FilterCosts filter_costs = FilterCosts::Counted;  // adaptive: the costs its rule and its budget weigh
   FilterPrecision filter_precision = FilterPrecision::Auto;  // read by the NetworkRankerFactory of the bindings
+  // With a correspondence prior (uniform base, guided batches): the share of each batch half that the network
+  // scores, the half's samples first ranked by the product of their points' prior probabilities (the prior
+  // cascade; 1: the network scores every sample). 0: the filter model's recommendation, else
+  // NetworkRankerFactory::kDefaultCascade. Read by the bindings, which build the NetworkRankerFactory.
+  double filter_cascade = 0.0;
 
   // Empty when valid, else the name of the first bad option and why.
   std::string check() const {
@@ -65,6 +70,7 @@ struct RansacOptions {
     if (min_iterations < 0) return "min_iterations must be >= 0";
     if (max_iterations < 1) return "max_iterations must be >= 1";
     if (min_iterations > max_iterations) return "min_iterations must be <= max_iterations";
+    if (!(filter_cascade >= 0.0 && filter_cascade <= 1.0)) return "filter_cascade must be in [0, 1] (0: the model's)";
     if (lo_iterations < 0) return "lo_iterations must be >= 0";
     if (lo_sample_size < 0) return "lo_sample_size must be >= 0";
     if (lo_irls_iterations < 0) return "lo_irls_iterations must be >= 0";

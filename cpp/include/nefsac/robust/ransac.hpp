@@ -167,6 +167,8 @@ struct FilterControl {
   RankedSampler* ranked = nullptr;  // null: no filter
   std::function<SampleRanker*()> make;  // builds the ranker on first use (caches per-point features)
   double score_seconds_per_sample = 1e-6;  // prior of the network's cost, refined from measurements
+  double cascade_score_seconds_per_sample = 1e-6;  // the same through the prior cascade
+  bool cascade = false;  // the rankers score through the prior cascade once their point weights are asked for
   double setup_seconds = 0.0;              // predicted cost of make()
   bool prior = false;                      // the rankers weight the guided half by a correspondence prior
 };
@@ -395,7 +397,18 @@ class Ransac {
   double prior_gain() const { return counted() ? Problem::kCountedPriorGain : Problem::kFilterPriorGain; }
   // filter_costs='counted': a scored sample (the network's prior and its draw and ranking), and the run's cost so far
   // (every examined sample, LO apart, the batches' scores and the feature cache once built).
-  double counted_score_seconds() const { return filter_.score_seconds_per_sample + Problem::kCostScored; }
+  double counted_score_seconds() const { return predicted_score_seconds() + Problem::kCostScored; }
+  // The prior cascade runs where the correspondence prior weights guided batches (adaptive mode, a uniform base,
+  // filter_guided): the loop then asks for the rankers' point weights (the prior) before the first batch, guided
+  // or not. The fixed mode stays the paper's scheme: the network ranks every sample.
+  bool cascade_on() const {
+    return filter_.cascade && filter_.prior && prosac_order_ == nullptr && opt_.filter_guided &&
+           opt_.filter_mode == FilterMode::Adaptive;
+  }
+  // The predicted cost of a score (the network's, or through the cascade).
+  double predicted_score_seconds() const {
+    return cascade_on() ? filter_.cascade_score_seconds_per_sample : filter_.score_seconds_per_sample;
+  }
   double counted_elapsed() const {
     return examined_seconds_ + double(filter_.ranked->samples_scored()) * counted_score_seconds() +
            (ranker_ ? filter_.setup_seconds : 0.0);
@@ -464,7 +477,7 @@ class Ransac {
                                              st.seconds_scoring) / double(std::max<int64_t>(1, it));
         const double c_score = counted() ? counted_score_seconds()
                                : rs.samples_scored() > 0 ? rs.seconds_scoring() / double(rs.samples_scored())
-                                                         : filter_.score_seconds_per_sample;
+                                                         : predicted_score_seconds();
         // While all-inlier samples are scarce and examining is dear (kScarceRate), k stays at kScarceKeep and the
         // rate doubles with each batch instead; a model-less start then credits the filter with the gain that
         // rate allows (at most kFilterBatchGain) rather than the prior Problem::kFilterPriorGain.
@@ -544,6 +557,7 @@ class Ransac {
       if (!ranker_) { filter_.ranked = nullptr; return; }
       rs.set_batch(N, k);
       rs.set_guided(guide, d_.n);
+      rs.set_weights_first(cascade_on());
     }
     rs.set_ranker(on ? ranker_ : nullptr);
   }
@@ -585,24 +599,22 @@ class Ransac {
     const bool msac = scorer_.kind() == ScoreKind::Msac;
     const double inv_thr2 = scorer_.inv_threshold_sq();
     const double up = std::max(lf, 0.0) + std::max(lm, 0.0);  // bound on a point's increase of the ratio
+    int* __restrict chk_idx = chk_idx_.data();  // (locals: GCC re-read the vectors' pointers at every store)
+    double* __restrict chk_r2 = chk_r2_.data();
     double r2b[kSampsonBlock];
     for (int i0 = 0; i0 < n; i0 += kSampsonBlock) {
       const int b = std::min(kSampsonBlock, n - i0);
       sampson_sq_block(F, x1 + i0, y1 + i0, x2 + i0, y2 + i0, b, r2b);
       if (msac && (!use_sprt || llr + b * up <= la)) {
-        double bc = 0.0;
-        int nin = 0;
-        for (int j = 0; j < b; ++j) {
-          const bool in = r2b[j] < thr2;
-          bc += in ? r2b[j] * inv_thr2 : 1.0;
-          nin += in;
-        }
+        double bc;
+        int nin;
+        msac_block_sums(r2b, b, thr2, inv_thr2, &bc, &nin);
         if (e.cost + bc < best_cost) {
           if constexpr (Problem::kPointCheck) {
             int f = e.fits;  // the inliers' indices and residuals, branch-free
             for (int j = 0; j < b; ++j) {
-              chk_idx_[size_t(f)] = i0 + j;
-              chk_r2_[size_t(f)] = r2b[j];
+              chk_idx[f] = i0 + j;
+              chk_r2[f] = r2b[j];
               f += r2b[j] < thr2;
             }
           }
@@ -615,7 +627,7 @@ class Ransac {
       for (int j = 0; j < b; ++j) {
         const double r2 = r2b[j];
         if (r2 < thr2) {
-          if constexpr (Problem::kPointCheck) { chk_idx_[size_t(e.fits)] = i0 + j; chk_r2_[size_t(e.fits)] = r2; }
+          if constexpr (Problem::kPointCheck) { chk_idx[e.fits] = i0 + j; chk_r2[e.fits] = r2; }
           ++e.fits; e.cost += scorer_.cost(r2); llr += lf;
         } else { e.cost += 1.0; llr += lm; }
         if (use_sprt && llr > la) { e.tested = i0 + j + 1; e.stopped = true; e.by_sprt = true; return e; }

@@ -37,7 +37,8 @@ struct Stats {
   int64_t points_verified = 0;    // point residuals computed verifying the loop's hypotheses (SPRT stops early)
   int64_t lo_runs = 0;            // local optimizations run
   int64_t degenerate_samples = 0;   // F: 7-point samples flagged by DEGENSAC
-  int64_t samples_scored = 0;     // NeFSAC: samples scored by the network
+  int64_t samples_scored = 0;     // NeFSAC: samples drawn into the filter's batches and ranked
+  int64_t samples_network = 0;    // NeFSAC: of those, scored by the network itself (fewer with the prior cascade)
   int64_t filter_batches = 0;     // NeFSAC: batches drawn
   int64_t filter_guided_batches = 0;  // NeFSAC: of those, drawn from the correspondences' votes
   int64_t samples_filtered = 0;   // NeFSAC: examined samples that came from the filter's ranked batches

@@ -5,7 +5,39 @@
 
 #include "nefsac/robust/options.hpp"
 
+#if defined(__AVX2__)
+#include <immintrin.h>
+#endif
+
 namespace nefsac {
+// MSAC's sums over b squared residuals: *cost = sum of (r2 < thr2 ? r2 * inv_thr2 : 1), *fits = the count under
+// thr2. Four partial sums (one per AVX2 lane, added at the end) instead of one chain: the chain of dependent
+// additions, four cycles each, bound the verification of every model (~1.2 us of a 1,000-point pass on the Zen 3
+// core, as long as the residuals themselves). The rounding differs from the sequential sum in the last bits.
+inline void msac_block_sums(const double* r2, int b, double thr2, double inv_thr2, double* cost, int* fits) {
+  int j = 0, nin = 0;
+  double c = 0.0;
+#if defined(__AVX2__)
+  const __m256d t = _mm256_set1_pd(thr2), inv = _mm256_set1_pd(inv_thr2), one = _mm256_set1_pd(1.0);
+  __m256d acc = _mm256_setzero_pd();
+  for (; j + 4 <= b; j += 4) {
+    const __m256d r = _mm256_loadu_pd(r2 + j);
+    const __m256d in = _mm256_cmp_pd(r, t, _CMP_LT_OQ);
+    acc = _mm256_add_pd(acc, _mm256_blendv_pd(one, _mm256_mul_pd(r, inv), in));
+    nin += __builtin_popcount(unsigned(_mm256_movemask_pd(in)));
+  }
+  const __m128d h = _mm_add_pd(_mm256_castpd256_pd128(acc), _mm256_extractf128_pd(acc, 1));
+  c = _mm_cvtsd_f64(_mm_add_sd(h, _mm_unpackhi_pd(h, h)));
+#endif
+  for (; j < b; ++j) {
+    const bool in = r2[j] < thr2;
+    c += in ? r2[j] * inv_thr2 : 1.0;
+    nin += in;
+  }
+  *cost = c;
+  *fits = nin;
+}
+
 class Scorer {
  public:
   Scorer(ScoreKind kind, double threshold_px);
