@@ -58,6 +58,8 @@ FILTERED = {
     # without the correspondence prior (filter_prior=False: the guided batches weighted by the votes alone, as
     # before session 23)
     "nefsac-uniform+filter-adaptive-noprior": {"sampler": "uniform", "filter_mode": "adaptive", "filter_prior": False},
+    # without the prior cascade (filter_cascade=1: the network scores every sample of a batch, as before session 25)
+    "nefsac-uniform+filter-adaptive-nocascade": {"sampler": "uniform", "filter_mode": "adaptive", "filter_cascade": 1.0},
     # without the vote-guided batches (filter_guided=False: every batch from the base sampler, as in the paper)
     "nefsac-uniform+filter-adaptive-unguided": {"sampler": "uniform", "filter_mode": "adaptive", "filter_guided": False},
     # the same with the full-width model that the default ('driving' / 'photo': the distilled *_fast) learned from

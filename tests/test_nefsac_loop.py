@@ -296,10 +296,9 @@ def test_adaptive_filter_stays_on_until_its_prior_has_had_a_chance():
     # E, generic scene at inlier ratio 0.3 (seed 22), uniform base, E_photo: the first two batches examine 96 base
     # samples with a model known and none is all-inlier, where the prior gain (4x p_r = 1.2e-3) expects one in
     # ~200. The filter stays on and finds its hits (under 1,000 samples examined in all); switched off there, the
-    # run went on unfiltered to ~8,700 samples. The network scores every sample here (filter_cascade=1): with the
-    # prior cascade (the default since session 25) the second batch already holds the hits (156 samples examined).
+    # run went on unfiltered to ~8,700 samples.
     p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=22)
-    r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo", filter_cascade=1.0)
+    r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo")
     assert r.success and r.reason == "converged", r.reason
     assert r.stats["filter_batches"] >= 3 and r.stats["iterations"] < 1000, r.stats
     assert pose_err(r, p) < 2.0
@@ -425,8 +424,8 @@ def test_counted_filter_costs_repeat_bit_for_bit_across_threads(problem):
 
 def test_measured_filter_costs_follow_the_clock():
     # A budget-bound run (max_iterations spent as cost): counted, its length is a function of the seed; measured,
-    # of the clock, so repeated runs stop at different samples. (Without the prior cascade: with it this pair
-    # converges within the budget.)
+    # of the clock, so repeated runs stop at different samples. (Without the prior cascade: with it, measured runs
+    # in a fast phase of the machine may converge within the budget.)
     p = synthetic.make_pair(kind="driving", n=600, inlier_ratio=0.12, noise_px=0.7, seed=5)
     run = lambda costs: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="driving",
                                                   filter_costs=costs, max_iterations=400, seed=3, filter_cascade=1.0)

@@ -12,7 +12,7 @@ std::shared_ptr<const nefsac::PriorNetwork> nefsac_prior_network(nb::handle obj)
 double nefsac_network_cascade(nb::handle obj);  // bind_filter.cpp: the model's recommended cascade share (0: none)
 
 // cascade: options.filter_cascade; 0 (the default, None in Python) takes the model's recommendation (its metadata),
-// else NetworkRankerFactory::kDefaultCascade.
+// else the problem's default (NetworkRankerFactory::kDefaultCascadeE / F).
 
 inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(
     const nb::object& filter, int sample_size, nefsac::FilterPrecision precision = nefsac::FilterPrecision::Auto,
@@ -26,10 +26,7 @@ inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(
       throw nb::value_error("options.filter_precision: 'bf16' needs AMX-BF16 or AVX512-BF16, which this build or "
                             "machine lacks; use 'auto' or 'fp32'");
     std::shared_ptr<const nefsac::PriorNetwork> pn = prior.is_none() ? nullptr : nefsac_prior_network(prior);
-    if (!(cascade > 0.0)) {
-      const double rec = nefsac_network_cascade(filter);
-      cascade = rec > 0.0 ? rec : nefsac::NetworkRankerFactory::kDefaultCascade;
-    }
+    if (!(cascade > 0.0)) cascade = nefsac_network_cascade(filter);  // 0 (none): the problem's default
     return std::make_unique<nefsac::NetworkRankerFactory>(w, sample_size == 5, precision, std::move(pn), cascade);
   } catch (const std::invalid_argument& e) {
     throw nb::value_error(e.what());

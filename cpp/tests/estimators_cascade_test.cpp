@@ -107,15 +107,17 @@ TEST_CASE("the prior cascade scores the prior's top share with the network's own
 TEST_CASE("the cascade share is checked, and without a prior it does not apply") {
   const auto w = nefsac_test::random_weights(5, 16, 16, 16, 2);
   auto prior = std::make_shared<const PriorNetwork>(nefsac_test::random_prior(8, 2, 1));
-  for (double bad : {0.0, -0.1, 1.5, std::nan("")}) {
+  for (double bad : {-0.1, 1.5, std::nan("")}) {
     bool threw = false;
     try { NetworkRankerFactory f(w, true, nefsac::FilterPrecision::Float32, prior, bad); } catch (const std::invalid_argument&) { threw = true; }
     CHECK(threw);
   }
   NetworkRankerFactory none(w, true, nefsac::FilterPrecision::Float32, nullptr, 0.1);
   CHECK(!none.has_cascade() && none.cascade() == 1.0);
-  NetworkRankerFactory e(w, true, nefsac::FilterPrecision::Float32, prior);
-  CHECK(e.has_cascade() && e.cascade() == NetworkRankerFactory::kDefaultCascade);
+  NetworkRankerFactory e(w, true, nefsac::FilterPrecision::Float32, prior);  // 0: the problem's default
+  CHECK(e.has_cascade() && e.cascade() == NetworkRankerFactory::kDefaultCascadeE);
+  NetworkRankerFactory f(nefsac_test::random_weights(7, 16, 16, 16, 2), false, nefsac::FilterPrecision::Float32, prior);
+  CHECK(f.cascade() == NetworkRankerFactory::kDefaultCascadeF);
 }
 
 TEST_MAIN()

@@ -87,19 +87,20 @@ class RansacOptions:
             scoring, the same ranking within noise; ValueError where the machine has neither) or 'auto' (bf16 where
             available). A point-symmetric model (F's shipped students since session 20) always runs in fp32.
             Default 'auto'.
-        filter_cascade: the prior cascade (beyond the paper; with ``filter_prior``, adaptive mode, the uniform base
-            sampler and ``filter_guided``): the share, in (0, 1], of each batch half that the network scores, after the
-            correspondence prior has ranked the half's samples by the product of their points' probabilities;
-            the rest rank below every scored sample. The prior is then computed before the first batch. The
-            network costs about a tenth, and the prior's ranking adds to its own (README, "Session 25": at inlier
-            ratio 0.3 0.6-0.9x the time at the same AUC@10, at 0.1 far higher AUC@10). 1 scores every sample with
-            the network (the behaviour before session 25). None: the filter model's recommendation (its
-            metadata's ``cascade``: 0.25 for the shipped E_driving models), else 0.1. PROSAC runs, the fixed
-            mode (the paper's scheme) and runs without a prior are unaffected. Default None.
+        filter_cascade: the prior cascade (beyond the paper; on the guided batches, which ``filter_prior``
+            weights: adaptive mode, the uniform base sampler, ``filter_guided``; F guides once a model is known, E
+            while all-inlier samples are scarce): the share, in (0, 1], of each batch half that the network scores,
+            after the correspondence prior has ranked the half's samples by the product of their points'
+            probabilities; the rest rank below every scored sample. The network then costs about a tenth, and the
+            prior's ranking adds to its own (README, "Session 25": F at inlier ratio 0.3 0.7-0.9x the time at the
+            same AUC@10, far higher AUC@10 at 0.1). 1 scores every sample with the network (as before session 25). None: the filter model's recommendation (its
+            metadata's ``cascade``; the shipped models give none), else 0.25 for E and 0.1 for F. PROSAC runs,
+            the fixed mode (the paper's scheme) and runs without a prior are unaffected. Default None.
         filter_prior: correspondence prior of the guided batches (beyond the paper; :mod:`nefsac.prior`): a
             per-correspondence inlier classifier run once per call, when the first guided batch is drawn
-            (~0.5 ms per 1,000 correspondences on an AVX2 core); its squared probabilities weight the guided half of every batch, the first
-            included, on top of the votes. True: the shipped prior of the problem (``prior_E`` / ``prior_F``);
+            (~0.45-0.65 ms per 1,000 correspondences on an AVX2 core); its squared probabilities weight the guided
+            half of every batch, the first included, on top of the votes, and the prior cascade ranks those
+            batches by them (``filter_cascade``). True: the shipped prior of the problem (``prior_E`` / ``prior_F``);
             False or None: the votes alone (sessions 11-22); a path or a :class:`nefsac.CorrespondencePrior`.
             Only used with a filter, ``filter_guided``, adaptive mode and the uniform base sampler. Default True.
     """

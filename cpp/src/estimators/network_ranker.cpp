@@ -47,12 +47,15 @@ class NetworkRanker final : public SampleRanker {
   void set_points(const std::vector<float>& points, int n) {
     scorer_.set_points(points.data(), n);
     evaluated_ = 0;
+    guided_batch_ = true;
   }
   int64_t samples_evaluated() const override { return evaluated_; }
+  void set_guided_batch(bool guided) override { guided_batch_ = guided; }
   // The correspondence prior (null: none) and its input, the points in the model's convention; its weights are
   // computed on the first point_weights() call, i.e. when the sampler first draws a guided batch: an estimate
   // whose filtered batches are never guided (E beyond scarcity) never pays for the prior (~0.5 ms per 1,000
-  // points, E KITTI 06 hard: 3.41 -> 3.91 ms median when it ran in make()).
+  // points, E KITTI 06 hard: 3.41 -> 3.91 ms median when it ran in make()). `cascade`: the share of a guided
+  // batch's samples the network scores (1: all).
   void set_prior(const PriorNetwork* prior, const std::vector<float>& points, int n, double cascade) {
     prior_ = prior;
     n_ = n;
@@ -89,9 +92,8 @@ class NetworkRanker final : public SampleRanker {
     static_assert(sizeof(int) == sizeof(int32_t), "indices are passed as int32");
     const int32_t* ix = reinterpret_cast<const int32_t*>(idx);
     const int top = cascade_ < 1.0 ? std::max(NetworkRankerFactory::kCascadeMin, int(std::ceil(cascade_ * B))) : B;
-    // The cascade runs once the sampler uses the point weights (a guided batch drew from them): it never
-    // computes the prior on its own.
-    if (top >= B || log_weights_.empty()) {
+    // The cascade runs on guided batches (their sampler drew from the point weights, so they are computed).
+    if (top >= B || !guided_batch_ || log_weights_.empty()) {
       scorer_.score_indices(ix, B, scores, nullptr);
       evaluated_ += B;
       return;
@@ -137,6 +139,7 @@ class NetworkRanker final : public SampleRanker {
   std::vector<int32_t> sel_;                   // and their network scores (grown to the largest call, then kept)
   std::vector<float> sel_scores_;
   int64_t evaluated_ = 0;                      // samples the network scored since set_points
+  bool guided_batch_ = true;                   // the batch being scored is a guided one (set_guided_batch)
 };
 
 // The last released ranker of this thread, kept for the next make() with the same weights and precision (the
@@ -162,7 +165,8 @@ void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int 
 NetworkRankerFactory::NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision,
                                            std::shared_ptr<const PriorNetwork> prior, double cascade)
     : weights_(weights), essential_(essential), prior_(std::move(prior)) {
-  if (!(cascade > 0.0 && cascade <= 1.0)) throw std::invalid_argument("filter_cascade must be in (0, 1]");
+  if (!(cascade >= 0.0 && cascade <= 1.0)) throw std::invalid_argument("filter_cascade must be in [0, 1]");
+  if (cascade == 0.0) cascade = essential_ ? kDefaultCascadeE : kDefaultCascadeF;
   cascade_ = prior_ ? cascade : 1.0;
   if (prior_) {
     // kPriorSecondsPerMac per multiply-add (2 blocks C^2 + 4 C per point); run_robust adds it to the setup cost

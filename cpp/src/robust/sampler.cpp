@@ -236,7 +236,6 @@ void RankedSampler::refill(Rng& rng) {
   // ranked on its own and the examined samples alternate between the two, so guided samples (which the network
   // tends to like, being built from points it liked) never crowd the base samples out of the top k; the guided
   // half's votes count kGuidedVoteWeight, so the weights can sharpen without feeding on themselves.
-  if (weights_first_) ranker_->point_weights();
   const bool guide = guided_ && (votes_recorded_ || (ranker_ && ranker_->point_weights()));
   const int ng = guide ? batch_ / 2 : 0;
   guided_count_ = ng;
@@ -246,6 +245,7 @@ void RankedSampler::refill(Rng& rng) {
     ++guided_batches_;
   }
   base_->next_batch(rng, &pool_[size_t(ng) * m_], batch_ - ng);
+  ranker_->set_guided_batch(guide);
   if (ng > 0) {  // each half in its own call: a ranker may rank within a call (the prior cascade)
     ranker_->score(pool_.data(), ng, scores_.data());
     ranker_->score(pool_.data() + size_t(ng) * m_, batch_ - ng, scores_.data() + ng);

@@ -31,8 +31,8 @@ class RankerFactory {
   virtual double setup_seconds(int n) const { return 0.0; }          // predicted cost of make()
   virtual double prior_seconds(int n) const { return 0.0; }          // ... and of the rankers' point weights
   virtual double score_seconds_per_sample() const { return 1e-6; }  // predicted cost of scoring
-  // Whether the rankers' scores run through the prior cascade once their point_weights() are asked for (the
-  // loop asks before every batch where the prior weights guided batches), and the predicted cost of a score then.
+  // Whether the rankers score their guided batches through the prior cascade (NetworkRankerFactory), and the
+  // predicted cost of a score then.
   virtual bool has_cascade() const { return false; }
   virtual double cascade_score_seconds_per_sample() const { return score_seconds_per_sample(); }
   virtual bool has_prior() const { return false; }  // whose rankers give point_weights() (a correspondence prior)

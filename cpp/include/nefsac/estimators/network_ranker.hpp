@@ -17,16 +17,17 @@ class NetworkRankerFactory final : public RankerFactory {
   // precision: Auto runs the BFloat16 path where NetworkScorer::bfloat16_supported(), else Float32.
   // prior: optional correspondence prior (same input convention); its squared probabilities become the rankers'
   // point_weights() (RankedSampler's guided half).
-  // cascade (with a prior, in (0, 1]; RansacOptions::filter_cascade): once its point weights are computed, a
+  // cascade (with a prior, in [0, 1]; RansacOptions::filter_cascade): once its point weights are computed, a
   // ranker scores a call's samples by the prior first (the sum of their points' log weights) and runs the network
   // on the top `cascade` share of them only (at least kCascadeMin); the rest rank below every network score. 1
-  // or no prior: the network scores every sample.
+  // or no prior: the network scores every sample; 0: the problem's default (kDefaultCascadeE / F).
   NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision = FilterPrecision::Auto,
-                       std::shared_ptr<const PriorNetwork> prior = nullptr, double cascade = kDefaultCascade);
+                       std::shared_ptr<const PriorNetwork> prior = nullptr, double cascade = 0.0);
   static constexpr int kCascadeMin = 32;  // calls of up to this many samples are scored by the network alone
-  // The default share (README, "Session 25": synthetic scenes at inlier ratios 0.1 to 0.5, E and F); the shipped
-  // E_driving models recommend 0.25 in their metadata (E on synthetic driving scenes at 0.1 lost AUC at 0.1).
-  static constexpr double kDefaultCascade = 0.1;
+  // The default shares (README, "Session 25": synthetic scenes at inlier ratios 0.1 to 0.7, KITTI 06 hard). E
+  // keeps a quarter: at 0.1 E lost AUC@10 on synthetic driving scenes (93.3 -> 86.4 over 40 pairs; 0.25: 91.9)
+  // and at 0.3 on photo scenes (48 pairs: 97.3 -> 95.9), while 0.25 kept them and most of the gains elsewhere.
+  static constexpr double kDefaultCascadeE = 0.25, kDefaultCascadeF = 0.1;
   // Thread-safe. release() keeps the ranker as this thread's spare (one per thread, up to 16 MB), which the
   // next make() on that thread with the same weights and precision reuses with the new points.
   SampleRanker* make(const Correspondences& data, const PairInput& input) override;

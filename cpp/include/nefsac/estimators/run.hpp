@@ -16,13 +16,9 @@ void run_robust(Problem& problem, const PairInput& in, const Correspondences& d,
     fc.ranked = samplers.ranked.get();
     fc.make = [&]() { return filter->make(d, in); };
     // The prior's cost counts as set-up where the run pays for it: F guides its batches once a model is known
-    // (whichever base: kGuideBeyondScarce), the prior cascade asks for it before the first batch (a uniform base,
-    // filter_guided); E otherwise guides only while all-inlier samples are scarce, where the budget, not this
-    // cost, decides.
-    const bool cascade_runs = filter->has_cascade() && !samplers.prosac && opt.filter_guided &&
-                              opt.filter_mode == FilterMode::Adaptive;
-    fc.setup_seconds = filter->setup_seconds(d.n) +
-                       (Problem::kGuideBeyondScarce || cascade_runs ? filter->prior_seconds(d.n) : 0.0);
+    // (kGuideBeyondScarce); E guides only while all-inlier samples are scarce, where the budget, not this cost,
+    // decides.
+    fc.setup_seconds = filter->setup_seconds(d.n) + (Problem::kGuideBeyondScarce ? filter->prior_seconds(d.n) : 0.0);
     fc.score_seconds_per_sample = filter->score_seconds_per_sample();
     fc.cascade_score_seconds_per_sample = filter->cascade_score_seconds_per_sample();
     fc.cascade = filter->has_cascade();

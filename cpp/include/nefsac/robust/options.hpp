@@ -59,8 +59,8 @@ struct RansacOptions {
   FilterPrecision filter_precision = FilterPrecision::Auto;  // read by the NetworkRankerFactory of the bindings
   // With a correspondence prior (uniform base, guided batches): the share of each batch half that the network
   // scores, the half's samples first ranked by the product of their points' prior probabilities (the prior
-  // cascade; 1: the network scores every sample). 0: the filter model's recommendation, else
-  // NetworkRankerFactory::kDefaultCascade. Read by the bindings, which build the NetworkRankerFactory.
+  // cascade; 1: the network scores every sample). 0: the filter model's recommendation, else the problem's
+  // default (NetworkRankerFactory: E 0.25, F 0.1). Read by the bindings, which build the NetworkRankerFactory.
   double filter_cascade = 0.0;
 
   // Empty when valid, else the name of the first bad option and why.

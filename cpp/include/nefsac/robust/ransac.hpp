@@ -168,7 +168,7 @@ struct FilterControl {
   std::function<SampleRanker*()> make;  // builds the ranker on first use (caches per-point features)
   double score_seconds_per_sample = 1e-6;  // prior of the network's cost, refined from measurements
   double cascade_score_seconds_per_sample = 1e-6;  // the same through the prior cascade
-  bool cascade = false;  // the rankers score through the prior cascade once their point weights are asked for
+  bool cascade = false;  // the rankers score their guided batches through the prior cascade
   double setup_seconds = 0.0;              // predicted cost of make()
   bool prior = false;                      // the rankers weight the guided half by a correspondence prior
 };
@@ -398,12 +398,13 @@ class Ransac {
   // filter_costs='counted': a scored sample (the network's prior and its draw and ranking), and the run's cost so far
   // (every examined sample, LO apart, the batches' scores and the feature cache once built).
   double counted_score_seconds() const { return predicted_score_seconds() + Problem::kCostScored; }
-  // The prior cascade runs where the correspondence prior weights guided batches (adaptive mode, a uniform base,
-  // filter_guided): the loop then asks for the rankers' point weights (the prior) before the first batch, guided
-  // or not. The fixed mode stays the paper's scheme: the network ranks every sample.
+  // The prior cascade runs on the guided batches, which the correspondence prior weights (adaptive mode, a uniform
+  // base, filter_guided): for F, which guides once a model is known (kGuideBeyondScarce), nearly every batch, so
+  // its rule predicts the cascade's cost; E guides only while all-inlier samples are scarce, where the budget
+  // decides, and its rule keeps the network's cost. The fixed mode stays the paper's scheme.
   bool cascade_on() const {
     return filter_.cascade && filter_.prior && prosac_order_ == nullptr && opt_.filter_guided &&
-           opt_.filter_mode == FilterMode::Adaptive;
+           opt_.filter_mode == FilterMode::Adaptive && Problem::kGuideBeyondScarce;
   }
   // The predicted cost of a score (the network's, or through the cascade).
   double predicted_score_seconds() const {
@@ -557,7 +558,6 @@ class Ransac {
       if (!ranker_) { filter_.ranked = nullptr; return; }
       rs.set_batch(N, k);
       rs.set_guided(guide, d_.n);
-      rs.set_weights_first(cascade_on());
     }
     rs.set_ranker(on ? ranker_ : nullptr);
   }

@@ -84,6 +84,9 @@ class SampleRanker {
   // Samples its model itself scored since the call began (the NeFSAC network; its prior cascade ranks the rest
   // without it); -1: the ranker does not say (then every sample scored counts).
   virtual int64_t samples_evaluated() const { return -1; }
+  // Called before each batch is scored: whether it is a guided one (drawn partly from point_weights()). The
+  // NeFSAC ranker's prior cascade runs on guided batches only.
+  virtual void set_guided_batch(bool guided) { (void)guided; }
 };
 
 class RankedSampler final : public Sampler {
@@ -116,9 +119,6 @@ class RankedSampler final : public Sampler {
   // Guided batches: from the next batch on (once a batch has voted, or at once where the ranker gives
   // point_weights), draw from the vote weights (times the ranker's point_weights), n points.
   void set_guided(bool on, int n);
-  // The ranker's point_weights() asked for before every batch, guided or not (they are computed once): its
-  // prior cascade then ranks every batch (NetworkRankerFactory).
-  void set_weights_first(bool on) { weights_first_ = on; }
   int64_t guided_batches() const { return guided_batches_; }
   // Whether the sample handed out last came from a batch's guided half.
   bool last_guided() const { return cursor_ > 0 && examined_[cursor_ - 1] < guided_count_; }
@@ -155,7 +155,7 @@ class RankedSampler final : public Sampler {
   int64_t scored_ = 0, batches_ = 0, guided_batches_ = 0;
   double seconds_ = 0.0;
   // Guidance (allocated at the first set_guided(true, n)).
-  bool guided_ = false, votes_recorded_ = false, weights_first_ = false;
+  bool guided_ = false, votes_recorded_ = false;
   int n_ = 0;
   std::vector<float> votes_, seen_;     // per point: top-fraction votes, appearances in scored batches
   // Walker / Vose alias table of the weights, one word per column: its coin in 2^-32 (high half) and its alias
