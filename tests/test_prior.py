@@ -192,22 +192,22 @@ def test_filter_cascade_changes_the_run_and_is_checked():
 
 def test_models_recommend_their_cascade_share(tmp_path):
     """A model's metadata may recommend its share (``cascade``); filter_cascade=None (the default) takes it, else
-    the problem's default: 0.25 for E, 0.1 for F (the shipped models recommend none)."""
+    the problem's default: 0.1 for F, 1 (off) for E (the shipped models recommend none)."""
     from nefsac.filter import SampleFilter, load_weights  # noqa: PLC0415
     drv = SampleFilter.load("driving", problem="E")
     assert drv.cascade is None and SampleFilter.load("photo", problem="F").cascade is None
     p = synthetic.make_pair(kind="driving", n=800, inlier_ratio=0.2, noise_px=0.7, seed=4)
     run = lambda flt, **kw: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=flt, **kw)
     key = lambda r: (r.stats["iterations"], r.stats["samples_scored"], r.stats["samples_network"], r.inliers.tobytes())
-    auto = run(drv)
-    assert auto.stats["samples_scored"] > 0 and key(auto) == key(run(drv, filter_cascade=0.25))
-    assert key(auto) != key(run(drv, filter_cascade=0.1))
+    auto, quarter = run(drv), run(drv, filter_cascade=0.25)
+    assert auto.stats["samples_scored"] > 0 and key(auto) == key(run(drv, filter_cascade=1.0))
+    assert auto.stats["samples_network"] == auto.stats["samples_scored"]
+    assert quarter.stats["samples_network"] < quarter.stats["samples_scored"] and key(quarter) != key(auto)
     arrays, meta = load_weights(drv.path, "E")
     for bad in (0, 1.5, "x", True):
         with pytest.raises(ValueError, match="cascade"):
             SampleFilter(arrays, {**meta, "cascade": bad})
-    mine = SampleFilter(arrays, {**meta, "cascade": 1.0})
-    assert mine.cascade == 1.0 and mine.meta["cascade"] == 1.0
-    r = run(mine)
-    assert r.stats["samples_network"] == r.stats["samples_scored"] > 0
-    assert key(run(mine, filter_cascade=0.25)) == key(auto)  # the option overrides the recommendation
+    mine = SampleFilter(arrays, {**meta, "cascade": 0.25})
+    assert mine.cascade == 0.25 and mine.meta["cascade"] == 0.25
+    assert key(run(mine)) == key(quarter)
+    assert key(run(mine, filter_cascade=1.0)) == key(auto)  # the option overrides the recommendation

@@ -114,8 +114,10 @@ TEST_CASE("the cascade share is checked, and without a prior it does not apply")
   }
   NetworkRankerFactory none(w, true, nefsac::FilterPrecision::Float32, nullptr, 0.1);
   CHECK(!none.has_cascade() && none.cascade() == 1.0);
-  NetworkRankerFactory e(w, true, nefsac::FilterPrecision::Float32, prior);  // 0: the problem's default
-  CHECK(e.has_cascade() && e.cascade() == NetworkRankerFactory::kDefaultCascadeE);
+  NetworkRankerFactory e(w, true, nefsac::FilterPrecision::Float32, prior);  // 0: the problem's default (E: off)
+  CHECK(!e.has_cascade() && e.cascade() == NetworkRankerFactory::kDefaultCascadeE);
+  NetworkRankerFactory e4(w, true, nefsac::FilterPrecision::Float32, prior, 0.25);
+  CHECK(e4.has_cascade() && e4.cascade() == 0.25);
   NetworkRankerFactory f(nefsac_test::random_weights(7, 16, 16, 16, 2), false, nefsac::FilterPrecision::Float32, prior);
   CHECK(f.cascade() == NetworkRankerFactory::kDefaultCascadeF);
 }

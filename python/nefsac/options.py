@@ -94,7 +94,9 @@ class RansacOptions:
             probabilities; the rest rank below every scored sample. The network then costs about a tenth, and the
             prior's ranking adds to its own (README, "Session 25": F at inlier ratio 0.3 0.7-0.9x the time at the
             same AUC@10, far higher AUC@10 at 0.1). 1 scores every sample with the network (as before session 25). None: the filter model's recommendation (its
-            metadata's ``cascade``; the shipped models give none), else 0.25 for E and 0.1 for F. PROSAC runs,
+            metadata's ``cascade``; the shipped models give none), else 0.1 for F and 1 (off) for E, whose
+            guided batches gained time but not accuracy reliably (a share of 0.25: 0.5-0.9x the time, AUC@10 at
+            inlier ratio 0.1 +6 / 0 / -6 on photo / generic / driving scenes). PROSAC runs,
             the fixed mode (the paper's scheme) and runs without a prior are unaffected. Default None.
         filter_prior: correspondence prior of the guided batches (beyond the paper; :mod:`nefsac.prior`): a
             per-correspondence inlier classifier run once per call, when the first guided batch is drawn

@@ -24,10 +24,11 @@ class NetworkRankerFactory final : public RankerFactory {
   NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision = FilterPrecision::Auto,
                        std::shared_ptr<const PriorNetwork> prior = nullptr, double cascade = 0.0);
   static constexpr int kCascadeMin = 32;  // calls of up to this many samples are scored by the network alone
-  // The default shares (README, "Session 25": synthetic scenes at inlier ratios 0.1 to 0.7, KITTI 06 hard). E
-  // keeps a quarter: at 0.1 E lost AUC@10 on synthetic driving scenes (93.3 -> 86.4 over 40 pairs; 0.25: 91.9)
-  // and at 0.3 on photo scenes (48 pairs: 97.3 -> 95.9), while 0.25 kept them and most of the gains elsewhere.
-  static constexpr double kDefaultCascadeE = 0.25, kDefaultCascadeF = 0.1;
+  // The default shares (README, "Session 25": synthetic scenes at inlier ratios 0.1 to 0.7, KITTI 06 hard). E's
+  // is 1, the cascade off: E guides while all-inlier samples are scarce, and there a share of 0.25 gave 0.5-0.9x
+  // the time but mixed accuracy (AUC@10 at 0.1: photo +5.8, generic +0.1, driving -5.8 / -0.6 over 24 pairs
+  // each; at 0.3 one photo pair of the benchmark's 48 ended on a wrong model: 97.3 -> 95.5, under PoseLib's 97.1).
+  static constexpr double kDefaultCascadeE = 1.0, kDefaultCascadeF = 0.1;
   // Thread-safe. release() keeps the ranker as this thread's spare (one per thread, up to 16 MB), which the
   // next make() on that thread with the same weights and precision reuses with the new points.
   SampleRanker* make(const Correspondences& data, const PairInput& input) override;

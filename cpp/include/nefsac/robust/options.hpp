@@ -60,7 +60,7 @@ struct RansacOptions {
   // With a correspondence prior (uniform base, guided batches): the share of each batch half that the network
   // scores, the half's samples first ranked by the product of their points' prior probabilities (the prior
   // cascade; 1: the network scores every sample). 0: the filter model's recommendation, else the problem's
-  // default (NetworkRankerFactory: E 0.25, F 0.1). Read by the bindings, which build the NetworkRankerFactory.
+  // default (NetworkRankerFactory: F 0.1; E 1, off). Read by the bindings, which build the NetworkRankerFactory.
   double filter_cascade = 0.0;
 
   // Empty when valid, else the name of the first bad option and why.
