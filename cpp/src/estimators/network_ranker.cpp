@@ -78,11 +78,13 @@ class NetworkRanker final : public SampleRanker {
       std::vector<float> lg(static_cast<size_t>(n_));
       prior_->logits(prior_points_.data(), n_, lg.data());
       point_weights_.resize(size_t(n_));
-      log_weights_.resize(size_t(n_));
       for (int i = 0; i < n_; ++i) {
         const double p = 1.0 / (1.0 + std::exp(-std::clamp(double(lg[size_t(i)]), -30.0, 30.0)));
         point_weights_[size_t(i)] = std::max(p * p, 1e-6);
-        log_weights_[size_t(i)] = float(std::log(point_weights_[size_t(i)]));
+      }
+      if (cascade_ < 1.0) {  // the cascade's per-point keys, only where it runs
+        log_weights_.resize(size_t(n_));
+        for (int i = 0; i < n_; ++i) log_weights_[size_t(i)] = float(std::log(point_weights_[size_t(i)]));
       }
     }
     return point_weights_.data();

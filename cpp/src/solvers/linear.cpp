@@ -211,8 +211,9 @@ bool conditioning(const Vec3* x, const double* w, int n, Mat3* T) {
 // (the scalar loop's 45 multiply-adds per point were ~1.5 us of a 49-point LO fit's ~5 on the Zen 3 core). The
 // sums round differently from the point-by-point ones, in the last bits.
 #if defined(__AVX2__) && defined(__FMA__)
+constexpr int kNormalChunk = 64;  // points per structure-of-arrays chunk (stack arrays of 18 x 64 doubles)
 template <int P>
-inline void normal_row(const double (&r)[9][64], const double (&wr)[9][64], int c, __m256d* acc) {
+inline void normal_row(const double (&r)[9][kNormalChunk], const double (&wr)[9][kNormalChunk], int c, __m256d* acc) {
   __m256d row[P + 1];
   for (int q = 0; q <= P; ++q) row[q] = _mm256_setzero_pd();
   for (int j = 0; j < c; j += 4) {
@@ -226,7 +227,7 @@ inline void normal_row(const double (&r)[9][64], const double (&wr)[9][64], int 
 void normal_matrix(const Vec3* x1, const Vec3* x2, const double* w, int n, const Mat3& T1, const Mat3& T2,
                    double (&M)[9][9]) {
 #if defined(__AVX2__) && defined(__FMA__)
-  constexpr int kChunk = 64;
+  constexpr int kChunk = kNormalChunk;
   alignas(32) double ab[7][kChunk];  // a = T1 x1 (3 rows), b = T2 x2 (3 rows), w
   alignas(32) double r[9][kChunk], wr[9][kChunk];
   __m256d acc[45];
