@@ -71,6 +71,23 @@ def test_weight_file_round_trip_and_errors(tmp_path):
         p.logits(np.full((5, 4), np.nan, np.float32))
 
 
+def test_load_cached_rechecks_user_files_but_not_shipped_priors(tmp_path, monkeypatch):
+    from nefsac import prior as prior_mod  # noqa: PLC0415
+    arr, m = random_arrays(8, 2), meta(8, 2)
+    path = save_prior(tmp_path / "p.npz", arr, m)
+    first = prior_mod.load_cached(path, "F")
+    assert prior_mod.load_cached(path, "F") is first  # unchanged file: the cached prior
+    save_prior(path, random_arrays(8, 3), meta(8, 3))  # a new file at the same path (blocks 3: another size)
+    second = prior_mod.load_cached(path, "F")
+    assert second is not first and second.meta["blocks"] == 3
+    shipped = prior_mod.load_cached(True, "F")
+    calls = []
+    real_stat = prior_mod.os.stat
+    monkeypatch.setattr(prior_mod.os, "stat", lambda *a, **k: calls.append(a) or real_stat(*a, **k))
+    assert prior_mod.load_cached(True, "F") is shipped and calls == []  # a file of the package: no stat a call
+    assert prior_mod.load_cached(path, "F") is second and len(calls) == 1  # a user's file: one stat a call
+
+
 def _auc(score, y):
     r = np.empty(len(score))
     r[np.argsort(score, kind="stable")] = np.arange(len(score))

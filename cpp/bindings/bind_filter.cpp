@@ -72,7 +72,9 @@ OutArray make_out(float* data, std::initializer_list<size_t> shape) {
 }
 
 struct PyNetworkScorer {
-  nefsac::NetworkWeights weights;  // kept so that other bindings can build their own (per-thread) scorers
+  // Checked once here; shared with other bindings (the estimators' ranker factories, per-thread scorers) without
+  // a copy per call.
+  std::shared_ptr<const nefsac::NetworkWeights> weights;
   std::unique_ptr<nefsac::NetworkScorer> scorer;
   std::mutex mu;  // NetworkScorer owns scratch buffers: serialise concurrent calls from Python threads
   // threads > 1: scorers for the other threads (their own scratch), built on first use; each takes the points of
@@ -96,7 +98,7 @@ void split_batch(PyNetworkScorer& s, size_t B, int threads, bool cached, Fn fn) 
   const size_t T = std::max<size_t>(1, std::min<size_t>(size_t(std::max(threads, 1)), B / kMinSamplesPerThread));
   if (T <= 1) { fn(*s.scorer, size_t(0), B); return; }
   while (s.workers.size() < T - 1) {
-    s.workers.push_back(std::make_unique<nefsac::NetworkScorer>(s.weights, s.precision));
+    s.workers.push_back(std::make_unique<nefsac::NetworkScorer>(*s.weights, s.precision));
     s.worker_version.push_back(-1);
   }
   for (size_t t = 0; t + 1 < T; ++t) {
@@ -128,7 +130,7 @@ struct PyPriorNetwork {
 // For other binding files (declare it there): the weights of a nefsac._core._NetworkScorer instance, e.g.
 // SampleFilter._native, to construct nefsac::NetworkScorer objects inside native estimators (one per thread).
 // Throws nb::type_error if obj is not a _NetworkScorer. Call with the GIL held.
-const nefsac::NetworkWeights& nefsac_network_weights(nb::handle obj) {
+const std::shared_ptr<const nefsac::NetworkWeights>& nefsac_network_weights(nb::handle obj) {
   if (!nb::isinstance<PyNetworkScorer>(obj))
     throw nb::type_error("expected a nefsac._core._NetworkScorer (SampleFilter._native)");
   return nb::cast<PyNetworkScorer&>(obj).weights;
@@ -229,10 +231,10 @@ void bind_filter(nb::module_& m) {
             w.fin_b1 = to_vec(fin_b1, "fin_b1", {3});
             new (self) PyNetworkScorer();
             try {
-              self->weights = w;
               self->precision =
                   precision == "bf16" ? nefsac::NetworkPrecision::BFloat16 : nefsac::NetworkPrecision::Float32;
               self->scorer = std::make_unique<nefsac::NetworkScorer>(w, self->precision);  // check -> ValueError
+              self->weights = std::make_shared<const nefsac::NetworkWeights>(std::move(w));
             } catch (...) {
               self->~PyNetworkScorer();
               throw;
@@ -250,7 +252,7 @@ void bind_filter(nb::module_& m) {
         return s.scorer->precision() == nefsac::NetworkPrecision::BFloat16 ? "bf16" : "fp32";
       })
       .def_prop_ro("num_points", [](PyNetworkScorer& s) { return s.scorer->num_points(); })
-      .def_prop_ro("point_symmetric", [](PyNetworkScorer& s) { return s.weights.point_symmetric; })
+      .def_prop_ro("point_symmetric", [](PyNetworkScorer& s) { return s.weights->point_symmetric; })
       .def_prop_rw(
           "cascade", [](PyNetworkScorer& s) { return s.cascade; },
           [](PyNetworkScorer& s, double c) {

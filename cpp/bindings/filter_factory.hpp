@@ -1,5 +1,5 @@
 // Bridge from the Python filter (SampleFilter._native, a nefsac._core._NetworkScorer) to the estimator's
-// RankerFactory: the weights are copied once per call; every estimate builds its own scorer.
+// RankerFactory: the weights are shared (not copied) with the factory; every estimate builds its own scorer.
 #pragma once
 #include <memory>
 #include <stdexcept>
@@ -7,7 +7,7 @@
 #include "bindings.hpp"
 #include "nefsac/estimators/network_ranker.hpp"
 
-const nefsac::NetworkWeights& nefsac_network_weights(nb::handle obj);  // bind_filter.cpp
+const std::shared_ptr<const nefsac::NetworkWeights>& nefsac_network_weights(nb::handle obj);  // bind_filter.cpp
 std::shared_ptr<const nefsac::PriorNetwork> nefsac_prior_network(nb::handle obj);  // bind_filter.cpp
 double nefsac_network_cascade(nb::handle obj);  // bind_filter.cpp: the model's recommended cascade share (0: none)
 
@@ -18,8 +18,8 @@ inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(
     const nb::object& filter, int sample_size, nefsac::FilterPrecision precision = nefsac::FilterPrecision::Auto,
     const nb::object& prior = nb::none(), double cascade = 0.0) {
   if (filter.is_none()) return nullptr;
-  const nefsac::NetworkWeights& w = nefsac_network_weights(filter);
-  if (w.sample_size != sample_size)
+  const std::shared_ptr<const nefsac::NetworkWeights>& w = nefsac_network_weights(filter);
+  if (w->sample_size != sample_size)
     throw nb::value_error("filter: the model's sample size does not match the problem (5 for E, 7 for F)");
   try {
     if (precision == nefsac::FilterPrecision::BFloat16 && !nefsac::NetworkScorer::bfloat16_supported())

@@ -1,6 +1,7 @@
 """The estimation API: input validation (clear ValueErrors naming the argument), then the native core."""
 from __future__ import annotations
 
+import importlib
 import os
 from typing import Any, Iterable, List, Optional, Sequence, Tuple
 
@@ -183,12 +184,24 @@ def _with_filter(native, f: Any, prior: Any, problem: str):
     return native, flt, (_prior(prior, problem) if flt is not None else None)
 
 
+# The filter and prior modules, imported on first use (``import nefsac`` does not load them); an import statement
+# in the per-call helpers cost ~2 us a call each (the import machinery's checks).
+_LAZY: dict = {}
+
+
+def _lazy(name: str):
+    m = _LAZY.get(name)
+    if m is None:
+        m = _LAZY[name] = importlib.import_module(f"{__package__}.{name}")
+    return m
+
+
 def _prior(p: Any, problem: str):
     if p is None or p is False:
         return None
-    from .prior import CorrespondencePrior, load_cached  # noqa: PLC0415
-    if not isinstance(p, CorrespondencePrior):
-        return load_cached(p, problem)._native  # checks the problem
+    prior = _lazy("prior")
+    if not isinstance(p, prior.CorrespondencePrior):
+        return prior.load_cached(p, problem)._native  # checks the problem
     if p.problem != problem:
         raise ValueError(f"filter_prior is a prior for {p.problem}, not for {problem}")
     return p._native
@@ -219,9 +232,9 @@ def _pair(x1: Any, x2: Any, minimal: int) -> Tuple[np.ndarray, np.ndarray]:
 def _filter(f: Any, problem: str):
     if f is None:
         return None
-    from .filter import SampleFilter, load_cached  # the native NeFSAC network
-    if not isinstance(f, SampleFilter):
-        f = load_cached(f, problem=problem)
+    filt = _lazy("filter")  # the native NeFSAC network
+    if not isinstance(f, filt.SampleFilter):
+        f = filt.load_cached(f, problem=problem)
     if f.problem != problem:
         raise ValueError(f"filter is a model for {f.problem}, not for {problem}")
     return f._native

@@ -211,11 +211,14 @@ _LOCK = threading.Lock()
 def load_cached(name_or_path: Union[str, os.PathLike, bool], problem: str) -> CorrespondencePrior:
     """A prior loaded once per process and re-read when its file's time or size changes; True means the shipped
     prior of ``problem``. A repeated call costs one stat of the file (the estimators call this on every filtered
-    call: resolving the path each time cost 0.2 ms, 15% of an easy F pair)."""
+    call: resolving the path each time cost 0.2 ms, 15% of an easy F pair); a shipped prior, a file of the
+    package, is not re-checked (the stat cost 3-4 us a call)."""
     key = (name_or_path if isinstance(name_or_path, (bool, str)) else os.fspath(name_or_path), problem)
     hit = _CACHE.get(key)
     if hit is not None:
         path, stamp, prior = hit
+        if stamp is None:  # shipped
+            return prior
         try:
             st = os.stat(path)
             if (st.st_mtime_ns, st.st_size) == stamp:
@@ -230,6 +233,7 @@ def load_cached(name_or_path: Union[str, os.PathLike, bool], problem: str) -> Co
     with _LOCK:
         if len(_CACHE) > 16:
             _CACHE.clear()
-        _CACHE[key] = (str(path), (st.st_mtime_ns, st.st_size), prior)
+        shipped = path.resolve().parent == _MODELS
+        _CACHE[key] = (str(path), None if shipped else (st.st_mtime_ns, st.st_size), prior)
     return prior
 

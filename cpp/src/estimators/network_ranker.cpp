@@ -164,9 +164,11 @@ void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int 
 }
 }  // namespace
 
-NetworkRankerFactory::NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision,
-                                           std::shared_ptr<const PriorNetwork> prior, double cascade)
-    : weights_(weights), essential_(essential), prior_(std::move(prior)) {
+NetworkRankerFactory::NetworkRankerFactory(std::shared_ptr<const NetworkWeights> weights, bool essential,
+                                           FilterPrecision precision, std::shared_ptr<const PriorNetwork> prior,
+                                           double cascade)
+    : weights_(std::move(weights)), essential_(essential), prior_(std::move(prior)) {
+  if (!weights_) throw std::invalid_argument("filter: no weights");
   if (!(cascade >= 0.0 && cascade <= 1.0)) throw std::invalid_argument("filter_cascade must be in [0, 1]");
   if (cascade == 0.0) cascade = essential_ ? kDefaultCascadeE : kDefaultCascadeF;
   cascade_ = prior_ ? cascade : 1.0;
@@ -179,13 +181,13 @@ NetworkRankerFactory::NetworkRankerFactory(const NetworkWeights& weights, bool e
   // A point-symmetric model always computes in float32 (NetworkScorer).
   const bool bf16 = (precision == FilterPrecision::BFloat16 ||
                      (precision == FilterPrecision::Auto && NetworkScorer::bfloat16_supported())) &&
-                    !weights.point_symmetric;
+                    !weights_->point_symmetric;
   precision_ = bf16 ? NetworkPrecision::BFloat16 : NetworkPrecision::Float32;
-  weights_.check();
-  if (weights_.sample_size != (essential ? 5 : 7))
+  weights_->check();
+  if (weights_->sample_size != (essential ? 5 : 7))
     throw std::invalid_argument("filter: the model's sample size does not match the problem");
-  const double w1 = weights_.width1, w2 = weights_.width2, wh = weights_.width_head, m = weights_.sample_size;
-  const double passes = weights_.point_symmetric ? 1.0 : 2.0;  // image orders evaluated per sample
+  const double w1 = weights_->width1, w2 = weights_->width2, wh = weights_->width_head, m = weights_->sample_size;
+  const double passes = weights_->point_symmetric ? 1.0 : 2.0;  // image orders evaluated per sample
   const double macs = passes * (w2 * w1 + m * w2 * w2) + wh * w2 + 3.0 * wh;
 #if defined(__AVX512F__)
   score_seconds_ = bf16 ? 0.088e-6 + 5.4e-12 * macs : 0.052e-6 * passes + 13.8e-12 * macs;
@@ -220,13 +222,13 @@ SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInp
       pts[4 * i + 2] = float(d.x2[i] * sx2 - 1.0); pts[4 * i + 3] = float(d.y2[i] * sy2 - 1.0);
     }
   }
-  if (t_spare && t_spare->same(weights_, precision_)) {
+  if (t_spare && t_spare->same(*weights_, precision_)) {
     std::unique_ptr<NetworkRanker> r = std::move(t_spare);
     r->set_points(pts, d.n);
     r->set_prior(prior_.get(), pts, d.n, cascade_);
     return r.release();
   }
-  auto* r = new NetworkRanker(weights_, precision_, pts, d.n);
+  auto* r = new NetworkRanker(*weights_, precision_, pts, d.n);
   r->set_prior(prior_.get(), pts, d.n, cascade_);
   return r;
 }

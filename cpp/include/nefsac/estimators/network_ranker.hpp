@@ -21,8 +21,15 @@ class NetworkRankerFactory final : public RankerFactory {
   // ranker scores a call's samples by the prior first (the sum of their points' log weights) and runs the network
   // on the top `cascade` share of them only (at least kCascadeMin); the rest rank below every network score. 1
   // or no prior: the network scores every sample; 0: the problem's default (kDefaultCascadeE / F).
-  NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision = FilterPrecision::Auto,
+  // The weights are checked (NetworkWeights::check) and shared with the rankers: the second form takes weights
+  // that outlive no copy (the Python filter's, shared per call), the first copies them once.
+  NetworkRankerFactory(std::shared_ptr<const NetworkWeights> weights, bool essential,
+                       FilterPrecision precision = FilterPrecision::Auto,
                        std::shared_ptr<const PriorNetwork> prior = nullptr, double cascade = 0.0);
+  NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision = FilterPrecision::Auto,
+                       std::shared_ptr<const PriorNetwork> prior = nullptr, double cascade = 0.0)
+      : NetworkRankerFactory(std::make_shared<const NetworkWeights>(weights), essential, precision, std::move(prior),
+                             cascade) {}
   static constexpr int kCascadeMin = 32;  // calls of up to this many samples are scored by the network alone
   // The default shares (README, "Session 25": synthetic scenes at inlier ratios 0.1 to 0.7, KITTI 06 hard). E's
   // is 1, the cascade off: E guides while all-inlier samples are scarce, and there a share of 0.25 gave 0.5-0.9x
@@ -57,7 +64,7 @@ class NetworkRankerFactory final : public RankerFactory {
   NetworkPrecision precision() const { return precision_; }
 
  private:
-  NetworkWeights weights_;
+  std::shared_ptr<const NetworkWeights> weights_;  // never null
   bool essential_;
   NetworkPrecision precision_;
   double score_seconds_ = 1e-6, cascade_score_seconds_ = 1e-6;
