@@ -18,7 +18,8 @@ void run_robust(Problem& problem, const PairInput& in, const Correspondences& d,
     // The prior's cost counts as set-up where the run pays for it: F guides its batches once a model is known
     // (kGuideBeyondScarce); E guides only while all-inlier samples are scarce, where the budget, not this cost,
     // decides.
-    fc.setup_seconds = filter->setup_seconds(d.n) + (Problem::kGuideBeyondScarce ? filter->prior_seconds(d.n) : 0.0);
+    fc.prior_seconds = Problem::kGuideBeyondScarce ? filter->prior_seconds(d.n) : 0.0;
+    fc.setup_seconds = filter->setup_seconds(d.n) + fc.prior_seconds;
     fc.score_seconds_per_sample = filter->score_seconds_per_sample();
     fc.cascade_score_seconds_per_sample = filter->cascade_score_seconds_per_sample();
     fc.cascade = filter->has_cascade();

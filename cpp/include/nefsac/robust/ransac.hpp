@@ -42,7 +42,7 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 
 // How the loop drives the NeFSAC ranked sampler (see docs in README "NeFSAC in the loop").
 //  fixed:    the filter is on from the first sample with N = filter_batch, k = filter_keep.
-//  adaptive: the first kFilterWarmup samples are drawn unfiltered (kFilterDeferCount: longer for a modest model).
+//  adaptive: the first kFilterWarmup samples are drawn unfiltered (min_iterations where a model is known by then).
 //            Then, and between batches (while off: when steer_due), the loop compares
 //            the predicted cost of the remaining work unfiltered, rem_u * c_sample (rem_u: samples still needed
 //            by termination if they come unfiltered, at least min_iterations in all, or the rest of the budget
@@ -57,7 +57,8 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            max(16, min(rem_u / 16, 64 * 2^b))) after b batches (64 * 2^b while no model is known; 32
 //            throughout where a batch's scores cost more than its examined samples, kScoreBoundKeep),
 //            N = min(filter_batch, 40 k) (kAdaptiveRate; 20 k for guided batches beyond scarcity that a
-//            correspondence prior weights, kPriorRate); while all-inlier samples are scarce and examining is
+//            correspondence prior weights, kPriorRate; 8 k, unguided and without the prior, while the best model's
+//            count is within max_iterations, kMarginalRate); while all-inlier samples are scarce and examining is
 //            dear (kScarceRate), k = 64 and N = min(filter_batch, min(160, 40 * 2^b) k), and a model-less start
 //            credits the filter with min(16, N / k) (kFilterBatchGain) instead of Problem::kFilterPriorGain.
 //            With a uniform base (and filter_guided), while scarce (F: also once a model is known,
@@ -101,6 +102,25 @@ constexpr int64_t kScoreBoundKeep = 32;
 // (95.70 -> 88.15) and 5 needed more models than it saved in scores. E's scarce batches keep their rule (rate 20
 // there: no change beyond the noise at inlier ratio 0.1, where the budget binds).
 constexpr int64_t kPriorRate = 20;
+// Marginal runs: a model is known whose termination count is within max_iterations, so the unfiltered run is
+// predicted to end within its budget and the filter can only save part of it. Their first kMarginalBatches
+// batches are cheap probes: unguided, keeping the top 1/8 of what they score, so that neither the prior's weights
+// (F: ~0.46 ms for 1,000 correspondences, ~200 unfiltered samples) nor its cascade are computed; a run still going
+// after them gets the regular (for F prior-guided) batches and pays for the prior then. The counts at the first
+// switch-on do not tell the two kinds of pair apart (F synthetic scenes at 0.7: 1,000-20,000, ending at ~250; at
+// 0.5 about as many, ending at ~1,000): the probes make a switch-on that was not needed cheap, and the pairs that
+// need more than two batches still get the guided ones. Session 26, interleaved per pair against session 25
+// (builds side by side, seeds 5000+, uniform base, with the deferral to min_iterations above), ratio of median
+// times to the unfiltered estimator and mean time: F at 0.7 photo / driving / generic (80 / 80 / 40 pairs) 1.27 /
+// 1.12 / 1.06 -> 1.08 / 1.04 / 1.03, mean -4% / -6% / -5%; at 0.5 (64 pairs each) 0.49 / 0.52 / 0.50 -> 0.52 /
+// 0.53 / 0.51, mean +1% to +4%; at 0.3 the same runs (no model at the warm-up). E at 0.7 (48 / 48 / 32 pairs)
+// 1.04 / 1.00 / 1.08 -> 0.94 / 0.97 / 0.97; at 0.5 0.51 / 0.63 / 0.48 -> 0.49 / 0.60 / 0.52. AUC@10 within 0.4
+// everywhere. Tried: probes for the whole marginal run (F at 0.7 a further -2% to -6%, but at 0.5 +11% to +30% in
+// mean time: the prior's guidance is what ends those runs); one probe (F driving at 0.7 +6% over two); rates 4
+// (E photo at 0.5 lost a pair) and 16; the prior on 128 of the correspondences instead (its weights nearly
+// uniform: a probe in effect, and worse on F driving at 0.7).
+constexpr int64_t kMarginalRate = 8;
+constexpr int64_t kMarginalBatches = 2;
 // Tried (session 17, AVX2 core, not kept): F's score-bound batches at rate 20 instead of 40. KITTI 06 hard,
 // uniform base: 0.595x -> 0.51x USAC_DEFAULT's median time in one paired run, -5% in three interleaved ones, 0.57x
 // in a third run with the peers; synthetic scenes at 0.3 (48 pairs each) generic / driving / photo: 370 / 215 / 592
@@ -152,13 +172,15 @@ constexpr int64_t kScarceCountFactor = 10;
 // Samples drawn unfiltered before the first decision. The prediction below never filters when the remaining
 // work is only the min_iterations floor, so easy pairs stay unfiltered however early the decision comes.
 constexpr int64_t kFilterWarmup = 20;
-// Before min_iterations, a best model whose termination count is under kFilterDeferCount x min_iterations does
-// not switch the filter on yet: at the warm-up the count of an easy pair is often 2-4x its final one (E, synthetic
-// photo scenes at inlier ratio 0.7: 330 at sample 20, 94 at sample 40), and switching on for it cost 1.12-1.22x
-// the unfiltered time (setup and a first batch for a few saved samples); hard pairs (no model, or counts in the
-// thousands) still switch on at the warm-up. Measured: E synthetic 0.7 uniform 1.13-1.24x -> 1.00-1.04x, hard
-// sets unchanged (the same models evaluated).
-constexpr int64_t kFilterDeferCount = 20;
+// Where a model is known at the warm-up, the first switch-on waits for min_iterations: the count of such a model
+// is often many times its final one (E, synthetic photo scenes at inlier ratio 0.7: 330 at sample 20, 94 at
+// sample 40; F at 0.7: 1,000-20,000 at sample 20, ~250 at the end), and switching on for it costs the setup and a
+// first batch for a few saved samples. Hard pairs have no model at the warm-up (F and E at inlier ratio 0.4 and
+// under, synthetic) and switch on there. Until session 26 only counts under 20 x min_iterations waited (E
+// synthetic 0.7, uniform base: 1.13-1.24x -> 1.00-1.04x the unfiltered time, session 13); F's counts there are
+// larger. Measured with probes throughout marginal runs (40 pairs per scene, seeds 3000+): F at 0.7 photo / driving /
+// generic, ratio of median times to the unfiltered estimator 1.02 / 1.08 / 1.09 -> 1.05 / 1.06 / 1.07, at 0.5
+// 0.41 / 0.42 / 0.48 -> 0.38 / 0.41 / 0.47; E within the noise.
 // The cost comparison switches a filter that is off on only when the predicted filtered cost is under the
 // Problem's kSwitchOnMargin x the unfiltered one (once on, it stays while cheaper at all): E 1, F 0.5
 // (estimators/*.cpp).
@@ -169,7 +191,8 @@ struct FilterControl {
   double score_seconds_per_sample = 1e-6;  // prior of the network's cost, refined from measurements
   double cascade_score_seconds_per_sample = 1e-6;  // the same through the prior cascade
   bool cascade = false;  // the rankers score their guided batches through the prior cascade
-  double setup_seconds = 0.0;              // predicted cost of make()
+  double setup_seconds = 0.0;              // predicted cost of make(), the prior's included
+  double prior_seconds = 0.0;              // of which the prior's point weights (never computed by marginal runs)
   bool prior = false;                      // the rankers weight the guided half by a correspondence prior
 };
 
@@ -403,7 +426,7 @@ class Ransac {
   // its rule predicts the cascade's cost; E guides only while all-inlier samples are scarce, where the budget
   // decides, and its rule keeps the network's cost. The fixed mode stays the paper's scheme.
   bool cascade_on() const {
-    return filter_.cascade && filter_.prior && prosac_order_ == nullptr && opt_.filter_guided &&
+    return !marginal_ && filter_.cascade && filter_.prior && prosac_order_ == nullptr && opt_.filter_guided &&
            opt_.filter_mode == FilterMode::Adaptive && Problem::kGuideBeyondScarce;
   }
   // The predicted cost of a score (the network's, or through the cascade).
@@ -412,7 +435,7 @@ class Ransac {
   }
   double counted_elapsed() const {
     return examined_seconds_ + double(filter_.ranked->samples_scored()) * counted_score_seconds() +
-           (ranker_ ? filter_.setup_seconds : 0.0);
+           (ranker_ ? filter_.setup_seconds - (prior_deferred_ ? filter_.prior_seconds : 0.0) : 0.0);
   }
   double budget_seconds() const {
     if (examined_count_ == 0) return std::numeric_limits<double>::infinity();
@@ -442,10 +465,12 @@ class Ransac {
     if (opt_.filter_mode == FilterMode::Fixed) {
       on = true;
     } else {
-      // A model found in the warm-up whose termination count is modest is usually immature (its inlier count
-      // still grows): the first switch-on waits for min_iterations (see kFilterDeferCount).
-      const bool defer = have && !ranker_ && it < opt_.min_iterations &&
-                         needed < kFilterDeferCount * std::max<int64_t>(1, opt_.min_iterations);
+      // A model found in the warm-up is usually immature (its inlier count still grows): the first switch-on
+      // waits for min_iterations (see kFilterWarmup).
+      const bool defer = have && !ranker_ && it < opt_.min_iterations;
+      // Marginal: the unfiltered run is predicted to end within its budget; its first kMarginalBatches batches
+      // are cheap probes (kMarginalRate). The costs below (a score's, the setup's) are then theirs.
+      marginal_ = have && uncapped_needed_ <= opt_.max_iterations && rs.batches() < kMarginalBatches;
       if (it < kFilterWarmup || defer) {
         on = false;
       } else {
@@ -492,7 +517,8 @@ class Ransac {
         // inliers (see kGuidedHitWeight for what it does to termination); before a model, votes that went astray
         // halve the base samples that could find one (F, synthetic generic scene at 0.3, F_photo: no model
         // within the budget, where the unguided filter found it).
-        guide = (scarce || (Problem::kGuideBeyondScarce && have)) && opt_.filter_guided && prosac_order_ == nullptr;
+        guide = (scarce || (Problem::kGuideBeyondScarce && have)) && opt_.filter_guided && prosac_order_ == nullptr &&
+                !marginal_;
         const int64_t doubling = std::min<int64_t>(20, rs.batches());
         // Where a batch's scores cost more than its examined samples (rate x c_score > unit: F's 7-point samples,
         // ~1.5 us, against 40 scores at ~0.1 us in bf16), k stays at its first size: a doubled last batch, mostly
@@ -505,13 +531,18 @@ class Ransac {
         // Guided batches weighted by a correspondence prior, beyond scarcity (F), keep 1/kPriorRate of what they
         // score instead of 1/kAdaptiveRate (see kPriorRate).
         const int64_t base_rate = (filter_.prior && guide && !scarce) ? kPriorRate : kAdaptiveRate;
-        const int64_t rate = scarce ? std::min<int64_t>(kScarceRate, kAdaptiveRate << doubling) : base_rate;
+        const int64_t rate = scarce ? std::min<int64_t>(kScarceRate, kAdaptiveRate << doubling)
+                             : marginal_ ? kMarginalRate : base_rate;
         k = int(std::min<int64_t>(keep, std::max<int64_t>(16, want)));
         N = int(std::min<int64_t>(batch, std::max<int64_t>(k, int64_t(k) * rate)));
         if (scarce && !have) rem_f = rem_u / std::min<double>(kFilterBatchGain, double(N) / k);
         // Filtered: rem_f examined samples in ceil(rem_f / k) batches of N scores (+ the feature cache once).
         const double batches = std::ceil(rem_f / k);
-        const double filtered = batches * N * c_score + rem_f * c_sample + (ranker_ ? 0.0 : filter_.setup_seconds);
+        // The setup still to pay: make() (the prior's weights apart while marginal), or the prior's weights that a
+        // marginal start deferred, once the run is past its probes.
+        const double setup = !ranker_ ? filter_.setup_seconds - (marginal_ ? filter_.prior_seconds : 0.0)
+                             : (prior_deferred_ && !marginal_) ? filter_.prior_seconds : 0.0;
+        const double filtered = batches * N * c_score + rem_f * c_sample + setup;
         on = rem_u > 0 && filtered < (rs.active() ? 1.0 : Problem::kSwitchOnMargin) * rem_u * c_sample;
         // One batch without an all-inlier sample among its examined ones is weak evidence against a filter the rule
         // switched on: the first batch examines 64 of 2,560, which hold ~1.6 all-inlier samples at a 1/40 capture
@@ -535,7 +566,7 @@ class Ransac {
         // it shrinks to fit at the same rate N / k, or the filter stays off. So the adaptive filter never makes a
         // run slower than the unfiltered one at its max_iterations cap (up to the noise of the measured costs).
         if (on) {
-          const double left = budget_seconds() - elapsed - (ranker_ ? 0.0 : filter_.setup_seconds);
+          const double left = budget_seconds() - elapsed - setup;
           const double per_kept = c_sample + double(N) / double(k) * c_score;
           if (double(k) * per_kept > left) {
             const int64_t fit = int64_t(std::max(0.0, left / per_kept));
@@ -554,10 +585,12 @@ class Ransac {
         const auto t0 = Clock::now();
         ranker_ = filter_.make();
         setup_seconds_ += seconds_since(t0);
+        prior_deferred_ = marginal_ && filter_.prior_seconds > 0.0;
       }
       if (!ranker_) { filter_.ranked = nullptr; return; }
       rs.set_batch(N, k);
       rs.set_guided(guide, d_.n);
+      if (!marginal_) prior_deferred_ = false;  // past the probes: the prior is paid (and counted) from here
     }
     rs.set_ranker(on ? ranker_ : nullptr);
   }
@@ -918,6 +951,8 @@ class Ransac {
   std::vector<int> chk_idx_;  // evaluate / inlier_mask: the inliers before the point check, and their residuals
   std::vector<double> chk_r2_;
   double setup_seconds_ = 0.0;
+  bool marginal_ = false;        // the latest steering found the run marginal (kMarginalRate)
+  bool prior_deferred_ = false;  // made while marginal: the prior's weights not computed (nor counted) yet
   Problem& P_;
   const Correspondences& d_;
   const RansacOptions& opt_;
