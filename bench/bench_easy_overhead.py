@@ -50,7 +50,7 @@ head = ("# Easy pairs: cost of passing the adaptive filter (interleaved A/B, med
         "Per pair the unfiltered estimator and the same call with filter=<domain model> (adaptive) alternate, 5 rounds,\n"
         "order swapped every round, process CPU time, single thread, E then F. 'filtered runs': the fraction of the\n"
         "filter arm's runs in which the adaptive rule switched the network on (elsewhere the ratio is the cost of\n"
-        "passing a filter: the weights copied once per call and the rule's bookkeeping). Target: ratio at most 1.10.\n\n"
+        "passing a filter: resolving it and the rule's bookkeeping). Target: ratio at most 1.10.\n\n"
         "| problem | set | sampler | pairs | unfiltered | adaptive filter | ratio | filtered runs |\n"
         "|---|---|---|---|---|---|---|---|\n")
 old = out.read_text() if out.exists() and "--append" in sys.argv else head

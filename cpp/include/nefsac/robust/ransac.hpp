@@ -468,9 +468,11 @@ class Ransac {
       // A model found in the warm-up is usually immature (its inlier count still grows): the first switch-on
       // waits for min_iterations (see kFilterWarmup).
       const bool defer = have && !ranker_ && it < opt_.min_iterations;
-      // Marginal: the unfiltered run is predicted to end within its budget; its first kMarginalBatches batches
-      // are cheap probes (kMarginalRate). The costs below (a score's, the setup's) are then theirs.
-      marginal_ = have && uncapped_needed_ <= opt_.max_iterations && rs.batches() < kMarginalBatches;
+      // Marginal: at the first switch-on the unfiltered run is predicted to end within its budget; its first
+      // kMarginalBatches batches are cheap probes (kMarginalRate). The costs below (a score's, the setup's) are
+      // then theirs. A run whose filter went on otherwise never probes.
+      marginal_ = (ranker_ ? probing_ : have && uncapped_needed_ <= opt_.max_iterations) &&
+                  rs.batches() < kMarginalBatches;
       if (it < kFilterWarmup || defer) {
         on = false;
       } else {
@@ -585,6 +587,7 @@ class Ransac {
         const auto t0 = Clock::now();
         ranker_ = filter_.make();
         setup_seconds_ += seconds_since(t0);
+        probing_ = marginal_;
         prior_deferred_ = marginal_ && filter_.prior_seconds > 0.0;
       }
       if (!ranker_) { filter_.ranked = nullptr; return; }
@@ -952,6 +955,7 @@ class Ransac {
   std::vector<double> chk_r2_;
   double setup_seconds_ = 0.0;
   bool marginal_ = false;        // the latest steering found the run marginal (kMarginalRate)
+  bool probing_ = false;         // the filter was made for a marginal run (its first batches probe)
   bool prior_deferred_ = false;  // made while marginal: the prior's weights not computed (nor counted) yet
   Problem& P_;
   const Correspondences& d_;
