@@ -331,36 +331,40 @@ def test_f_batches_keep_their_first_size_where_scores_dominate():
 
 
 def test_marginal_runs_probe_with_small_unguided_batches():
-    # Synthetic photo scenes at inlier ratio 0.7, uniform base: the warm-up finds a model, so the first switch-on
-    # waits for min_iterations (50), and where the filter then switches on, the best model's count is within
-    # max_iterations (the unfiltered run would end within its budget): the first two batches are cheap probes,
-    # unguided, at rate 8 (kMarginalRate: at most 8 x 64 scored each), without the prior or its cascade (the
-    # network scores every sample). A run that goes on past them gets the prior-guided batches. Before session 26
-    # these runs scored 1,280-2,560 samples a batch through the prior (computed for all 1,000 points).
+    # F on synthetic photo scenes at inlier ratio 0.7, uniform base (the switch-on pays the correspondence prior):
+    # the warm-up finds a model, so the first switch-on waits for min_iterations (50), and where the filter then
+    # switches on, the best model's count is within max_iterations (the unfiltered run would end within its
+    # budget): the first two batches are cheap probes, unguided, at rate 8 (kMarginalRate: at most 8 x 64 scored
+    # each), without the prior or its cascade (the network scores every sample). A run that goes on past them gets
+    # the prior-guided batches. Before session 26 these runs scored 1,280-2,560 samples a batch through the prior
+    # (computed for all 1,000 points). E, whose switch-on costs only its feature cache, keeps its rule: no probes.
     probes = past = 0
-    for prob in ("F", "E"):
-        for seed in range(12):
-            p = synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.7, noise_px=0.7, seed=seed)
-            if prob == "F":
-                r = nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2,
-                                                sampler="uniform", filter="photo")
-            else:
-                r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo")
-            st = r.stats
-            assert r.success
-            if st["filter_batches"] == 0:
-                continue
-            assert st["iterations"] - st["samples_filtered"] >= 50, (prob, seed, st)  # unfiltered until then
-            if st["filter_batches"] <= 2:
-                probes += 1
-                assert st["filter_guided_batches"] == 0 and st["samples_network"] == st["samples_scored"], st
-                assert st["samples_scored"] <= 8 * 64 * st["filter_batches"], (prob, seed, st)
-            else:
-                past += prob == "F"
-                assert st["filter_guided_batches"] <= st["filter_batches"] - 2, (prob, seed, st)
-                if prob == "F":
-                    assert st["filter_guided_batches"] >= 1, (seed, st)  # F guides once past the probes
-    assert probes >= 8 and past >= 1, (probes, past)
+    for seed in range(12):
+        p = synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.7, noise_px=0.7, seed=seed)
+        r = nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2,
+                                        sampler="uniform", filter="photo")
+        st = r.stats
+        assert r.success
+        if st["filter_batches"] == 0:
+            continue
+        assert st["iterations"] - st["samples_filtered"] >= 50, (seed, st)  # unfiltered until then
+        if st["filter_batches"] <= 2:
+            probes += 1
+            assert st["filter_guided_batches"] == 0 and st["samples_network"] == st["samples_scored"], st
+            assert st["samples_scored"] <= 8 * 64 * st["filter_batches"], (seed, st)
+        else:
+            past += 1
+            assert 1 <= st["filter_guided_batches"] <= st["filter_batches"] - 2, (seed, st)
+    assert probes >= 3 and past >= 1, (probes, past)
+    # Without the prior the switch-on is cheap (the feature cache) and F keeps the regular batches.
+    p = synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.6, noise_px=0.7, seed=1)
+    st = nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2,
+                                     sampler="uniform", filter="photo", filter_prior=False).stats
+    assert st["filter_batches"] >= 1 and st["samples_scored"] > 8 * 64 * st["filter_batches"], st
+    for seed in range(6):
+        p = synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.7, noise_px=0.7, seed=seed)
+        st = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo").stats
+        assert st["filter_batches"] == 0 or st["samples_scored"] > 8 * 64, (seed, st)  # E: rate 40
 
 
 def test_f_guides_only_once_a_model_is_known():

@@ -102,7 +102,8 @@ constexpr int64_t kScoreBoundKeep = 32;
 // (95.70 -> 88.15) and 5 needed more models than it saved in scores. E's scarce batches keep their rule (rate 20
 // there: no change beyond the noise at inlier ratio 0.1, where the budget binds).
 constexpr int64_t kPriorRate = 20;
-// Marginal runs: a model is known whose termination count is within max_iterations, so the unfiltered run is
+// Marginal runs (where the switch-on pays the correspondence prior: F's guided batches; E keeps its batches): a
+// model is known whose termination count is within max_iterations at the first switch-on, so the unfiltered run is
 // predicted to end within its budget and the filter can only save part of it. Their first kMarginalBatches
 // batches are cheap probes: unguided, keeping the top 1/8 of what they score, so that neither the prior's weights
 // (F: ~0.46 ms for 1,000 correspondences, ~200 unfiltered samples) nor its cascade are computed; a run still going
@@ -113,12 +114,15 @@ constexpr int64_t kPriorRate = 20;
 // (builds side by side, seeds 5000+, uniform base, with the deferral to min_iterations above), ratio of median
 // times to the unfiltered estimator and mean time: F at 0.7 photo / driving / generic (80 / 80 / 40 pairs) 1.27 /
 // 1.12 / 1.06 -> 1.08 / 1.04 / 1.03, mean -4% / -6% / -5%; at 0.5 (64 pairs each) 0.49 / 0.52 / 0.50 -> 0.52 /
-// 0.53 / 0.51, mean +1% to +4%; at 0.3 the same runs (no model at the warm-up). E at 0.7 (48 / 48 / 32 pairs)
-// 1.04 / 1.00 / 1.08 -> 0.94 / 0.97 / 0.97; at 0.5 0.51 / 0.63 / 0.48 -> 0.49 / 0.60 / 0.52. AUC@10 within 0.4
-// everywhere. Tried: probes for the whole marginal run (F at 0.7 a further -2% to -6%, but at 0.5 +11% to +30% in
-// mean time: the prior's guidance is what ends those runs); one probe (F driving at 0.7 +6% over two); rates 4
-// (E photo at 0.5 lost a pair) and 16; the prior on 128 of the correspondences instead (its weights nearly
-// uniform: a probe in effect, and worse on F driving at 0.7).
+// 0.53 / 0.51, mean +1% to +4%; at 0.3 the same runs (no model at the warm-up). AUC@10 within 0.4. On E (probes
+// and the deferral with any count) at 0.7 (48 / 48 / 32 pairs) 1.04 / 1.00 / 1.08 -> 0.94 / 0.97 / 0.97, at 0.5
+// 0.51 / 0.63 / 0.48 -> 0.49 / 0.60 / 0.52, but E's runs at 0.3 with a model at the warm-up probed too (their
+// count, ~2,800, is within max_iterations, where filtering saves 13-20x): AUC@10 on driving scenes 94.48 -> 94.33
+// over five seeds, under PoseLib's 94.47; E's easy pairs were within 1.03x already, so E keeps its rule.
+// Tried: probes for the whole marginal run (F at 0.7 a further -2% to -6%, but at 0.5 +11% to +30% in mean time:
+// the prior's guidance is what ends those runs); one probe (F driving at 0.7 +6% over two); rates 4 (E photo at
+// 0.5 lost a pair) and 16; the prior on 128 of the correspondences instead (its weights nearly uniform: a probe
+// in effect, and worse on F driving at 0.7).
 constexpr int64_t kMarginalRate = 8;
 constexpr int64_t kMarginalBatches = 2;
 // Tried (session 17, AVX2 core, not kept): F's score-bound batches at rate 20 instead of 40. KITTI 06 hard,
@@ -172,15 +176,19 @@ constexpr int64_t kScarceCountFactor = 10;
 // Samples drawn unfiltered before the first decision. The prediction below never filters when the remaining
 // work is only the min_iterations floor, so easy pairs stay unfiltered however early the decision comes.
 constexpr int64_t kFilterWarmup = 20;
-// Where a model is known at the warm-up, the first switch-on waits for min_iterations: the count of such a model
-// is often many times its final one (E, synthetic photo scenes at inlier ratio 0.7: 330 at sample 20, 94 at
-// sample 40; F at 0.7: 1,000-20,000 at sample 20, ~250 at the end), and switching on for it costs the setup and a
-// first batch for a few saved samples. Hard pairs have no model at the warm-up (F and E at inlier ratio 0.4 and
-// under, synthetic) and switch on there. Until session 26 only counts under 20 x min_iterations waited (E
-// synthetic 0.7, uniform base: 1.13-1.24x -> 1.00-1.04x the unfiltered time, session 13); F's counts there are
-// larger. Measured with probes throughout marginal runs (40 pairs per scene, seeds 3000+): F at 0.7 photo / driving /
-// generic, ratio of median times to the unfiltered estimator 1.02 / 1.08 / 1.09 -> 1.05 / 1.06 / 1.07, at 0.5
-// 0.41 / 0.42 / 0.48 -> 0.38 / 0.41 / 0.47; E within the noise.
+// A model known at the warm-up is usually immature: its count is often many times its final one (E, synthetic
+// photo scenes at inlier ratio 0.7: 330 at sample 20, 94 at sample 40; F at 0.7: 1,000-20,000 at sample 20, ~250
+// at the end), and switching on for it costs the setup and a first batch for a few saved samples. So the first
+// switch-on waits for min_iterations while the count is under kFilterDeferCount x min_iterations (session 13: E
+// synthetic 0.7, uniform base, 1.13-1.24x -> 1.00-1.04x the unfiltered time), and whatever the count where the
+// switch-on pays the correspondence prior (F's guided batches, FilterControl::prior_seconds: ~0.46 ms, ~200 of
+// its samples; E's switch-on costs its feature cache, ~20 samples, and keeps the session-13 rule). Hard pairs
+// have no model at the warm-up (F and E at inlier ratio 0.4 and under, synthetic) and switch on there. F, the
+// count ignored (session 26, with probes throughout marginal runs, 40 pairs per scene, seeds 3000+): at 0.7 photo
+// / driving / generic, ratio of median times to the unfiltered estimator 1.02 / 1.08 / 1.09 -> 1.05 / 1.06 / 1.07,
+// at 0.5 0.41 / 0.42 / 0.48 -> 0.38 / 0.41 / 0.47. E with the count ignored too: AUC@10 on driving scenes at 0.3
+// (48 pairs, five seeds) 94.48 -> 94.33, under PoseLib's 94.47, with the probes.
+constexpr int64_t kFilterDeferCount = 20;
 // The cost comparison switches a filter that is off on only when the predicted filtered cost is under the
 // Problem's kSwitchOnMargin x the unfiltered one (once on, it stays while cheaper at all): E 1, F 0.5
 // (estimators/*.cpp).
@@ -466,12 +474,15 @@ class Ransac {
       on = true;
     } else {
       // A model found in the warm-up is usually immature (its inlier count still grows): the first switch-on
-      // waits for min_iterations (see kFilterWarmup).
-      const bool defer = have && !ranker_ && it < opt_.min_iterations;
-      // Marginal: at the first switch-on the unfiltered run is predicted to end within its budget; its first
-      // kMarginalBatches batches are cheap probes (kMarginalRate). The costs below (a score's, the setup's) are
-      // then theirs. A run whose filter went on otherwise never probes.
-      marginal_ = (ranker_ ? probing_ : have && uncapped_needed_ <= opt_.max_iterations) &&
+      // waits for min_iterations, where the switch-on pays the prior (F), else while its count is modest (see
+      // kFilterWarmup).
+      const bool dear_setup = filter_.prior_seconds > 0.0;
+      const bool defer = have && !ranker_ && it < opt_.min_iterations &&
+                         (dear_setup || needed < kFilterDeferCount * std::max<int64_t>(1, opt_.min_iterations));
+      // Marginal (where the switch-on pays the prior): at the first switch-on the unfiltered run is predicted to
+      // end within its budget; its first kMarginalBatches batches are cheap probes (kMarginalRate). The costs
+      // below (a score's, the setup's) are then theirs. A run whose filter went on otherwise never probes.
+      marginal_ = dear_setup && (ranker_ ? probing_ : have && uncapped_needed_ <= opt_.max_iterations) &&
                   rs.batches() < kMarginalBatches;
       if (it < kFilterWarmup || defer) {
         on = false;
