@@ -21,8 +21,8 @@ class NetworkRankerFactory final : public RankerFactory {
   // ranker scores a call's samples by the prior first (the sum of their points' log weights) and runs the network
   // on the top `cascade` share of them only (at least kCascadeMin); the rest rank below every network score. 1
   // or no prior: the network scores every sample; 0: the problem's default (kDefaultCascadeE / F).
-  // The weights are checked (NetworkWeights::check) and shared with the rankers: the second form takes weights
-  // that outlive no copy (the Python filter's, shared per call), the first copies them once.
+  // The weights are checked (NetworkWeights::check) and shared with the rankers: the first form shares the
+  // caller's (the Python filter's, without a copy per call), the second copies them once.
   NetworkRankerFactory(std::shared_ptr<const NetworkWeights> weights, bool essential,
                        FilterPrecision precision = FilterPrecision::Auto,
                        std::shared_ptr<const PriorNetwork> prior = nullptr, double cascade = 0.0);

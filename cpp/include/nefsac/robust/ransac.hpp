@@ -42,7 +42,8 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 
 // How the loop drives the NeFSAC ranked sampler (see docs in README "NeFSAC in the loop").
 //  fixed:    the filter is on from the first sample with N = filter_batch, k = filter_keep.
-//  adaptive: the first kFilterWarmup samples are drawn unfiltered (min_iterations where a model is known by then).
+//  adaptive: the first kFilterWarmup samples are drawn unfiltered (min_iterations where a model known by then has a
+//            modest count, or has any count and the switch-on pays the prior: kFilterDeferCount).
 //            Then, and between batches (while off: when steer_due), the loop compares
 //            the predicted cost of the remaining work unfiltered, rem_u * c_sample (rem_u: samples still needed
 //            by termination if they come unfiltered, at least min_iterations in all, or the rest of the budget
@@ -57,8 +58,9 @@ inline double seconds_since(Clock::time_point t0) { return std::chrono::duration
 //            max(16, min(rem_u / 16, 64 * 2^b))) after b batches (64 * 2^b while no model is known; 32
 //            throughout where a batch's scores cost more than its examined samples, kScoreBoundKeep),
 //            N = min(filter_batch, 40 k) (kAdaptiveRate; 20 k for guided batches beyond scarcity that a
-//            correspondence prior weights, kPriorRate; 8 k, unguided and without the prior, while the best model's
-//            count is within max_iterations, kMarginalRate); while all-inlier samples are scarce and examining is
+//            correspondence prior weights, kPriorRate; 8 k, unguided and without the prior, for the first two
+//            batches of a run whose count was within max_iterations at a switch-on that pays the prior,
+//            kMarginalRate); while all-inlier samples are scarce and examining is
 //            dear (kScarceRate), k = 64 and N = min(filter_batch, min(160, 40 * 2^b) k), and a model-less start
 //            credits the filter with min(16, N / k) (kFilterBatchGain) instead of Problem::kFilterPriorGain.
 //            With a uniform base (and filter_guided), while scarce (F: also once a model is known,
