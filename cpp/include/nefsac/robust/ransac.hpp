@@ -445,7 +445,7 @@ class Ransac {
   }
   double counted_elapsed() const {
     return examined_seconds_ + double(filter_.ranked->samples_scored()) * counted_score_seconds() +
-           (ranker_ ? filter_.setup_seconds - (prior_deferred_ ? filter_.prior_seconds : 0.0) : 0.0);
+           (ranker_ ? filter_.setup_seconds - (probing_ ? filter_.prior_seconds : 0.0) : 0.0);
   }
   double budget_seconds() const {
     if (examined_count_ == 0) return std::numeric_limits<double>::infinity();
@@ -556,7 +556,7 @@ class Ransac {
         // The setup still to pay: make() (the prior's weights apart while marginal), or the prior's weights that a
         // marginal start deferred, once the run is past its probes.
         const double setup = !ranker_ ? filter_.setup_seconds - (marginal_ ? filter_.prior_seconds : 0.0)
-                             : (prior_deferred_ && !marginal_) ? filter_.prior_seconds : 0.0;
+                             : (probing_ && !marginal_) ? filter_.prior_seconds : 0.0;
         const double filtered = batches * N * c_score + rem_f * c_sample + setup;
         on = rem_u > 0 && filtered < (rs.active() ? 1.0 : Problem::kSwitchOnMargin) * rem_u * c_sample;
         // One batch without an all-inlier sample among its examined ones is weak evidence against a filter the rule
@@ -601,12 +601,11 @@ class Ransac {
         ranker_ = filter_.make();
         setup_seconds_ += seconds_since(t0);
         probing_ = marginal_;
-        prior_deferred_ = marginal_ && filter_.prior_seconds > 0.0;
       }
       if (!ranker_) { filter_.ranked = nullptr; return; }
       rs.set_batch(N, k);
       rs.set_guided(guide, d_.n);
-      if (!marginal_) prior_deferred_ = false;  // past the probes: the prior is paid (and counted) from here
+      if (!marginal_) probing_ = false;  // past the probes: the prior is paid (and counted) from here
     }
     rs.set_ranker(on ? ranker_ : nullptr);
   }
@@ -968,8 +967,9 @@ class Ransac {
   std::vector<double> chk_r2_;
   double setup_seconds_ = 0.0;
   bool marginal_ = false;        // the latest steering found the run marginal (kMarginalRate)
-  bool probing_ = false;         // the filter was made for a marginal run (its first batches probe)
-  bool prior_deferred_ = false;  // made while marginal: the prior's weights not computed (nor counted) yet
+  // The filter was made for a marginal run and has drawn only probes so far: the prior's weights are not computed
+  // (nor counted) yet.
+  bool probing_ = false;
   Problem& P_;
   const Correspondences& d_;
   const RansacOptions& opt_;
