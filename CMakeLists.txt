@@ -10,7 +10,10 @@ endif()
 
 option(NEFSAC_BUILD_PYTHON "Build the nanobind extension nefsac._core" OFF)
 option(NEFSAC_BUILD_TESTS "Build the C++ unit tests (ctest)" ON)
-option(NEFSAC_NATIVE "Optimise for the building machine (-march=native)" ON)
+# Off by default: a build (and so a wheel) runs on any CPU of its architecture. On, every file is compiled for the
+# building machine, which then also runs the builds' scalar paths differently (results not bit-identical to the
+# portable build's) and may die with an illegal instruction elsewhere.
+option(NEFSAC_NATIVE "Optimise every file for the building machine (-march=native)" OFF)
 # A string, not an option(): its value is the -fsanitize= list (empty: off).
 set(NEFSAC_SANITIZE "" CACHE STRING "Sanitizers for the C++ tests, e.g. address,undefined or thread (empty: none)")
 
@@ -32,6 +35,35 @@ add_library(nefsac_flags INTERFACE)
 target_compile_options(nefsac_flags INTERFACE $<$<CONFIG:Release>:-O3> -Wall -Wextra -Wno-unused-parameter
   $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>)  # GCC 12 false positives inside Eigen with AVX-512
 target_compile_definitions(nefsac_flags INTERFACE EIGEN_MPL2_ONLY)
+# No contraction of a * b + c into fused multiply-adds behind the code's back: the kernels fuse where they say so,
+# the same way on every level, and everything else rounds the same way on every CPU.
+target_compile_options(nefsac_flags INTERFACE $<$<CXX_COMPILER_ID:GNU,Clang>:-ffp-contract=off>)
+
+# The baseline every file is compiled for; the kernels of the higher levels are compiled per level (below) and
+# picked at run time (cpp/include/nefsac/cpu/cpu.hpp).
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
+  set(NEFSAC_X86 ON)
+  set(_baseline "x86-64-v2")
+elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "^(aarch64|arm64|ARM64)$")
+  set(NEFSAC_X86 OFF)
+  set(_baseline "armv8-a")
+else()
+  set(NEFSAC_X86 OFF)
+  set(_baseline "")
+endif()
+set(NEFSAC_ARCH_BASELINE "${_baseline}" CACHE STRING "-march= of the baseline build (empty: the compiler's default)")
+if(NEFSAC_ARCH_BASELINE AND NOT NEFSAC_NATIVE)
+  target_compile_options(nefsac_flags INTERFACE -march=${NEFSAC_ARCH_BASELINE})
+endif()
+if(NEFSAC_X86)
+  target_compile_definitions(nefsac_flags INTERFACE NEFSAC_KERNELS_X86=1)
+endif()
+# Flags of each kernel level's files (cpp/src/<layer>/kernels/<kernel>_<level>.cpp).
+set(NEFSAC_FLAGS_generic "")
+set(NEFSAC_FLAGS_avx2 -march=x86-64-v3)
+set(NEFSAC_FLAGS_avx512 -march=x86-64-v4)
+set(NEFSAC_FLAGS_avx512bf16 -march=x86-64-v4 -mavx512bf16)
+set(NEFSAC_FLAGS_amx -march=x86-64-v4 -mavx512bf16 -mamx-tile -mamx-bf16)
 if(NEFSAC_NATIVE)
   include(CheckCXXCompilerFlag)
   check_cxx_compiler_flag(-march=native NEFSAC_HAS_MARCH_NATIVE)
@@ -48,15 +80,33 @@ target_include_directories(nefsac_flags INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/cp
 target_link_libraries(nefsac_flags INTERFACE Eigen3::Eigen Threads::Threads)
 
 # One static library per layer of the architecture (cpp/src/<layer>/*.cpp).
-# geometry (+ solvers) <- robust <- estimators ;  filter is independent of the geometry.
+# cpu <- geometry (+ solvers) <- robust <- estimators ;  cpu <- filter, independent of the geometry.
+# A layer's kernels/ folder: dispatch.cpp (baseline) and one file per kernel and level, <kernel>_<level>.cpp,
+# compiled with that level's flags (on other architectures than x86 only the generic level's).
 function(nefsac_layer name)
   file(GLOB _src CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/src/${name}/*.cpp)
+  file(GLOB _kernels CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/src/${name}/kernels/*.cpp)
+  foreach(k ${_kernels})
+    get_filename_component(kname ${k} NAME_WE)
+    if(kname STREQUAL "dispatch")
+      list(APPEND _src ${k})
+      continue()
+    endif()
+    string(REGEX MATCH "[a-z0-9]+$" level ${kname})
+    if(level STREQUAL "generic" OR NEFSAC_X86)
+      list(APPEND _src ${k})
+      if(NEFSAC_FLAGS_${level})
+        set_source_files_properties(${k} PROPERTIES COMPILE_OPTIONS "${NEFSAC_FLAGS_${level}}")
+      endif()
+    endif()
+  endforeach()
   add_library(nefsac_${name} STATIC ${_src})
   target_link_libraries(nefsac_${name} PUBLIC nefsac_flags ${ARGN})
 endfunction()
-nefsac_layer(geometry)
+nefsac_layer(cpu)
+nefsac_layer(geometry nefsac_cpu)
 nefsac_layer(solvers nefsac_geometry)
-nefsac_layer(filter)
+nefsac_layer(filter nefsac_cpu)
 nefsac_layer(robust nefsac_solvers nefsac_geometry)
 nefsac_layer(estimators nefsac_robust nefsac_solvers nefsac_geometry nefsac_filter)
 
@@ -71,6 +121,8 @@ if(NEFSAC_BUILD_TESTS)
     target_link_libraries(${tname} PRIVATE nefsac_${layer})
     add_test(NAME ${tname} COMMAND ${tname})
   endforeach()
+  add_test(NAME kernel_symbols COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cpp/tests/check_kernel_symbols.sh ${CMAKE_NM}
+           $<TARGET_FILE:nefsac_filter> $<TARGET_FILE:nefsac_geometry>)
 endif()
 
 if(NEFSAC_BUILD_PYTHON)

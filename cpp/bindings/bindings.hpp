@@ -6,3 +6,4 @@ namespace nb = nanobind;
 void bind_estimators(nb::module_& m);  // bind_estimators.cpp: estimate_essential/_fundamental (+ batch)
 void bind_filter(nb::module_& m);      // bind_filter.cpp: native NeFSAC network (SampleFilter backend)
 void bind_labels(nb::module_& m);      // bind_labels.cpp: batched minimal-sample labelling for training
+void bind_cpu(nb::module_& m);         // bind_cpu.cpp: cpu_info (kernel levels)

@@ -15,7 +15,7 @@ double nefsac_network_cascade(nb::handle obj);  // bind_filter.cpp: the model's 
 // else the problem's default (NetworkRankerFactory::kDefaultCascadeE / F).
 
 inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(
-    const nb::object& filter, int sample_size, nefsac::FilterPrecision precision = nefsac::FilterPrecision::Auto,
+    const nb::object& filter, int sample_size, nefsac::FilterPrecision precision = nefsac::FilterPrecision::Float32,
     const nb::object& prior = nb::none(), double cascade = 0.0) {
   if (filter.is_none()) return nullptr;
   const std::shared_ptr<const nefsac::NetworkWeights>& w = nefsac_network_weights(filter);

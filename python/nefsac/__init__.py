@@ -3,15 +3,30 @@
 The estimators (:func:`estimate_essential`, :func:`estimate_fundamental` and their ``_batch`` twins) run in a
 native C++17 core with the GIL released. Thresholds are in pixels. See README.md.
 """
+from . import _core
 from ._api import estimate_essential, estimate_essential_batch, estimate_fundamental, estimate_fundamental_batch
 from .options import RansacOptions
 from .result import EssentialResult, FundamentalResult
 
 __version__ = "0.1.0"
 
+
+def cpu_info() -> dict:
+    """The instruction-set levels of this CPU and the one whose kernels run.
+
+    Returns a dict: ``level`` (in use), ``best`` (the best this CPU, OS and build support), ``forced`` (True when the
+    environment variable ``NEFSAC_CPU`` chose ``level``), ``available`` and ``compiled`` (level names, lowest
+    first: generic, avx2, avx512, avx512bf16, amx), ``vendor``, ``brand`` and ``features`` (cpuid and OS flags).
+    Float32 results are the same on every level; ``NEFSAC_CPU=generic|avx2|avx512|avx512bf16|amx``, set before
+    the import, forces a lower level (a level this machine lacks is a ValueError at import)."""
+    return _core.cpu_info()
+
+
+cpu_info()  # a bad NEFSAC_CPU fails here, naming the variable, not inside the first estimate
+
 __all__ = [
     "estimate_essential", "estimate_fundamental", "estimate_essential_batch", "estimate_fundamental_batch",
-    "RansacOptions", "EssentialResult", "FundamentalResult", "SampleFilter", "CorrespondencePrior",
+    "RansacOptions", "EssentialResult", "FundamentalResult", "SampleFilter", "CorrespondencePrior", "cpu_info",
 ]
 
 

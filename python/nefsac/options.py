@@ -82,11 +82,12 @@ class RansacOptions:
             unit costs per sample drawn, solved, point verified and sample scored, calibrated on an AVX2 core:
             the same seed gives the same result on any load) or 'measured' (the clock: follows the machine, so a
             loaded or a differently fast machine may take another path). Default 'counted'.
-        filter_precision: arithmetic of the network's bulk layer inside the estimator: 'fp32', 'bf16' (bfloat16
-            inputs, float32 sums, on the AMX tile unit or with AVX512-BF16's dot products; 1.3-3x faster
-            scoring, the same ranking within noise; ValueError where the machine has neither) or 'auto' (bf16 where
-            available). A point-symmetric model (F's shipped students since session 20) always runs in fp32.
-            Default 'auto'.
+        filter_precision: arithmetic of the network's bulk layer inside the estimator: 'fp32' (the default:
+            the same scores, ranking and result on every CPU and kernel level), 'bf16' (bfloat16 inputs, float32
+            sums, on the AMX tile unit or with AVX512-BF16's dot products; 1.3-3x faster scoring, log-scores within
+            ~1e-3 relative, so the ranking and the adaptive rule's decisions may differ from fp32's; ValueError
+            where the kernel level in use has neither) or 'auto' (bf16 where available, else fp32). A
+            point-symmetric model always runs in fp32. Default 'fp32'.
         filter_cascade: the prior cascade (beyond the paper; on the guided batches, which ``filter_prior``
             weights: adaptive mode, the uniform base sampler, ``filter_guided``; F guides once a model is known, E
             while all-inlier samples are scarce): the share, in (0, 1], of each batch half that the network scores,
@@ -138,7 +139,7 @@ class RansacOptions:
     filter_mode: str = "adaptive"
     filter_guided: bool = True
     filter_costs: str = "counted"
-    filter_precision: str = "auto"
+    filter_precision: str = "fp32"
     filter_cascade: Optional[float] = None
     filter_prior: Any = True
 

@@ -189,19 +189,10 @@ NetworkRankerFactory::NetworkRankerFactory(std::shared_ptr<const NetworkWeights>
   const double w1 = weights_->width1, w2 = weights_->width2, wh = weights_->width_head, m = weights_->sample_size;
   const double passes = weights_->point_symmetric ? 1.0 : 2.0;  // image orders evaluated per sample
   const double macs = passes * (w2 * w1 + m * w2 * w2) + wh * w2 + 3.0 * wh;
-#if defined(__AVX512F__)
-  score_seconds_ = bf16 ? 0.088e-6 + 5.4e-12 * macs : 0.052e-6 * passes + 13.8e-12 * macs;
-#else
-  // 8-lane float32 kernels (AVX2, or the portable fallback): fitted to the best times of
-  // bench/results/filter_speed_zen3_s18.md (AMD EPYC Zen 3, AVX2 only; the four shipped distilled and the two
-  // reference models within 5-15% of their best times there). The 16-lane constants above underrated these kernels 1.8-2.1x in session 17, so
-  // that easy pairs switched the filter on: synthetic pairs at inlier ratio 0.7, uniform base, 1.16-1.25x (E) and
-  // up to 1.20x (F) the unfiltered time; session 17's fit (0.13 us + 36.7 ps) is 25-30% above session 18's kernels.
-  // The fixed part is per pass (pooling, the per-point rows): a point-symmetric F_*_fast (one pass, 2,608
-  // multiply-adds) read 0.125 us a sample against the two-pass 0.215 us (4,912) in one paired run (session 20);
-  // this gives 0.123 and 0.238.
+  // A constant of the model's size, the same on every kernel level (the adaptive rule then decides alike on every
+  // CPU): fitted to the 8-lane float32 kernels (AVX2) of bench/results/ (the shipped distilled and the two reference
+  // models within 5-15% of their best times); the fixed part is per pass (pooling, the per-point rows).
   score_seconds_ = 0.055e-6 * passes + 26e-12 * macs;
-#endif
   cascade_score_seconds_ = cascade_ < 1.0 ? kCascadeSecondsPerSample + cascade_ * score_seconds_ : score_seconds_;
 }
 

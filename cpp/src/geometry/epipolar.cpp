@@ -1,6 +1,8 @@
 // Epipolar geometry helpers (see nefsac/geometry/epipolar.hpp for the conventions).
 #include "nefsac/geometry/epipolar.hpp"
 
+#include "kernels/kernels.hpp"
+
 #include <cmath>
 
 namespace nefsac {
@@ -156,6 +158,11 @@ bool all_in_front(const Pose& pose, const Vec3* x1, const Vec3* x2, int n) {
     if (!triangulate_depths(pose.R, pose.t, x1[i], x2[i], &l1, &l2) || !(l1 > 0.0) || !(l2 > 0.0)) return false;
   }
   return true;
+}
+
+void sampson_sq_block(const Mat3& F, const double* __restrict x1, const double* __restrict y1,
+                      const double* __restrict x2, const double* __restrict y2, int b, double* __restrict r2) {
+  geometry_kernels().sampson_sq_block(F.data(), x1, y1, x2, y2, b, r2);
 }
 
 }  // namespace nefsac

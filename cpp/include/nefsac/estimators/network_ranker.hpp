@@ -24,9 +24,9 @@ class NetworkRankerFactory final : public RankerFactory {
   // The weights are checked (NetworkWeights::check) and shared with the rankers: the first form shares the
   // caller's (the Python filter's, without a copy per call), the second copies them once.
   NetworkRankerFactory(std::shared_ptr<const NetworkWeights> weights, bool essential,
-                       FilterPrecision precision = FilterPrecision::Auto,
+                       FilterPrecision precision = FilterPrecision::Float32,
                        std::shared_ptr<const PriorNetwork> prior = nullptr, double cascade = 0.0);
-  NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision = FilterPrecision::Auto,
+  NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision = FilterPrecision::Float32,
                        std::shared_ptr<const PriorNetwork> prior = nullptr, double cascade = 0.0)
       : NetworkRankerFactory(std::make_shared<const NetworkWeights>(weights), essential, precision, std::move(prior),
                              cascade) {}
@@ -42,19 +42,12 @@ class NetworkRankerFactory final : public RankerFactory {
   void release(SampleRanker* r) override;
   // Predicted cost of make() for n points and of scoring one sample, in seconds (used by the adaptive rule before
   // its own measurements). Per sample: a + b x the cached path's multiply-adds (2 image orders x (w2 w1 + m w2^2)
-  // + wh w2 + 3 wh; one order for a point-symmetric model, whose a is half: a is per pass), a and b fitted to bench/results/filter_speed.md (the reference and the distilled models,
-  // 4.9k-63.6k multiply-adds): float32 0.104 us + 13.8 ps per multiply-add, bfloat16 0.088 us + 5.4 ps; within
-  // 10-25% of the measured cost of all four shipped models. Builds without AVX-512 (8-lane kernels): 0.11 us +
-  // 26 ps, fitted to bench/results/filter_speed_zen3_s18.md (AVX2; session 17's kernels: 0.13 us + 36.7 ps). Setup: ~0.05-0.085 us per point measured
-  // (set_points, n = 500-2,000). The earlier constants (the full-width models' 4.5e-7 s per F sample in bf16,
-  // 4e-7 s per point) overstated the distilled models' costs 4-6x, so that the rule waited to switch them on.
-  double setup_seconds(int n) const {
-#if defined(__AVX512F__)
-    return 9e-8 * n + 2e-5;
-#else
-    return 1.6e-7 * n + 2e-5;  // AVX2, distilled models: 0.12-0.21 us per point measured (600-1,000 points)
-#endif
-  }
+  // + wh w2 + 3 wh; one order for a point-symmetric model, whose a is half: a is per pass): 0.11 us + 26 ps,
+  // fitted to the 8-lane float32 kernels; the wider levels are faster, but the prediction does not depend on the
+  // level. Setup: ~0.05-0.085 us per point measured (set_points, n = 500-2,000).
+  // Constants, the same on every kernel level, so that the adaptive rule decides alike on every CPU: fitted to the
+  // 8-lane float32 kernels (0.12-0.21 us per point measured at 600-1,000 points).
+  double setup_seconds(int n) const { return 1.6e-7 * n + 2e-5; }
   double prior_seconds(int n) const override { return prior_seconds_per_point_ * n; }
   double score_seconds_per_sample() const override { return score_seconds_; }
   double cascade_score_seconds_per_sample() const override { return cascade_score_seconds_; }

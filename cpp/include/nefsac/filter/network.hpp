@@ -28,6 +28,8 @@
 // absolute error < 1e-6 beyond float32 rounding of the logits; branch probabilities below exp(-87) ~ 1.6e-38
 // are clamped to about that value, the log-score is not).
 //
+// Kernels: one build per instruction-set level (cpp/src/filter/kernels/network_<level>.cpp), chosen at run time
+// (nefsac/cpu/cpu.hpp); their float32 results are bit-identical.
 // Precision: float32 throughout; vs a float64 forward the log-score differs by ~1e-6 * |log-score| at worst
 // (float32 rounding of the logits), i.e. the score to ~1e-5 relative.
 // Speed (one core, AVX-512, 2000 cached points): ~6.5 ms per 10,000 E samples, ~9 ms per 10,000 F samples,
@@ -83,20 +85,35 @@ class FloatBuffer {
 // 10,000 cached samples).
 enum class NetworkPrecision { Float32, BFloat16 };
 
+namespace detail {
+// One level's implementation of the network (cpp/src/filter/kernels/). Inputs are validated by NetworkScorer.
+class ScorerBackend {
+ public:
+  virtual ~ScorerBackend();
+  virtual bool bf16() const = 0;
+  virtual void set_points(const float* points, int n) = 0;
+  virtual void score_indices(const int32_t* idx, int B, float* log_score, float* branches) = 0;
+  virtual void score_samples(const float* samples, int B, float* log_score, float* branches) = 0;
+  virtual std::size_t memory_bytes() const = 0;
+};
+}  // namespace detail
+
 // One per estimate call or per thread: not thread-safe (owns scratch buffers and the point cache); distinct
 // instances share nothing and may run concurrently. Construction copies and re-lays out the weights (~40 KB) and
 // sizes the scratch; nothing is allocated inside score_* afterwards (set_points allocates the point cache when it
 // grows). Results for a sample do not depend on the batch it is scored in, nor on the path (cached == direct,
-// bit for bit).
+// bit for bit), nor on the kernel level (nefsac/cpu/cpu.hpp) in Float32.
 class NetworkScorer {
  public:
-  // calls w.check(). BFloat16 where unsupported (neither AMX-BF16 nor AVX512-BF16, or width2 > 64, or a
-  // point-symmetric model) computes in Float32: precision() tells which one is used.
+  // calls w.check(). BFloat16 where unsupported (the kernel level in use has neither AMX-BF16 nor AVX512-BF16, or
+  // width2 > 64, or a point-symmetric model) computes in Float32: precision() tells which one is used.
   explicit NetworkScorer(const NetworkWeights& w, NetworkPrecision precision = NetworkPrecision::Float32);
+  ~NetworkScorer();
+  NetworkScorer(NetworkScorer&&) noexcept;
+  NetworkScorer& operator=(NetworkScorer&&) noexcept;
   int sample_size() const { return m_; }
-  NetworkPrecision precision() const { return bf16_ ? NetworkPrecision::BFloat16 : NetworkPrecision::Float32; }
-  // True when this build and this machine run the BFloat16 path (AMX-BF16 compiled in and granted by the OS, or
-  // AVX512-BF16 compiled in).
+  NetworkPrecision precision() const;
+  // True when the kernel level in use runs the BFloat16 path (avx512bf16 or amx).
   static bool bfloat16_supported();
 
   // samples: (B, m, 4) float32, C order, in the model's input convention.
@@ -117,35 +134,8 @@ class NetworkScorer {
   static constexpr int kChunk = 16;
 
  private:
-  void compute_point_cache(const float* points, int n, float* C, float* tmp) const;
-  // With bf16_, runs inside an AmxScope (the tile configuration), which its callers hold for the whole batch.
-  void score_chunk(const int32_t* idx, int S, const float* C, float* log_score, float* branches);
-  bool flat_maxpool() const;  // mlp2's second layer over a chunk's rows at once (network.cpp)
-
-  int m_, w1_, w2_, wh_;      // sample size and true widths
-  int orders_ = 2;            // image orders evaluated per sample: 2, or 1 for a point-symmetric model
-  int w1p_, w2p_, whp_;       // widths padded to the vector length (zero weights / biases in the padding)
-  float aggr_[3];
-  // Transposed, padded weights: WT[k * ld + out].
-  detail::FloatBuffer w1a_t_[2], b1a_, w1b_t_, b1b_, w2a_lt_, w2a_rt_, b2a_, w2b_t_, b2b_, wfa_t_, bfa_, wfb_, bfb_;
-  // Point cache (set_points): per point [f(o=0) | A(o=0) | f(o=1) | A(o=1)], ldc_ floats ([f | A] with f summed
-  // over the orders for a point-symmetric model).
-  int n_ = 0, ldc_ = 0;
-  detail::FloatBuffer cache_, cacheTmp_;
-  // Per-chunk scratch.
-  detail::FloatBuffer G_, P_, H_, Z_, U_;
-  int sp_ = 0;                              // kChunk rounded up to the vector length
-  detail::FloatBuffer Lg_, LS_, BR_;        // logits / log-scores / branches of a chunk, by branch
-  detail::FloatBuffer locCache_, locTmp_;  // direct path: per-chunk point cache
-  std::vector<int32_t> locIdx_;
-  // BFloat16 path: the weights in the tile unit's pair-interleaved layout, a chunk's activations in bf16 (rows
-  // padded to 16), the float32 outputs of the pooled-half and head products (P_, Uf_), and the 16 x 32 float
-  // scratch through which mlp2's second layer goes straight into the max-pool (tileScratch_). kp_: width2 padded
-  // to 32 (one tile row). The pooled half of mlp2's first layer and the head's first layer run there too (kp1_:
-  // width1 padded to 32).
-  bool bf16_ = false;
-  int kp_ = 0, kp1_ = 0, rows_ = 0, rowsG_ = 0, rowsZ_ = 0;
-  detail::FloatBuffer w2b_bf16_, w2a_rt_bf16_, wfa_bf16_, Hb_, Gb_, Zb_, tileScratch_, Uf_;
+  std::unique_ptr<detail::ScorerBackend> impl_;
+  int m_ = 0, n_ = 0;
 };
 
 }  // namespace nefsac

@@ -56,7 +56,7 @@ struct RansacOptions {
   FilterMode filter_mode = FilterMode::Adaptive;
   bool filter_guided = true;     // adaptive, uniform base: scarce all-inlier samples -> vote-guided batches
   FilterCosts filter_costs = FilterCosts::Counted;  // adaptive: the costs its rule and its budget weigh
-  FilterPrecision filter_precision = FilterPrecision::Auto;  // read by the NetworkRankerFactory of the bindings
+  FilterPrecision filter_precision = FilterPrecision::Float32;  // read by the NetworkRankerFactory of the bindings
   // With a correspondence prior (uniform base, guided batches): the share of each batch half that the network
   // scores, the half's samples first ranked by the product of their points' prior probabilities (the prior
   // cascade; 1: the network scores every sample). 0: the filter model's recommendation, else the problem's

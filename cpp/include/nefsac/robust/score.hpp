@@ -13,7 +13,8 @@ namespace nefsac {
 // MSAC's sums over b squared residuals: *cost = sum of (r2 < thr2 ? r2 * inv_thr2 : 1), *fits = the count under
 // thr2. Four partial sums (one per AVX2 lane, added at the end) instead of one chain: the chain of dependent
 // additions, four cycles each, bound the verification of every model (~1.2 us of a 1,000-point pass on the Zen 3
-// core, as long as the residuals themselves). The rounding differs from the sequential sum in the last bits.
+// core, as long as the residuals themselves). The rounding differs from the sequential sum in the last bits, the same
+// way in every build.
 inline void msac_block_sums(const double* r2, int b, double thr2, double inv_thr2, double* cost, int* fits) {
   int j = 0, nin = 0;
   double c = 0.0;
@@ -28,6 +29,16 @@ inline void msac_block_sums(const double* r2, int b, double thr2, double inv_thr
   }
   const __m128d h = _mm_add_pd(_mm256_castpd256_pd128(acc), _mm256_extractf128_pd(acc, 1));
   c = _mm_cvtsd_f64(_mm_add_sd(h, _mm_unpackhi_pd(h, h)));
+#else
+  // The same four lanes and the same final additions as the AVX2 path: the sums do not depend on the build.
+  double acc[4] = {0.0, 0.0, 0.0, 0.0};
+  for (; j + 4 <= b; j += 4)
+    for (int l = 0; l < 4; ++l) {
+      const bool in = r2[j + l] < thr2;
+      acc[l] += in ? r2[j + l] * inv_thr2 : 1.0;
+      nin += in;
+    }
+  c = (acc[0] + acc[2]) + (acc[1] + acc[3]);
 #endif
   for (; j < b; ++j) {
     const bool in = r2[j] < thr2;

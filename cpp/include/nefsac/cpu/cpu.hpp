@@ -1,0 +1,44 @@
+// Instruction-set levels and run-time kernel selection.
+//
+// The library is compiled once for a baseline (x86-64-v2 on x86, armv8-a on aarch64); the hot kernels (the
+// network's tiles, the correspondence prior's channel products, the Sampson block) are compiled once per level in
+// their own files (cpp/src/*/kernels/) and picked at run time: the best level that the CPU (cpuid) and the OS (the
+// XSAVE state in XCR0, and Linux's grant of the AMX tile state) support, or a lower one forced with the environment
+// variable NEFSAC_CPU=generic|avx2|avx512|avx512bf16|amx (read once, at the first use of a kernel).
+//
+// The float32 kernels of every level compute the same operations in the same order (fused multiply-adds, with the
+// generic level's through std::fma), so that results do not depend on the level; bfloat16 is a separate, opt-in
+// precision (filter_precision='bf16').
+#pragma once
+#include <string>
+
+namespace nefsac {
+
+enum class CpuLevel : int { Generic = 0, Avx2 = 1, Avx512 = 2, Avx512Bf16 = 3, Amx = 4 };
+constexpr int kNumCpuLevels = 5;
+
+const char* cpu_level_name(CpuLevel level);
+// Parses a level name; returns false for an unknown name.
+bool parse_cpu_level(const std::string& name, CpuLevel* level);
+
+struct CpuInfo {
+  // What cpuid reports (and, for the AVX/AVX-512/AMX state, what the OS enables).
+  bool x86 = false, sse42 = false, avx = false, avx2 = false, fma = false, f16c = false, bmi2 = false;
+  bool avx512f = false, avx512bw = false, avx512dq = false, avx512vl = false, avx512bf16 = false;
+  bool amx_tile = false, amx_bf16 = false;
+  bool os_avx = false, os_avx512 = false, os_amx = false;  // XCR0 state bits; os_amx: and Linux granted XTILEDATA
+  CpuLevel best = CpuLevel::Generic;    // the best level this CPU and OS support and this build has kernels for
+  CpuLevel chosen = CpuLevel::Generic;  // the level in use: best, or NEFSAC_CPU's
+  bool forced = false;                  // chosen came from NEFSAC_CPU
+  std::string vendor, brand;
+  bool compiled[kNumCpuLevels] = {};    // levels this build has kernels for
+};
+
+// Detected once (thread-safe). Throws std::runtime_error when NEFSAC_CPU names an unknown level, or one that this
+// CPU, OS or build lacks; the message names the variable and the levels available.
+const CpuInfo& cpu_info();
+inline CpuLevel cpu_level() { return cpu_info().chosen; }
+// True when `level` can run here (compiled in, and supported by the CPU and OS).
+bool cpu_level_available(CpuLevel level);
+
+}  // namespace nefsac

@@ -1,0 +1,3 @@
+// The NeFSAC network's kernels at level 'avx2' (flags: CMakeLists.txt, nefsac_kernel_flags).
+#define NEFSAC_KNS avx2
+#include "network_kernels.inc"

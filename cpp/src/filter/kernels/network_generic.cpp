@@ -1,0 +1,3 @@
+// The NeFSAC network's kernels at level 'generic' (flags: CMakeLists.txt, nefsac_kernel_flags).
+#define NEFSAC_KNS generic
+#include "network_kernels.inc"

@@ -1,0 +1,125 @@
+"""Kernel levels: detection, NEFSAC_CPU, and results that do not depend on the level."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import nefsac
+
+ROOT = Path(__file__).resolve().parent.parent
+FINGERPRINT = ROOT / "bench" / "fingerprint.py"
+LEVELS = ("generic", "avx2", "avx512", "avx512bf16", "amx")
+
+
+def _run(code: str, level: str = None, **kw):
+    env = dict(os.environ)
+    env.pop("NEFSAC_CPU", None)
+    if level is not None:
+        env["NEFSAC_CPU"] = level
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300, **kw)
+
+
+def test_cpu_info_reports_the_levels():
+    info = nefsac.cpu_info()
+    assert info["level"] in LEVELS and info["best"] in LEVELS
+    assert info["available"][0] == "generic" and info["level"] in info["available"]
+    assert set(info["available"]) <= set(info["compiled"])
+    assert LEVELS.index(info["level"]) <= LEVELS.index(info["best"])
+    assert info["forced"] == bool(os.environ.get("NEFSAC_CPU"))
+    if not info["forced"]:
+        assert info["level"] == info["best"] == info["available"][-1]
+    f = info["features"]
+    if "avx2" in info["available"]:
+        assert f["avx2"] and f["fma"] and f["os_avx"]
+    if "avx512" in info["available"]:
+        assert f["avx512f"] and f["avx512bw"] and f["os_avx512"]
+    assert nefsac._core.bfloat16_supported() == (info["level"] in ("avx512bf16", "amx"))
+
+
+@pytest.mark.parametrize("level", ["generic"])
+def test_nefsac_cpu_forces_a_lower_level(level):
+    r = _run("import nefsac, json; print(json.dumps(nefsac.cpu_info()))", level)
+    assert r.returncode == 0, r.stderr
+    info = json.loads(r.stdout)
+    assert info["level"] == level and info["forced"]
+
+
+def test_nefsac_cpu_errors_name_the_variable():
+    r = _run("import nefsac", "sse9")
+    assert r.returncode != 0 and "NEFSAC_CPU='sse9' is not a level" in r.stderr and "ValueError" in r.stderr
+    missing = [lv for lv in LEVELS if lv not in nefsac.cpu_info()["available"]]
+    if missing:
+        r = _run("import nefsac", missing[-1])
+        assert r.returncode != 0 and f"NEFSAC_CPU='{missing[-1]}' asks for a level" in r.stderr
+        assert "available here: generic" in r.stderr
+
+
+def test_bf16_is_opt_in():
+    assert nefsac.RansacOptions().filter_precision == "fp32"
+    from nefsac import synthetic
+    p = synthetic.make_pair(kind="driving", n=400, inlier_ratio=0.4, seed=1)
+    r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter="driving", sampler="uniform",
+                                  filter_mode="fixed", seed=1)
+    assert r.stats["filter_precision"] == "fp32"
+
+
+@pytest.mark.skipif(not FINGERPRINT.is_file(), reason="needs the source tree's bench/fingerprint.py")
+def test_every_level_gives_identical_results(tmp_path):
+    """The fixed suite (E and F, every sampler and score, with and without the filter, raw network and prior
+    scores) under each level this machine has: bit-identical models, masks, counted stats and scores."""
+    levels = nefsac.cpu_info()["available"]
+    outs = {}
+    for level in levels:
+        out = tmp_path / f"{level}.json"
+        r = _run(f"import runpy, sys; sys.argv = ['fingerprint', 'run', '--quick', '--out', {str(out)!r}]; "
+                 f"runpy.run_path({str(FINGERPRINT)!r}, run_name='__main__')", level)
+        assert r.returncode == 0, r.stderr[-2000:]
+        outs[level] = json.loads(out.read_text())
+        assert outs[level]["level"] == level
+    ref = outs[levels[0]]
+    assert len(ref["cases"]) >= 60
+    assert sum(1 for c in ref["cases"].values() if c.get("stats", {}).get("samples_scored", 0) > 0) >= 10
+    for level in levels[1:]:
+        r = subprocess.run([sys.executable, str(FINGERPRINT), "compare", str(tmp_path / f"{levels[0]}.json"),
+                            str(tmp_path / f"{level}.json")], capture_output=True, text=True)
+        assert r.returncode == 0, f"{levels[0]} vs {level}:\n{r.stdout}"
+
+
+@pytest.mark.skipif(not FINGERPRINT.is_file(), reason="needs the source tree's bench/fingerprint.py")
+def test_fingerprint_compare_reports_a_difference(tmp_path):
+    a = {"level": "x", "quick": True, "cases": {"E/a": {"success": True, "mask": "00", "model_exact": "1",
+                                                         "model": [1.0], "stats": {"iterations": 5}}}}
+    b = json.loads(json.dumps(a))
+    b["cases"]["E/a"]["stats"]["iterations"] = 6
+    pa, pb = tmp_path / "a.json", tmp_path / "b.json"
+    pa.write_text(json.dumps(a)), pb.write_text(json.dumps(b))
+    r = subprocess.run([sys.executable, str(FINGERPRINT), "compare", str(pa), str(pb)], capture_output=True, text=True)
+    assert r.returncode == 1 and "E/a: stats" in r.stdout
+    b["cases"]["E/a"]["stats"]["iterations"] = 5
+    b["cases"]["E/a"]["model_exact"] = "2"
+    pb.write_text(json.dumps(b))
+    r = subprocess.run([sys.executable, str(FINGERPRINT), "compare", str(pa), str(pb)], capture_output=True, text=True)
+    assert r.returncode == 1
+    r = subprocess.run([sys.executable, str(FINGERPRINT), "compare", str(pa), str(pb), "--rounded"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout
+
+
+def test_network_scores_do_not_depend_on_the_level():
+    """Raw float32 scores of a shipped model under every available level, bit for bit (both paths)."""
+    levels = nefsac.cpu_info()["available"]
+    code = ("import numpy as np, sys; from nefsac.filter import SampleFilter; "
+            "f = SampleFilter.load('F_driving'); rng = np.random.default_rng(4); "
+            "b = rng.uniform(-1, 1, (77, 7, 4)).astype(np.float32); "
+            "sys.stdout.write(np.asarray(f.score(b), dtype=np.float32).tobytes().hex())")
+    outs = {lv: _run(code, lv) for lv in levels}
+    for lv, r in outs.items():
+        assert r.returncode == 0, r.stderr[-2000:]
+    ref = np.frombuffer(bytes.fromhex(outs[levels[0]].stdout), dtype=np.float32)
+    assert ref.size == 77 and np.isfinite(ref).all()
+    for lv in levels[1:]:
+        assert outs[lv].stdout == outs[levels[0]].stdout, lv
