@@ -23,7 +23,13 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
+# numpy's own vector kernels differ by CPU (its AVX-512 sin, cos and exp round differently from its AVX2 ones), and
+# the synthetic scenes use them: numpy runs at its AVX2 level here on every CPU, so that the suite's inputs are the
+# same everywhere and a difference is nefsac's (set before numpy loads).
+os.environ.setdefault("NPY_DISABLE_CPU_FEATURES",
+                      "AVX512F AVX512CD AVX512_KNL AVX512_KNM AVX512_SKX AVX512_CLX AVX512_CNL AVX512_ICL AVX512_SPR")
+
+import numpy as np  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_OUT = HERE / "fingerprint.json"

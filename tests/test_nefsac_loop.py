@@ -470,5 +470,7 @@ def test_measured_filter_costs_follow_the_clock():
     assert all(r.reason == "max_iterations" and r.stats["samples_scored"] > 0 for r in counted)
     assert len({_run_keys(r) for r in counted}) == 1
     measured = [run("measured") for _ in range(4)]
-    assert all(r.reason == "max_iterations" for r in measured)
+    # Measured runs follow the clock: on a loaded or a fast machine one may also converge within the budget, so only
+    # the spread of their lengths is asserted, not how they end.
+    assert all(r.success for r in measured)
     assert len({r.stats["iterations"] for r in measured + counted[:1]}) >= 2
