@@ -39,8 +39,8 @@ def _sets(kitti: bool):
     if kitti:
         import common
         if common.have_shared():
-            sets["KITTI 06 hard"] = [dict(x1=p.x1, x2=p.x2, K1=p.K1, K2=p.K2, q=p.quality, s1=p.image_size1,
-                                          s2=p.image_size2) for p in common.kitti_set(hard=True, stride=3)]
+            sets["KITTI 06 hard"] = [dict(x1=p.x1, x2=p.x2, K1=p.K1, K2=p.K2, q=p.quality, s1=p.size1, s2=p.size2)
+                                     for p in common.kitti_set(hard=True, stride=3)]
     return sets
 
 

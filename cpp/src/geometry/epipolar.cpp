@@ -165,4 +165,6 @@ void sampson_sq_block(const Mat3& F, const double* __restrict x1, const double* 
   geometry_kernels().sampson_sq_block(F.data(), x1, y1, x2, y2, b, r2);
 }
 
+SampsonBlockKernel sampson_block_kernel() { return geometry_kernels().sampson_sq_block; }
+
 }  // namespace nefsac

@@ -31,6 +31,10 @@ inline double sampson_sq(const Mat3& F, double x1, double y1, double x2, double 
 constexpr int kSampsonBlock = 16;
 void sampson_sq_block(const Mat3& F, const double* __restrict x1, const double* __restrict y1,
                       const double* __restrict x2, const double* __restrict y2, int b, double* __restrict r2);
+// The same kernel as a function pointer (F: Mat3::data(), column-major), for loops over many blocks: fetched once.
+using SampsonBlockKernel = void (*)(const double* F, const double* x1, const double* y1, const double* x2,
+                                    const double* y2, int b, double* r2);
+SampsonBlockKernel sampson_block_kernel();
 
 // The four (R, t) candidates of an essential matrix (t unit norm). Returns false if E is not rank-2-like.
 bool decompose_essential(const Mat3& E, Mat3 Rs[4], Vec3 ts[4]);
