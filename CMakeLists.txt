@@ -59,7 +59,11 @@ if(NEFSAC_X86)
   target_compile_definitions(nefsac_flags INTERFACE NEFSAC_KERNELS_X86=1)
 endif()
 # Flags of each kernel level's files (cpp/src/<layer>/kernels/<kernel>_<level>.cpp).
+# The generic level's files get the baseline even where NEFSAC_NATIVE compiles the rest for the building machine.
 set(NEFSAC_FLAGS_generic "")
+if(NEFSAC_ARCH_BASELINE)
+  set(NEFSAC_FLAGS_generic -march=${NEFSAC_ARCH_BASELINE})
+endif()
 set(NEFSAC_FLAGS_avx2 -march=x86-64-v3)
 set(NEFSAC_FLAGS_avx512 -march=x86-64-v4)
 set(NEFSAC_FLAGS_avx512bf16 -march=x86-64-v4 -mavx512bf16)

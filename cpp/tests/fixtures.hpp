@@ -20,7 +20,10 @@ inline Mat3 rot(const Vec3& w) {
 }
 inline Vec3 rand_unit(std::mt19937& g) {
   std::normal_distribution<double> N(0, 1);
-  return Vec3(N(g), N(g), N(g)).normalized();
+  // One draw per statement, in the order GCC evaluates arguments on x86-64 (right to left; aarch64 goes left to
+  // right): the same scenes on both.
+  const double z = N(g), y = N(g), x = N(g);
+  return Vec3(x, y, z).normalized();
 }
 // |A - c B| minimized over the scalar c, relative to |A| (projective equality test).
 inline double proj_dist(const Mat3& A, const Mat3& B) {

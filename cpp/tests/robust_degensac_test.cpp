@@ -22,8 +22,11 @@ PlaneScene make_plane_scene(std::mt19937& g) {
   std::uniform_real_distribution<double> U(-1, 1);
   PlaneScene s;
   s.R = rot(rand_unit(g) * 15 * kDeg);
-  s.t = Vec3(1.0 + 0.3 * U(g), 0.3 * U(g), 0.2 * U(g));
-  s.n = (Vec3(0.2 * U(g), 0.2 * U(g), 1.0)).normalized();
+  // One draw per statement (argument order is unspecified: x86-64 right to left, aarch64 left to right).
+  const double tz = U(g), ty = U(g), tx = U(g);
+  s.t = Vec3(1.0 + 0.3 * tx, 0.3 * ty, 0.2 * tz);
+  const double ny = U(g), nx = U(g);
+  s.n = (Vec3(0.2 * nx, 0.2 * ny, 1.0)).normalized();
   s.d = 5.0;
   s.K1 << 800, 0, 320, 0, 820, 240, 0, 0, 1;
   s.K2 << 900, 0, 300, 0, 880, 250, 0, 0, 1;
@@ -36,7 +39,8 @@ PlaneScene make_plane_scene(std::mt19937& g) {
 void make_point(const PlaneScene& s, std::mt19937& g, bool on, Vec3* x1, Vec3* x2) {
   std::uniform_real_distribution<double> U(-1, 1);
   for (;;) {
-    const Vec3 ray(0.4 * U(g), 0.3 * U(g), 1.0);
+    const double ry = U(g), rx = U(g);
+    const Vec3 ray(0.4 * rx, 0.3 * ry, 1.0);
     double depth = s.d / s.n.dot(ray);
     if (!on) depth *= 1.0 + (U(g) > 0 ? 1 : -1) * (0.15 + 0.25 * std::abs(U(g)));
     const Vec3 X = depth * ray;

@@ -18,7 +18,8 @@ namespace {
 Mat3 random_rotation(std::mt19937& rng, double max_angle) {
   std::normal_distribution<double> g;
   std::uniform_real_distribution<double> u(-max_angle, max_angle);
-  Vec3 axis(g(rng), g(rng), g(rng));
+  const double az = g(rng), ay = g(rng), ax = g(rng);  // one draw per statement (see fixtures.hpp)
+  Vec3 axis(ax, ay, az);
   axis.normalize();
   return Eigen::AngleAxisd(u(rng), axis).toRotationMatrix();
 }
@@ -36,10 +37,12 @@ Scene random_scene(std::mt19937& rng, int n, double baseline = 1.0) {
   std::normal_distribution<double> g;
   Scene s;
   s.R = random_rotation(rng, 0.5);
-  Vec3 dir(g(rng), g(rng), g(rng));
+  const double dz = g(rng), dy = g(rng), dx = g(rng);
+  Vec3 dir(dx, dy, dz);
   s.t = baseline * dir.normalized();
   while (int(s.x1.size()) < n) {
-    const Vec3 X = depth(rng) * Vec3(uv(rng), uv(rng), 1.0);
+    const double v = uv(rng), u = uv(rng), d = depth(rng);
+    const Vec3 X = d * Vec3(u, v, 1.0);
     const Vec3 Y = s.R * X + s.t;
     if (Y(2) < 1.0) continue;
     const Vec3 y = Y / Y(2);

@@ -278,9 +278,10 @@ void dense_maxpool_lrelu(const float* in, int ldi, int nrows, int K, const float
 // (initialized by the caller). For 2m = 14 (F) the rows of one sample split only as 5 + 5 + 4.
 template <int R, int CB>
 NEFSAC_INLINE void maxpool_tile_seg(const float* __restrict in, int ldi, int K, const float* __restrict wt, int ldw,
-                                    int row0, int rows_per, float* __restrict z, int ldz) {
+                                    const float* __restrict bias, int row0, int rows_per, float* __restrict z,
+                                    int ldz) {
   V acc[R][CB];
-  fma_tile<R, CB>(in, ldi, K, wt, ldw, nullptr, acc);
+  fma_tile<R, CB>(in, ldi, K, wt, ldw, bias, acc);  // the bias first, as dense_maxpool_lrelu: the same rounding
   int s = row0 / rows_per;
   int next = (s + 1) * rows_per;  // the first row of the next sample
   V m[CB];
@@ -309,29 +310,33 @@ NEFSAC_INLINE void maxpool_tile_seg(const float* __restrict in, int ldi, int K, 
   flush();
 }
 template <int CB>
-void maxpool_seg_rows(const float* in, int ldi, int nrows, int K, const float* wt, int ldw, int rows_per, float* z,
-                      int ldz) {
+void maxpool_seg_rows(const float* in, int ldi, int nrows, int K, const float* wt, int ldw, const float* bias,
+                      int rows_per, float* z, int ldz) {
   int r = 0;
   for (int t = tile6_count(nrows); t > 0; --t, r += 6)
-    maxpool_tile_seg<6, CB>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, r, rows_per, z, ldz);
+    maxpool_tile_seg<6, CB>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, bias, r, rows_per, z, ldz);
   for (; r + RMAX <= nrows; r += RMAX)
-    maxpool_tile_seg<RMAX, CB>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, r, rows_per, z, ldz);
-  for (; r < nrows; ++r) maxpool_tile_seg<1, CB>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, r, rows_per, z, ldz);
+    maxpool_tile_seg<RMAX, CB>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, bias, r, rows_per, z, ldz);
+  for (; r < nrows; ++r)
+    maxpool_tile_seg<1, CB>(in + std::size_t(r) * ldi, ldi, K, wt, ldw, bias, r, rows_per, z, ldz);
 }
-// z[s][:Np] = LReLU(bias + max over sample s's rows of in[r] @ wt), S samples of rows_per rows each.
+// z[s][:Np] = LReLU(max over sample s's rows of (bias + in[r] @ wt)), S samples of rows_per rows each: the
+// same operations as dense_maxpool_lrelu's, so the same bits, whichever path a level takes.
 void dense_maxpool_lrelu_flat(const float* in, int ldi, int S, int rows_per, int K, const float* wt, int nv,
                               const float* bias, float* z, int ldz) {
   const int ldw = nv * L;
   for (int s = 0; s < S; ++s)
     for (int v = 0; v < nv; ++v) vstore(z + std::size_t(s) * ldz + v * L, vset1(-std::numeric_limits<float>::infinity()));
   for (int c = 0; c < nv; c += CBMAX) {
-    if (nv - c >= 2) maxpool_seg_rows<2>(in, ldi, S * rows_per, K, wt + c * L, ldw, rows_per, z + c * L, ldz);
-    else maxpool_seg_rows<1>(in, ldi, S * rows_per, K, wt + c * L, ldw, rows_per, z + c * L, ldz);
+    if (nv - c >= 2)
+      maxpool_seg_rows<2>(in, ldi, S * rows_per, K, wt + c * L, ldw, bias + c * L, rows_per, z + c * L, ldz);
+    else
+      maxpool_seg_rows<1>(in, ldi, S * rows_per, K, wt + c * L, ldw, bias + c * L, rows_per, z + c * L, ldz);
   }
   for (int s = 0; s < S; ++s)
     for (int v = 0; v < nv; ++v) {
       float* zv = z + std::size_t(s) * ldz + v * L;
-      vstore(zv, lrelu(vadd(vload(zv), vload(bias + v * L))));  // bias and LReLU commute with the max
+      vstore(zv, lrelu(vload(zv)));
     }
 }
 #endif
