@@ -6,7 +6,6 @@
 #include <mutex>
 #include <stdexcept>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include <nanobind/ndarray.h>
@@ -17,6 +16,7 @@
 #include "bindings.hpp"
 #include "nefsac/filter/network.hpp"
 #include "nefsac/filter/prior.hpp"
+#include "nefsac/parallel.hpp"
 
 namespace {
 
@@ -90,35 +90,31 @@ struct PyNetworkScorer {
 // Samples per thread below which a call does not split (thread start-up ~20-50 us against ~0.2-2 us a sample).
 constexpr size_t kMinSamplesPerThread = 256;
 
-// Runs fn(scorer, begin, end) over [0, B) on up to `threads` threads (s.mu held by the caller): contiguous
-// ranges, the first on the calling thread with the main scorer. Every sample is scored alone, so the results do
-// not depend on the split.
+// Runs fn(scorer, begin, end) over [0, B) on up to `threads` threads (s.mu held by the caller): T contiguous
+// ranges, range 0 with the main scorer and range t with worker scorer t - 1, through nefsac::parallel_for (an
+// exception in any range is rethrown after the join; fewer threads when they cannot be started: a thread may
+// then run several ranges, each with its own scorer). Every sample is scored alone, so the results do not depend
+// on the split.
 template <class Fn>
 void split_batch(PyNetworkScorer& s, size_t B, int threads, bool cached, Fn fn) {
   const size_t T = std::max<size_t>(1, std::min<size_t>(size_t(std::max(threads, 1)), B / kMinSamplesPerThread));
   if (T <= 1) { fn(*s.scorer, size_t(0), B); return; }
+  s.workers.reserve(T - 1);
+  s.worker_version.reserve(T - 1);
   while (s.workers.size() < T - 1) {
     s.workers.push_back(std::make_unique<nefsac::NetworkScorer>(*s.weights, s.precision));
     s.worker_version.push_back(-1);
   }
   for (size_t t = 0; t + 1 < T; ++t) {
     if (cached && s.worker_version[t] != s.points_version) {
+      s.worker_version[t] = -1;  // stays stale if set_points throws
       s.workers[t]->set_points(s.points.data(), int(s.points.size() / 4));
       s.worker_version[t] = s.points_version;
     }
   }
-  std::vector<std::thread> pool;
-  std::vector<std::exception_ptr> errors(T);
-  for (size_t t = 1; t < T; ++t) {
-    const size_t b0 = B * t / T, b1 = B * (t + 1) / T;
-    pool.emplace_back([&, t, b0, b1] {
-      try { fn(*s.workers[t - 1], b0, b1); } catch (...) { errors[t] = std::current_exception(); }
-    });
-  }
-  try { fn(*s.scorer, size_t(0), B / T); } catch (...) { errors[0] = std::current_exception(); }
-  for (auto& th : pool) th.join();
-  for (auto& e : errors)
-    if (e) std::rethrow_exception(e);
+  nefsac::parallel_for(T, int(T), [&](size_t t) {
+    fn(t == 0 ? *s.scorer : *s.workers[t - 1], B * t / T, B * (t + 1) / T);
+  });
 }
 
 struct PyPriorNetwork {

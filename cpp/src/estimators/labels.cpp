@@ -2,12 +2,11 @@
 #include "nefsac/estimators/labels.hpp"
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <stdexcept>
-#include <thread>
 
 #include "nefsac/estimators/prepare.hpp"
+#include "nefsac/parallel.hpp"
 #include "nefsac/geometry/epipolar.hpp"
 #include "nefsac/robust/rng.hpp"
 #include "nefsac/solvers/essential_5pt.hpp"
@@ -20,37 +19,12 @@ constexpr double kRadToDeg = 57.29577951308232;
 
 double acos_deg(double c) { return std::acos(std::clamp(c, -1.0, 1.0)) * kRadToDeg; }
 
-int resolve_threads(int threads, int64_t work_chunks) {
-  int t = threads > 0 ? threads : int(std::thread::hardware_concurrency());
-  if (t <= 0) t = 1;
-  return int(std::max<int64_t>(1, std::min<int64_t>(t, work_chunks)));
-}
-
-// Runs fn(chunk) for chunk in [0, chunks) on `threads` threads (dynamic assignment; results are per chunk, so the
-// outcome does not depend on the assignment).
+// Runs fn(chunk) for chunk in [0, chunks) on `threads` threads (parallel_for: dynamic assignment, exceptions
+// rethrown after the join; results are per chunk, so the outcome does not depend on the assignment).
 template <class Fn>
 void parallel_chunks(int64_t chunks, int threads, Fn&& fn) {
-  threads = resolve_threads(threads, chunks);
-  if (threads == 1) {
-    for (int64_t c = 0; c < chunks; ++c) fn(c);
-    return;
-  }
-  std::atomic<int64_t> next{0};
-  std::exception_ptr error;
-  std::atomic<bool> failed{false};
-  auto worker = [&]() {
-    try {
-      for (int64_t c; !failed.load(std::memory_order_relaxed) && (c = next.fetch_add(1)) < chunks;) fn(c);
-    } catch (...) {
-      if (!failed.exchange(true)) error = std::current_exception();
-    }
-  };
-  std::vector<std::thread> pool;
-  pool.reserve(threads - 1);
-  for (int i = 1; i < threads; ++i) pool.emplace_back(worker);
-  worker();
-  for (auto& th : pool) th.join();
-  if (error) std::rethrow_exception(error);
+  if (chunks <= 0) return;
+  parallel_for(size_t(chunks), threads, [&](size_t c) { fn(int64_t(c)); });
 }
 
 uint64_t chunk_seed(uint64_t seed, int64_t chunk) {

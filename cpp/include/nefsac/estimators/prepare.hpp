@@ -14,10 +14,13 @@ namespace nefsac {
 void prepare_correspondences(const PairInput& in, const Mat3& T1, const Mat3& T2, Rng& rng, Correspondences* data);
 
 // True when the points (those with mask[i] != 0 when a mask is given) of either image are all coincident or
-// collinear to within tol_px pixels (the standard deviation across their principal axis).
+// collinear to within tol_px pixels (the standard deviation across their principal axis). A verdict of the
+// covariance of all points is confirmed on the points near their median (within 10 median distances), so that
+// far-away outliers do not make the rest look degenerate.
 bool input_degenerate(const Correspondences& data, double tol_px, const uint8_t* mask = nullptr);
 
-// Hartley's isotropic conditioning of one image's points (centroid to 0, mean distance sqrt 2).
+// Hartley's isotropic conditioning of one image's points, robust: the coordinate-wise median to 0 and the median
+// distance from it to sqrt 2 (medians of at most 4096 evenly strided points).
 Mat3 hartley_conditioning(const double* x, int n);
 
 // PROSAC's order: the storage indices (original[i] = the caller's index of storage index i) by decreasing
@@ -37,7 +40,9 @@ struct SamplerSet {
 void make_samplers(const PairInput& in, const Correspondences& data, const RansacOptions& opt, int m, bool ranked,
                    SamplerSet* s);
 
-// Maps a result from storage order back to the caller's order.
+// Maps a result from storage order back to the caller's order. A failed result (success false) leaves with an
+// all-zero mask of the caller's n points and num_inliers 0: its model and cost are those of the best model found,
+// for diagnosis, but no point is reported as an inlier of a model that was refused.
 void to_caller_order(const Correspondences& data, Result* res);
 
 template <class Fn>
@@ -45,27 +50,15 @@ std::vector<Result> run_batch(size_t count, int threads, Fn&& fn);
 
 }  // namespace nefsac
 
-#include <atomic>
-#include <thread>
+#include "nefsac/parallel.hpp"
 
 namespace nefsac {
+// Runs fn(i) for each pair on up to `threads` threads (parallel_for: an exception of one pair is rethrown after
+// the join; fewer threads when they cannot be started). Each result depends on its pair alone.
 template <class Fn>
 std::vector<Result> run_batch(size_t count, int threads, Fn&& fn) {
   std::vector<Result> out(count);
-  if (threads <= 0) threads = int(std::max(1u, std::thread::hardware_concurrency()));
-  threads = int(std::min<size_t>(size_t(threads), std::max<size_t>(1, count)));
-  std::atomic<size_t> next{0};
-  auto worker = [&]() {
-    for (;;) {
-      const size_t i = next.fetch_add(1);
-      if (i >= count) break;
-      out[i] = fn(i);
-    }
-  };
-  if (threads == 1) { worker(); return out; }
-  std::vector<std::thread> pool;
-  for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
-  for (auto& th : pool) th.join();
+  parallel_for(count, threads, [&](size_t i) { out[i] = fn(i); });
   return out;
 }
 }  // namespace nefsac
