@@ -122,8 +122,12 @@ def test_empty_and_below_minimal(pair, problem, batch):
             run(problem, pair.x1[:n], pair.x2[:n], pair, batch=batch)
     with pytest.raises(ValueError, match=r"x1 must have shape \(n, 2\), got \(0,\)"):
         run(problem, np.zeros(0), np.zeros(0), pair, batch=batch)
-    # exactly a minimal sample: runs (a model may or may not be found), well formed
-    well_formed(run(problem, pair.x1[:m], pair.x2[:m], pair, batch=batch), m)
+    if problem == "F":  # 7 points always fit a 7-point model: F needs one more to verify it
+        with pytest.raises(ValueError, match=r"x1 has 7 correspondences: F needs at least 8"):
+            run(problem, pair.x1[:7], pair.x2[:7], pair, batch=batch)
+    # the fewest points accepted: runs (a model may or may not be found), well formed
+    need = 5 if problem == "E" else 8
+    well_formed(run(problem, pair.x1[:need], pair.x2[:need], pair, batch=batch), need)
 
 
 @pytest.mark.parametrize("problem, batch", MODES, ids=mode_ids)

@@ -103,8 +103,11 @@ def _intrinsics(name: str, K: Any) -> np.ndarray:
     a = np.ascontiguousarray(a, dtype=np.float64)
     if not np.isfinite(a).all():
         raise ValueError(f"{name} contains NaN or inf")
-    if abs(a[2, 2]) < 1e-12 or not (_condition_3x3(a) <= 1e12):
+    # scale-free: a camera matrix is defined up to scale (K * 1e-13 is the same camera as K)
+    if not abs(a[2, 2]) > 1e-12 * float(np.abs(a).max()) or not (_condition_3x3(a) <= 1e12):
         raise ValueError(f"{name} is singular (not an invertible camera matrix)")
+    if a[2, 2] < 0:
+        raise ValueError(f"{name}[2, 2] must be positive (a camera matrix has K[2, 2] = 1), got {a[2, 2]:g}")
     return a
 
 
@@ -125,12 +128,26 @@ def _quality(q: Any, n: int) -> Optional[np.ndarray]:
     return a
 
 
+def _side(v: Any) -> int:
+    """An image side: an integer, or a float with an integer value (not a string, not a bool)."""
+    if isinstance(v, (bool, np.bool_, str, bytes)):
+        raise TypeError
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    f = float(v)
+    if not f.is_integer():
+        raise TypeError
+    return int(f)
+
+
 def _image_size(name: str, s: Any) -> Tuple[int, int]:
     if s is None:
         return (0, 0)
     try:
+        if isinstance(s, (str, bytes, dict)):  # "12" would unpack into (1, 2)
+            raise TypeError
         w, h = s
-        w, h = int(w), int(h)
+        w, h = _side(w), _side(h)
     except Exception:
         raise ValueError(f"{name} must be (width, height) in pixels, got {s!r}") from None
     if w <= 0 or h <= 0:
@@ -201,6 +218,9 @@ def _prior(p: Any, problem: str):
         return None
     prior = _lazy("prior")
     if not isinstance(p, prior.CorrespondencePrior):
+        if p is not True and not isinstance(p, (str, os.PathLike)):
+            raise ValueError(f"filter_prior must be True, False, None, a path or a nefsac.CorrespondencePrior, "
+                             f"got {type(p).__name__}")
         return prior.load_cached(p, problem)._native  # checks the problem
     if p.problem != problem:
         raise ValueError(f"filter_prior is a prior for {p.problem}, not for {problem}")
@@ -226,6 +246,9 @@ def _pair(x1: Any, x2: Any, minimal: int) -> Tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"x1 and x2 must have the same length, got {a.shape[0]} and {b.shape[0]}")
     if a.shape[0] < minimal:
         raise ValueError(f"x1 has {a.shape[0]} correspondences, fewer than a minimal sample ({minimal})")
+    if minimal == 7 and a.shape[0] < 8:  # 7 points always fit a 7-point model: nothing would verify it
+        raise ValueError(f"x1 has {a.shape[0]} correspondences: F needs at least 8 (a minimal sample of 7 and "
+                         f"one more to verify the model)")
     return a, b
 
 
@@ -234,6 +257,9 @@ def _filter(f: Any, problem: str):
         return None
     filt = _lazy("filter")  # the native NeFSAC network
     if not isinstance(f, filt.SampleFilter):
+        if not isinstance(f, (str, os.PathLike)):  # e.g. a CorrespondencePrior (it has a _native too)
+            raise ValueError(f"filter must be None, a model name, a path or a nefsac.SampleFilter, got "
+                             f"{type(f).__name__}")
         f = filt.load_cached(f, problem=problem)
     if f.problem != problem:
         raise ValueError(f"filter is a model for {f.problem}, not for {problem}")
@@ -271,7 +297,8 @@ def estimate_fundamental(x1: Any, x2: Any, options: Optional[RansacOptions] = No
     """Robust fundamental matrix (7-point, DEGENSAC) from pixel correspondences.
 
     Args:
-        x1, x2: (n, 2) pixel coordinates, n >= 7.
+        x1, x2: (n, 2) pixel coordinates, n >= 8 (7 points always fit a 7-point model, so nothing would
+            verify it: fewer than 8 is a ValueError).
         options, quality, overrides: as in :func:`estimate_essential`.
         image_size1, image_size2: optional (width, height) of the images in pixels (used by the NeFSAC filter's
             input normalization; without them the filter uses the points' bounding box).

@@ -150,7 +150,11 @@ Result estimate_essential(const PairInput& input, const RansacOptions& opt, Rank
   if (in.K2(2, 2) != 0.0) in.K2 /= in.K2(2, 2);
   Result res;
   const auto t0 = Clock::now();
-  if (in.n < EssentialProblem::kMinimal) { res.reason = Reason::TooFewPoints; return res; }
+  if (in.n < EssentialProblem::kMinimal) {
+    res.reason = Reason::TooFewPoints;
+    res.inliers.assign(size_t(std::max(in.n, 0)), 0);
+    return res;
+  }
   Rng rng(opt.seed);
   Correspondences d;
   prepare_correspondences(in, in.K1.inverse(), in.K2.inverse(), rng, &d);

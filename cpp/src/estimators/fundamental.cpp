@@ -146,7 +146,12 @@ class FundamentalProblem : ProblemBase {
 Result estimate_fundamental(const PairInput& in, const RansacOptions& opt, RankerFactory* filter) {
   Result res;
   const auto t0 = Clock::now();
-  if (in.n < FundamentalProblem::kMinimal) { res.reason = Reason::TooFewPoints; return res; }
+  // F needs a point beyond the 7-point sample: 7 points always fit (1-3 models) and verify nothing.
+  if (in.n < FundamentalProblem::kMinimal + 1) {
+    res.reason = Reason::TooFewPoints;
+    res.inliers.assign(size_t(std::max(in.n, 0)), 0);
+    return res;
+  }
   Rng rng(opt.seed);
   Correspondences d;
   prepare_correspondences(in, hartley_conditioning(in.x1, in.n), hartley_conditioning(in.x2, in.n), rng, &d);

@@ -26,17 +26,38 @@ void prepare_correspondences(const PairInput& in, const Mat3& T1, const Mat3& T2
 }
 
 namespace {
-// Coincident or collinear within tol pixels (the minor axis' standard deviation under tol).
-bool image_degenerate(const std::vector<double>& x, const std::vector<double>& y, const uint8_t* mask, double tol) {
+// Points of a robust statistic: every point up to kRobustSample of them, else an evenly strided subset of that
+// size (deterministic; the medians of a conditioning need not be exact, and the cost stays O(kRobustSample) at
+// 10^6 points).
+constexpr int kRobustSample = 4096;
+
+double median_of(std::vector<double>& v) {
+  if (v.empty()) return 0.0;
+  const size_t h = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + h, v.end());
+  return v[h];
+}
+
+// Coincident or collinear within tol pixels (the minor axis' standard deviation under tol), from the covariance
+// of the points within `radius` of (cx, cy) (all of them when radius is infinite).
+bool spread_degenerate(const std::vector<double>& x, const std::vector<double>& y, const uint8_t* mask, double tol,
+                       double cx, double cy, double radius) {
   const int n_all = int(x.size());
   int n = 0;
-  double mx = 0, my = 0;
-  for (int i = 0; i < n_all; ++i) if (!mask || mask[i]) { mx += x[i]; my += y[i]; ++n; }
+  double sx = 0, sy = 0;
+  const double r2 = radius * radius;
+  auto in = [&](int i) {
+    if (mask && !mask[i]) return false;
+    if (std::isinf(radius)) return true;
+    const double dx = x[i] - cx, dy = y[i] - cy;
+    return dx * dx + dy * dy <= r2;
+  };
+  for (int i = 0; i < n_all; ++i) if (in(i)) { sx += x[i]; sy += y[i]; ++n; }
   if (n < 3) return true;
-  mx /= n; my /= n;
+  const double mx = sx / n, my = sy / n;
   double sxx = 0, syy = 0, sxy = 0;
   for (int i = 0; i < n_all; ++i) {
-    if (mask && !mask[i]) continue;
+    if (!in(i)) continue;
     const double dx = x[i] - mx, dy = y[i] - my;
     sxx += dx * dx; syy += dy * dy; sxy += dx * dy;
   }
@@ -46,6 +67,30 @@ bool image_degenerate(const std::vector<double>& x, const std::vector<double>& y
   const double l_max = 0.5 * tr + disc, l_min = std::max(0.0, 0.5 * tr - disc);
   return l_max < tol * tol || l_min < std::max(tol * tol, 1e-12 * l_max);
 }
+
+// Coincident or collinear within tol pixels. The covariance of all points is the first test; where it says
+// degenerate, a far-away point may have dominated it (one point at 1e10 px makes 199 good ones look like a line
+// against it), so the verdict stands only if the points within kTrim median distances of the coordinate-wise
+// median are degenerate too: an outlier is an outlier, not a verdict on the data.
+bool image_degenerate(const std::vector<double>& x, const std::vector<double>& y, const uint8_t* mask, double tol) {
+  if (!spread_degenerate(x, y, mask, tol, 0.0, 0.0, std::numeric_limits<double>::infinity())) return false;
+  constexpr double kTrim = 10.0;
+  const int n_all = int(x.size());
+  std::vector<int> idx;
+  for (int i = 0; i < n_all; ++i) if (!mask || mask[i]) idx.push_back(i);
+  if (idx.size() < 3) return true;
+  const size_t step = std::max<size_t>(1, idx.size() / kRobustSample);
+  std::vector<double> vx, vy;
+  for (size_t k = 0; k < idx.size(); k += step) { vx.push_back(x[size_t(idx[k])]); vy.push_back(y[size_t(idx[k])]); }
+  std::vector<double> dist(vx.size());
+  const double mx = median_of(vx), my = median_of(vy);
+  for (size_t k = 0, j = 0; k < idx.size(); k += step, ++j)
+    dist[j] = std::hypot(x[size_t(idx[k])] - mx, y[size_t(idx[k])] - my);
+  const double r = median_of(dist);
+  // More than half the points coincide (r = 0): the covariance of all points said degenerate, so they are.
+  if (!(r > 0.0)) return true;
+  return spread_degenerate(x, y, mask, tol, mx, my, kTrim * r);
+}
 }  // namespace
 
 bool input_degenerate(const Correspondences& d, double tol_px, const uint8_t* mask) {
@@ -53,20 +98,27 @@ bool input_degenerate(const Correspondences& d, double tol_px, const uint8_t* ma
 }
 
 Mat3 hartley_conditioning(const double* x, int n) {
-  double mx = 0, my = 0;
-  for (int i = 0; i < n; ++i) { mx += x[2 * i]; my += x[2 * i + 1]; }
-  mx /= n; my /= n;
-  double dist = 0;
-  for (int i = 0; i < n; ++i) {
-    const double dx = x[2 * i] - mx, dy = x[2 * i + 1] - my;
-    dist += std::sqrt(dx * dx + dy * dy);
+  // Hartley's conditioning with robust statistics: the centre is the coordinate-wise median and the scale puts
+  // the median distance from it at sqrt 2 (the mean and the mean distance let one far-away point, at 1e10 or
+  // 1e155 px, squeeze every other point into a speck). Medians of up to kRobustSample evenly strided points.
+  if (n <= 0) return Mat3::Identity();
+  const int step = std::max(1, n / kRobustSample);
+  std::vector<double> vx, vy;
+  vx.reserve(size_t(n / step + 1));
+  vy.reserve(size_t(n / step + 1));
+  for (int i = 0; i < n; i += step) { vx.push_back(x[2 * i]); vy.push_back(x[2 * i + 1]); }
+  const double mx = median_of(vx), my = median_of(vy);
+  std::vector<double> dist;
+  dist.reserve(vx.size());
+  for (int i = 0; i < n; i += step) dist.push_back(std::hypot(x[2 * i] - mx, x[2 * i + 1] - my));
+  double d = median_of(dist);
+  if (!(d > 1e-12)) {  // more than half the points coincide: the mean distance of the others
+    double sum = 0;
+    int k = 0;
+    for (double v : dist) if (v > 1e-12) { sum += v; ++k; }
+    d = k ? sum / k : 0.0;
   }
-  if (!std::isfinite(dist)) {  // squares beyond the double range (coordinates over ~1e154): hypot's scaling
-    dist = 0;
-    for (int i = 0; i < n; ++i) dist += std::hypot(x[2 * i] - mx, x[2 * i + 1] - my);
-  }
-  dist /= n;
-  const double s = dist > 1e-12 ? std::sqrt(2.0) / dist : 1.0;
+  const double s = d > 1e-12 && std::isfinite(d) ? std::sqrt(2.0) / d : 1.0;
   Mat3 T;
   T << s, 0, -s * mx, 0, s, -s * my, 0, 0, 1;
   return T;
@@ -122,6 +174,11 @@ void make_samplers(const PairInput& in, const Correspondences& d, const RansacOp
 }
 
 void to_caller_order(const Correspondences& d, Result* res) {
+  if (!res->success) {
+    res->inliers.assign(size_t(d.n), 0);
+    res->num_inliers = 0;
+    return;
+  }
   if (res->inliers.empty()) return;
   std::vector<uint8_t> mask(d.n, 0);
   for (int i = 0; i < d.n; ++i) mask[d.original[i]] = res->inliers[i];
