@@ -152,15 +152,20 @@ class NetworkRanker final : public SampleRanker {
 thread_local std::unique_ptr<NetworkRanker> t_spare;
 constexpr std::size_t kSpareMaxBytes = std::size_t(16) << 20;  // larger ones (huge point sets) are freed
 
-// Scale of one image to [-1, 1]: x' = 2 x / W - 1 (bounding box of the points when W, H are unknown).
-void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int W, int H, double* sx, double* sy) {
-  double w = W, h = H;
-  if (W <= 0 || H <= 0) {
-    w = 1.0 + *std::max_element(x.begin(), x.end());
-    h = 1.0 + *std::max_element(y.begin(), y.end());
+// One image to [-1, 1]: x' = sx x + ox. With the image size, x' = 2 x / W - 1; without it, the points' bounding
+// box [min, max] maps to [-1, 1] (a side under a pixel counts as one pixel), wherever the coordinates start.
+void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int W, int H, double* sx, double* sy,
+                double* ox, double* oy) {
+  if (W > 0 && H > 0) {
+    *sx = 2.0 / double(W); *sy = 2.0 / double(H);
+    *ox = -1.0; *oy = -1.0;
+    return;
   }
-  *sx = 2.0 / std::max(w, 1.0);
-  *sy = 2.0 / std::max(h, 1.0);
+  const auto [x0, x1] = std::minmax_element(x.begin(), x.end());
+  const auto [y0, y1] = std::minmax_element(y.begin(), y.end());
+  const double w = std::max(*x1 - *x0, 1.0), h = std::max(*y1 - *y0, 1.0);
+  *sx = 2.0 / w; *sy = 2.0 / h;
+  *ox = -1.0 - *sx * *x0; *oy = -1.0 - *sy * *y0;
 }
 }  // namespace
 
@@ -214,12 +219,12 @@ SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInp
       pts[4 * i + 2] = float(b(0)); pts[4 * i + 3] = float(b(1));
     }
   } else {
-    double sx1, sy1, sx2, sy2;
-    unit_scale(d.x1, d.y1, in.width1, in.height1, &sx1, &sy1);
-    unit_scale(d.x2, d.y2, in.width2, in.height2, &sx2, &sy2);
+    double sx1, sy1, sx2, sy2, ox1, oy1, ox2, oy2;
+    unit_scale(d.x1, d.y1, in.width1, in.height1, &sx1, &sy1, &ox1, &oy1);
+    unit_scale(d.x2, d.y2, in.width2, in.height2, &sx2, &sy2, &ox2, &oy2);
     for (int i = 0; i < d.n; ++i) {
-      pts[4 * i + 0] = float(d.x1[i] * sx1 - 1.0); pts[4 * i + 1] = float(d.y1[i] * sy1 - 1.0);
-      pts[4 * i + 2] = float(d.x2[i] * sx2 - 1.0); pts[4 * i + 3] = float(d.y2[i] * sy2 - 1.0);
+      pts[4 * i + 0] = float(d.x1[i] * sx1 + ox1); pts[4 * i + 1] = float(d.y1[i] * sy1 + oy1);
+      pts[4 * i + 2] = float(d.x2[i] * sx2 + ox2); pts[4 * i + 3] = float(d.y2[i] * sy2 + oy2);
     }
   }
   if (t_spare && t_spare->same(*weights_, precision_)) {
