@@ -38,7 +38,12 @@ nb::object mat_out(const Mat3& M) {
 template <class E>
 E parse_enum(const nb::dict& d, const char* key, std::initializer_list<std::pair<const char*, E>> values, E def) {
   if (!d.contains(key)) return def;
-  const std::string v = nb::cast<std::string>(d[key]);
+  std::string v;
+  try {
+    v = nb::cast<std::string>(d[key]);
+  } catch (const nb::cast_error&) {  // not a str: a ValueError naming the option (was RuntimeError: bad_cast)
+    throw nb::value_error((std::string("options.") + key + ": expected a string").c_str());
+  }
   for (auto& kv : values)
     if (v == kv.first) return kv.second;
   throw nb::value_error((std::string("options.") + key + ": unknown value '" + v + "'").c_str());

@@ -16,6 +16,7 @@ _LO = ("none", "lo", "lo+refine")
 _FILTER_MODES = ("fixed", "adaptive")
 _FILTER_COSTS = ("counted", "measured")
 _FILTER_PRECISIONS = ("auto", "fp32", "bf16")
+MAX_FILTER_BATCH = 2**20  # the native kMaxFilterBatch (cpp/include/nefsac/robust/options.hpp)
 
 
 @dataclass(repr=True, eq=True)
@@ -71,7 +72,9 @@ class RansacOptions:
         filter: NeFSAC sample filter: None, a shipped model name ('driving', 'photo': the distilled
             ``<problem>_<domain>_fast`` model where one ships, else ``<problem>_<domain>``; or a full name such as
             'E_driving'), a path, or a :class:`nefsac.SampleFilter`. Default None.
-        filter_batch: N, samples drawn and scored per batch [samples]. Default 10000.
+        filter_batch: N, samples drawn and scored per batch [samples], at most 1,048,576 (2**20); the batch
+            buffers are sized by the batches actually drawn (the adaptive mode's are often far smaller). Default
+            10000.
         filter_keep: k, best-scored samples of a batch examined in order [samples]. Default 500.
         filter_mode: 'fixed' (always N, k) or 'adaptive' (N, k chosen from the run; skips the filter where it
             cannot pay). Default 'adaptive'.
@@ -152,9 +155,17 @@ class RansacOptions:
         self.check()
 
     def __setattr__(self, name: str, value: Any) -> None:
+        """Assignment is validated as construction is: an invalid value raises ValueError naming the option and
+        leaves the options unchanged."""
         if name not in {f.name for f in dataclasses.fields(self)}:
             raise ValueError(f"unknown option {name!r}")
+        old = getattr(self, name)
         object.__setattr__(self, name, value)
+        try:
+            self.check()
+        except ValueError:
+            object.__setattr__(self, name, old)
+            raise
 
     def replace(self, **overrides: Any) -> "RansacOptions":
         """A copy with some options changed (strict keys)."""
@@ -246,7 +257,7 @@ class RansacOptions:
         num("sprt_delta", 0.0, 1.0)
         num("sprt_epsilon", 0.0, 1.0)
         num("sprt_time_model", 0.0)
-        integer("filter_batch", 1)
+        integer("filter_batch", 1, MAX_FILTER_BATCH)
         integer("filter_keep", 1)
         if self.filter_keep > self.filter_batch:
             raise ValueError("filter_keep must be <= filter_batch")
@@ -257,8 +268,10 @@ class RansacOptions:
         if self.filter_cascade is not None:
             num("filter_cascade", 0.0, 1.0, hi_open=False)
         f = self.filter
-        if f is not None and not isinstance(f, (str, os.PathLike)) and not hasattr(f, "_native"):
-            raise ValueError("filter must be None, a model name, a path or a nefsac.SampleFilter")
+        if f is not None and (not isinstance(f, (str, os.PathLike)) and not hasattr(f, "_native")
+                              or type(f).__name__ == "CorrespondencePrior"):
+            raise ValueError("filter must be None, a model name, a path or a nefsac.SampleFilter, got "
+                             f"{type(f).__name__}")
         pr = self.filter_prior
         if not (pr is None or isinstance(pr, (bool, str, os.PathLike)) or hasattr(pr, "_native")):
             raise ValueError("filter_prior must be True, False, None, a path or a nefsac.CorrespondencePrior")

@@ -72,7 +72,7 @@ std::size_t RankedSampler::BatchBuffers::bytes() const {
 }
 
 RankedSampler::RankedSampler(Sampler* base, SampleRanker* ranker, int batch, int keep)
-    : base_(base), ranker_(ranker), m_(base->sample_size()), capacity_(std::max(1, batch)) {
+    : base_(base), ranker_(ranker), m_(base->sample_size()), capacity_(0) {
   set_batch(batch, keep);
   if (t_spare_buffers) {
     buf_.swap(*t_spare_buffers);
@@ -217,9 +217,10 @@ void UniformSampler::next_batch(Rng& rng_io, int* idx, int count) {
 }
 
 void RankedSampler::refill(Rng& rng) {
-  // The buffers are sized at the first batch, for the largest batch seen (the constructor's, which the adaptive
-  // filter never exceeds): a call whose filter never switches on does not pay for them (280 KB at N = 10,000, zeroed:
-  // a few percent of an easy pair).
+  // The buffers are sized at the first batch and grow with the largest batch drawn (not the constructor's N,
+  // which the adaptive filter may never reach: 600 samples drawn under filter_batch = 10^6 allocate for 600): a
+  // call whose filter never switches on does not pay for them (280 KB at N = 10,000, zeroed: a few percent of an
+  // easy pair).
   // Buffers handed over from an earlier call on this thread may be larger, or sized for another sample size.
   if (scores_.size() < size_t(batch_) || pool_.size() < size_t(batch_) * m_) {
     capacity_ = std::max(capacity_, batch_);

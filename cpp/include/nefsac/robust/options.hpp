@@ -15,6 +15,10 @@ enum class FilterCosts { Counted, Measured };
 // Arithmetic of the network's bulk layer (nefsac::NetworkPrecision): Auto = BFloat16 where the machine runs it.
 enum class FilterPrecision { Auto, Float32, BFloat16 };
 
+// The largest filter_batch accepted: the batch buffers are sized by the batches drawn, at most
+// kMaxFilterBatch * (m + 3) * 4 bytes (~40 MB for F).
+constexpr int kMaxFilterBatch = 1 << 20;
+
 struct RansacOptions {
   double threshold = 1.0;        // inlier threshold on the Sampson error, pixels
   double confidence = 0.999;     // probability of having drawn an all-inlier sample at termination
@@ -85,7 +89,7 @@ struct RansacOptions {
     if (!(sprt_delta > 0.0 && sprt_delta < 1.0)) return "sprt_delta must be in (0, 1)";
     if (!(sprt_epsilon > 0.0 && sprt_epsilon < 1.0)) return "sprt_epsilon must be in (0, 1)";
     if (!(sprt_time_model > 0.0)) return "sprt_time_model must be > 0";
-    if (filter_batch < 1) return "filter_batch must be >= 1";
+    if (filter_batch < 1 || filter_batch > kMaxFilterBatch) return "filter_batch must be in [1, 1048576]";
     if (filter_keep < 1 || filter_keep > filter_batch) return "filter_keep must be in [1, filter_batch]";
     return {};
   }

@@ -143,7 +143,7 @@ class RankedSampler final : public Sampler {
   Sampler* base_;
   SampleRanker* ranker_;
   int m_, batch_, keep_;
-  int capacity_;                // buffer size in samples, allocated at the first batch
+  int capacity_;                // buffer size in samples: the largest batch drawn so far
   BatchBuffers buf_;
   std::vector<int>& pool_ = buf_.pool;
   std::vector<float>& scores_ = buf_.scores;
