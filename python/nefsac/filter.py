@@ -24,8 +24,11 @@ Model names accepted by :meth:`SampleFilter.load`
 -------------------------------------------------
 ``load(name_or_path, problem=None)`` resolves, in this order:
 
-1. an existing file path (either format below, or an authors' TorchScript ``.pt`` from their
-   ``pretrained_models/`` when PyTorch is installed: its state dict is read by the reference key names);
+1. a path: an ``os.PathLike``, or a string with a path separator or ending in ``.npz`` / ``.pt`` / ``.pth``
+   (either format below, or an authors' TorchScript ``.pt`` from their ``pretrained_models/`` when PyTorch is
+   installed: its state dict is read by the reference key names; a TorchScript file is a program, loading it
+   runs its code: load only files you trust). Any other string is a name (2. or 3.), looked up inside the
+   package, never in the current directory (:mod:`nefsac._files`);
 2. a shipped model: ``python/nefsac/models/<name>.npz``. Our models are named ``<problem>_<domain>``:
    ``E_driving``, ``E_photo``, ``F_driving``, ``F_photo`` (driving = KITTI-like forward motion, photo = internet
    photo collections; widths 32/64/32), and ``E_driving_fast``, ``E_photo_fast``, ``F_driving_fast`` and
@@ -278,44 +281,67 @@ def _torchscript_arrays(path: Path, where: str) -> Dict[str, np.ndarray]:
     return raw
 
 
+_MAX_WIDTH = 4096  # a model file's layer widths (the shipped ones: 16-64); bounds what a header may ask for
+
+
 def load_weights(path: Union[str, os.PathLike], problem: Optional[str] = None):
     """Read and validate a weight file (ours or the authors' .npz, or the authors' TorchScript ``.pt`` when torch
-    is installed); returns ``(arrays, meta)``."""
+    is installed); returns ``(arrays, meta)``. An ``.npz`` is read with :class:`nefsac._files.NpzReader`: only
+    ``__meta__`` and the 13 weight arrays, each checked from its header (dtype, and the shape that the widths
+    imply) before its data is read. A TorchScript ``.pt`` is a program: loading one runs its code, so load only
+    files you trust (the authors' release, or your own)."""
+    from ._files import ModelNotFoundError, NpzReader, _exists  # noqa: PLC0415
     path = Path(path)
     where = str(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no such model file: {where}")
+    if not _exists(path):
+        raise ModelNotFoundError(f"no such model file: {where}")
     if path.is_dir():
         raise ValueError(f"{where} is a directory, expected a model .npz file")
-    if _is_torchscript(path):
-        if problem is not None and problem not in SAMPLE_SIZE:
-            raise ValueError(f"problem must be 'E' or 'F', got {problem!r}")
-        return _reference_meta(_torchscript_arrays(path, where), path, problem, where, "TorchScript")
-    try:
-        loaded = np.load(path, allow_pickle=False)
-        if not isinstance(loaded, np.lib.npyio.NpzFile):  # a bare .npy under an .npz name
-            raise ValueError(f"a single {type(loaded).__name__}, not an .npz archive")
-        with loaded as z:
-            raw = {k: z[k] for k in z.files}
-    except Exception as e:  # noqa: BLE001 - a damaged archive can raise almost anything (zlib.error,
-        # NotImplementedError for a flipped compression method, struct.error, UnicodeDecodeError, ...)
-        raise ValueError(f"{where}: cannot read the model file (truncated or not an .npz?): {e}") from None
     if problem is not None and problem not in SAMPLE_SIZE:
         raise ValueError(f"problem must be 'E' or 'F', got {problem!r}")
-    if "__meta__" in raw:
-        try:
-            meta = json.loads(str(raw.pop("__meta__")[()]))
-        except (json.JSONDecodeError, TypeError, ValueError) as e:
-            raise ValueError(f"{where}: __meta__ is not valid JSON: {e}") from None
-        if not isinstance(meta, dict):
-            raise ValueError(f"{where}: __meta__ must be a JSON object")
-        if problem is not None and meta.get("problem") != problem:
-            raise ValueError(f"{where}: the file is a {meta.get('problem')!r} model, problem={problem!r} requested")
-        arrays, widths = _check_arrays(raw, where, meta.get("widths"))
-        meta = _normalize_meta(meta, widths, where)
-    else:
+    if _is_torchscript(path):
+        return _reference_meta(_torchscript_arrays(path, where), path, problem, where, "TorchScript")
+    with NpzReader(path, where) as z:
+        meta = None
+        if "__meta__" in z:
+            text = z.read_str("__meta__")
+            try:
+                meta = json.loads(text)
+            except (json.JSONDecodeError, TypeError, ValueError) as e:
+                raise ValueError(f"{where}: __meta__ is not valid JSON: {e}") from None
+            if not isinstance(meta, dict):
+                raise ValueError(f"{where}: __meta__ must be a JSON object")
+            if problem is not None and meta.get("problem") != problem:
+                raise ValueError(f"{where}: the file is a {meta.get('problem')!r} model, problem={problem!r} "
+                                 f"requested")
+        missing = [k for k in ARRAY_KEYS if k not in z]
+        if missing:
+            raise ValueError(f"{where}: missing weight arrays {missing}")
+        headers = {k: z.header(k) for k in ARRAY_KEYS}
+        widths = {}
+        for name, key in (("width1", "mlp1.layers.0.weight"), ("width2", "mlp2.layers.0.weight"),
+                          ("width_head", "mlp_fin.layers.0.weight")):
+            shape = headers[key][0]
+            if len(shape) < 1:
+                raise ValueError(f"{where}: cannot infer the layer widths from the weight shapes ({key!r} has "
+                                 f"shape {shape})")
+            if not 1 <= shape[0] <= _MAX_WIDTH:
+                raise ValueError(f"{where}: weight array {key!r} has shape {shape}: a width in [1, {_MAX_WIDTH}] "
+                                 f"expected")
+            widths[name] = shape[0]
+        expected = _expected_shapes(widths["width1"], widths["width2"], widths["width_head"])
+        raw = {}
+        for k in ARRAY_KEYS:
+            shape, dtype = headers[k]
+            if dtype.kind not in "fiu":
+                raise ValueError(f"{where}: weight array {k!r} has non-numeric dtype {dtype}")
+            if shape != expected[k]:
+                raise ValueError(f"{where}: weight array {k!r} has shape {shape}, expected {expected[k]}")
+            raw[k] = z.read(k, shape=expected[k], kinds="fiu")
+    if meta is None:
         return _reference_meta(raw, path, problem, where, "npz")
-    return arrays, meta
+    arrays, widths = _check_arrays(raw, where, meta.get("widths"))
+    return arrays, _normalize_meta(meta, widths, where)
 
 
 def _reference_meta(raw, path: Path, problem: Optional[str], where: str, kind: str):
@@ -339,28 +365,30 @@ def _reference_meta(raw, path: Path, problem: Optional[str], where: str, kind: s
 
 
 def _resolve(name_or_path: Union[str, os.PathLike], problem: Optional[str]) -> Path:
-    p = Path(name_or_path)
-    if p.exists():
-        return p
+    """The file of a model argument (:func:`nefsac._files.resolve_model`): a path as given, else a shipped or a
+    reference model name, looked up inside the package (or the reference folder), never in the current
+    directory."""
+    from ._files import ModelNotFoundError, is_path, resolve_model  # noqa: PLC0415
+    if isinstance(name_or_path, bool) or not isinstance(name_or_path, (str, os.PathLike)):
+        raise ValueError(f"filter must be a model name, a path or a nefsac.SampleFilter, got "
+                         f"{type(name_or_path).__name__}")
+    if is_path(name_or_path):
+        return resolve_model(name_or_path, (), "model")
     name = str(name_or_path)
-    if os.sep not in name and not name.endswith(".npz"):
-        if problem in SAMPLE_SIZE and name in ("driving", "photo"):
-            # the short names take the distilled 32-wide model where it is installed (same ranking, ~2x cheaper)
-            fast = MODELS_DIR / f"{problem}_{name}_fast.npz"
-            name = f"{problem}_{name}_fast" if fast.is_file() else f"{problem}_{name}"
-        shipped = MODELS_DIR / f"{name}.npz"
-        if shipped.is_file():
-            return shipped
-        if name in REFERENCE_MODELS:
-            dirs = _reference_dirs()
-            for d in dirs:
-                if (d / REFERENCE_MODELS[name]).is_file():
-                    return d / REFERENCE_MODELS[name]
-            raise FileNotFoundError(f"reference model {name!r}: {REFERENCE_MODELS[name]} not found in "
-                                    f"{[str(d) for d in dirs]} (set NEFSAC_REFERENCE_DIR)")
-        raise FileNotFoundError(f"unknown model {name!r}: not a file, not a shipped model in {MODELS_DIR}; "
-                                f"available: {available_models()}")
-    raise FileNotFoundError(f"no such model file: {name}")
+    if problem in SAMPLE_SIZE and name in ("driving", "photo"):
+        # the short names take the distilled 32-wide model where it is installed (same ranking, ~2x cheaper)
+        fast = MODELS_DIR / f"{problem}_{name}_fast.npz"
+        name = f"{problem}_{name}_fast" if fast.is_file() else f"{problem}_{name}"
+    if name in REFERENCE_MODELS:
+        dirs = _reference_dirs()
+        for d in dirs:
+            if (d / REFERENCE_MODELS[name]).is_file():
+                return d / REFERENCE_MODELS[name]
+        raise ModelNotFoundError(f"reference model {name!r}: {REFERENCE_MODELS[name]} not found in "
+                                 f"{[str(d) for d in dirs]} (set NEFSAC_REFERENCE_DIR)")
+    return resolve_model(name, [MODELS_DIR / f"{name}.npz"], "model",
+                         hint=f" in {MODELS_DIR} (a file is read when given as a path: it contains a "
+                              f"'/' or ends with .npz); available: {available_models()}")
 
 
 _LOADED: Dict[Tuple[str, Optional[str]], Tuple[str, int, int, "SampleFilter"]] = {}
@@ -372,7 +400,10 @@ def load_cached(name_or_path: Union[str, os.PathLike], problem: Optional[str] = 
     is not re-checked: 5-40 us a call on an easy pair's 1.5 ms): the estimators use it for ``filter="driving"``
     and the like, so that a call does not re-read and re-check the model (~1.5 ms, as much as a whole easy
     estimate). The estimators only read the cached model's weights."""
-    key = (os.fspath(name_or_path), problem)
+    if isinstance(name_or_path, bool) or not isinstance(name_or_path, (str, os.PathLike)):
+        raise ValueError(f"filter must be None, a model name, a path or a nefsac.SampleFilter, got "
+                         f"{type(name_or_path).__name__}")
+    key = (os.fspath(name_or_path), problem, isinstance(name_or_path, os.PathLike))  # Path("x") is a path, "x" a name
     hit = _LOADED.get(key)
     if hit is not None:
         path, mtime, size, flt = hit

@@ -49,25 +49,35 @@ def _shapes(width: int, blocks: int) -> Dict[str, tuple]:
     return s
 
 
-def _check(arrays: Mapping[str, Any], meta: Mapping[str, Any], where: str) -> Dict[str, np.ndarray]:
+def _meta_sizes(meta: Mapping[str, Any], where: str):
+    """(width, blocks) of a prior's metadata, with its format_version and problem checked (ValueErrors)."""
     if not isinstance(meta, Mapping):
         raise ValueError(f"{where}: __meta__ must be a JSON object")
-    if int(meta.get("format_version", FORMAT_VERSION)) > FORMAT_VERSION:
-        raise ValueError(f"{where}: format_version {meta.get('format_version')} is newer than this reader "
-                         f"({FORMAT_VERSION})")
+    version = meta.get("format_version", FORMAT_VERSION)
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise ValueError(f"{where}: format_version must be an integer >= 1, got {version!r}")
+    if version > FORMAT_VERSION:
+        raise ValueError(f"{where}: format_version {version} is newer than this reader ({FORMAT_VERSION})")
     if meta.get("problem") not in ("E", "F"):
         raise ValueError(f"{where}: __meta__ problem must be 'E' or 'F'")
-    try:
-        width, blocks = int(meta["width"]), int(meta["blocks"])
-    except (KeyError, TypeError, ValueError):
-        raise ValueError(f"{where}: __meta__ needs integer 'width' and 'blocks'") from None
+    width, blocks = meta.get("width"), meta.get("blocks")
+    if any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) for v in (width, blocks)):
+        raise ValueError(f"{where}: __meta__ needs integer 'width' and 'blocks'")
     if not (1 <= width <= 1024 and 0 <= blocks <= 64):
         raise ValueError(f"{where}: width must be in [1, 1024] and blocks in [0, 64]")
+    return int(width), int(blocks)
+
+
+def _check(arrays: Mapping[str, Any], meta: Mapping[str, Any], where: str) -> Dict[str, np.ndarray]:
+    width, blocks = _meta_sizes(meta, where)
     out = {}
     for k, shape in _shapes(width, blocks).items():
         if k not in arrays:
             raise ValueError(f"{where}: missing array {k!r}")
-        a = np.ascontiguousarray(np.asarray(arrays[k], dtype=np.float32))
+        a = np.asarray(arrays[k])
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"{where}: array {k!r} has non-real dtype {a.dtype} (expected float32)")
+        a = np.ascontiguousarray(a, dtype=np.float32)
         if a.shape != shape:
             raise ValueError(f"{where}: array {k!r} has shape {a.shape}, expected {shape}")
         if not np.all(np.isfinite(a)):
@@ -88,21 +98,28 @@ def save_prior(path: Union[str, os.PathLike], arrays: Mapping[str, Any], meta: M
 
 
 def load_prior_arrays(path: Union[str, os.PathLike]):
-    """(arrays, meta) of a prior weight file, checked."""
+    """(arrays, meta) of a prior weight file, checked. Read with :class:`nefsac._files.NpzReader`: ``__meta__``
+    first, then only the arrays it implies, each checked from its header (shape, dtype) before its data."""
+    from ._files import ModelNotFoundError, NpzReader, _exists  # noqa: PLC0415
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"prior: no such file {str(path)!r}")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            raw = {k: z[k] for k in z.files}
-    except Exception as e:  # noqa: BLE001 (zip, pickle, header errors: all mean "not a weight file")
-        raise ValueError(f"prior: {str(path)!r} is not a readable .npz weight file ({e})") from None
-    if "__meta__" not in raw:
-        raise ValueError(f"prior: {str(path)!r} has no __meta__")
-    try:
-        meta = json.loads(str(raw.pop("__meta__")))
-    except (TypeError, ValueError):
-        raise ValueError(f"prior: {str(path)!r} has a __meta__ that is not JSON") from None
+    where = f"prior: {str(path)!r}"
+    if not _exists(path):
+        raise ModelNotFoundError(f"prior: no such file {str(path)!r}")
+    if path.is_dir():
+        raise ValueError(f"{where} is a directory, expected a prior .npz file")
+    with NpzReader(path, where) as z:
+        if "__meta__" not in z:
+            raise ValueError(f"{where} has no __meta__")
+        try:
+            meta = json.loads(z.read_str("__meta__"))
+        except (TypeError, json.JSONDecodeError):
+            raise ValueError(f"{where} has a __meta__ that is not JSON") from None
+        width, blocks = _meta_sizes(meta, str(path))
+        raw = {}
+        for k, shape in _shapes(width, blocks).items():
+            if k not in z:
+                raise ValueError(f"{path}: missing array {k!r}")
+            raw[k] = z.read(k, shape=shape, kinds="fiu")
     return _check(raw, meta, str(path)), meta
 
 
@@ -124,16 +141,15 @@ def reference_logits(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any], 
 
 
 def _resolve(name_or_path: Union[str, os.PathLike]) -> Path:
-    p = Path(name_or_path)
-    if p.exists():
-        return p
-    s = str(name_or_path)
-    for cand in (s, f"prior_{s}"):
-        f = _MODELS / f"{cand}.npz"
-        if f.exists():
-            return f
-    raise FileNotFoundError(f"prior: {s!r} is neither a file nor a shipped prior ('E', 'F', or a name in "
-                            f"{str(_MODELS)!r})")
+    """A prior argument's file (:func:`nefsac._files.resolve_model`): a path as given; else a shipped prior's
+    name ('E', 'F', 'prior_E', ...), looked up inside the package only."""
+    from ._files import resolve_model  # noqa: PLC0415
+    if isinstance(name_or_path, bool) or not isinstance(name_or_path, (str, os.PathLike)):
+        raise ValueError(f"filter_prior must be True, False, None, a shipped prior's name, a path or a "
+                         f"nefsac.CorrespondencePrior, got {type(name_or_path).__name__}")
+    s = os.fspath(name_or_path)
+    return resolve_model(name_or_path, [_MODELS / f"{c}.npz" for c in (s, f"prior_{s}")], "prior",
+                         hint=f" ('E', 'F', or a name in {str(_MODELS)!r}; a file is read when given as a path)")
 
 
 class CorrespondencePrior:
@@ -180,7 +196,12 @@ class CorrespondencePrior:
 
     def logits(self, pts: Any) -> np.ndarray:
         """(n, 4) correspondences in the model's input convention -> (n,) float32 inlier logits (native)."""
-        a = np.asarray(pts)
+        try:
+            a = np.asarray(pts)
+        except Exception as e:  # noqa: BLE001 - ragged lists, objects numpy cannot convert
+            raise ValueError(f"pts must be a real (n, 4) array: {e}") from None
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"pts must be a real (n, 4) array, got dtype {a.dtype}")
         if a.ndim != 2 or a.shape[1] != 4:
             raise ValueError(f"pts must have shape (n, 4), got {a.shape}")
         if a.shape[0] < 1:
@@ -213,7 +234,11 @@ def load_cached(name_or_path: Union[str, os.PathLike, bool], problem: str) -> Co
     prior of ``problem``. A repeated call costs one stat of the file (the estimators call this on every filtered
     call: resolving the path each time cost 0.2 ms, 15% of an easy F pair); a shipped prior, a file of the
     package, is not re-checked (the stat cost 3-4 us a call)."""
-    key = (name_or_path if isinstance(name_or_path, (bool, str)) else os.fspath(name_or_path), problem)
+    if not isinstance(name_or_path, (bool, str, os.PathLike)):
+        raise ValueError(f"filter_prior must be True, False, None, a shipped prior's name, a path or a "
+                         f"nefsac.CorrespondencePrior, got {type(name_or_path).__name__}")
+    # Path("E") is a path, "E" a name: the key tells them apart
+    key = (name_or_path if isinstance(name_or_path, (bool, str)) else ("path", os.fspath(name_or_path)), problem)
     hit = _CACHE.get(key)
     if hit is not None:
         path, stamp, prior = hit

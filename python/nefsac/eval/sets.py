@@ -170,12 +170,52 @@ def _str(a) -> str:
     return str(np.asarray(a).reshape(()).item()) if np.asarray(a).size == 1 else ""
 
 
-def _open(path: Path) -> Dict[str, np.ndarray]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except Exception as e:  # noqa: BLE001 - zipfile.BadZipFile and friends
-        raise ValueError(f"cannot read correspondence set {path}: {type(e).__name__}: {e}") from None
+# What a set file may hold: (shape, dtype kinds) per known member, None for a size read from the file (n: the
+# correspondences, P: the pairs); any other member is never read. The headers are checked, against these and
+# against each other (the same n and P everywhere), before any data is read (nefsac._files.NpzReader).
+_PACKED_SPEC = {
+    "x1": (("n", 2), "fiu"), "x2": (("n", 2), "fiu"), "quality": (("n",), "fiu"), "offsets": (("P1",), "iu"),
+    "has_quality": (("P",), "biu"), "K1": (("P", 3, 3), "fiu"), "K2": (("P", 3, 3), "fiu"),
+    "size1": (("P", 2), "iuf"), "size2": (("P", 2), "iuf"), "R": (("P", 3, 3), "fiu"), "t": (("P", 3), "fiu"),
+    "gap": (("P",), "iu"), "name": (("P",), "U"), "dataset": (("P",), "U"), "image1": (("P",), "U"),
+    "image2": (("P",), "U"), "pair_meta": (("P",), "U"),
+}
+_SINGLE_SPEC = {
+    "x1": (("n", 2), "fiu"), "x2": (("n", 2), "fiu"), "quality": (("q",), "fiu"), "has_quality": ((), "biu"),
+    "K1": ((3, 3), "fiu"), "K2": ((3, 3), "fiu"), "size1": ((2,), "iuf"), "size2": ((2,), "iuf"),
+    "R": ((3, 3), "fiu"), "t": ((3,), "fiu"), "gap": ((), "iu"), "name": ((), "U"), "dataset": ((), "U"),
+    "image1": ((), "U"), "image2": ((), "U"), "pair_meta": ((), "U"),
+}
+
+
+def _open(path: Path, spec: Dict[str, Tuple[tuple, str]]) -> Dict[str, np.ndarray]:
+    """The known members of a set file, each checked from its header first (shapes consistent with each other,
+    dtypes of the expected kinds); ValueError naming the file and the member."""
+    from .._files import NpzReader  # noqa: PLC0415
+    where = f"correspondence set {path}"
+    with NpzReader(path, where) as z:
+        sizes: Dict[str, int] = {}
+        headers = {}
+        for key, (shape, kinds) in spec.items():
+            if key not in z:
+                continue
+            hshape, dtype = z.header(key)
+            if dtype.kind not in kinds or dtype.hasobject:
+                raise ValueError(f"{where}: member {key!r} has dtype {dtype}, expected kind {'/'.join(kinds)}")
+            if len(hshape) != len(shape):
+                raise ValueError(f"{where}: member {key!r} has shape {hshape}, expected {len(shape)} dimensions")
+            for want, got in zip(shape, hshape):
+                if isinstance(want, str):
+                    if sizes.setdefault(want, got) != got:
+                        raise ValueError(f"{where}: member {key!r} has shape {hshape}, inconsistent with the other "
+                                         f"members ({want} = {sizes[want]})")
+                elif want != got:
+                    raise ValueError(f"{where}: member {key!r} has shape {hshape}, expected {shape}")
+            headers[key] = (hshape, dtype)
+        if "P" in sizes and "P1" in sizes and sizes["P1"] != sizes["P"] + 1:
+            raise ValueError(f"{where}: member 'offsets' has {sizes['P1']} entries for {sizes['P']} pairs "
+                             f"(expected {sizes['P'] + 1})")
+        return {key: z.read(key, kinds=spec[key][1], max_bytes=1 << 34) for key in headers}
 
 
 def _resolve(path: PathLike) -> Path:
@@ -187,21 +227,27 @@ def _resolve(path: PathLike) -> Path:
 
 def load_pair_set_meta(path: PathLike) -> Dict[str, Any]:
     """The meta (JSON) of a set: dataset, settings it was built with, number of pairs, ..."""
+    from .._files import NpzReader  # noqa: PLC0415
     path = _resolve(path)
     if path.is_dir():
         j = path / "set.json"
         if not j.exists():
             raise ValueError(f"{path} is a folder without set.json (not a correspondence set)")
-        return json.loads(j.read_text())
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if "__meta__" not in z.files:
+        try:
+            meta = json.loads(j.read_text())
+        except (OSError, UnicodeDecodeError, ValueError) as e:
+            raise ValueError(f"cannot read correspondence set {j}: {type(e).__name__}: {e}") from None
+    else:
+        with NpzReader(path, f"correspondence set {path}") as z:
+            if "__meta__" not in z:
                 raise ValueError(f"{path} is not a correspondence set (no __meta__)")
-            return json.loads(_str(z["__meta__"]))
-    except ValueError:
-        raise
-    except Exception as e:  # noqa: BLE001
-        raise ValueError(f"cannot read correspondence set {path}: {e}") from None
+            try:
+                meta = json.loads(z.read_str("__meta__"))
+            except ValueError as e:
+                raise ValueError(f"cannot read correspondence set {path}: __meta__ is not JSON: {e}") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"correspondence set {path}: its meta is not a JSON object")
+    return meta
 
 
 def _required(d: Dict[str, np.ndarray], keys: Iterable[str], where: Path) -> None:
@@ -214,9 +260,19 @@ _PACKED = ("x1", "x2", "quality", "offsets", "has_quality", "K1", "K2", "size1",
 _SINGLE = ("x1", "x2", "K1", "K2", "size1", "size2", "R", "t", "name")
 
 
+def _pair_meta(text: str, where: Path) -> Dict[str, Any]:
+    m = json.loads(text or "{}")
+    if not isinstance(m, dict):
+        raise ValueError(f"{where}: a pair's pair_meta is not a JSON object")
+    return m
+
+
 def _record_from_single(d: Dict[str, np.ndarray], where: Path) -> PairRecord:
     _required(d, _SINGLE, where)
     hq = bool(np.asarray(d.get("has_quality", np.array(d.get("quality", np.zeros(0)).size > 0))).reshape(()))
+    if hq and d.get("quality", np.zeros(0)).shape[0] != d["x1"].shape[0]:
+        raise ValueError(f"{where}: quality has {d.get('quality', np.zeros(0)).shape[0]} values for "
+                         f"{d['x1'].shape[0]} correspondences")
     pm = _str(d["pair_meta"]) if "pair_meta" in d else "{}"
     return PairRecord(
         name=_str(d["name"]), x1=np.ascontiguousarray(d["x1"], np.float64).reshape(-1, 2),
@@ -228,29 +284,47 @@ def _record_from_single(d: Dict[str, np.ndarray], where: Path) -> PairRecord:
         R=np.asarray(d["R"], np.float64).reshape(3, 3), t=np.asarray(d["t"], np.float64).reshape(3),
         gap=int(np.asarray(d.get("gap", 0)).reshape(())), dataset=_str(d.get("dataset", np.array(""))),
         image1=_str(d.get("image1", np.array(""))), image2=_str(d.get("image2", np.array(""))),
-        meta=json.loads(pm or "{}"))
+        meta=_pair_meta(pm, where))
+
+
+# What a damaged set can raise while its records are built (beyond ValueError): reported as a ValueError
+# naming the file, never as the bare error.
+_DAMAGE = (IndexError, TypeError, AttributeError, KeyError, OverflowError, UnicodeError)
 
 
 def load_pair_set(path: PathLike) -> List[PairRecord]:
     """All pairs of a set written by :func:`save_pair_set` (a ``.npz`` file or a folder), in order.
 
-    Raises FileNotFoundError (no such path) or ValueError (not a set / unreadable), naming the path."""
+    Raises FileNotFoundError (no such path) or ValueError (not a set / unreadable / damaged), naming the path.
+    Only the known members are read, each checked from its header before its data (no decompression bomb)."""
     path = _resolve(path)
     if path.is_dir():
         meta = load_pair_set_meta(path)
         files = meta.get("files") or sorted(p.name for p in path.glob("*.npz"))
+        if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+            raise ValueError(f"{path}/set.json: 'files' must be a list of file names")
         out = []
         for f in files:
             p = path / f
-            if not p.exists():
-                raise ValueError(f"{path}: pair file {f} listed in set.json is missing")
-            out.append(_record_from_single(_open(p), p))
+            if not p.is_file() or p.resolve().parent != path.resolve():
+                raise ValueError(f"{path}: pair file {f} listed in set.json is missing (or not in the set's folder)")
+            try:
+                out.append(_record_from_single(_open(p, _SINGLE_SPEC), p))
+            except _DAMAGE as e:
+                raise ValueError(f"{p}: damaged pair file: {type(e).__name__}: {e}") from None
         return out
-    d = _open(path)
+    try:
+        return _load_packed(path)
+    except _DAMAGE as e:
+        raise ValueError(f"{path}: damaged correspondence set: {type(e).__name__}: {e}") from None
+
+
+def _load_packed(path: Path) -> List[PairRecord]:
+    d = _open(path, _PACKED_SPEC)
     _required(d, _PACKED, path)
     off = np.asarray(d["offsets"], np.int64)
     P = len(off) - 1
-    if P < 0 or off[-1] != len(d["x1"]) or len(d["name"]) != P:
+    if P < 0 or off[0] != 0 or np.any(np.diff(off) < 0) or off[-1] != len(d["x1"]) or len(d["name"]) != P:
         raise ValueError(f"{path}: inconsistent correspondence set (offsets do not match the arrays)")
     ds, im1, im2 = (d.get(k, np.array([""] * P)) for k in ("dataset", "image1", "image2"))
     pm = d.get("pair_meta", np.array(["{}"] * P))
@@ -266,5 +340,5 @@ def load_pair_set(path: PathLike) -> List[PairRecord]:
             image_size1=(int(d["size1"][i][0]), int(d["size1"][i][1])),
             image_size2=(int(d["size2"][i][0]), int(d["size2"][i][1])),
             R=np.array(d["R"][i], np.float64), t=np.array(d["t"][i], np.float64), gap=int(d["gap"][i]),
-            dataset=str(ds[i]), image1=str(im1[i]), image2=str(im2[i]), meta=json.loads(str(pm[i]) or "{}")))
+            dataset=str(ds[i]), image1=str(im1[i]), image2=str(im2[i]), meta=_pair_meta(str(pm[i]), path)))
     return out
