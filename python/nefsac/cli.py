@@ -148,8 +148,14 @@ def _existing_file(path: str, what: str) -> Path:
     return p
 
 
+MAX_GAP = 100_000  # frame gaps: the longest sequences hold a few thousand frames
+MAX_FEATURES = 10_000_000  # SIFT keypoints per image (OpenCV takes a C int; more is no use)
+MAX_SCALE = 16.0  # image resize factor of 'pairs --scale' (larger ones exhaust OpenCV's image size)
+
+
 def parse_gaps(text: str) -> List[int]:
-    """'1-5' -> [1..5], '1,2,3' -> [1, 2, 3], '1-3,8' -> [1, 2, 3, 8]."""
+    """'1-5' -> [1..5], '1,2,3' -> [1, 2, 3], '1-3,8' -> [1, 2, 3, 8]. Each gap in [1, MAX_GAP], checked before
+    any range is built (argparse.ArgumentTypeError: exit 2)."""
     out = set()
     try:
         for part in str(text).replace(" ", "").split(","):
@@ -160,14 +166,46 @@ def parse_gaps(text: str) -> List[int]:
                 a, b = int(a), int(b)
                 if b < a:
                     raise ValueError
+                if a <= 0 or b > MAX_GAP:
+                    raise argparse.ArgumentTypeError(f"invalid gaps {text!r}: frame gaps must lie in "
+                                                     f"[1, {MAX_GAP}]")
                 out.update(range(a, b + 1))
             else:
-                out.add(int(part))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid gaps {text!r}: expected e.g. 1-5 or 1,2,3") from None
-    if not out or min(out) <= 0:
+                v = int(part)
+                if v <= 0 or v > MAX_GAP:
+                    raise argparse.ArgumentTypeError(f"invalid gaps {text!r}: frame gaps must lie in "
+                                                     f"[1, {MAX_GAP}]")
+                out.add(v)
+    except ValueError:  # int() of a non-number (or of more digits than Python converts)
+        raise argparse.ArgumentTypeError(f"invalid gaps {text[:80]!r}: expected e.g. 1-5 or 1,2,3") from None
+    if not out:
         raise argparse.ArgumentTypeError(f"invalid gaps {text!r}: frame gaps must be positive integers")
     return sorted(out)
+
+
+def parse_frames(text: str) -> Tuple[int, int]:
+    """'a-b' -> (a, b), 0 <= a <= b (a frame range; argparse.ArgumentTypeError otherwise)."""
+    try:
+        a, b = str(text).replace(" ", "").split("-")
+        a, b = int(a), int(b)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid frame range {text[:80]!r}: expected a-b, e.g. 0-30") from None
+    if a < 0 or b < a or b > 10_000_000:
+        raise argparse.ArgumentTypeError(f"invalid frame range {text!r}: expected 0 <= a <= b <= 10000000")
+    return a, b
+
+
+def _bounded(kind: type, lo: float, hi: float, what: str):
+    """An argparse type: a number of `kind` in [lo, hi] (finite), else exit 2 naming the range."""
+    def conv(text: str):
+        try:
+            v = kind(text)
+        except (ValueError, OverflowError):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text[:80]!r}") from None
+        if not (lo <= v <= hi):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text[:80]!r}")
+        return v
+    return conv
 
 
 def _positive_int(text: str) -> int:
@@ -200,6 +238,14 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _threshold(text: str) -> float:
+    """An inlier threshold in pixels: as RansacOptions.threshold takes it, in (0, 1e300)."""
+    v = _positive_float(text)
+    if not v < 1e300:
+        raise argparse.ArgumentTypeError(f"expected a threshold in (0, 1e300) pixels, got {text!r}")
+    return v
+
+
 def _numbers(text: str) -> List[float]:
     seps = text.replace(",", " ").replace(";", " ").replace("[", " ").replace("]", " ")
     return [float(v) for v in seps.split()]
@@ -228,10 +274,12 @@ def parse_intrinsics(text: str, what: str = "--K") -> np.ndarray:
 def _check_K(K: np.ndarray, what: str) -> None:
     if not np.all(np.isfinite(K)):
         raise CLIError(f"{what}: the camera matrix has non-finite values")
+    if not abs(K[2, 2]) > 1e-12 * float(np.abs(K).max()) or not np.linalg.cond(K) <= 1e12:  # scale-free
+        raise CLIError(f"{what}: the camera matrix is singular")
+    if K[2, 2] < 0:
+        raise CLIError(f"{what}: K[2, 2] must be positive (1 for a camera matrix), got {K[2, 2]:g}")
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise CLIError(f"{what}: focal lengths must be positive, got fx={K[0, 0]:g}, fy={K[1, 1]:g}")
-    if abs(K[2, 2]) < 1e-12 or np.linalg.cond(K) > 1e12:
-        raise CLIError(f"{what}: the camera matrix is singular")
     if abs(K[2, 2] - 1.0) > 1e-9:
         K /= K[2, 2]
 
@@ -570,9 +618,12 @@ def _split_method_tokens(texts: Sequence[str]) -> List[str]:
     return specs
 
 
+_OPTIONAL_TYPES = {"filter_cascade": float}  # options whose default is None: None or a value of this type
+
+
 def _option_types() -> Dict[str, type]:
     from .options import RansacOptions  # noqa: PLC0415
-    return {f.name: type(f.default) for f in dataclasses.fields(RansacOptions)}
+    return {f.name: _OPTIONAL_TYPES.get(f.name, type(f.default)) for f in dataclasses.fields(RansacOptions)}
 
 
 def _convert_option(spec: str, key: str, text: str, types: Dict[str, type]) -> Any:
@@ -582,6 +633,10 @@ def _convert_option(spec: str, key: str, text: str, types: Dict[str, type]) -> A
     low = text.strip().lower()
     if key == "filter":
         return None if low in ("", "none", "null", "off") else text
+    if key in _OPTIONAL_TYPES and low in ("", "none", "null"):
+        return None
+    if key == "filter_prior" and low not in ("1", "true", "yes", "on", "0", "false", "no", "off"):
+        return None if low in ("", "none", "null") else text  # a prior's name or path
     if ty is bool:
         if low in ("1", "true", "yes", "on"):
             return True
@@ -590,12 +645,16 @@ def _convert_option(spec: str, key: str, text: str, types: Dict[str, type]) -> A
         raise CLIError(f"method {spec!r}: option {key} expects true/false, got {text!r}")
     if ty is int:
         try:
-            v = float(text)
-            if v != int(v):
-                raise ValueError
-            return int(v)
+            v = int(text)  # exact for any size (float() would round 2**63 + 1)
         except ValueError:
-            raise CLIError(f"method {spec!r}: option {key} expects an integer, got {text!r}") from None
+            try:
+                f = float(text)
+                if not f.is_integer():
+                    raise ValueError
+                v = int(f)  # '1e4'; inf and nan raise OverflowError / ValueError
+            except (ValueError, OverflowError):
+                raise CLIError(f"method {spec!r}: option {key} expects an integer, got {text!r}") from None
+        return v
     if ty is float:
         try:
             return float(text)
@@ -1004,6 +1063,15 @@ def _draw_matches(img1: str, img2: str, x1, x2, inliers, out: str, max_draw: int
     return outp
 
 
+def _option_json(v: Any) -> Any:
+    """An option's value for JSON: a loaded model (SampleFilter, CorrespondencePrior) as its file's path."""
+    if hasattr(v, "_native"):
+        return str(getattr(v, "path", None) or type(v).__name__)
+    if isinstance(v, os.PathLike):
+        return os.fspath(v)
+    return v
+
+
 def cmd_pose(args) -> int:
     import nefsac  # noqa: PLC0415
     from .data.matching import match_sift, undistort_points  # noqa: PLC0415
@@ -1083,8 +1151,7 @@ def cmd_pose(args) -> int:
                    E=r.E if problem == "E" else None, F=r.F,
                    timings_ms=dict(matching=match_ms, estimation=est_ms,
                                    estimator_internal=1e3 * r.stats.get("seconds_total", 0.0)),
-                   stats=r.stats, options={k: (v if not hasattr(v, "_native_factory") else str(args.filter))
-                                           for k, v in opts.to_dict().items()},
+                   stats=r.stats, options={k: _option_json(v) for k, v in opts.to_dict().items()},
                    show=str(shown) if shown else None)
     if args.json:
         print(_dump_json(payload))
@@ -1154,10 +1221,11 @@ def build_parser(with_train: bool = False) -> Tuple[argparse.ArgumentParser, Opt
     p.add_argument("--stride", type=_positive_int, default=1, help="take every N-th first frame (kitti) / pair")
     p.add_argument("--max-pairs", type=_positive_int, default=None, help="stop after this many pairs")
     p.add_argument("--ratio", type=_ratio, default=0.8, help="Lowe ratio-test threshold")
-    p.add_argument("--max-features", type=_positive_int, default=8000, help="SIFT keypoints per image")
+    p.add_argument("--max-features", type=_bounded(int, 1, MAX_FEATURES, f"an integer in [1, {MAX_FEATURES}]"), default=8000,
+                   help="SIFT keypoints per image")
     p.add_argument("--rootsift", action=argparse.BooleanOptionalAction, default=True, help="RootSIFT descriptors")
     p.add_argument("--mutual", action="store_true", help="keep mutual nearest neighbours only")
-    p.add_argument("--scale", type=_positive_float, default=1.0, help="resize the images by this factor before "
+    p.add_argument("--scale", type=_bounded(float, 1e-3, MAX_SCALE, f"a factor in [0.001, {MAX_SCALE:g}]"), default=1.0, help="resize the images by this factor before "
                    "matching (K and image sizes are scaled to match)")
     p.add_argument("--min-matches", type=int, default=8, help="drop pairs with fewer correspondences")
     p.add_argument("--jobs", type=_positive_int, default=2, help="matching processes")
@@ -1191,7 +1259,7 @@ def build_parser(with_train: bool = False) -> Tuple[argparse.ArgumentParser, Opt
     e.add_argument("sets", nargs="*", metavar="SET", help="correspondence sets written by 'nefsac pairs'")
     e.add_argument("--problem", default="E", type=str.upper, choices=("E", "F"))
     e.add_argument("--methods", action="append", default=None, help="estimators (see above)")
-    e.add_argument("--threshold", type=_positive_float, default=1.0, help="inlier threshold in pixels (all methods)")
+    e.add_argument("--threshold", type=_threshold, default=1.0, help="inlier threshold in pixels (all methods)")
     e.add_argument("--out", default=None, help="output folder (required unless --replot)")
     e.add_argument("--replot", default=None, metavar="DIR", help="re-render DIR/report.md and the plots from "
                    "DIR/results.json of an earlier run, without estimating")
@@ -1221,11 +1289,12 @@ def build_parser(with_train: bool = False) -> Tuple[argparse.ArgumentParser, Opt
     q.add_argument("--problem", default="E", type=str.upper, choices=("E", "F"))
     q.add_argument("--filter", default=None, help="NeFSAC sample filter: a model name (driving, photo, ...) or "
                    "a model file")
-    q.add_argument("--threshold", type=_positive_float, default=1.0, help="inlier threshold (pixels)")
+    q.add_argument("--threshold", type=_threshold, default=1.0, help="inlier threshold (pixels)")
     q.add_argument("--option", "-o", action="append", default=None, metavar="KEY=VALUE",
                    help="any RansacOptions field, e.g. -o score=magsac++ (repeatable)")
     q.add_argument("--ratio", type=_ratio, default=0.8, help="Lowe ratio-test threshold")
-    q.add_argument("--max-features", type=_positive_int, default=8000, help="SIFT keypoints per image")
+    q.add_argument("--max-features", type=_bounded(int, 1, MAX_FEATURES, f"an integer in [1, {MAX_FEATURES}]"), default=8000,
+                   help="SIFT keypoints per image")
     q.add_argument("--rootsift", action=argparse.BooleanOptionalAction, default=True, help="RootSIFT descriptors")
     q.add_argument("--mutual", action="store_true", help="mutual nearest neighbours only")
     q.add_argument("--cache", default=None, help="match cache folder (default: no cache)")

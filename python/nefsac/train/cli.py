@@ -12,7 +12,13 @@ import sys
 import time
 from pathlib import Path
 
+from ..cli import MAX_GAP, _bounded, parse_frames, parse_gaps
+
 __all__ = ["add_arguments", "run", "main", "DATA_SOURCES"]
+
+_count = _bounded(int, 0, 10**7, "a count in [0, 10000000]")
+_positive = _bounded(int, 1, 10**9, "an integer in [1, 1000000000]")
+_fraction = _bounded(float, 0.0, 1.0, "a fraction in [0, 1]")
 
 DATA_SOURCES = ("kitti", "strecha", "tum", "poses", "synthetic")
 DEFAULT_DATA = {"driving": "kitti,poses,synthetic", "photo": "strecha,tum,poses,synthetic",
@@ -28,46 +34,44 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                              "; or a pool .npz saved with --save-pool")
     parser.add_argument("--out", required=True, help="output weight file (.npz)")
     parser.add_argument("--variant", choices=("expert", "no_expert", "no_branching"), default="expert")
-    parser.add_argument("--kitti-frames", default="0-30", help="KITTI 06 frames used for training (default 0-30)")
-    parser.add_argument("--kitti-gaps", default="1-12", help="KITTI frame gaps a-b or a,b,c (default 1-12)")
+    parser.add_argument("--kitti-frames", default="0-30", type=parse_frames,
+                        help="KITTI 06 frames used for training (default 0-30)")
+    parser.add_argument("--kitti-gaps", default="1-12", type=parse_gaps,
+                        help=f"KITTI frame gaps a-b or a,b,c, each in [1, {MAX_GAP}] (default 1-12)")
     parser.add_argument("--cached-matches-only", action="store_true",
                         help="use only real pairs whose SIFT matches are already cached")
-    parser.add_argument("--pairs", type=int, default=900, help="real-motion synthetic-structure pairs")
-    parser.add_argument("--synthetic-pairs", type=int, default=300, help="synthetic-scene pairs")
-    parser.add_argument("--samples-per-pair", type=int, default=2048)
-    parser.add_argument("--minutes", type=float, default=15.0, help="wall-clock training budget")
-    parser.add_argument("--max-steps", type=int, default=None)
-    parser.add_argument("--batch-size", type=int, default=1024)
-    parser.add_argument("--lr", type=float, default=2e-3)
-    parser.add_argument("--eval-every", type=int, default=300)
-    parser.add_argument("--patience", type=int, default=6)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (labelling uses all cores)")
+    parser.add_argument("--pairs", type=_count, default=900, help="real-motion synthetic-structure pairs")
+    parser.add_argument("--synthetic-pairs", type=_count, default=300, help="synthetic-scene pairs")
+    parser.add_argument("--samples-per-pair", type=_positive, default=2048)
+    parser.add_argument("--minutes", type=_bounded(float, 0.0, 1e6, "minutes in [0, 1e6]"), default=15.0, help="wall-clock training budget")
+    parser.add_argument("--max-steps", type=_positive, default=None)
+    parser.add_argument("--batch-size", type=_positive, default=1024)
+    parser.add_argument("--lr", type=_bounded(float, 1e-12, 10.0, "a learning rate in [1e-12, 10]"), default=2e-3)
+    parser.add_argument("--eval-every", type=_positive, default=300)
+    parser.add_argument("--patience", type=_positive, default=6)
+    parser.add_argument("--seed", type=_bounded(int, 0, 2**63 - 1, "a seed in [0, 2**63)"), default=0)
+    parser.add_argument("--threads", type=_bounded(int, 0, 4096, "threads in [0, 4096]"), default=1, help="torch threads (labelling uses all cores)")
     parser.add_argument("--device", default="auto",
                         help="torch device: auto (a CUDA GPU when present, else the CPU), cpu, cuda, cuda:N")
     parser.add_argument("--save-pool", default=None, help="also save the labelled pool (.npz)")
     parser.add_argument("--checkpoint", default=None)
-    parser.add_argument("--inlier-fraction", type=float, default=0.5,
+    parser.add_argument("--inlier-fraction", type=_fraction, default=0.5,
                         help="fraction of each pair's samples drawn among its ground-truth inliers")
-    parser.add_argument("--near-fraction", type=float, default=0.0,
+    parser.add_argument("--near-fraction", type=_fraction, default=0.0,
                         help="fraction of hard negatives: m - 1 ground-truth inliers and one other match")
     parser.add_argument("--init", default=None, help="fine-tune from a checkpoint of ours (--checkpoint output)")
-    parser.add_argument("--real-weight", type=int, default=1,
+    parser.add_argument("--real-weight", type=_positive, default=1,
                         help="repeat the samples of real (SIFT) pairs this many times in the pool")
     parser.add_argument("--no-progress", action="store_true")
     return parser
 
 
-def _frames(s: str):
-    a, b = s.split("-")
-    return int(a), int(b)
+def _frames(s):
+    return s if isinstance(s, tuple) else parse_frames(s)
 
 
-def _gaps(s: str):
-    if "-" in s:
-        a, b = _frames(s)
-        return list(range(a, b + 1))
-    return [int(v) for v in s.split(",")]
+def _gaps(s):
+    return list(s) if isinstance(s, (list, tuple)) else parse_gaps(s)
 
 
 def build_records(args):
@@ -101,7 +105,13 @@ def run(args) -> int:
         print("nefsac train: PyTorch is required (pip install 'nefsac[train]')", file=sys.stderr)
         return 2
     from .dataset import Pool, build_pool  # noqa: PLC0415
-    from .train import TrainConfig, export_model, train_model  # noqa: PLC0415
+    from .train import TrainConfig, export_model, load_checkpoint, train_model  # noqa: PLC0415
+    if args.init:  # before the pool is built: a bad --init is an input error (exit 2)
+        try:
+            load_checkpoint(args.init)
+        except (ValueError, OSError) as e:
+            print(f"nefsac train: {e}", file=sys.stderr)
+            return 2
     t0 = time.time()
     try:
         if args.data and args.data.endswith(".npz") and Path(args.data).is_file():

@@ -64,8 +64,10 @@ def checkpoint_from_export(npz: str, out: str) -> str:
     import numpy as np  # noqa: PLC0415
     import torch  # noqa: PLC0415
 
+    from ..filter import load_weights  # noqa: PLC0415 - the checked reader (no pickle, headers first)
     from .model import NeFSACNet  # noqa: PLC0415
-    net = NeFSACNet.from_arrays(dict(np.load(npz, allow_pickle=True)))
+    arrays, meta = load_weights(npz)
+    net = NeFSACNet.from_arrays(dict(arrays, __meta__=meta))
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     torch.save({"state_dict": net.state_dict()}, out)
     return out

@@ -146,6 +146,23 @@ def _split(pool: Pool, val_fraction: float, seed: int):
     return pool.subset(~is_val), pool.subset(is_val)
 
 
+def load_checkpoint(path) -> dict:
+    """A training checkpoint (``--checkpoint`` output: ``{"state_dict": ..., "config": ..., ...}``), read with
+    ``torch.load(weights_only=True)``: tensors and plain containers only, never an arbitrary pickled object (a
+    checkpoint is a pickle; an untrusted one could otherwise run code). ValueError naming the file."""
+    import torch  # noqa: PLC0415
+    try:
+        ck = torch.load(str(path), weights_only=True, map_location="cpu")
+    except FileNotFoundError:
+        raise
+    except Exception as e:  # noqa: BLE001 - UnpicklingError (a payload refused), RuntimeError (not a checkpoint), ...
+        raise ValueError(f"--init {path}: not a checkpoint of ours (tensors only; read with "
+                         f"weights_only=True): {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
+    if not isinstance(ck, dict) or not isinstance(ck.get("state_dict"), dict):
+        raise ValueError(f"--init {path}: not a checkpoint of ours (no state_dict)")
+    return ck
+
+
 def train_model(pool: Pool, config: TrainConfig, val_pool: Optional[Pool] = None,
                 log: Optional[Callable[[str], None]] = None,
                 val_metric: Optional[Callable[[object], float]] = None) -> TrainResult:
@@ -182,7 +199,7 @@ def train_model(pool: Pool, config: TrainConfig, val_pool: Optional[Pool] = None
         elif config.variant == "no_expert" or not has_expert:
             net.aggr_weights.copy_(torch.tensor([1.0, 1.0, 0.0]))
     if config.init:
-        net.load_state_dict(torch.load(config.init, weights_only=False, map_location="cpu")["state_dict"])
+        net.load_state_dict(load_checkpoint(config.init)["state_dict"])
     dev = resolve_device(config.device)
     net.to(dev)
     freeze_w = config.variant == "no_branching"
