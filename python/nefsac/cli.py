@@ -319,7 +319,7 @@ def read_calibration(path: str, what: str = "--calib", camera: int = 0) -> Tuple
             else:
                 raise ValueError(f"{len(flat)} numbers: not a KITTI calib.txt (12 numbers a line), a 3x3 matrix "
                                  f"(9) or a Strecha .camera file (26)")
-    except ValueError as e:
+    except (ValueError, OverflowError) as e:
         msg = str(e)
         raise CLIError(f"{what}: cannot read a camera matrix from {path}: {msg}" if str(path) not in msg
                        else f"{what}: {msg}") from None

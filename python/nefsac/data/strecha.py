@@ -37,6 +37,8 @@ def read_camera(path: Union[str, os.PathLike]) -> StrechaCamera:
     vals = [float(v) for v in Path(path).read_text().split()]
     if len(vals) < 24:
         raise ValueError(f"{path}: expected 26 numbers in a Strecha .camera file, got {len(vals)}")
+    if not np.all(np.isfinite(vals)):
+        raise ValueError(f"{path}: a Strecha .camera file of finite numbers expected (e.g. 1e400 overflows)")
     K = np.array(vals[0:9]).reshape(3, 3)
     dist = np.array(vals[9:12])
     R = np.array(vals[12:21]).reshape(3, 3)

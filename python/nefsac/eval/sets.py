@@ -261,7 +261,10 @@ _SINGLE = ("x1", "x2", "K1", "K2", "size1", "size2", "R", "t", "name")
 
 
 def _pair_meta(text: str, where: Path) -> Dict[str, Any]:
-    m = json.loads(text or "{}")
+    try:
+        m = json.loads(text or "{}")
+    except ValueError as e:
+        raise ValueError(f"{where}: a pair's pair_meta is not JSON: {e}") from None
     if not isinstance(m, dict):
         raise ValueError(f"{where}: a pair's pair_meta is not a JSON object")
     return m
