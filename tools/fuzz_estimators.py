@@ -8,6 +8,11 @@ Targets (chosen by the first bytes of each input):
     weights, bad __meta__, a directory, a missing path, a bare .npy) and SampleFilter(arrays, meta)
   5 SampleFilter.score (shapes, dtypes, NaN / inf / huge values, views)
   6 estimate_* with a SampleFilter in the options (the native ranked sampler: fixed mode, small N and k)
+  7 estimate_*_batch on many threads (2-256, more than the pairs too), with or without a filter, under the
+    process's address-space limit (--as-limit-mb, default 768 MB above the set-up): 256 threads' stacks do
+    not fit, so thread creation fails and the pool goes on with fewer; a MemoryError is an accepted outcome
+    of this target only (never an abort); a quarter of the runs compare the results with threads=1
+    (bit-identical)
 
 Input layout: the first HEADER bytes drive a FuzzedDataProvider (what to call, n, dtype, memory layout, shape
 mutations, NaN / inf injection, K and quality mutations, option values); the rest is a payload of raw
@@ -16,7 +21,8 @@ input is taken from a pool of synthetic scenes made at start-up by nefsac.synthe
 photo, planar, no motion, collinear, coincident). ``--make-corpus DIR`` writes seed inputs whose payloads are
 synthetic correspondences (so the fuzzer mutates real geometry).
 
-Contract checked on every execution: the call returns or raises ValueError (load: also FileNotFoundError);
+Contract checked on every execution: the call returns or raises ValueError (load: also FileNotFoundError;
+target 7: also MemoryError);
 any other exception is a crash. A result must be well formed (mask of length n, num_inliers = mask.sum(),
 finite model when success). An execution using more than --max-cpu seconds of CPU time (default 1) is a
 hang (CPU time, not wall time, so that a loaded machine does not fake hangs; libFuzzer's -timeout guards
@@ -25,7 +31,7 @@ wall time).
 Usage (one core, e.g.):
   PYTHONPATH=python taskset -c 1 .venv/bin/python tools/fuzz_estimators.py --make-corpus build/fuzz/corpus
   PYTHONPATH=python taskset -c 1 .venv/bin/python tools/fuzz_estimators.py build/fuzz/corpus \\
-      -runs=1000000 -timeout=10 -max_len=4096 -print_final_stats=1
+      -runs=1000000 -timeout=10 -max_len=4096 -print_final_stats=1 [--as-limit-mb 768] [--max-cpu 1]
 Any libFuzzer flag is passed through. At exit the harness prints executions, the slowest execution (CPU and
 wall seconds) and the count of each outcome.
 """
@@ -264,6 +270,8 @@ def _check_result(r, n):
     assert r.reason in REASONS, r.reason
     assert r.inliers.shape == (n,) and r.inliers.dtype == bool, (r.inliers.shape, n)
     assert r.num_inliers == int(r.inliers.sum()), r
+    if not r.success:  # a failed result reports no inliers
+        assert r.num_inliers == 0 and not r.inliers.any(), r
     if r.success:
         assert np.all(np.isfinite(r.F)), r.F
         assert np.isfinite(r.cost), r.cost
@@ -329,6 +337,39 @@ def _estimate(fdp, payload, target, with_filter=False):
     assert len(rs) == count
     for r in rs:
         _check_result(r, _n_of(x1))
+    return "ok"
+
+
+def _threaded_batch(fdp):
+    """Target 7: a batch of pool pairs on many threads (see the module docstring)."""
+    problem = _pick(fdp, ["E", "F"])
+    count = fdp.ConsumeIntInRange(1, 24)
+    threads = _pick(fdp, [2, 3, 8, 64, 256, 0])
+    pairs = []
+    for _ in range(count):
+        p = _POOL[fdp.ConsumeIntInRange(0, len(_POOL) - 1)]
+        n = fdp.ConsumeIntInRange(8, MAX_N)
+        pairs.append((p.x1[:n], p.x2[:n], p.K1, p.K2) if problem == "E" else (p.x1[:n], p.x2[:n]))
+    opts = {"max_iterations": fdp.ConsumeIntInRange(1, 40), "min_iterations": 0, "seed": fdp.ConsumeIntInRange(0, 9)}
+    if fdp.ConsumeBool():
+        opts.update(filter=_FILTERS[problem], filter_mode=_pick(fdp, ["fixed", "adaptive"]), sampler="uniform",
+                    filter_batch=fdp.ConsumeIntInRange(8, 256), filter_keep=8, filter_prior=False)
+    fn = nefsac.estimate_essential_batch if problem == "E" else nefsac.estimate_fundamental_batch
+    try:
+        rs = fn(pairs, threads=threads, **opts)
+    except MemoryError:
+        return "MemoryError"
+    assert len(rs) == count
+    for r, p in zip(rs, pairs):
+        _check_result(r, len(p[0]))
+    if fdp.ConsumeIntInRange(0, 3) == 0:
+        try:
+            ref = fn(pairs, threads=1, **opts)
+        except MemoryError:
+            return "MemoryError"
+        for a, b in zip(rs, ref):
+            assert a.success == b.success and a.reason == b.reason and np.array_equal(a.F, b.F) \
+                and np.array_equal(a.inliers, b.inliers), "results depend on the thread count"
     return "ok"
 
 
@@ -460,13 +501,21 @@ _LAST_FILTER_IS_NAME = [False]
 _RUNS = [-1]
 _STATS = {"execs": 0, "max_cpu": 0.0, "max_wall": 0.0, "outcomes": {}}
 MAX_CPU = 1.0
+_T0 = time.time()
+
+
+def _as_limit(headroom_mb: int) -> None:
+    """A soft RLIMIT_AS: the current address space plus headroom_mb (the hard limit is kept)."""
+    import resource  # noqa: PLC0415
+    vm = int(open("/proc/self/statm").read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    resource.setrlimit(resource.RLIMIT_AS, (vm + (headroom_mb << 20), resource.getrlimit(resource.RLIMIT_AS)[1]))
 
 
 def TestOneInput(data: bytes) -> None:
     t0, c0 = time.perf_counter(), time.process_time()
     fdp = atheris.FuzzedDataProvider(data[:HEADER])
     payload = data[HEADER:]
-    target = fdp.ConsumeIntInRange(0, 6)
+    target = fdp.ConsumeIntInRange(0, 7)
     try:
         if target <= 3:
             out = _estimate(fdp, payload, target)
@@ -474,8 +523,10 @@ def TestOneInput(data: bytes) -> None:
             out = _load(fdp, payload)
         elif target == 5:
             out = _score(fdp, payload)
-        else:
+        elif target == 6:
             out = _estimate(fdp, payload, fdp.ConsumeIntInRange(0, 1), with_filter=True)
+        else:
+            out = _threaded_batch(fdp)
     except ValueError:
         out = "ValueError"
     except FileNotFoundError:
@@ -489,7 +540,8 @@ def TestOneInput(data: bytes) -> None:
     st["outcomes"][key] = st["outcomes"].get(key, 0) + 1
     st["max_cpu"] = max(st["max_cpu"], cpu)
     st["max_wall"] = max(st["max_wall"], wall)
-    if st["execs"] % 50000 == 0 or st["execs"] == _RUNS[0]:  # libFuzzer exits from C: no atexit at the end
+    if st["execs"] % 50000 == 0 or st["execs"] == _RUNS[0] or time.time() - st.setdefault("last", _T0) > 10:
+        st["last"] = time.time()  # libFuzzer exits from C: no atexit at the end
         _report()
     if cpu > MAX_CPU:
         raise RuntimeError(f"hang: one execution took {cpu:.2f} s of CPU time (target {target})")
@@ -497,7 +549,7 @@ def TestOneInput(data: bytes) -> None:
 
 def _report():
     st = _STATS
-    print(f"[fuzz_estimators] executions={st['execs']} max_cpu_s={st['max_cpu']:.4f} max_wall_s={st['max_wall']:.4f}",
+    print(f"[fuzz_estimators] executions={st['execs']} seconds={time.time() - _T0:.0f} max_cpu_s={st['max_cpu']:.4f} max_wall_s={st['max_wall']:.4f}",
           flush=True)
     print("[fuzz_estimators] outcomes " + " ".join(f"{k}={v}" for k, v in sorted(st["outcomes"].items())), flush=True)
 
@@ -530,10 +582,17 @@ def main():
         i = args.index("--max-cpu")
         MAX_CPU = float(args[i + 1])
         del args[i: i + 2]
+    headroom = 768
+    if "--as-limit-mb" in args:
+        i = args.index("--as-limit-mb")
+        headroom = int(args[i + 1])
+        del args[i: i + 2]
     for a in args:
         if a.startswith("-runs="):
             _RUNS[0] = int(a.split("=", 1)[1])
     _setup()
+    if headroom > 0:
+        _as_limit(headroom)
     atexit.register(_report)
     atheris.Setup(args, TestOneInput)
     atheris.Fuzz()

@@ -72,7 +72,7 @@ std::size_t RankedSampler::BatchBuffers::bytes() const {
 }
 
 RankedSampler::RankedSampler(Sampler* base, SampleRanker* ranker, int batch, int keep)
-    : base_(base), ranker_(ranker), m_(base->sample_size()), capacity_(0) {
+    : base_(base), ranker_(ranker), m_(base->sample_size()), capacity_(0), batch_limit_(std::max(1, batch)) {
   set_batch(batch, keep);
   if (t_spare_buffers) {
     buf_.swap(*t_spare_buffers);
@@ -217,13 +217,13 @@ void UniformSampler::next_batch(Rng& rng_io, int* idx, int count) {
 }
 
 void RankedSampler::refill(Rng& rng) {
-  // The buffers are sized at the first batch and grow with the largest batch drawn (not the constructor's N,
-  // which the adaptive filter may never reach: 600 samples drawn under filter_batch = 10^6 allocate for 600): a
-  // call whose filter never switches on does not pay for them (280 KB at N = 10,000, zeroed: a few percent of an
-  // easy pair).
+  // The buffers are sized at the first batch and grow with the batches drawn, doubling up to the constructor's
+  // N (not N itself, which the adaptive filter may never reach: 600 samples drawn under filter_batch = 10^6
+  // allocate for 600, not 10^6); a call whose filter never switches on does not pay for them (280 KB at
+  // N = 10,000, zeroed: a few percent of an easy pair).
   // Buffers handed over from an earlier call on this thread may be larger, or sized for another sample size.
   if (scores_.size() < size_t(batch_) || pool_.size() < size_t(batch_) * m_) {
-    capacity_ = std::max(capacity_, batch_);
+    capacity_ = std::max(batch_, std::min(2 * capacity_, std::max(batch_limit_, batch_)));
     const size_t cap = size_t(capacity_);
     pool_.resize(std::max(pool_.size(), cap * m_));
     scores_.resize(std::max(scores_.size(), cap));

@@ -143,7 +143,8 @@ class RankedSampler final : public Sampler {
   Sampler* base_;
   SampleRanker* ranker_;
   int m_, batch_, keep_;
-  int capacity_;                // buffer size in samples: the largest batch drawn so far
+  int capacity_;                // buffer size in samples: grown (doubling) with the batches drawn
+  int batch_limit_;             // the constructor's batch: the adaptive filter's batches never exceed it
   BatchBuffers buf_;
   std::vector<int>& pool_ = buf_.pool;
   std::vector<float>& scores_ = buf_.scores;
