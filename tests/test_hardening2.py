@@ -476,6 +476,12 @@ def test_cli_damaged_pair_sets_exit_2_naming_the_file(tmp_path, capsys, pair):
         np.savez(p, **arrays)
         rc, out, err = cli(capsys, "eval", p, "--methods", "nefsac", "--out", tmp_path / "o", "--no-progress")
         assert rc == 2 and f"{label}.npz" in one_line(err), (label, rc, err)
+    bad_text = np.frombuffer(np.array([0x110000, 65, 0xD800, 66], "<u4").tobytes(), "<U2")  # not code points
+    for label, key in (("bad_chars_name", "name"), ("bad_chars_meta", "pair_meta")):
+        p = tmp_path / f"{label}.npz"
+        np.savez(p, **dict(d, **{key: bad_text}))
+        rc, out, err = cli(capsys, "eval", p, "--methods", "nefsac", "--out", tmp_path / "o", "--no-progress")
+        assert rc == 2 and f"{label}.npz" in one_line(err), (label, rc, err)  # was SystemError
     folder = save_pair_set(tmp_path / "folder", [rec], {"dataset": "synthetic"})
     (folder / "set.json").write_text(json.dumps({"files": ["../good.npz"]}))
     rc, out, err = cli(capsys, "eval", folder, "--methods", "nefsac", "--out", tmp_path / "o", "--no-progress")

@@ -168,10 +168,16 @@ class NpzReader:
                                   f"{min(max_bytes, _MAX_MEMBER_BYTES)} allowed")
         try:
             with self._zip.open(self._members[key]) as f:
-                return _npy_format.read_array(f, allow_pickle=False)
+                a = _npy_format.read_array(f, allow_pickle=False)
         except Exception as e:  # noqa: BLE001 - zlib.error, BadZipFile (CRC), EOFError, ValueError (short data)
             raise ValueError(f"{self.where}: cannot read member {key!r} (truncated or damaged?): "
                              f"{type(e).__name__}: {e}") from None
+        if a.dtype.kind == "U" and a.size:  # code points numpy cannot turn into a str (SystemError on access)
+            order = a.dtype.byteorder if a.dtype.byteorder in "<>" else "="
+            u = np.ascontiguousarray(a).reshape(-1).view(np.dtype("u4").newbyteorder(order))
+            if int(u.max()) > 0x10FFFF or bool(((u >= 0xD800) & (u <= 0xDFFF)).any()):
+                raise self._fail(key, "holds invalid characters (not unicode code points)")
+        return a
 
     def read_str(self, key: str, max_chars: int = 1 << 20) -> str:
         """A 0-d (or one-element) unicode member, e.g. ``__meta__``, as a str."""

@@ -19,7 +19,9 @@ class EssentialResult:
             front of both cameras of (R, t) where its rays part by more than 4x the threshold as an angle (as
             PoseLib scores; the scoring counts a point behind a camera as an outlier).
         num_inliers: ``inliers.sum()``.
-        success: whether a model was found; when False, ``reason`` says why.
+        success: whether a model was found; when False, ``reason`` says why, the mask is all False and
+            ``num_inliers`` 0 (no point is reported as an inlier of a refused model; E, R, t, F and ``cost``
+            are those of the best model the run found, if any, for diagnosis only).
         reason: 'converged', 'max_iterations', 'too_few_points', 'degenerate_input', 'no_model' or 'no_motion'.
         stats: iterations, models_evaluated, samples_rejected, models_rejected, sprt_rejections,
             points_verified (point residuals computed verifying the loop's hypotheses), lo_runs, samples_scored
