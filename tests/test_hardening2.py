@@ -434,6 +434,13 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path, capsys):
                         (["-o", "filter_batch=99999999"], "filter_batch"), (["--filter", "m" * 300], "--filter")):
         rc, out, err = cli(capsys, "pose", a, b, "--K", K, *extra)
         assert rc == 2 and name in one_line(err), (extra, err)
+    for argv in (["pose", "x" * 300, b, "--K", K], ["pose", a, tmp_path / ("y" * 300) / "z.png", "--K", K],
+                 ["pairs", "--dataset", "kitti", "--root", "r" * 300, "--out", tmp_path / "x.npz"],
+                 ["eval", "s" * 300 + ".npz", "--out", tmp_path / "o"],
+                 ["eval", a, "--out", tmp_path / ("o" * 300)]):
+        rc, out, err = cli(capsys, *argv)
+        assert rc == 2, (argv[:2], rc, err)
+        one_line(err)
     cam = tmp_path / "x.camera"
     for text in ("1e400 " * 26, "1e400"):
         cam.write_text(text)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
 import functools
 import inspect
 import json
@@ -139,9 +140,17 @@ def _dump_json(obj: Any) -> str:
     return json.dumps(_jsonable(obj), indent=1, allow_nan=False)
 
 
+def _exists(p: Path) -> bool:
+    """Path.exists that says False for a name the file system cannot take (too long, a NUL byte)."""
+    try:
+        return p.exists()
+    except (OSError, ValueError):
+        return False
+
+
 def _existing_file(path: str, what: str) -> Path:
     p = Path(path)
-    if not p.exists():
+    if not _exists(p):
         raise CLIError(f"{what} not found: {path}")
     if p.is_dir():
         raise CLIError(f"{what} is a folder, expected a file: {path}")
@@ -399,7 +408,7 @@ def _load_dataset_pairs(args) -> list:
     """The loader's Pair records for the ``pairs`` arguments (errors as CLIError naming the path)."""
     from . import data  # noqa: PLC0415
     root = Path(args.root)
-    if not root.exists():
+    if not _exists(root):
         raise CLIError(f"--root not found: {root}")
     ds = args.dataset
     gaps = args.gaps if args.gaps is not None else [1]
@@ -885,7 +894,7 @@ def cmd_eval(args) -> int:
     set_paths = []
     for s in args.sets:
         p = Path(s)
-        if not p.exists():
+        if not _exists(p):
             raise CLIError(f"correspondence set not found: {s}")
         set_paths.append(p)
     methods = parse_methods(args.methods or _default_methods(problem), problem)
@@ -1355,18 +1364,25 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args._argv = argv
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:
+        return 1
     except CLIError as e:
         sys.stderr.write(f"nefsac {args.command}: error: {e}\n")
         return e.code
-    except (FileNotFoundError, IsADirectoryError, PermissionError) as e:
+    except OSError as e:
+        # a path the user named that cannot be used (missing, a folder, no permission, too long, not a folder
+        # where one was expected) is bad input; other system errors are failures of the run
+        if not isinstance(e, (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError)) \
+                and e.errno not in (errno.ENAMETOOLONG, errno.ELOOP, errno.EINVAL):
+            msg = str(e).strip().splitlines()[0] if str(e).strip() else ""
+            sys.stderr.write(f"nefsac {args.command}: error: {type(e).__name__}: {msg}\n")
+            return 1
         msg = f"{e.strerror}: {e.filename}" if e.strerror and e.filename else str(e)
         sys.stderr.write(f"nefsac {args.command}: error: {msg}\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write(f"nefsac {args.command}: interrupted\n")
         return 130
-    except BrokenPipeError:
-        return 1
     except Exception as e:  # noqa: BLE001 - one line, traceback on request
         if os.environ.get("NEFSAC_DEBUG"):
             raise
