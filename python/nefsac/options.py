@@ -71,7 +71,9 @@ class RansacOptions:
         sprt_time_model: cost of a hypothesis in point verifications (SPRT's t_M). Default 200.
         filter: NeFSAC sample filter: None, a shipped model name ('driving', 'photo': the distilled
             ``<problem>_<domain>_fast`` model where one ships, else ``<problem>_<domain>``; or a full name such as
-            'E_driving'), a path, or a :class:`nefsac.SampleFilter`. Default None.
+            'E_driving'), a path, or a :class:`nefsac.SampleFilter`. A string is a path when it contains a '/' or
+            ends with .npz / .pt / .pth; any other string is a shipped name, looked up inside the package only
+            (docs/hardening.md). Default None.
         filter_batch: N, samples drawn and scored per batch [samples], at most 1,048,576 (2**20); the batch
             buffers are sized by the batches actually drawn (the adaptive mode's are often far smaller). Default
             10000.
