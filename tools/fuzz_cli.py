@@ -5,7 +5,7 @@ Each input picks a subcommand (pose, pairs, eval, train, none) and builds its ar
 the real flags and of hostile values (huge, negative, non-finite and malformed numbers, ranges such as
 1-99999999999, names over 255 bytes, missing / folder / damaged files, raw strings from the input), against
 small fixtures made at start-up: two textured images, a four-frame KITTI-like sequence, a correspondence set and
-a damaged one, calibration files, a model file.
+a damaged one, calibration files, a model file. It runs in a temporary folder (relative outputs land there).
 
 Contract checked on every execution: ``main`` returns 0, 1 or 2 (nothing escapes it: an exception would be a
 crash, and so would a signal); its stderr holds no traceback; a non-zero code comes with exactly one
@@ -50,6 +50,8 @@ F = {}  # fixture name -> path
 def _setup():
     import cv2  # noqa: PLC0415
     cv2.setNumThreads(1)
+    (_TMP / "cwd").mkdir()
+    os.chdir(_TMP / "cwd")  # relative outputs of fuzzed arguments (--out ., --show x.png) land in the temp folder
     rng = np.random.default_rng(0)
     img = cv2.GaussianBlur(rng.uniform(0, 255, (150, 200)).astype(np.uint8), (0, 0), 1.2)
     img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX)
