@@ -1,4 +1,4 @@
-"""Hostile use, round two (issue 37): threaded work never aborts the interpreter, user files never run code or
+"""Hostile use (issue 37): threaded work never aborts the interpreter, user files never run code or
 inflate memory, one far-away point never disables an estimator, and every bad input is a ValueError (API) or
 exit code 2 with one line (CLI). One test (or a few) per item of the issue, in its order; docs/hardening.md
 describes the contracts."""
@@ -50,7 +50,7 @@ def limit(headroom_mb):
 @pytest.mark.parametrize("headroom", [48, 160])
 def test_threads_never_abort_under_an_address_space_limit(headroom):
     """256 threads cannot all start under the limit (8 MB stacks): the batch API and the filter's scoring go on
-    with fewer threads, or raise MemoryError; the interpreter never aborts (was SIGABRT from std::terminate)."""
+    with fewer threads, or raise MemoryError; the interpreter never aborts (no std::terminate)."""
     r = child(LIMIT + f"""
 import numpy as np, nefsac
 from nefsac import synthetic
@@ -88,8 +88,8 @@ print(" ".join(out))
 
 
 def test_large_pairs_on_threads_under_a_memory_limit():
-    """Four big pairs on four threads under a tight limit: the result of one thread, or MemoryError (one thread's
-    bad_alloc used to end in std::terminate)."""
+    """Four big pairs on four threads under a tight limit: the result of one thread, or MemoryError (a worker's
+    bad_alloc is rethrown after the join)."""
     r = child(LIMIT + """
 import numpy as np, nefsac
 from nefsac import synthetic
@@ -171,7 +171,7 @@ def test_pose_filter_json(tmp_path, capsys):
         rc, out, err = cli(capsys, "pose", a, b, "--problem", problem, "--filter", "photo", "--json",
                            "--max-features", "1500", "-o", "filter_cascade=0.5", *extra)
         assert rc in (0, 1), err
-        res = json.loads(out)  # was: empty stdout, "SampleFilter is not JSON serializable"
+        res = json.loads(out)  # the loaded filter is written as its path
         assert isinstance(res["options"]["filter"], str) and res["options"]["filter"].endswith(".npz")
         assert res["options"]["filter_cascade"] == 0.5 and res["problem"] == problem
 
@@ -336,7 +336,7 @@ def test_one_far_point_is_an_outlier_not_a_verdict(pair, far):
         (x1 if which == "x1" else x2)[7] = [far, far / 3]
         e = nefsac.estimate_essential(x1, x2, pair.K1, pair.K2)
         f = nefsac.estimate_fundamental(x1, x2)
-        assert e.success and f.success, (e, f)  # were degenerate_input (1e10) and no_model (1e155)
+        assert e.success and f.success, (e, f)
         assert e.num_inliers >= clean_e.num_inliers - 10 and f.num_inliers >= clean_f.num_inliers - 10
 
 
@@ -358,7 +358,7 @@ def test_filter_input_without_image_sizes_uses_the_bounding_box():
     base = nefsac.estimate_fundamental(p.x1, p.x2, **kw)
     shifted = nefsac.estimate_fundamental(p.x1 - 2000.0, p.x2 - 2000.0, **kw)
     assert shifted.success and base.success
-    # the filter sees the same inputs up to rounding: the same effort (was 30x the iterations)
+    # the filter sees the same inputs up to rounding: about the same effort
     assert shifted.stats["iterations"] <= 2 * base.stats["iterations"] + 50, (base.stats, shifted.stats)
 
 
@@ -488,7 +488,7 @@ def test_cli_damaged_pair_sets_exit_2_naming_the_file(tmp_path, capsys, pair):
         p = tmp_path / f"{label}.npz"
         np.savez(p, **dict(d, **{key: bad_text}))
         rc, out, err = cli(capsys, "eval", p, "--methods", "nefsac", "--out", tmp_path / "o", "--no-progress")
-        assert rc == 2 and f"{label}.npz" in one_line(err), (label, rc, err)  # was SystemError
+        assert rc == 2 and f"{label}.npz" in one_line(err), (label, rc, err)
     folder = save_pair_set(tmp_path / "folder", [rec], {"dataset": "synthetic"})
     (folder / "set.json").write_text(json.dumps({"files": ["../good.npz"]}))
     rc, out, err = cli(capsys, "eval", folder, "--methods", "nefsac", "--out", tmp_path / "o", "--no-progress")

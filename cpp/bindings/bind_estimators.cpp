@@ -41,7 +41,7 @@ E parse_enum(const nb::dict& d, const char* key, std::initializer_list<std::pair
   std::string v;
   try {
     v = nb::cast<std::string>(d[key]);
-  } catch (const nb::cast_error&) {  // not a str: a ValueError naming the option (was RuntimeError: bad_cast)
+  } catch (const nb::cast_error&) {  // not a str: a ValueError naming the option, not a bad_cast
     throw nb::value_error((std::string("options.") + key + ": expected a string").c_str());
   }
   for (auto& kv : values)

@@ -99,8 +99,8 @@ bool input_degenerate(const Correspondences& d, double tol_px, const uint8_t* ma
 
 Mat3 hartley_conditioning(const double* x, int n) {
   // Hartley's conditioning with robust statistics: the centre is the coordinate-wise median and the scale puts
-  // the median distance from it at sqrt 2 (the mean and the mean distance let one far-away point, at 1e10 or
-  // 1e155 px, squeeze every other point into a speck). Medians of up to kRobustSample evenly strided points.
+  // the median distance from it at sqrt 2 (with the mean and the mean distance, one far-away point, at 1e10 or
+  // 1e155 px, would squeeze every other point into a speck). Medians of up to kRobustSample strided points.
   if (n <= 0) return Mat3::Identity();
   const int step = std::max(1, n / kRobustSample);
   std::vector<double> vx, vy;
