@@ -461,8 +461,9 @@ def test_counted_filter_costs_repeat_bit_for_bit_across_threads(problem):
 
 def test_measured_filter_costs_follow_the_clock():
     # A budget-bound run (max_iterations spent as cost): counted, its length is a function of the seed; measured,
-    # of the clock, so repeated runs stop at different samples. (Without the prior cascade: with it, measured runs
-    # in a fast phase of the machine may converge within the budget.)
+    # of the clock, so repeated runs stop at different samples. (Without the prior cascade, which makes measured
+    # runs cheaper still. A measured run in a fast phase of the machine may converge within the budget: the clock
+    # decides that too.)
     p = synthetic.make_pair(kind="driving", n=600, inlier_ratio=0.12, noise_px=0.7, seed=5)
     run = lambda costs: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="driving",
                                                   filter_costs=costs, max_iterations=400, seed=3, filter_cascade=1.0)
@@ -470,5 +471,5 @@ def test_measured_filter_costs_follow_the_clock():
     assert all(r.reason == "max_iterations" and r.stats["samples_scored"] > 0 for r in counted)
     assert len({_run_keys(r) for r in counted}) == 1
     measured = [run("measured") for _ in range(4)]
-    assert all(r.reason == "max_iterations" for r in measured)
+    assert all(r.reason in ("max_iterations", "converged") for r in measured)
     assert len({r.stats["iterations"] for r in measured + counted[:1]}) >= 2
