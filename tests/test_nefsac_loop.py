@@ -461,8 +461,9 @@ def test_counted_filter_costs_repeat_bit_for_bit_across_threads(problem):
 
 def test_measured_filter_costs_follow_the_clock():
     # A budget-bound run (max_iterations spent as cost): counted, its length is a function of the seed; measured,
-    # of the clock, so repeated runs stop at different samples. (Without the prior cascade: with it, measured runs
-    # in a fast phase of the machine may converge within the budget.)
+    # of the clock, so repeated runs stop at different samples. (Without the prior cascade, which makes measured
+    # runs cheaper still. A measured run in a fast phase of the machine may converge within the budget: the clock
+    # decides that too.)
     p = synthetic.make_pair(kind="driving", n=600, inlier_ratio=0.12, noise_px=0.7, seed=5)
     run = lambda costs: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="driving",
                                                   filter_costs=costs, max_iterations=400, seed=3, filter_cascade=1.0)
@@ -472,5 +473,5 @@ def test_measured_filter_costs_follow_the_clock():
     measured = [run("measured") for _ in range(4)]
     # Measured runs follow the clock: on a loaded or a fast machine one may also converge within the budget, so only
     # the spread of their lengths is asserted, not how they end.
-    assert all(r.success for r in measured)
+    assert all(r.reason in ("max_iterations", "converged") for r in measured)
     assert len({r.stats["iterations"] for r in measured + counted[:1]}) >= 2
