@@ -13,6 +13,8 @@ import nefsac
 ROOT = Path(__file__).resolve().parent.parent
 FINGERPRINT = ROOT / "bench" / "fingerprint.py"
 LEVELS = ("generic", "avx2", "avx512", "avx512bf16", "amx")
+STACK = {"generic": "_core_base", "avx2": "_core_v3", "avx512": "_core_v3", "avx512bf16": "_core_v3",
+         "amx": "_core_v3"}
 
 
 def _run(code: str, level: str = None, **kw):
@@ -38,14 +40,15 @@ def test_cpu_info_reports_the_levels():
     if "avx512" in info["available"]:
         assert f["avx512f"] and f["avx512bw"] and f["os_avx512"]
     assert nefsac._core.bfloat16_supported() == (info["level"] in ("avx512bf16", "amx"))
+    assert info["module"] == STACK[info["level"]] == nefsac._core.__name__.rsplit(".", 1)[-1]
 
 
-@pytest.mark.parametrize("level", ["generic"])
-def test_nefsac_cpu_forces_a_lower_level(level):
-    r = _run("import nefsac, json; print(json.dumps(nefsac.cpu_info()))", level)
-    assert r.returncode == 0, r.stderr
-    info = json.loads(r.stdout)
-    assert info["level"] == level and info["forced"]
+def test_nefsac_cpu_forces_each_available_level():
+    for level in nefsac.cpu_info()["available"]:
+        r = _run("import nefsac, json; print(json.dumps(nefsac.cpu_info()))", level)
+        assert r.returncode == 0, r.stderr
+        info = json.loads(r.stdout)
+        assert info["level"] == level and info["forced"] and info["module"] == STACK[level]
 
 
 def test_nefsac_cpu_errors_name_the_variable():
@@ -67,11 +70,7 @@ def test_bf16_is_opt_in():
     assert r.stats["filter_precision"] == "fp32"
 
 
-@pytest.mark.skipif(not FINGERPRINT.is_file(), reason="needs the source tree's bench/fingerprint.py")
-def test_every_level_gives_identical_results(tmp_path):
-    """The fixed suite (E and F, every sampler and score, with and without the filter, raw network and prior
-    scores) under each level this machine has: bit-identical models, masks, counted stats and scores."""
-    levels = nefsac.cpu_info()["available"]
+def _fingerprints(tmp_path, levels):
     outs = {}
     for level in levels:
         out = tmp_path / f"{level}.json"
@@ -80,13 +79,37 @@ def test_every_level_gives_identical_results(tmp_path):
         assert r.returncode == 0, r.stderr[-2000:]
         outs[level] = json.loads(out.read_text())
         assert outs[level]["level"] == level
-    ref = outs[levels[0]]
-    assert len(ref["cases"]) >= 60
-    assert sum(1 for c in ref["cases"].values() if c.get("stats", {}).get("samples_scored", 0) > 0) >= 10
-    for level in levels[1:]:
-        r = subprocess.run([sys.executable, str(FINGERPRINT), "compare", str(tmp_path / f"{levels[0]}.json"),
-                            str(tmp_path / f"{level}.json")], capture_output=True, text=True)
-        assert r.returncode == 0, f"{levels[0]} vs {level}:\n{r.stdout}"
+    return outs
+
+
+@pytest.mark.skipif(not FINGERPRINT.is_file(), reason="needs the source tree's bench/fingerprint.py")
+def test_every_level_gives_identical_results(tmp_path):
+    """The fixed suite (E and F, every sampler and score, with and without the filter, raw network and prior
+    scores) under each level this machine has: bit-identical models, masks, counted stats and scores within a
+    stack of the library; across the two stacks the raw network scores are bit-identical too, and the estimates
+    agree (the same success and reason, inlier counts within 2%, on all but a few of the cases)."""
+    levels = nefsac.cpu_info()["available"]
+    outs = _fingerprints(tmp_path, levels)
+    for stack in sorted(set(STACK[lv] for lv in levels)):
+        group = [lv for lv in levels if STACK[lv] == stack]
+        ref = outs[group[0]]
+        assert len(ref["cases"]) >= 60
+        assert sum(1 for c in ref["cases"].values() if c.get("stats", {}).get("samples_scored", 0) > 0) >= 10
+        for level in group[1:]:
+            r = subprocess.run([sys.executable, str(FINGERPRINT), "compare", str(tmp_path / f"{group[0]}.json"),
+                                str(tmp_path / f"{level}.json")], capture_output=True, text=True)
+            assert r.returncode == 0, f"{group[0]} vs {level}:\n{r.stdout}"
+    if "generic" in levels and len(levels) > 1:
+        a, b = outs["generic"]["cases"], outs[levels[-1]]["cases"]
+        assert set(a) == set(b)
+        for k in a:
+            if k.startswith("net/"):
+                assert a[k] == b[k], k  # the network's kernels: the same bits in both stacks
+        est = [k for k in a if k.startswith(("E/", "F/"))]
+        agree = sum(a[k]["success"] == b[k]["success"] and a[k]["reason"] == b[k]["reason"]
+                    and abs(a[k]["num_inliers"] - b[k]["num_inliers"]) <= 0.02 * max(a[k]["num_inliers"], 1)
+                    for k in est)
+        assert agree >= 0.9 * len(est), f"{agree} of {len(est)}"
 
 
 @pytest.mark.skipif(not FINGERPRINT.is_file(), reason="needs the source tree's bench/fingerprint.py")

@@ -6,6 +6,12 @@
 #include "bindings.hpp"
 #include "nefsac/cpu/cpu.hpp"
 
+#ifndef NEFSAC_MODULE
+#define NEFSAC_MODULE _core_base
+#endif
+#define NEFSAC_STR_(x) #x
+#define NEFSAC_STR(x) NEFSAC_STR_(x)
+
 void bind_cpu(nb::module_& m) {
   m.def(
       "cpu_info",
@@ -20,6 +26,7 @@ void bind_cpu(nb::module_& m) {
         d["level"] = nefsac::cpu_level_name(c->chosen);
         d["best"] = nefsac::cpu_level_name(c->best);
         d["forced"] = c->forced;
+        d["module"] = NEFSAC_STR(NEFSAC_MODULE);
         nb::list avail, compiled;
         for (int i = 0; i < nefsac::kNumCpuLevels; ++i) {
           const auto l = nefsac::CpuLevel(i);
@@ -39,5 +46,5 @@ void bind_cpu(nb::module_& m) {
         return d;
       },
       "The CPU's instruction-set levels and the one whose kernels run (NEFSAC_CPU forces a lower one): a dict with "
-      "level, best, forced, available, compiled, vendor, brand and features.");
+      "level, best, forced, module, available, compiled, vendor, brand and features.");
 }

@@ -108,18 +108,50 @@ std::string available_list(const CpuInfo& c) {
   return s;
 }
 
+// The levels of this stack (the build of the library this file is part of; CMakeLists.txt, nefsac_stack).
+constexpr bool kStack[kNumCpuLevels] = {
+#if defined(NEFSAC_LEVEL_generic)
+    true,
+#else
+    false,
+#endif
+#if defined(NEFSAC_LEVEL_avx2)
+    true,
+#else
+    false,
+#endif
+#if defined(NEFSAC_LEVEL_avx512)
+    true,
+#else
+    false,
+#endif
+#if defined(NEFSAC_LEVEL_avx512bf16)
+    true,
+#else
+    false,
+#endif
+#if defined(NEFSAC_LEVEL_amx)
+    true,
+#else
+    false,
+#endif
+};
+
 CpuInfo detect() {
   CpuInfo c;
 #if defined(NEFSAC_X86)
   detect_x86(&c);
 #endif
   c.compiled[0] = true;
-#if defined(NEFSAC_KERNELS_X86)
-  for (int i = 1; i < kNumCpuLevels; ++i) c.compiled[i] = true;
+#if defined(NEFSAC_PACKAGE_X86)
+  for (int i = 1; i < kNumCpuLevels; ++i) c.compiled[i] = true;  // across the package's two stacks
 #endif
   for (int i = 0; i < kNumCpuLevels; ++i)
     if (c.compiled[i] && supported(c, CpuLevel(i))) c.best = CpuLevel(i);
-  c.chosen = c.best;
+  // This stack's best level (the package's other stack is loaded instead where it serves the CPU better).
+  c.chosen = CpuLevel::Generic;
+  for (int i = 0; i < kNumCpuLevels; ++i)
+    if (kStack[i] && supported(c, CpuLevel(i))) c.chosen = CpuLevel(i);
   const char* env = std::getenv("NEFSAC_CPU");
   if (env && *env) {
     CpuLevel want;
@@ -131,9 +163,14 @@ CpuInfo detect() {
       throw std::runtime_error(std::string("NEFSAC_CPU='") + env + "' asks for a level that this " +
                                (c.compiled[int(want)] ? "CPU or OS" : "build") + " lacks (available here: " +
                                available_list(c) + ")");
+    if (!kStack[int(want)])
+      throw std::runtime_error(std::string("NEFSAC_CPU='") + env +
+                               "': this build of the library has not that level (import nefsac, whose _core "
+                               "module loads the build that has it)");
     c.chosen = want;
     c.forced = true;
   }
+  if (!kStack[int(c.chosen)]) throw std::runtime_error("nefsac: this CPU cannot run this build of the library");
   return c;
 }
 }  // namespace
@@ -161,6 +198,11 @@ bool cpu_level_available(CpuLevel level) {
   const CpuInfo& c = cpu_info();
   const int i = int(level);
   return i >= 0 && i < kNumCpuLevels && c.compiled[i] && supported(c, level);
+}
+
+bool cpu_level_in_stack(CpuLevel level) {
+  const int i = int(level);
+  return i >= 0 && i < kNumCpuLevels && kStack[i] && supported(cpu_info(), level);
 }
 
 }  // namespace nefsac

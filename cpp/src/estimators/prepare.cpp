@@ -110,7 +110,17 @@ Mat3 hartley_conditioning(const double* x, int n) {
   const double mx = median_of(vx), my = median_of(vy);
   std::vector<double> dist;
   dist.reserve(vx.size());
-  for (int i = 0; i < n; i += step) dist.push_back(std::hypot(x[2 * i] - mx, x[2 * i + 1] - my));
+  bool finite = true;
+  for (int i = 0; i < n; i += step) {
+    const double dx = x[2 * i] - mx, dy = x[2 * i + 1] - my;
+    const double r = std::sqrt(dx * dx + dy * dy);
+    finite = finite && std::isfinite(r);
+    dist.push_back(r);
+  }
+  if (!finite) {  // squares beyond the double range (coordinates over ~1e154): hypot's scaling (~10x slower)
+    dist.clear();
+    for (int i = 0; i < n; i += step) dist.push_back(std::hypot(x[2 * i] - mx, x[2 * i + 1] - my));
+  }
   double d = median_of(dist);
   if (!(d > 1e-12)) {  // more than half the points coincide: the mean distance of the others
     double sum = 0;

@@ -1,4 +1,4 @@
-// The filter layer's kernel table (kernels.hpp): the levels' entry points, declared here once.
+// The filter layer's kernel table (kernels.hpp): the entry points of this stack's levels, declared here once.
 #include "kernels.hpp"
 
 #include <stdexcept>
@@ -13,9 +13,11 @@ namespace kernels {
   void prior_channel_product(const float* W, const float* in, float* out, int C, int n, int np, double* sums, \
                              float* lane_sums);                                                                \
   }
+#if defined(NEFSAC_LEVEL_generic)
 NEFSAC_DECLARE_NETWORK(generic)
 NEFSAC_DECLARE_PRIOR(generic)
-#if defined(NEFSAC_KERNELS_X86)
+#endif
+#if defined(NEFSAC_LEVEL_avx2)
 NEFSAC_DECLARE_NETWORK(avx2)
 NEFSAC_DECLARE_NETWORK(avx512)
 NEFSAC_DECLARE_NETWORK(avx512bf16)
@@ -26,15 +28,19 @@ NEFSAC_DECLARE_PRIOR(avx2)  // the prior and higher levels: the AVX2 kernels (no
 
 const FilterKernels& filter_kernels(CpuLevel level) {
   static const FilterKernels table[kNumCpuLevels] = {
+#if defined(NEFSAC_LEVEL_generic)
       {CpuLevel::Generic, false, kernels::generic::make_scorer, kernels::generic::prior_channel_product},
-#if defined(NEFSAC_KERNELS_X86)
+#else
+      {CpuLevel::Generic, false, nullptr, nullptr},  // in the base stack
+#endif
+#if defined(NEFSAC_LEVEL_avx2)
       {CpuLevel::Avx2, false, kernels::avx2::make_scorer, kernels::avx2::prior_channel_product},
       {CpuLevel::Avx512, false, kernels::avx512::make_scorer, kernels::avx2::prior_channel_product},
       {CpuLevel::Avx512Bf16, true, kernels::avx512bf16::make_scorer, kernels::avx2::prior_channel_product},
       {CpuLevel::Amx, true, kernels::amx::make_scorer, kernels::avx2::prior_channel_product},
 #endif
   };
-  if (!cpu_level_available(level))
+  if (!cpu_level_in_stack(level))
     throw std::invalid_argument(std::string("kernel level '") + cpu_level_name(level) + "' is not available here");
   return table[int(level)];
 }

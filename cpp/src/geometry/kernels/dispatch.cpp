@@ -11,23 +11,29 @@ namespace kernels {
   void sampson_sq_block(const double* F, const double* x1, const double* y1, const double* x2, const double* y2, \
                         int b, double* r2);                                                                    \
   }
+#if defined(NEFSAC_LEVEL_generic)
 NEFSAC_DECLARE_SAMPSON(generic)
-#if defined(NEFSAC_KERNELS_X86)
+#endif
+#if defined(NEFSAC_LEVEL_avx2)
 NEFSAC_DECLARE_SAMPSON(avx2)  // every higher level too: 4 doubles a vector is all the block needs
 #endif
 }  // namespace kernels
 
 const GeometryKernels& geometry_kernels(CpuLevel level) {
   static const GeometryKernels table[kNumCpuLevels] = {
+#if defined(NEFSAC_LEVEL_generic)
       {CpuLevel::Generic, kernels::generic::sampson_sq_block},
-#if defined(NEFSAC_KERNELS_X86)
+#else
+      {CpuLevel::Generic, nullptr},  // in the base stack
+#endif
+#if defined(NEFSAC_LEVEL_avx2)
       {CpuLevel::Avx2, kernels::avx2::sampson_sq_block},
       {CpuLevel::Avx512, kernels::avx2::sampson_sq_block},
       {CpuLevel::Avx512Bf16, kernels::avx2::sampson_sq_block},
       {CpuLevel::Amx, kernels::avx2::sampson_sq_block},
 #endif
   };
-  if (!cpu_level_available(level))
+  if (!cpu_level_in_stack(level))
     throw std::invalid_argument(std::string("kernel level '") + cpu_level_name(level) + "' is not available here");
   return table[int(level)];
 }
