@@ -47,4 +47,14 @@ void bind_cpu(nb::module_& m) {
       },
       "The CPU's instruction-set levels and the one whose kernels run (NEFSAC_CPU forces a lower one): a dict with "
       "level, best, forced, module, available, compiled, vendor, brand and features.");
+  m.def(
+      "_cpu_levels",
+      []() {
+        const nefsac::CpuInfo& c = nefsac::cpu_hardware();
+        nb::list out;
+        for (int i = 0; i <= int(c.best); ++i)
+          if (c.compiled[i]) out.append(nefsac::cpu_level_name(nefsac::CpuLevel(i)));
+        return out;
+      },
+      "The levels this CPU and OS support (cpuid, XCR0), lowest first, whatever NEFSAC_CPU says: for nefsac/_core.py.");
 }

@@ -137,7 +137,7 @@ constexpr bool kStack[kNumCpuLevels] = {
 #endif
 };
 
-CpuInfo detect() {
+CpuInfo detect_hardware() {
   CpuInfo c;
 #if defined(NEFSAC_X86)
   detect_x86(&c);
@@ -148,6 +148,12 @@ CpuInfo detect() {
 #endif
   for (int i = 0; i < kNumCpuLevels; ++i)
     if (c.compiled[i] && supported(c, CpuLevel(i))) c.best = CpuLevel(i);
+  c.chosen = c.best;
+  return c;
+}
+
+CpuInfo detect() {
+  CpuInfo c = detect_hardware();
   // This stack's best level (the package's other stack is loaded instead where it serves the CPU better).
   c.chosen = CpuLevel::Generic;
   for (int i = 0; i < kNumCpuLevels; ++i)
@@ -187,6 +193,11 @@ bool parse_cpu_level(const std::string& name, CpuLevel* level) {
       return true;
     }
   return false;
+}
+
+const CpuInfo& cpu_hardware() {
+  static const CpuInfo info = detect_hardware();
+  return info;
 }
 
 const CpuInfo& cpu_info() {

@@ -40,6 +40,8 @@ struct CpuInfo {
 // CPU, OS or build lacks; the message names the variable and the levels available.
 const CpuInfo& cpu_info();
 inline CpuLevel cpu_level() { return cpu_info().chosen; }
+// The CPU's and the OS's features and best level, without NEFSAC_CPU (chosen = best); never throws.
+const CpuInfo& cpu_hardware();
 // True when `level` can run here (in the package, and supported by the CPU and OS).
 bool cpu_level_available(CpuLevel level);
 // True when `level` can run here and this build of the library (its stack) has its kernels.
