@@ -230,8 +230,8 @@ void Scorer::compute_point_cache(const float* points, int n, float* C, float* tm
 }
 
 namespace {
-// g[:NV L] = max_i rows[i][:NV L] (i < m): NV independent max chains over row pointers computed once (the loop
-// before session 18 re-derived each row's address per vector: half of the pooling's instructions at F's widths).
+// g[:NV L] = max_i rows[i][:NV L] (i < m): NV independent max chains over row pointers computed once (re-deriving
+// each row's address per vector would be half of the pooling's instructions at F's widths).
 template <int NV>
 NEFSAC_INLINE void pool_rows(const float* const* rows, int m, float* g) {
   V acc[NV];

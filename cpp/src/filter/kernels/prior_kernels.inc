@@ -28,10 +28,10 @@ using std::size_t;
 // out (C x np) = W (C x C, row-major) * in (C x np), rows of `in` and `out` one channel over the points (stride
 // np, a multiple of kTile). AVX2: for each tile of 24 points (its 32 input rows, 3 KB at C = 32, stay in L1 across
 // the output channels), tiles of 4 output channels: 12 accumulators, each k three loads of 8 inputs and four
-// broadcasts of W for 12 FMAs. The 4 x 16 tile it replaced (session 23) took 12 loads for 8 FMAs (GCC folds the
-// input loads into the FMAs' operands) and streamed the whole input from L2 once per channel tile; this one is
-// 1.4x faster for the whole network (n = 1,000, interleaved: median 1,089 -> 764 us), and the inputs kept in
-// registers (below) another 1.4x for the product alone (best 40 -> 28 us a layer at n = 1,000: ~80% of the peak).
+// broadcasts of W for 12 FMAs (a 4 x 16 tile takes 12 loads for 8 FMAs, GCC folding the input loads into the
+// FMAs' operands, and streams the whole input from L2 once per channel tile; this one is 1.4x faster for the whole
+// network at n = 1,000), and the inputs kept in registers (below) another 1.4x for the product alone (~80% of the
+// peak).
 // Also adds each output channel's sum over the first n points to sums[c] (the context normalisation's mean), so
 // the normalisation reads each row twice (deviation, then the affine map and ReLU) instead of three times.
 // lane_sums: scratch of C x kLanes floats.
