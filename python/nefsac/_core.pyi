@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 def cpu_info() -> dict:
     """
-    The CPU's instruction-set levels and the one whose kernels run (NEFSAC_CPU forces a lower one): a dict with level, best, forced, available, compiled, vendor, brand and features.
+    The CPU's instruction-set levels and the one whose kernels run (NEFSAC_CPU forces a lower one): a dict with level, best, forced, module, available, compiled, vendor, brand and features.
     """
 
 def estimate_essential(x1: Annotated[NDArray[numpy.float64], dict(shape=(None, 2), order='C', device='cpu', writable=False)], x2: Annotated[NDArray[numpy.float64], dict(shape=(None, 2), order='C', device='cpu', writable=False)], K1: Annotated[NDArray[numpy.float64], dict(shape=(3, 3), order='C', device='cpu', writable=False)], K2: Annotated[NDArray[numpy.float64], dict(shape=(3, 3), order='C', device='cpu', writable=False)], quality: object | None, options: object, filter: object | None = None, prior: object | None = None) -> dict: ...
