@@ -327,11 +327,11 @@ def _bind(names, args, kwargs, fname):
 
 
 def _overload_E(args, kwargs):
+    if "focal" in kwargs or "pp" in kwargs or (args and _is_number(args[0])) or \
+            (not args and not {"cameraMatrix", "cameraMatrix1"} & set(kwargs)):
+        return "focal", _bind(_E_FOCAL, args, kwargs, "findEssentialMat")
     if "cameraMatrix1" in kwargs or "cameraMatrix2" in kwargs or (len(args) >= 2 and not _is_number(args[1])):
         return "two", _bind(_E_TWO, args, kwargs, "findEssentialMat")
-    if "focal" in kwargs or "pp" in kwargs or (args and _is_number(args[0])) or \
-            (not args and "cameraMatrix" not in kwargs):
-        return "focal", _bind(_E_FOCAL, args, kwargs, "findEssentialMat")
     return "K", _bind(_E_K, args, kwargs, "findEssentialMat")
 
 
