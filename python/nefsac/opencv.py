@@ -9,21 +9,16 @@ nefsac's (:func:`nefsac.estimate_essential` / :func:`nefsac.estimate_fundamental
 OpenCV's method constants are re-exported with OpenCV's values (``RANSAC`` = 8, ``USAC_MAGSAC`` = 38, ...) and
 mapped to nefsac options (docs/opencv.md has the table):
 
-==================================  ===========================================================================
-constant                            nefsac options
-==================================  ===========================================================================
-RANSAC, USAC_DEFAULT, USAC_PARALLEL  the defaults (MSAC score, SPRT, LO + final polish + refinement)
-USAC_ACCURATE, USAC_FM_8PTS, RHO     the defaults
-USAC_FAST                           ``local_optimization='lo'``, ``final_lo_rounds=0`` (no polish, no LM refine)
-USAC_MAGSAC                         ``score='magsac++'`` (threshold = the largest residual of an inlier)
-LMEDS / FM_LMEDS                    ``score='magsac++'`` (no least-median score in nefsac; MAGSAC++ is as
-                                    insensitive to the threshold, but the threshold is used)
-USAC_PROSAC                         ``sampler='prosac'`` with the points' order as quality (OpenCV's contract:
-                                    points sorted best first)
-FM_7POINT (F, n == 7)               the 7-point solver on the 7 points, up to 3 solutions stacked (3k, 3)
-FM_8POINT (F)                       Hartley's normalized 8-point on all points, mask all ones (no RANSAC)
-FM_7POINT with n > 7                the robust estimator (7-point minimal solver inside DEGENSAC)
-==================================  ===========================================================================
+* RANSAC, FM_RANSAC, USAC_DEFAULT, USAC_PARALLEL, USAC_ACCURATE, USAC_FM_8PTS, RHO: the defaults (MSAC score,
+  SPRT, LO-RANSAC, the final polish and LM refinement);
+* USAC_FAST: ``local_optimization='lo'``, ``final_lo_rounds=0`` (no polish, no LM refinement);
+* USAC_MAGSAC: ``score='magsac++'`` (the threshold is the largest residual an inlier may have);
+* LMEDS, FM_LMEDS: ``score='magsac++'`` (nefsac has no least-median score; MAGSAC++ is as insensitive to the
+  threshold, which is used);
+* USAC_PROSAC: ``sampler='prosac'`` with the points' order as their quality (OpenCV's contract: sorted best first);
+* FM_8POINT (F): Hartley's normalized 8-point on all points, in numpy, mask all ones (no RANSAC);
+* FM_7POINT (F) on exactly 7 points: the 7-point solver, its 1-3 solutions stacked (3k, 3); on more points the
+  robust estimator (DEGENSAC with the 7-point minimal solver).
 
 ``prob`` / ``confidence`` is nefsac's ``confidence``, ``maxIters`` its ``max_iterations`` (OpenCV's default 1000 is
 kept), ``threshold`` / ``ransacReprojThreshold`` its ``threshold`` in pixels. Any further nefsac option can be
