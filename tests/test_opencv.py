@@ -261,3 +261,25 @@ def test_estimate_relative_pose_like_poselib():
     assert set(pl_info) <= set(info)
     assert rot_err_deg(pose.R, pl_pose.R) < 0.5
     assert np.abs(np.asarray(pl_info["inliers"]) != np.asarray(info["inliers"])).sum() <= 0.1 * p.n
+
+
+def test_decompose_essential_matches_cv2():
+    p = make_pair(kind="generic", n=200, inlier_ratio=0.7, seed=14, K1=K, K2=K)
+    E, _ = cv2.findEssentialMat(p.x1, p.x2, K)
+    R1, R2, t = ncv.decomposeEssentialMat(E)
+    R1c, R2c, tc = cv2.decomposeEssentialMat(E)
+    assert t.shape == tc.shape == (3, 1)
+    assert min(np.abs(R1 - R1c).max(), np.abs(R1 - R2c).max()) < 1e-9
+    assert min(np.abs(R2 - R1c).max(), np.abs(R2 - R2c).max()) < 1e-9
+    assert min(np.abs(t - tc).max(), np.abs(t + tc).max()) < 1e-9
+
+
+def test_no_motion_is_refused_with_an_empty_mask():
+    q = make_pair(kind="generic", n=200, inlier_ratio=1.0, seed=2, K1=K, K2=K, degenerate="no_motion")
+    E, m = ncv.findEssentialMat(q.x1, q.x2, K)  # cv2 returns an arbitrary E here
+    assert E is None
+    check_mask(m, q.n)
+    assert m.sum() == 0
+    pose, info = ncv.estimate_relative_pose(q.x1, q.x2, {"model": "PINHOLE", "params": [700, 700, 320, 240]},
+                                            {"model": "PINHOLE", "params": [700, 700, 320, 240]})
+    assert info["success"] is False and info["num_inliers"] == 0
