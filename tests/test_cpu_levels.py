@@ -86,8 +86,8 @@ def _fingerprints(tmp_path, levels):
 def test_every_level_gives_identical_results(tmp_path):
     """The fixed suite (E and F, every sampler and score, with and without the filter, raw network and prior
     scores) under each level this machine has: bit-identical models, masks, counted stats and scores within a
-    stack of the library; across the two stacks the raw network scores are bit-identical too, and the estimates
-    agree (the same success and reason, inlier counts within 2%, on all but a few of the cases)."""
+    stack of the library; across the two stacks the estimates agree (the same success and reason, inlier counts
+    within 2%, on all but a few of the cases)."""
     levels = nefsac.cpu_info()["available"]
     outs = _fingerprints(tmp_path, levels)
     for stack in sorted(set(STACK[lv] for lv in levels)):
@@ -102,9 +102,6 @@ def test_every_level_gives_identical_results(tmp_path):
     if "generic" in levels and len(levels) > 1:
         a, b = outs["generic"]["cases"], outs[levels[-1]]["cases"]
         assert set(a) == set(b)
-        for k in a:
-            if k.startswith("net/"):
-                assert a[k] == b[k], k  # the network's kernels: the same bits in both stacks
         est = [k for k in a if k.startswith(("E/", "F/"))]
         agree = sum(a[k]["success"] == b[k]["success"] and a[k]["reason"] == b[k]["reason"]
                     and abs(a[k]["num_inliers"] - b[k]["num_inliers"]) <= 0.02 * max(a[k]["num_inliers"], 1)
@@ -133,7 +130,8 @@ def test_fingerprint_compare_reports_a_difference(tmp_path):
 
 
 def test_network_scores_do_not_depend_on_the_level():
-    """Raw float32 scores of a shipped model under every available level, bit for bit (both paths)."""
+    """Raw float32 scores of a shipped model under every available level, bit for bit within a stack (the levels
+    of the v3 stack: avx2, avx512, avx512bf16, amx), and close across the two."""
     levels = nefsac.cpu_info()["available"]
     code = ("import numpy as np, sys; from nefsac.filter import SampleFilter; "
             "f = SampleFilter.load('F_driving'); rng = np.random.default_rng(4); "
@@ -142,7 +140,11 @@ def test_network_scores_do_not_depend_on_the_level():
     outs = {lv: _run(code, lv) for lv in levels}
     for lv, r in outs.items():
         assert r.returncode == 0, r.stderr[-2000:]
-    ref = np.frombuffer(bytes.fromhex(outs[levels[0]].stdout), dtype=np.float32)
+    scores = {lv: np.frombuffer(bytes.fromhex(r.stdout), dtype=np.float32) for lv, r in outs.items()}
+    ref = scores[levels[0]]
     assert ref.size == 77 and np.isfinite(ref).all()
     for lv in levels[1:]:
-        assert outs[lv].stdout == outs[levels[0]].stdout, lv
+        first = next(x for x in levels if STACK[x] == STACK[lv])
+        if first != lv:
+            assert outs[lv].stdout == outs[first].stdout, lv
+        np.testing.assert_allclose(scores[lv], ref, rtol=1e-4, atol=1e-4)

@@ -175,16 +175,18 @@ def test_adaptive_filter_turns_on_when_the_budget_cannot_reach_the_confidence():
 def test_adaptive_filter_spends_max_iterations_in_time():
     # The same hard F pair: unfiltered, the run stops at max_iterations short of the confidence; the adaptive
     # filter takes over (the budget rule) but spends max_iterations as time (max_iterations unfiltered samples at
-    # their measured cost), so it costs about what the unfiltered run costs (it used to score up to 10,000
-    # batches' worth: ~9x the time). Best of three runs each against the noise of a shared machine.
+    # their counted cost), so it costs at most what the unfiltered run costs (it used to score up to 10,000
+    # batches' worth). In counted work, not the clock: a test may not depend on the CPU or its kernel level.
     p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=4)
     kw = dict(sampler="uniform", image_size1=p.image_size1, image_size2=p.image_size2)
-    runs = [nefsac.estimate_fundamental(p.x1, p.x2, filter="photo", **kw) for _ in range(3)]
-    base = [nefsac.estimate_fundamental(p.x1, p.x2, **kw) for _ in range(3)]
-    assert all(r.success and r.stats["samples_scored"] > 0 for r in runs)
-    t_filtered = min(r.stats["seconds_total"] for r in runs)
-    t_base = min(r.stats["seconds_total"] for r in base)
-    assert t_filtered < 2.5 * t_base + 2e-3, (t_filtered, t_base)
+    r = nefsac.estimate_fundamental(p.x1, p.x2, filter="photo", **kw)
+    base = nefsac.estimate_fundamental(p.x1, p.x2, **kw)
+    assert base.success and base.reason == "max_iterations"
+    assert r.success and r.stats["samples_scored"] > 0
+    assert r.stats["iterations"] <= base.stats["iterations"]
+    assert r.stats["models_evaluated"] <= base.stats["models_evaluated"]
+    assert r.stats["points_verified"] <= base.stats["points_verified"]
+    assert r.stats["samples_scored"] <= 4 * nefsac.RansacOptions().filter_batch
 
 
 def test_adaptive_filter_stays_off_when_no_batch_fits_the_budget():

@@ -7,9 +7,9 @@
 // XSAVE state in XCR0, and Linux's grant of the AMX tile state) support is picked at run time, or the one forced
 // with the environment variable NEFSAC_CPU=generic|avx2|avx512|avx512bf16|amx (read once).
 //
-// The float32 kernels of every level compute the same operations in the same order (fused multiply-adds, with the
-// generic level's through std::fma): within a stack the results do not depend on the level. The two stacks differ
-// in the last bits (the v3 stack's compiler fuses multiply-adds everywhere; docs/cpu-levels.md). bfloat16 is a
+// The float32 kernels of the v3 stack's levels compute the same operations in the same order (fused multiply-adds):
+// within a stack the results do not depend on the level. The two stacks differ in the last bits (the v3 stack's
+// compiler fuses multiply-adds everywhere, the base stack's generic kernels do not; docs/cpu-levels.md). bfloat16 is a
 // separate, opt-in precision (filter_precision='bf16').
 #pragma once
 #include <string>

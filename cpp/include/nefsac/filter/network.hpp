@@ -29,7 +29,7 @@
 // are clamped to about that value, the log-score is not).
 //
 // Kernels: one build per instruction-set level (cpp/src/filter/kernels/network_<level>.cpp), chosen at run time
-// (nefsac/cpu/cpu.hpp); their float32 results are bit-identical.
+// (nefsac/cpu/cpu.hpp); their float32 results are bit-identical within a stack of the library.
 // Precision: float32 throughout; vs a float64 forward the log-score differs by ~1e-6 * |log-score| at worst
 // (float32 rounding of the logits), i.e. the score to ~1e-5 relative.
 // Speed (one core, AVX-512, 2000 cached points): ~6.5 ms per 10,000 E samples, ~9 ms per 10,000 F samples,
@@ -102,7 +102,7 @@ class ScorerBackend {
 // instances share nothing and may run concurrently. Construction copies and re-lays out the weights (~40 KB) and
 // sizes the scratch; nothing is allocated inside score_* afterwards (set_points allocates the point cache when it
 // grows). Results for a sample do not depend on the batch it is scored in, nor on the path (cached == direct,
-// bit for bit), nor on the kernel level (nefsac/cpu/cpu.hpp) in Float32.
+// bit for bit), nor in Float32 on the kernel level within a stack of the library (nefsac/cpu/cpu.hpp).
 class NetworkScorer {
  public:
   // calls w.check(). BFloat16 where unsupported (the kernel level in use has neither AMX-BF16 nor AVX512-BF16, or

@@ -27,7 +27,7 @@ inline double sampson_sq(const Mat3& F, double x1, double y1, double x2, double 
 // Squared Sampson errors of b <= kSampsonBlock consecutive points (structure-of-arrays input): sampson_sq's
 // arithmetic, four points at a time (fused multiply-adds: the products may round differently from sampson_sq's,
 // in the last bits only), the rest one by one; the kernel of the level in use (geometry/kernels/), bit-identical
-// on every level.
+// on every level of a stack of the library.
 constexpr int kSampsonBlock = 16;
 void sampson_sq_block(const Mat3& F, const double* __restrict x1, const double* __restrict y1,
                       const double* __restrict x2, const double* __restrict y2, int b, double* __restrict r2);

@@ -4,9 +4,10 @@
 // namespace, and nothing instantiates a template shared with other files, so that no code compiled for one level
 // can be picked by the linker for another (tests/test_cpu_levels.py checks the objects' symbols).
 //
-// Float32 results are bit-identical across the levels: every output is the same sequence of fused multiply-adds
-// (the generic level's through __builtin_fmaf), max-pools are exact, and the only reduction across a vector's
-// lanes (the head's output layer) is one sequential chain over the true width.
+// Float32 results are bit-identical across the levels of the v3 stack (avx2, avx512, avx512bf16, amx): every
+// output is the same sequence of fused multiply-adds, max-pools are exact and add the bias first on every path,
+// and the only reduction across a vector's lanes (the head's output layer) is one sequential chain over the true
+// width. The generic level (the base stack) multiplies and adds unfused: the last bits differ from those.
 #ifndef NEFSAC_KNS
 #error "define NEFSAC_KNS before including network_kernels.inc"
 #endif
@@ -38,6 +39,15 @@
 namespace nefsac {
 namespace kernels {
 namespace NEFSAC_KNS {
+
+// A scalar multiply-add: fused on the levels with an FMA unit (all of the v3 stack's), plain in the generic level.
+inline float fmadd(float a, float b, float c) {
+#if defined(__FMA__)
+  return __builtin_fmaf(a, b, c);
+#else
+  return a * b + c;
+#endif
+}
 
 #if defined(NEFSAC_HAVE_BF16)
 constexpr bool kBf16Compiled = true;
@@ -425,7 +435,7 @@ void Scorer::score_chunk(const int32_t* idx, int S, const float* C, float* log_s
       // One sequential chain over the true width: the same rounding on every vector length (a lane-wise sum and
       // its horizontal reduction would depend on it).
       float acc = u[0] * wj[0];
-      for (int k = 1; k < wh_; ++k) acc = __builtin_fmaf(u[k], wj[k], acc);
+      for (int k = 1; k < wh_; ++k) acc = fmadd(u[k], wj[k], acc);
       Lg[j * Sp + s] = acc + bfb_.data()[j];
     }
   }

@@ -55,15 +55,17 @@ NEFSAC_INLINE V vscale2(V p, V n) {  // p * 2^n for integral n in [-126, 127]
   return _mm256_mul_ps(p, _mm256_castsi256_ps(e));
 }
 #else
-// Portable fallback: plain loops, the multiply-adds fused (std::fma) as on the vector levels, so that the results
-// are bit-identical to theirs (at the cost of speed where the CPU has no FMA unit).
+// Portable fallback (the base stack's generic level): plain loops that the compiler vectorises with what the
+// baseline has, a multiply and an add where the vector levels fuse them (a fused std::fma would be a library call
+// per element without an FMA unit, ~20x slower): its scores differ from theirs in the last bits, as everything
+// else in the base stack does from the v3 stack.
 constexpr int L = 8, CBMAX = 1, RMAX = 4;
 struct V { float v[L]; };
 NEFSAC_INLINE V vload(const float* p) { V r; for (int i = 0; i < L; ++i) r.v[i] = p[i]; return r; }
 NEFSAC_INLINE void vstore(float* p, V a) { for (int i = 0; i < L; ++i) p[i] = a.v[i]; }
 NEFSAC_INLINE V vset1(float x) { V r; for (int i = 0; i < L; ++i) r.v[i] = x; return r; }
 NEFSAC_INLINE V vzero() { return vset1(0.f); }
-NEFSAC_INLINE V vfma(V a, V b, V c) { V r; for (int i = 0; i < L; ++i) r.v[i] = __builtin_fmaf(a.v[i], b.v[i], c.v[i]); return r; }
+NEFSAC_INLINE V vfma(V a, V b, V c) { V r; for (int i = 0; i < L; ++i) r.v[i] = a.v[i] * b.v[i] + c.v[i]; return r; }
 NEFSAC_INLINE V vadd(V a, V b) { V r; for (int i = 0; i < L; ++i) r.v[i] = a.v[i] + b.v[i]; return r; }
 NEFSAC_INLINE V vmul(V a, V b) { V r; for (int i = 0; i < L; ++i) r.v[i] = a.v[i] * b.v[i]; return r; }
 NEFSAC_INLINE V vmax(V a, V b) { V r; for (int i = 0; i < L; ++i) r.v[i] = a.v[i] > b.v[i] ? a.v[i] : b.v[i]; return r; }

@@ -1,6 +1,6 @@
 // The correspondence prior's channel products (see nefsac/filter/prior.hpp), compiled once per instruction-set
 // level (cpp/src/filter/kernels/network_<level>.cpp includes this file in the level's namespace, NEFSAC_KNS).
-// Every level computes the same fused multiply-adds and sums in the same order: the logits are bit-identical.
+// The v3 stack's levels all run the AVX2 kernel (bit-identical logits); the generic level the portable loop below.
 #ifndef NEFSAC_KNS
 #error "define NEFSAC_KNS before including prior_kernels.inc"
 #endif
@@ -82,48 +82,6 @@ void prior_channel_product(const float* W, const float* in, float* out, int C, i
         for (int q = 0; q < 4; ++q) {
           float t = 0.0f;
           for (int l = 0; l < valid; ++l) t += part[q][l];
-          sums[c + q] += double(t);
-        }
-      }
-    }
-  }
-  for (int c = 0; c < C4; ++c) {
-    double t = 0.0;
-    for (int l = 0; l < kLanes; ++l) t += double(lane_sums[size_t(c) * kLanes + l]);
-    sums[c] += t;
-  }
-  c0 = C4;
-#else
-  // The same products, sums and rounding as the AVX2 path above, lane by lane (fused multiply-adds through
-  // __builtin_fmaf), so that every level gives the same logits.
-  const int C4 = C / 4 * 4;
-  float acc[4][kTile];
-  std::fill(lane_sums, lane_sums + size_t(C4) * kLanes, 0.0f);
-  for (int j = 0; j < np; j += kTile) {
-    const int valid = std::min(kTile, n - j);
-    for (int c = 0; c < C4; c += 4) {
-      const float* w0 = W + size_t(c) * C;
-      for (int q = 0; q < 4; ++q)
-        for (int l = 0; l < kTile; ++l) acc[q][l] = 0.0f;
-      const float* x = in + j;
-      for (int k = 0; k < C; ++k, x += np)
-        for (int q = 0; q < 4; ++q) {
-          const float w = w0[size_t(q) * C + k];
-          for (int l = 0; l < kTile; ++l) acc[q][l] = __builtin_fmaf(w, x[l], acc[q][l]);
-        }
-      for (int q = 0; q < 4; ++q) {
-        float* o = out + size_t(c + q) * np + j;
-        for (int l = 0; l < kTile; ++l) o[l] = acc[q][l];
-      }
-      if (valid == kTile) {
-        for (int q = 0; q < 4; ++q) {
-          float* sv = lane_sums + size_t(c + q) * kLanes;
-          for (int l = 0; l < kLanes; ++l) sv[l] = sv[l] + ((acc[q][l] + acc[q][l + 8]) + acc[q][l + 16]);
-        }
-      } else {
-        for (int q = 0; q < 4; ++q) {
-          float t = 0.0f;
-          for (int l = 0; l < valid; ++l) t += acc[q][l];
           sums[c + q] += double(t);
         }
       }

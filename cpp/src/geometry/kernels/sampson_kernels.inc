@@ -1,7 +1,7 @@
 // Squared Sampson errors of a block of points (see sampson_sq_block in nefsac/geometry/epipolar.hpp), compiled
-// once per instruction-set level (cpp/src/geometry/kernels/sampson_<level>.cpp defines NEFSAC_KNS). Four points
-// at a time with the same fused multiply-adds on every level (AVX2 intrinsics, or __builtin_fma lane by lane), the
-// rest one by one with sampson_sq's unfused arithmetic: the errors are bit-identical across levels.
+// once per instruction-set level (cpp/src/geometry/kernels/sampson_<level>.cpp defines NEFSAC_KNS). With AVX2
+// (every level of the v3 stack: bit-identical errors there) four points at a time with fused multiply-adds, the
+// rest one by one with sampson_sq's arithmetic; the generic level all points one by one.
 #ifndef NEFSAC_KNS
 #error "define NEFSAC_KNS before including sampson_kernels.inc"
 #endif
@@ -39,20 +39,6 @@ void sampson_sq_block(const double* F, const double* __restrict x1, const double
     const __m256d alt = _mm256_blendv_pd(big, zero, _mm256_cmp_pd(num, zero, _CMP_EQ_OQ));
     _mm256_storeu_pd(r2 + i, _mm256_blendv_pd(alt, q, _mm256_cmp_pd(den, zero, _CMP_GT_OQ)));
   }
-#else
-  for (; i + 4 <= b; i += 4)  // the AVX2 path's operations, one lane at a time
-    for (int k = i; k < i + 4; ++k) {
-      const double a1 = x1[k], b1 = y1[k], a2 = x2[k], b2 = y2[k];
-      const double l0 = __builtin_fma(F01, b1, __builtin_fma(F00, a1, F02));
-      const double l1 = __builtin_fma(F11, b1, __builtin_fma(F10, a1, F12));
-      const double l2 = __builtin_fma(F21, b1, __builtin_fma(F20, a1, F22));
-      const double m0 = __builtin_fma(F10, b2, __builtin_fma(F00, a2, F20));
-      const double m1 = __builtin_fma(F11, b2, __builtin_fma(F01, a2, F21));
-      const double num = __builtin_fma(a2, l0, __builtin_fma(b2, l1, l2));
-      const double den = __builtin_fma(l0, l0, __builtin_fma(l1, l1, __builtin_fma(m0, m0, m1 * m1)));
-      const double q = (num * num) / den;
-      r2[k] = den > 0.0 ? q : (num == 0.0 ? 0.0 : 1e300);
-    }
 #endif
   for (; i < b; ++i) {  // sampson_sq
     const double X1 = x1[i], Y1 = y1[i], X2 = x2[i], Y2 = y2[i];
