@@ -35,6 +35,9 @@
 #pragma GCC diagnostic ignored "-Wuninitialized"
 #include <immintrin.h>
 #endif
+#if defined(__SSE4_1__) && !defined(__AVX2__)
+#include <smmintrin.h>
+#endif
 
 namespace nefsac {
 namespace kernels {

@@ -54,11 +54,37 @@ NEFSAC_INLINE V vscale2(V p, V n) {  // p * 2^n for integral n in [-126, 127]
   const __m256i e = _mm256_slli_epi32(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)), 23);
   return _mm256_mul_ps(p, _mm256_castsi256_ps(e));
 }
+#elif defined(__SSE4_1__)
+// The base stack's generic level on x86-64 (x86-64-v2: SSE4.2): 4 lanes, a multiply and an add where the vector
+// levels fuse them (a fused std::fma is a library call per element without an FMA unit: ~20x slower). Its scores
+// differ from theirs in the last bits, as everything else in the base stack does from the v3 stack.
+constexpr int L = 4, CBMAX = 2, RMAX = 4;  // 8 accumulators + 2 weights + broadcast (16 xmm)
+using V = __m128;
+NEFSAC_INLINE V vload(const float* p) { return _mm_loadu_ps(p); }
+NEFSAC_INLINE void vstore(float* p, V v) { _mm_storeu_ps(p, v); }
+NEFSAC_INLINE V vset1(float x) { return _mm_set1_ps(x); }
+NEFSAC_INLINE V vzero() { return _mm_setzero_ps(); }
+NEFSAC_INLINE V vfma(V a, V b, V c) { return _mm_add_ps(_mm_mul_ps(a, b), c); }
+NEFSAC_INLINE V vadd(V a, V b) { return _mm_add_ps(a, b); }
+NEFSAC_INLINE V vmul(V a, V b) { return _mm_mul_ps(a, b); }
+NEFSAC_INLINE V vmax(V a, V b) { return _mm_max_ps(a, b); }
+NEFSAC_INLINE float vsum(V a) {
+  __m128 s = _mm_add_ps(a, _mm_movehl_ps(a, a));
+  s = _mm_add_ss(s, _mm_movehdup_ps(s));
+  return _mm_cvtss_f32(s);
+}
+NEFSAC_INLINE V vmin(V a, V b) { return _mm_min_ps(a, b); }
+NEFSAC_INLINE V vdiv(V a, V b) { return _mm_div_ps(a, b); }
+NEFSAC_INLINE V vabs(V a) { return _mm_andnot_ps(_mm_set1_ps(-0.f), a); }
+NEFSAC_INLINE V vsel_ge0(V z, V a, V b) { return _mm_blendv_ps(b, a, _mm_cmpge_ps(z, vzero())); }
+NEFSAC_INLINE V vround(V a) { return _mm_round_ps(a, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
+NEFSAC_INLINE V vscale2(V p, V n) {  // p * 2^n for integral n in [-126, 127]
+  const __m128i e = _mm_slli_epi32(_mm_add_epi32(_mm_cvtps_epi32(n), _mm_set1_epi32(127)), 23);
+  return _mm_mul_ps(p, _mm_castsi128_ps(e));
+}
 #else
-// Portable fallback (the base stack's generic level): plain loops that the compiler vectorises with what the
-// baseline has, a multiply and an add where the vector levels fuse them (a fused std::fma would be a library call
-// per element without an FMA unit, ~20x slower): its scores differ from theirs in the last bits, as everything
-// else in the base stack does from the v3 stack.
+// Portable fallback (the base stack's generic level elsewhere than x86): plain loops that the compiler vectorises
+// with what the baseline has, a multiply and an add where the vector levels fuse them.
 constexpr int L = 8, CBMAX = 1, RMAX = 4;
 struct V { float v[L]; };
 NEFSAC_INLINE V vload(const float* p) { V r; for (int i = 0; i < L; ++i) r.v[i] = p[i]; return r; }
