@@ -30,6 +30,9 @@ namespace {
 // size (deterministic; the medians of a conditioning need not be exact, and the cost stays O(kRobustSample) at
 // 10^6 points).
 constexpr int kRobustSample = 4096;
+// The conditioning's medians: at most this many strided points (a median of 256 is within a few percent of the
+// full one, and F's conditioning of 1,000 points then costs ~5 us instead of ~15).
+constexpr int kConditioningSample = 256;
 
 double median_of(std::vector<double>& v) {
   if (v.empty()) return 0.0;
@@ -100,9 +103,9 @@ bool input_degenerate(const Correspondences& d, double tol_px, const uint8_t* ma
 Mat3 hartley_conditioning(const double* x, int n) {
   // Hartley's conditioning with robust statistics: the centre is the coordinate-wise median and the scale puts
   // the median distance from it at sqrt 2 (with the mean and the mean distance, one far-away point, at 1e10 or
-  // 1e155 px, would squeeze every other point into a speck). Medians of up to kRobustSample strided points.
+  // 1e155 px, would squeeze every other point into a speck). Medians of up to kConditioningSample strided points.
   if (n <= 0) return Mat3::Identity();
-  const int step = std::max(1, n / kRobustSample);
+  const int step = std::max(1, (n + kConditioningSample - 1) / kConditioningSample);
   std::vector<double> vx, vy;
   vx.reserve(size_t(n / step + 1));
   vy.reserve(size_t(n / step + 1));

@@ -1,7 +1,6 @@
 // Epipolar geometry helpers (see nefsac/geometry/epipolar.hpp for the conventions).
 #include "nefsac/geometry/epipolar.hpp"
 
-#include "kernels/kernels.hpp"
 
 #include <cmath>
 
@@ -160,11 +159,5 @@ bool all_in_front(const Pose& pose, const Vec3* x1, const Vec3* x2, int n) {
   return true;
 }
 
-void sampson_sq_block(const Mat3& F, const double* __restrict x1, const double* __restrict y1,
-                      const double* __restrict x2, const double* __restrict y2, int b, double* __restrict r2) {
-  geometry_kernels().sampson_sq_block(F.data(), x1, y1, x2, y2, b, r2);
-}
-
-SampsonBlockKernel sampson_block_kernel() { return geometry_kernels().sampson_sq_block; }
 
 }  // namespace nefsac

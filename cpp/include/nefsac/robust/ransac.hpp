@@ -650,10 +650,9 @@ class Ransac {
     int* __restrict chk_idx = chk_idx_.data();  // (locals: GCC re-read the vectors' pointers at every store)
     double* __restrict chk_r2 = chk_r2_.data();
     double r2b[kSampsonBlock];
-    const SampsonBlockKernel sampson = sampson_block_kernel();
     for (int i0 = 0; i0 < n; i0 += kSampsonBlock) {
       const int b = std::min(kSampsonBlock, n - i0);
-      sampson(F.data(), x1 + i0, y1 + i0, x2 + i0, y2 + i0, b, r2b);
+      sampson_sq_block(F, x1 + i0, y1 + i0, x2 + i0, y2 + i0, b, r2b);
       if (msac && (!use_sprt || llr + b * up <= la)) {
         double bc;
         int nin;
@@ -709,10 +708,9 @@ class Ransac {
     const Mat3 F = d_.to_pixels(M);
     int k = 0;
     double r2b[kSampsonBlock];
-    const SampsonBlockKernel sampson = sampson_block_kernel();
     for (int i0 = 0; i0 < d_.n; i0 += kSampsonBlock) {
       const int b = std::min(kSampsonBlock, d_.n - i0);
-      sampson(F.data(), d_.x1.data() + i0, d_.y1.data() + i0, d_.x2.data() + i0, d_.y2.data() + i0, b, r2b);
+      sampson_sq_block(F, d_.x1.data() + i0, d_.y1.data() + i0, d_.x2.data() + i0, d_.y2.data() + i0, b, r2b);
       for (int j = 0; j < b; ++j) {
         const double r2 = r2b[j];
         if (!(r2 < thr2)) continue;
@@ -753,10 +751,9 @@ class Ransac {
     const double thr2 = scorer_.threshold_sq();
     double r2b[kSampsonBlock];
     int k = 0;
-    const SampsonBlockKernel sampson = sampson_block_kernel();
     for (int i0 = 0; i0 < d_.n; i0 += kSampsonBlock) {
       const int b = std::min(kSampsonBlock, d_.n - i0);
-      sampson(F.data(), d_.x1.data() + i0, d_.y1.data() + i0, d_.x2.data() + i0, d_.y2.data() + i0, b, r2b);
+      sampson_sq_block(F, d_.x1.data() + i0, d_.y1.data() + i0, d_.x2.data() + i0, d_.y2.data() + i0, b, r2b);
       for (int j = 0; j < b; ++j)
         if (r2b[j] < thr2) w_buf_[size_t(k++)] = r2b[j];
     }
