@@ -10,4 +10,5 @@ NB_MODULE(NEFSAC_MODULE, m) {
   bind_estimators(m);
   bind_filter(m);
   bind_labels(m);
+  bind_pose(m);
 }
