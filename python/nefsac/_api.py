@@ -57,6 +57,12 @@ def _points(name: str, x: Any) -> np.ndarray:
     return a
 
 
+def _owned(a: np.ndarray, x: Any) -> np.ndarray:
+    """The validated points ``a`` of the argument ``x``, as an array of the result's own: ``a`` itself when the
+    validation made it (a conversion), else a copy (the caller's array, or a view of one, may change later)."""
+    return a if (a is not x and a.base is None) else a.copy()
+
+
 def _all_finite(a: np.ndarray) -> bool:
     # Up to a few thousand points the element-wise test is cheapest (600 points: 2.5 us, where the errstate
     # context of the sum below costs 2 us alone). Beyond, a finite sum proves every element finite (NaN and inf
@@ -312,7 +318,7 @@ def estimate_fundamental(x1: Any, x2: Any, options: Optional[RansacOptions] = No
     s2 = _image_size("image_size2", image_size2)
     native, flt, pri = _resolve(options, overrides, "F")
     return _fundamental_from_native(_core.estimate_fundamental(a, b, q, native, s1[0], s1[1], s2[0], s2[1], flt,
-                                                                pri))
+                                                                pri), _owned(a, x1), _owned(b, x2))
 
 
 def _threads(threads: Optional[int]) -> int:
@@ -354,7 +360,7 @@ def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], options: Optional
     Args:
         pairs: iterable of ``(x1, x2)``, ``(x1, x2, quality)`` or ``(x1, x2, quality, image_size1, image_size2)``.
     """
-    prepared = []
+    prepared, points = [], []
     for i, p in enumerate(_pairs_list(pairs)):
         if len(p) not in (2, 3, 5):
             raise ValueError(f"pairs[{i}] must be (x1, x2[, quality[, image_size1, image_size2]])")
@@ -366,6 +372,7 @@ def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], options: Optional
         except ValueError as e:
             raise ValueError(f"pairs[{i}]: {e}") from None
         prepared.append((a, b, q, s1[0], s1[1], s2[0], s2[1]))
+        points.append((_owned(a, p[0]), _owned(b, p[1])))
     native, flt, pri = _resolve(options, overrides, "F")
     out = _core.estimate_fundamental_batch(prepared, native, _threads(threads), flt, pri)
-    return [_fundamental_from_native(d) for d in out]
+    return [_fundamental_from_native(d, *kept) for d, kept in zip(out, points)]

@@ -2,9 +2,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Dict, Optional
+from typing import TYPE_CHECKING, Any, Dict, Optional
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .pose import RelativePose
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,9 @@ class FundamentalResult:
         inliers: (n,) bool, Sampson error under the threshold and the oriented epipolar constraint
             ((e' x x2) . (F x1) of the sign most inliers share; Chum, Werner, Matas 2004), scored so too.
         num_inliers, success, reason, stats: as in :class:`EssentialResult`.
+
+    The result keeps the correspondences it was estimated from (the validated float64 arrays, not shown in its
+    repr nor compared), so that :meth:`relative_pose` needs only the intrinsics.
     """
 
     F: np.ndarray
@@ -67,9 +73,54 @@ class FundamentalResult:
     reason: str
     cost: float
     stats: Dict[str, Any]
+    _x1: Optional[np.ndarray] = field(default=None, repr=False, compare=False)
+    _x2: Optional[np.ndarray] = field(default=None, repr=False, compare=False)
 
     def __repr__(self) -> str:
         return _repr(self)
+
+    def relative_pose(self, K1: Any, K2: Any, x1: Any = None, x2: Any = None) -> "RelativePose":
+        """The relative pose of the cameras from F and their intrinsics, by nefsac's native cheirality test.
+
+        E = K2^T F K1; its four decompositions are tested on the inliers, normalized by K1 and K2, and the pose
+        with the most inliers triangulated in front of both cameras is kept (no OpenCV). The conventions are
+        :class:`EssentialResult`'s: x2 = R x1 + t, ``t`` of unit norm.
+
+        Args:
+            K1, K2: (3, 3) intrinsics of the two cameras, in pixels (last row [0, 0, 1]; a transposed K is refused).
+            x1, x2: the (n, 2) pixel correspondences; by default those the result was estimated from (give them
+                when the result was built by hand, or to use other coordinates of the same n points).
+
+        Returns:
+            :class:`nefsac.pose.RelativePose`, a named tuple ``(R, t, num_in_front, in_front)``: R (3, 3), t (3,),
+            the number of inliers in front of both cameras and the (n,) bool mask of them (a subset of
+            ``inliers``). ``R, t, *_ = result.relative_pose(K1, K2)`` unpacks the pose.
+
+        Raises:
+            ValueError: the estimate failed (``success`` False: no model to decompose), no inlier is in front of
+                both cameras under any decomposition (wrong intrinsics?), or bad K or points (naming them).
+        """
+        from .pose import pose_from_fundamental  # noqa: PLC0415
+        if not self.success:
+            raise ValueError(f"relative_pose: the estimate failed (reason={self.reason!r}), there is no F to "
+                             f"decompose; check result.success first")
+        if (x1 is None) != (x2 is None):
+            raise ValueError("relative_pose: give both x1 and x2, or neither (the estimate's own points)")
+        if x1 is None:
+            if self._x1 is None or self._x2 is None:
+                raise ValueError("relative_pose: this result does not hold its correspondences; pass x1 and x2 "
+                                 "(the pixel points it was estimated from)")
+            x1, x2 = self._x1, self._x2
+        n = self.inliers.shape[0]
+        for name, x in (("x1", x1), ("x2", x2)):
+            if np.shape(x)[:1] != (n,):
+                raise ValueError(f"relative_pose: {name} must hold the estimate's {n} correspondences (one per "
+                                 f"entry of inliers), got shape {np.shape(x)}")
+        pose = pose_from_fundamental(self.F, x1, x2, K1, K2, mask=self.inliers)
+        if pose.num_in_front == 0:
+            raise ValueError("relative_pose: no decomposition of E = K2^T F K1 puts any inlier in front of both "
+                             "cameras (are K1 and K2 the cameras of x1 and x2?)")
+        return pose
 
 
 def _repr(r) -> str:
@@ -85,7 +136,9 @@ def _essential_from_native(d: Dict[str, Any]) -> EssentialResult:
                            cost=float(d["cost"]), stats=dict(d["stats"]))
 
 
-def _fundamental_from_native(d: Dict[str, Any]) -> FundamentalResult:
+def _fundamental_from_native(d: Dict[str, Any], x1: Optional[np.ndarray] = None,
+                             x2: Optional[np.ndarray] = None) -> FundamentalResult:
+    """The result of the core's dict; x1, x2 the validated points it was estimated from (kept for relative_pose)."""
     return FundamentalResult(F=d["model"], inliers=d["inliers"], num_inliers=int(d["num_inliers"]),
                              success=bool(d["success"]), reason=str(d["reason"]), cost=float(d["cost"]),
-                             stats=dict(d["stats"]))
+                             stats=dict(d["stats"]), _x1=x1, _x2=x2)
