@@ -2,6 +2,7 @@
 // the one with the most points triangulated in front of both cameras kept. The Python API's pose from F
 // (FundamentalResult.relative_pose) goes through it. Inputs are checked here, with ValueErrors naming the argument.
 #include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
 
 #include <cmath>
 #include <cstring>
@@ -27,9 +28,10 @@ Array as_real_array(const char* name, nb::handle h, const char* what) {
   } catch (const nb::python_error&) {
     throw nb::value_error((expected + " (not convertible to an array)").c_str());
   }
-  const std::string kind = nb::cast<std::string>(a.attr("dtype").attr("kind"));
+  nb::object dtype = a.attr("dtype");
+  const std::string kind = nb::str(dtype.attr("kind")).c_str();
   if (kind != "f" && kind != "i" && kind != "u")
-    throw nb::value_error((expected + ", got dtype " + nb::cast<std::string>(nb::str(a.attr("dtype")))).c_str());
+    throw nb::value_error((expected + ", got dtype " + nb::str(dtype).c_str()).c_str());
   a = np.attr("ascontiguousarray")(a, nb::arg("dtype") = "float64");
   return nb::cast<Array>(a);
 }
@@ -116,7 +118,7 @@ void bind_pose(nb::module_& m) {
         return nb::make_tuple(array_out(R.data(), {3, 3}), array_out(pose.t.data(), {3}), count,
                               nb::cast(nb::ndarray<nb::numpy, bool>(mask, 1, shape, owner)));
       },
-      nb::arg("E"), nb::arg("x1"), nb::arg("x2"),
+      nb::arg("E").none(), nb::arg("x1").none(), nb::arg("x2").none(),
       "Relative pose from an essential matrix by the cheirality test, natively (no OpenCV).\n\n"
       "Decomposes E (x2^T E x1 = 0, E = [t]_x R) into its four (R, t) candidates and keeps the one with the\n"
       "most correspondences triangulated (midpoint method) in front of both cameras.\n\n"

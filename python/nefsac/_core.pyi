@@ -26,3 +26,27 @@ def bfloat16_supported() -> bool:
     """
     True when the native network can run its bf16 (AMX) path on this machine.
     """
+
+def pose_from_essential(E: object | None, x1: object | None, x2: object | None) -> tuple:
+    """
+    Relative pose from an essential matrix by the cheirality test, natively (no OpenCV).
+
+    Decomposes E (x2^T E x1 = 0, E = [t]_x R) into its four (R, t) candidates and keeps the one with the
+    most correspondences triangulated (midpoint method) in front of both cameras.
+
+    Args:
+        E: (3, 3) essential matrix (any scale; projected onto the essential manifold by its SVD).
+        x1, x2: (n, 2) normalized camera coordinates (K^-1 applied, not pixels), n >= 1; cv2's (n, 1, 2)
+            layout is accepted.
+
+    Returns:
+        (R, t, num_in_front, in_front): R (3, 3) and t (3,) with x2 = R x1 + t and |t| = 1; num_in_front
+        the number of points in front of both cameras under (R, t); in_front the (n,) bool mask of those
+        points. When no candidate puts any point in front (or E is degenerate), num_in_front is 0, R the
+        identity, t zero and the mask all False.
+
+    Raises:
+        ValueError: a shape, dtype, length or non-finite value, naming the argument.
+
+    Releases the GIL while it computes.
+    """
