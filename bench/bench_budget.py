@@ -81,8 +81,11 @@ def run_ours(problem, cfg, p, threshold, budget, flt):
                                         **cfg)
         dt = time.process_time() - t0
         R = t = None
-        if r.success:
-            R, t, _ = peers.pose_from_fundamental(r.F, p.x1, p.x2, p.K1, p.K2, r.inliers)
+        if r.success:  # nefsac's own pose from F: the native cheirality test, not OpenCV's
+            try:
+                R, t, *_ = r.relative_pose(p.K1, p.K2)
+            except ValueError:  # no inlier in front of both cameras: a failed pose
+                R = t = None
     return R, t, dt, r.stats["models_evaluated"]
 
 

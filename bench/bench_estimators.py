@@ -83,8 +83,11 @@ def run_nefsac(problem: str, cfg: dict, p: common.Problem, threshold: float, see
                                         threshold=threshold, **cfg)
         dt = time.process_time() - t0
         R = t = None  # timed: the F estimation alone, as for the peers
-        if r.success:
-            R, t, _ = peers.pose_from_fundamental(r.F, p.x1, p.x2, p.K1, p.K2, r.inliers)
+        if r.success:  # nefsac's own pose from F: the native cheirality test, not OpenCV's
+            try:
+                R, t, *_ = r.relative_pose(p.K1, p.K2)
+            except ValueError:  # no inlier in front of both cameras: a failed pose
+                R = t = None
     return R, t, dt, r.stats["models_evaluated"]
 
 

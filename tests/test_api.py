@@ -6,7 +6,6 @@ import pytest
 
 import nefsac
 from nefsac import synthetic
-from nefsac.eval import peers
 from nefsac.eval.metrics import rotation_error_deg, translation_error_deg
 
 
@@ -414,7 +413,7 @@ def test_refinement_runs_at_the_inliers_noise():
             inl = r.inliers.astype(bool)
             assert inl.sum() == r.num_inliers and np.all(d[inl] < 2.0)
             assert np.mean(d[~inl] < 2.0) < 0.01  # all but the orientation check's rejects lie beyond 2 px
-            R, t, _ = peers.pose_from_fundamental(r.F, p.x1, p.x2, p.K1, p.K2, r.inliers)
+            R, t, *_ = r.relative_pose(p.K1, p.K2)
             err[k].append(max(rotation_error_deg(R, p.R), translation_error_deg(t, p.t)))
         assert len(its) == 1
     off, on = np.mean(err[0.0]), np.mean(err[2.5])

@@ -9,7 +9,6 @@ import pytest
 
 import nefsac
 from nefsac import synthetic
-from nefsac.eval import peers
 from nefsac.filter import normalize_correspondences
 from nefsac.prior import CorrespondencePrior, _shapes, load_prior_arrays, reference_logits, save_prior
 
@@ -145,7 +144,7 @@ def test_prior_ends_hard_f_runs_sooner_at_the_same_accuracy():
             r = nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2,
                                             sampler="uniform", filter="photo", filter_prior=on)
             assert r.success
-            R, t, _ = peers.pose_from_fundamental(r.F, p.x1, p.x2, p.K1, p.K2, r.inliers)
+            R, t, *_ = r.relative_pose(p.K1, p.K2)
             scored[on].append(r.stats["samples_scored"])
             errs[on].append(max(rotation_error_deg(R, p.R), translation_error_deg(t, p.t)))
     assert np.median(scored[True]) < 0.5 * np.median(scored[False]), (np.median(scored[True]), np.median(scored[False]))
@@ -164,7 +163,7 @@ def test_a_random_prior_still_finds_the_model(tmp_path):
             r = nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2,
                                             sampler="uniform", filter=flt, filter_prior=rnd)
             assert r.success
-            R, _, _ = peers.pose_from_fundamental(r.F, p.x1, p.x2, p.K1, p.K2, r.inliers)
+            R, *_ = r.relative_pose(p.K1, p.K2)
             assert rotation_error_deg(R, p.R) < 2.0, (kind, seed)
 
 

@@ -784,9 +784,8 @@ def _run_method(m: Method, rec, problem: str, threshold: float) -> Dict[str, Any
             else:
                 r = nefsac.estimate_fundamental(rec.x1, rec.x2, options=opts, quality=rec.quality,
                                                 image_size1=rec.image_size1, image_size2=rec.image_size2)
-                if r.success:
-                    from .eval.peers import pose_from_fundamental  # noqa: PLC0415
-                    R, t, _ = pose_from_fundamental(r.F, rec.x1, rec.x2, rec.K1, rec.K2, r.inliers)
+                if r.success:  # nefsac's own pose from F (native cheirality, no OpenCV)
+                    R, t, *_ = r.relative_pose(rec.K1, rec.K2)
             seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
             models = int(r.stats.get("models_evaluated", 0))
             iterations = int(r.stats.get("iterations", 0))
@@ -1144,9 +1143,11 @@ def cmd_pose(args) -> int:
     if r.success:
         if problem == "E":
             R, t = r.R, r.t
-        elif K1 is not None:
-            from .eval.peers import pose_from_fundamental  # noqa: PLC0415
-            R, t, _ = pose_from_fundamental(r.F, x1, x2, K1, K2, r.inliers)
+        elif K1 is not None:  # nefsac's own pose from F (native cheirality, no OpenCV)
+            try:
+                R, t, *_ = r.relative_pose(K1, K2)
+            except ValueError as e:  # e.g. no inlier in front of both cameras: F is reported, no pose
+                sys.stderr.write(f"nefsac pose: warning: no pose from F: {e}\n")
     shown = None
     if args.show and r.success:
         shown = _draw_matches(str(img1), str(img2), m.x1, m.x2, r.inliers, args.show, args.max_draw,

@@ -12,7 +12,10 @@ used to derive a pose), a threshold in pixels, and returns a :class:`PeerResult`
 
 Threshold semantics are the peers' own (OpenCV: point-to-epipolar-line distance; PoseLib and pycolmap:
 Sampson-type error; MAGSAC++: maximum noise sigma); the same pixel value is passed to all.  For E, OpenCV gets
-pixels and K (its own normalisation); PoseLib, pycolmap and pymagsac get cameras from K.  Pose from F: E = K2^T F K1, then cv2.recoverPose on normalised points.
+pixels and K (its own normalisation); PoseLib, pycolmap and pymagsac get cameras from K.  Pose from the peers' F:
+E = K2^T F K1, then cv2.recoverPose on normalised points (:func:`pose_from_fundamental`). nefsac's own F results
+get theirs from nefsac's native cheirality test instead (:meth:`nefsac.FundamentalResult.relative_pose`), with no
+peer library involved.
 Everything runs single-threaded where the peer allows it (cv2.setNumThreads(1); pycolmap num_threads=1).
 """
 from __future__ import annotations
@@ -104,6 +107,8 @@ def pose_from_essential(E, x1n, x2n, mask=None):
 
 
 def pose_from_fundamental(F, x1, x2, K1, K2, mask=None):
+    """(R, t, cheirality mask) of a peer's F via OpenCV (:func:`pose_from_essential`); for nefsac's own results use
+    ``FundamentalResult.relative_pose(K1, K2)`` (native, no OpenCV)."""
     E = np.asarray(K2, float).T @ np.asarray(F, float) @ np.asarray(K1, float)
     return pose_from_essential(E, _normalize(x1, K1), _normalize(x2, K2), mask)
 
