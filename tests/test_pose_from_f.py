@@ -141,8 +141,9 @@ def test_relative_pose_errors():
         r.relative_pose(p.K1, p.K2, p.x1[:10], p.x2)
     with pytest.raises(ValueError, match="x1 must hold the estimate's 300"):
         r.relative_pose(p.K1, p.K2, p.x1[:10], p.x2[:10])  # not the estimate's points
-    with pytest.raises(ValueError, match="F"):
-        pose_from_fundamental(np.eye(2), p.x1, p.x2, p.K1, p.K2)
+    for bad in (np.eye(2), None, [["a"] * 3] * 3, np.full((3, 3), np.nan)):
+        with pytest.raises(ValueError, match=r"^F"):
+            pose_from_fundamental(bad, p.x1, p.x2, p.K1, p.K2)
     with pytest.raises(ValueError, match="mask"):
         pose_from_fundamental(r.F, p.x1, p.x2, p.K1, p.K2, mask=np.zeros(300, bool))
 
@@ -181,15 +182,36 @@ def test_the_result_keeps_its_own_points():
     assert rotation_error_deg(rs[0].relative_pose(p.K1, p.K2).R, p.R) < 1.0
 
 
-def test_cli_pose_from_f_uses_no_opencv_for_the_pose(monkeypatch, tmp_path):
+_CLI_NO_CV2_POSE = r"""
+import sys
+import cv2
+import nefsac
+import nefsac.opencv
+from nefsac import cli
+from nefsac.eval import peers
+
+def boom(*a, **k):
+    raise AssertionError("OpenCV's pose used for nefsac's F result")
+
+cv2.recoverPose = boom
+peers.pose_from_fundamental = peers.pose_from_essential = nefsac.opencv.recoverPose = boom
+calls = []
+real = nefsac.FundamentalResult.relative_pose
+nefsac.FundamentalResult.relative_pose = lambda self, *a, **k: calls.append(1) or real(self, *a, **k)
+rc = cli.main(sys.argv[1:])
+assert rc == 0 and calls == [1], (rc, calls)
+"""
+
+
+def test_cli_pose_from_f_uses_no_opencv_for_the_pose():
     """`nefsac pose --problem F`'s pose comes from relative_pose: cv2.recoverPose and the peers' pose helpers are
-    never called (OpenCV still matches the SIFT features)."""
-    cv2 = pytest.importorskip("cv2")
-    from pathlib import Path
+    never called (OpenCV still matches the SIFT features). In a subprocess: SIFT's threads in this process would
+    make a later forking test (test_cli's pair set with --jobs 2) hang."""
+    pytest.importorskip("cv2")
     import json
     import os
-    from nefsac import cli
-    from nefsac.eval import peers
+    import subprocess
+    from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
     kitti = Path(os.environ.get("NEFSAC_SHARED", root.parent / "shared")) / "data" / "kitti" / "sequences" / "06"
@@ -197,24 +219,15 @@ def test_cli_pose_from_f_uses_no_opencv_for_the_pose(monkeypatch, tmp_path):
         kitti = Path("/work/shared/data/kitti/sequences/06")
     if not (kitti / "image_0" / "000010.png").is_file():
         pytest.skip("KITTI sample data absent")
-
-    def boom(*a, **k):
-        raise AssertionError("OpenCV's pose used for nefsac's F result")
-
-    monkeypatch.setattr(cv2, "recoverPose", boom)
-    monkeypatch.setattr(peers, "pose_from_fundamental", boom)
-    monkeypatch.setattr(peers, "pose_from_essential", boom)
-    import nefsac.opencv as ncv
-    monkeypatch.setattr(ncv, "recoverPose", boom)
-    calls = []
-    real = nefsac.FundamentalResult.relative_pose
-    monkeypatch.setattr(nefsac.FundamentalResult, "relative_pose",
-                        lambda self, *a, **k: calls.append(1) or real(self, *a, **k))
-    rc = cli.main(["pose", str(kitti / "image_0" / "000010.png"), str(kitti / "image_0" / "000012.png"),
-                   "--K", "707.0912,707.0912,601.8873,183.1104", "--problem", "F", "--json",
-                   "--max-features", "2000"])
-    assert rc == 0
-    assert calls == [1]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root / "python"), os.environ.get("PYTHONPATH", "")]))
+    out = subprocess.run([sys.executable, "-c", _CLI_NO_CV2_POSE, "pose", str(kitti / "image_0" / "000010.png"),
+                          str(kitti / "image_0" / "000012.png"), "--K", "707.0912,707.0912,601.8873,183.1104",
+                          "--problem", "F", "--json", "--max-features", "2000"],
+                         capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    assert res["success"] and res["R"] is not None and res["rotation_deg"] < 2.0
+    assert abs(res["t"][2]) > 0.95  # driving forward
 
 
 def test_cli_eval_f_uses_relative_pose(monkeypatch):

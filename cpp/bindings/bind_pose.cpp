@@ -119,6 +119,8 @@ void bind_pose(nb::module_& m) {
                               nb::cast(nb::ndarray<nb::numpy, bool>(mask, 1, shape, owner)));
       },
       nb::arg("E").none(), nb::arg("x1").none(), nb::arg("x2").none(),
+      nb::sig("def pose_from_essential(E: numpy.typing.ArrayLike, x1: numpy.typing.ArrayLike, "
+              "x2: numpy.typing.ArrayLike) -> tuple[numpy.ndarray, numpy.ndarray, int, numpy.ndarray]"),
       "Relative pose from an essential matrix by the cheirality test, natively (no OpenCV).\n\n"
       "Decomposes E (x2^T E x1 = 0, E = [t]_x R) into its four (R, t) candidates and keeps the one with the\n"
       "most correspondences triangulated (midpoint method) in front of both cameras.\n\n"

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 from typing import Annotated
 
 import numpy
+import numpy.typing
 from numpy.typing import NDArray
 
 
@@ -27,7 +28,7 @@ def bfloat16_supported() -> bool:
     True when the native network can run its bf16 (AMX) path on this machine.
     """
 
-def pose_from_essential(E: object | None, x1: object | None, x2: object | None) -> tuple:
+def pose_from_essential(E: numpy.typing.ArrayLike, x1: numpy.typing.ArrayLike, x2: numpy.typing.ArrayLike) -> tuple[numpy.ndarray, numpy.ndarray, int, numpy.ndarray]:
     """
     Relative pose from an essential matrix by the cheirality test, natively (no OpenCV).
 

@@ -61,7 +61,8 @@ def _camera(name: str, K: Any) -> np.ndarray:
     return k
 
 
-def _normalized(name: str, x: np.ndarray, K: np.ndarray) -> np.ndarray:
+def _normalized(x: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """K^-1 [x, 1], dehomogenized: pixels to normalized camera coordinates."""
     h = np.column_stack([x, np.ones(len(x))]) @ np.linalg.inv(K).T
     return np.ascontiguousarray(h[:, :2] / h[:, 2:3])
 
@@ -87,9 +88,12 @@ def pose_from_fundamental(F: Any, x1: Any, x2: Any, K1: Any, K2: Any, mask: Any 
     if a.shape[0] != b.shape[0]:
         raise ValueError(f"x1 and x2 must have the same length, got {a.shape[0]} and {b.shape[0]}")
     k1, k2 = _camera("K1", K1), _camera("K2", K2)
-    Fm = np.asarray(F, dtype=np.float64) if F is not None else None
+    try:
+        Fm = None if F is None else np.asarray(F, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"F must be a real (3, 3) array: {e}") from None
     if Fm is None or Fm.shape != (3, 3):
-        raise ValueError(f"F must be a (3, 3) array, got {None if Fm is None else Fm.shape}")
+        raise ValueError(f"F must be a real (3, 3) array, got {'None' if Fm is None else Fm.shape}")
     if not np.isfinite(Fm).all():
         raise ValueError("F contains NaN or inf")
     n = a.shape[0]
@@ -106,7 +110,7 @@ def pose_from_fundamental(F: Any, x1: Any, x2: Any, K1: Any, K2: Any, mask: Any 
     s = np.linalg.norm(E)
     if s > 0:
         E = E / s
-    R, t, count, front = _core.pose_from_essential(E, _normalized("x1", a[sel], k1), _normalized("x2", b[sel], k2))
+    R, t, count, front = _core.pose_from_essential(E, _normalized(a[sel], k1), _normalized(b[sel], k2))
     in_front = np.zeros(n, bool)
     in_front[sel] = front
     return RelativePose(R, t, int(count), in_front)
