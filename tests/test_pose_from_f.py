@@ -215,11 +215,9 @@ def test_cli_pose_from_f_uses_no_opencv_for_the_pose():
 
     root = Path(__file__).resolve().parents[1]
     kitti = Path(os.environ.get("NEFSAC_SHARED", root.parent / "shared")) / "data" / "kitti" / "sequences" / "06"
-    if not (kitti / "image_0").is_dir():
-        kitti = Path("/work/shared/data/kitti/sequences/06")
     if not (kitti / "image_0" / "000010.png").is_file():
         pytest.skip("KITTI sample data absent")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root / "python"), os.environ.get("PYTHONPATH", "")]))
+    env = dict(os.environ)  # the same nefsac as this process (the installed package, or PYTHONPATH's)
     out = subprocess.run([sys.executable, "-c", _CLI_NO_CV2_POSE, "pose", str(kitti / "image_0" / "000010.png"),
                           str(kitti / "image_0" / "000012.png"), "--K", "707.0912,707.0912,601.8873,183.1104",
                           "--problem", "F", "--json", "--max-features", "2000"],
