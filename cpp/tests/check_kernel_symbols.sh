@@ -2,7 +2,8 @@
 # The per-level kernel objects may define no symbol that another file could also define (an inline function or
 # template instantiation, emitted weak in several objects): the linker keeps one copy, possibly one compiled for
 # a higher level, and a CPU without that level would die with an illegal instruction in code it was never meant to
-# run. Every symbol a kernel object defines must live in its level's namespace, nefsac::kernels::<level>.
+# run. Every global symbol a kernel object defines must be its level's own: in nefsac::kernels::<level>, or an
+# instantiation that names one of that namespace's types (e.g. a std:: template of a level-local class).
 # Usage: check_kernel_symbols.sh NM OBJECT...
 set -euo pipefail
 nm_tool=$1; shift
@@ -15,7 +16,7 @@ for obj in "${objs[@]}"; do
   checked=$((checked + 1))
   # local (lower-case) symbols cannot clash; only global ones are checked
   bad=$("$nm_tool" -C --defined-only "$obj" | awk '$2 ~ /^[TWVuRDB]$/' | cut -d' ' -f3- |
-        grep -v -E "^((typeinfo|typeinfo name|vtable) for )?nefsac::kernels::${level}::|^DW\.ref\.__gxx_personality_v0$" || true)
+        grep -v -F "nefsac::kernels::${level}::" | grep -v -E '^DW\.ref\.__gxx_personality_v0$' || true)
   if [ -n "$bad" ]; then
     echo "$(basename "$obj"): symbols outside nefsac::kernels::${level}:"; echo "$bad" | head -20; status=1
   fi

@@ -64,26 +64,6 @@ void NetworkWeights::check() const {
       throw std::invalid_argument("NetworkWeights: aggr[" + std::to_string(i) + "] is not finite");
 }
 
-namespace detail {
-void AlignedFree::operator()(float* p) const noexcept { std::free(p); }
-void FloatBuffer::resize(std::size_t n) {
-  if (n <= cap_ && p_) { n_ = n; return; }
-  // Large buffers (the point cache, accessed at random) are 2 MiB aligned and asked to be backed by transparent
-  // huge pages: with 4 KiB pages, random row accesses into a cache of many MiB miss the TLB on every row.
-  constexpr std::size_t kHuge = std::size_t(2) << 20;
-  const std::size_t raw = std::max<std::size_t>(n, 1) * sizeof(float);
-  const std::size_t align = raw >= kHuge ? kHuge : 64;
-  const std::size_t bytes = (raw + align - 1) / align * align;
-  void* p = std::aligned_alloc(align, bytes);
-  if (!p) throw std::bad_alloc();
-#if defined(__linux__) && defined(MADV_HUGEPAGE)
-  if (align == kHuge) (void)madvise(p, bytes, MADV_HUGEPAGE);  // best effort
-#endif
-  p_.reset(static_cast<float*>(p));
-  n_ = n;
-  cap_ = bytes / sizeof(float);
-}
-}  // namespace detail
 
 namespace detail {
 ScorerBackend::~ScorerBackend() = default;

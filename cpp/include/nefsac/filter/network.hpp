@@ -58,20 +58,6 @@ struct NetworkWeights {
   void check() const;
 };
 
-namespace detail {
-struct AlignedFree { void operator()(float* p) const noexcept; };
-// 64-byte aligned float buffer (no std::vector so that resizing never value-initialises hot buffers twice).
-class FloatBuffer {
- public:
-  void resize(std::size_t n);  // discards the contents when it grows
-  float* data() { return p_.get(); }
-  const float* data() const { return p_.get(); }
-  std::size_t size() const { return n_; }
- private:
-  std::unique_ptr<float, AlignedFree> p_;
-  std::size_t n_ = 0, cap_ = 0;
-};
-}  // namespace detail
 
 // Arithmetic of the per-sample matrix products of the cached path (the pooled half of mlp2's first layer, mlp2's
 // second layer on the 2m rows, the head's first layer: 47k of a cached E sample's 47.2k multiply-adds): Float32, or

@@ -17,8 +17,12 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <cstdlib>
 #include <limits>
-#include <memory>
+#include <new>
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #if defined(__AMX_TILE__) && defined(__AMX_BF16__) && defined(__AVX512BF16__) && defined(__AVX512F__)
 #define NEFSAC_HAVE_AMX 1
@@ -58,6 +62,46 @@ constexpr bool kBf16Compiled = true;
 constexpr bool kBf16Compiled = false;
 #endif
 
+// 64-byte aligned float buffer (no std::vector so that resizing never value-initialises hot buffers twice). One
+// class per level, not a shared one: every function a kernel file instantiates must be its level's own, or the
+// linker could pick a copy compiled for a higher level for everyone (the kernel_symbols test).
+class FloatBuffer {
+ public:
+  FloatBuffer() = default;
+  FloatBuffer(const FloatBuffer&) = delete;
+  FloatBuffer& operator=(const FloatBuffer&) = delete;
+  ~FloatBuffer() { std::free(p_); }
+  // Discards the contents when it grows. Large buffers (the point cache, accessed at random) are 2 MiB aligned and
+  // asked to be backed by transparent huge pages: with 4 KiB pages, random row accesses into a cache of many MiB
+  // miss the TLB on every row.
+  void resize(std::size_t n) {
+    if (n <= cap_ && p_) {
+      n_ = n;
+      return;
+    }
+    constexpr std::size_t kHuge = std::size_t(2) << 20;
+    const std::size_t raw = (n > 0 ? n : 1) * sizeof(float);
+    const std::size_t align = raw >= kHuge ? kHuge : 64;
+    const std::size_t bytes = (raw + align - 1) / align * align;
+    void* p = std::aligned_alloc(align, bytes);
+    if (!p) throw std::bad_alloc();
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    if (align == kHuge) (void)madvise(p, bytes, MADV_HUGEPAGE);  // best effort
+#endif
+    std::free(p_);
+    p_ = static_cast<float*>(p);
+    n_ = n;
+    cap_ = bytes / sizeof(float);
+  }
+  float* data() { return p_; }
+  const float* data() const { return p_; }
+  std::size_t size() const { return n_; }
+
+ private:
+  float* p_ = nullptr;
+  std::size_t n_ = 0, cap_ = 0;
+};
+
 // The network at this level: weights re-laid out for its vector length, scratch, and the point cache.
 class Scorer final : public detail::ScorerBackend {
  public:
@@ -80,17 +124,17 @@ class Scorer final : public detail::ScorerBackend {
   int w1p_, w2p_, whp_;       // widths padded to the vector length (zero weights / biases in the padding)
   float aggr_[3];
   // Transposed, padded weights: WT[k * ld + out].
-  detail::FloatBuffer w1a_t_[2], b1a_, w1b_t_, b1b_, w2a_lt_, w2a_rt_, b2a_, w2b_t_, b2b_, wfa_t_, bfa_, wfb_, bfb_;
+  FloatBuffer w1a_t_[2], b1a_, w1b_t_, b1b_, w2a_lt_, w2a_rt_, b2a_, w2b_t_, b2b_, wfa_t_, bfa_, wfb_, bfb_;
   // Point cache (set_points): per point [f(o=0) | A(o=0) | f(o=1) | A(o=1)], ldc_ floats ([f | A] with f summed
   // over the orders for a point-symmetric model).
   int n_ = 0, ldc_ = 0;
-  detail::FloatBuffer cache_, cacheTmp_;
+  FloatBuffer cache_, cacheTmp_;
   // Per-chunk scratch.
-  detail::FloatBuffer G_, P_, H_, Z_, U_;
+  FloatBuffer G_, P_, H_, Z_, U_;
   int sp_ = 0;                              // kChunk rounded up to the vector length
-  detail::FloatBuffer Lg_, LS_, BR_;        // logits / log-scores / branches of a chunk, by branch
-  detail::FloatBuffer locCache_, locTmp_;  // direct path: per-chunk point cache
-  std::unique_ptr<int32_t[]> locIdx_;
+  FloatBuffer Lg_, LS_, BR_;        // logits / log-scores / branches of a chunk, by branch
+  FloatBuffer locCache_, locTmp_;  // direct path: per-chunk point cache
+  FloatBuffer locIdx_;  // int32 indices 0, 1, ... of the direct path (kChunk x m)
   // BFloat16 path: the weights in the tile unit's pair-interleaved layout, a chunk's activations in bf16 (rows
   // padded to 16), the float32 outputs of the pooled-half and head products (P_, Uf_), and the 16 x 32 float
   // scratch through which mlp2's second layer goes straight into the max-pool (tileScratch_). kp_: width2 padded
@@ -98,14 +142,14 @@ class Scorer final : public detail::ScorerBackend {
   // width1 padded to 32).
   bool bf16_ = false;
   int kp_ = 0, kp1_ = 0, rows_ = 0, rowsG_ = 0, rowsZ_ = 0;
-  detail::FloatBuffer w2b_bf16_, w2a_rt_bf16_, wfa_bf16_, Hb_, Gb_, Zb_, tileScratch_, Uf_;
+  FloatBuffer w2b_bf16_, w2a_rt_bf16_, wfa_bf16_, Hb_, Gb_, Zb_, tileScratch_, Uf_;
 };
 
 namespace {
 #include "network_tiles.inc"
 
 void transpose_pad(const std::vector<float>& src, int out, int in_total, int col0, int kin, int outp,
-                   detail::FloatBuffer& dst, const int* col_perm = nullptr) {
+                   FloatBuffer& dst, const int* col_perm = nullptr) {
   dst.resize(std::size_t(kin) * outp);
   std::fill(dst.data(), dst.data() + dst.size(), 0.f);
   for (int k = 0; k < kin; ++k) {
@@ -113,7 +157,7 @@ void transpose_pad(const std::vector<float>& src, int out, int in_total, int col
     for (int j = 0; j < out; ++j) dst.data()[std::size_t(k) * outp + j] = src[std::size_t(j) * in_total + col];
   }
 }
-void copy_pad(const std::vector<float>& src, int n, int np, detail::FloatBuffer& dst) {
+void copy_pad(const std::vector<float>& src, int n, int np, FloatBuffer& dst) {
   dst.resize(np);
   std::fill(dst.data(), dst.data() + np, 0.f);
   std::copy(src.begin(), src.begin() + n, dst.data());
@@ -166,8 +210,9 @@ Scorer::Scorer(const NetworkWeights& w, NetworkPrecision precision) {
   Lg_.resize(std::size_t(3) * sp_);
   LS_.resize(sp_);
   BR_.resize(std::size_t(3) * sp_);
-  locIdx_.reset(new int32_t[std::size_t(S) * m_]);
-  for (int i = 0; i < S * m_; ++i) locIdx_[i] = i;
+  locIdx_.resize(std::size_t(S) * m_);
+  int32_t* li = reinterpret_cast<int32_t*>(locIdx_.data());  // fresh storage: its elements are int32 from here on
+  for (int i = 0; i < S * m_; ++i) li[i] = i;
 
   kp_ = (w2p_ + 31) / 32 * 32;
   kp1_ = (w1p_ + 31) / 32 * 32;
@@ -181,7 +226,7 @@ Scorer::Scorer(const NetworkWeights& w, NetworkPrecision precision) {
     // Weights (torch layout W[out][in_total], columns col0 .. col0 + K) transposed to k x out and pair-interleaved
     // for the tile unit: element (k, j) at ((k / 2) * np + j) * 2 + k % 2; zero padding to kp x np.
     auto pack = [](const std::vector<float>& W, int out, int in_total, int col0, int K, int kp, int np,
-                   detail::FloatBuffer& dst) {
+                   FloatBuffer& dst) {
       dst.resize(std::size_t(kp) * np / 2);
       uint16_t* bv = reinterpret_cast<uint16_t*>(dst.data());
       std::fill(bv, bv + std::size_t(kp) * np, uint16_t(0));
@@ -193,7 +238,7 @@ Scorer::Scorer(const NetworkWeights& w, NetworkPrecision precision) {
     pack(w.mlp2_w0, w2_, 2 * w1_, w1_, w1_, kp1_, w2p_, w2a_rt_bf16_);  // pooled half
     pack(w.fin_w0, wh_, w2_, 0, w2_, kp_, whp_, wfa_bf16_);             // head
     // bf16 activations (padding rows and columns stay zero) and float32 products.
-    auto zeroed = [](detail::FloatBuffer& b, std::size_t n) {
+    auto zeroed = [](FloatBuffer& b, std::size_t n) {
       b.resize(n);
       std::fill(b.data(), b.data() + n, 0.f);
     };
@@ -465,12 +510,12 @@ void Scorer::score_chunk(const int32_t* idx, int S, const float* C, float* log_s
 
 std::size_t Scorer::memory_bytes() const {
   std::size_t floats = 0;
-  for (const detail::FloatBuffer* b :
+  for (const FloatBuffer* b :
        {&w1a_t_[0], &w1a_t_[1], &b1a_, &w1b_t_, &b1b_, &w2a_lt_, &w2a_rt_, &b2a_, &w2b_t_, &b2b_, &wfa_t_, &bfa_, &wfb_,
         &bfb_, &cache_, &cacheTmp_, &G_, &P_, &H_, &Z_, &U_, &Lg_, &LS_, &BR_, &locCache_, &locTmp_, &w2b_bf16_,
         &w2a_rt_bf16_, &wfa_bf16_, &Hb_, &Gb_, &Zb_, &tileScratch_, &Uf_})
     floats += b->size();
-  return floats * sizeof(float) + std::size_t(kChunk) * m_ * sizeof(int32_t);
+  return floats * sizeof(float) + locIdx_.size() * sizeof(int32_t);
 }
 
 void Scorer::set_points(const float* points, int n) {
@@ -499,7 +544,7 @@ void Scorer::score_samples(const float* samples, int B, float* log_score, float*
     const int S = std::min(kChunk, B - b0);
     const int n = S * m_;
     compute_point_cache(samples + std::size_t(b0) * m_ * 4, n, locCache_.data(), locTmp_.data());
-    score_chunk(locIdx_.get(), S, locCache_.data(), log_score + b0,
+    score_chunk(reinterpret_cast<const int32_t*>(locIdx_.data()), S, locCache_.data(), log_score + b0,
                 branches ? branches + std::size_t(b0) * 3 : nullptr);
   }
 }
