@@ -7,6 +7,7 @@
 
 #include <atomic>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <stdexcept>
 #include <vector>
@@ -67,6 +68,12 @@ TEST_CASE("an exception in a task is rethrown after the join") {
 
 #ifndef NT_SANITIZED
 TEST_CASE("thread creation failure: fewer threads, all tasks done (child under RLIMIT_AS)") {
+  // Under user-mode emulation (the aarch64 cross build's ctest, NEFSAC_EMULATED), the limit would bind the
+  // emulator's own reservation of the guest's address space, not the threads' stacks.
+  if (std::getenv("NEFSAC_EMULATED")) {
+    std::printf("skipped under emulation\n");
+    return;
+  }
   std::fflush(stdout);
   const pid_t pid = fork();
   if (pid == 0) {
