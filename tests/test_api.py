@@ -494,3 +494,13 @@ def test_parsed_native_options_match_the_dict():
         _core._NativeOptions({**d, "bogus": 1})
     with pytest.raises(ValueError, match="sampler"):
         _core._NativeOptions({**d, "sampler": "nope"})
+
+
+def test_a_transposed_camera_matrix_is_refused_by_every_entry_point():
+    # Invertible, so only its last row tells it apart: a transposed K would give a wrong pose silently.
+    from nefsac import synthetic
+    p = synthetic.make_pair(kind="generic", n=100, inlier_ratio=0.8, seed=2)
+    with pytest.raises(ValueError, match=r"K1 must have the last row \(0, 0, 1\)"):
+        nefsac.estimate_essential(p.x1, p.x2, p.K1.T, p.K2)
+    with pytest.raises(ValueError, match=r"K2 must have the last row"):
+        nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2.T)

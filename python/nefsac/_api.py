@@ -114,6 +114,9 @@ def _intrinsics(name: str, K: Any) -> np.ndarray:
         raise ValueError(f"{name} is singular (not an invertible camera matrix)")
     if a[2, 2] < 0:
         raise ValueError(f"{name}[2, 2] must be positive (a camera matrix has K[2, 2] = 1), got {a[2, 2]:g}")
+    tol = 1e-6 * float(np.abs(a).max())
+    if abs(a[2, 0]) > tol or abs(a[2, 1]) > tol:
+        raise ValueError(f"{name} must have the last row (0, 0, 1), got {a[2].tolist()} (a transposed matrix?)")
     return a
 
 

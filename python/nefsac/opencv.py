@@ -93,13 +93,7 @@ def _pts_pair(points1: Any, points2: Any) -> Tuple[np.ndarray, np.ndarray]:
 
 def _K(name: str, K: Any) -> np.ndarray:
     """A camera matrix: (3, 3), finite, invertible, last row (0, 0, k > 0) (a transposed K is refused)."""
-    try:
-        k = _intrinsics(name, K)
-    except ValueError as e:
-        raise ValueError(str(e)) from None
-    tol = 1e-6 * float(np.abs(k).max())
-    if abs(k[2, 0]) > tol or abs(k[2, 1]) > tol:
-        raise ValueError(f"{name} must have the last row (0, 0, 1), got {k[2].tolist()} (a transposed matrix?)")
+    k = _intrinsics(name, K)  # the estimators' own check, which refuses a transposed K
     return k / k[2, 2]
 
 

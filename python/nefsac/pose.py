@@ -53,11 +53,7 @@ def pose_from_essential(E: Any, x1: Any, x2: Any) -> RelativePose:
 
 def _camera(name: str, K: Any) -> np.ndarray:
     from ._api import _intrinsics  # noqa: PLC0415 (_api imports result, which imports this module)
-    k = _intrinsics(name, K)
-    # A transposed K (principal point in the last row) is invertible too, and would give a wrong pose silently.
-    if abs(k[2, 0]) > 1e-9 * abs(k[2, 2]) or abs(k[2, 1]) > 1e-9 * abs(k[2, 2]):
-        raise ValueError(f"{name} must be a camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]: its last row is "
-                         f"{k[2].tolist()}, not [0, 0, 1] (a transposed K?)")
+    k = _intrinsics(name, K)  # refuses a transposed K (last row not (0, 0, 1)), which would give a wrong pose
     return k
 
 

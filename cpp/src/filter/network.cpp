@@ -1,21 +1,13 @@
-// The NeFSAC network: weights validation, buffers, and the scorer that validates inputs and runs the kernels of
+// The NeFSAC network: weights validation, and the scorer that validates inputs and runs the kernels of
 // the level in use (kernels/network_kernels.inc); see nefsac/filter/network.hpp.
 #include "nefsac/filter/network.hpp"
 
 #include "kernels/kernels.hpp"
 
-#include <algorithm>
 #include <cmath>
-#include <cstdlib>
-#include <cstring>
-#include <limits>
-#include <new>
+#include <cstdint>
 #include <stdexcept>
 #include <string>
-
-#if defined(__linux__)
-#include <sys/mman.h>
-#endif
 
 namespace nefsac {
 
