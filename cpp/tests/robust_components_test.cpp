@@ -338,4 +338,17 @@ TEST_CASE("termination counts") {
   CHECK(prosac_needed(few, 5, 0.999, 0.01) < 100);
 }
 
+TEST_CASE("exact termination counts") {
+  // C(6, 5) / C(10, 5) = 6 / 252; log(0.01) / log(1 - 6/252) = 191.1
+  CHECK(std::abs(all_inlier_probability(6, 10, 5) - 6.0 / 252.0) < 1e-15);
+  CHECK(ransac_needed_exact(6, 10, 5, 0.99) == 192);
+  CHECK(all_inlier_probability(4, 10, 5) == 0.0);
+  CHECK(ransac_needed_exact(4, 10, 5, 0.99) > 1000000000LL);
+  CHECK(ransac_needed_exact(10, 10, 5, 0.99) == 1);
+  // Without replacement the count exceeds eps^m's, most for few inliers; they meet as n grows.
+  CHECK(ransac_needed_exact(12, 300, 5, 0.999) > 2 * ransac_needed(12.0 / 300, 5, 0.999));
+  const double big = double(ransac_needed_exact(100000, 200000, 5, 0.999));
+  CHECK(std::abs(big / double(ransac_needed(0.5, 5, 0.999)) - 1.0) < 1e-3);
+}
+
 TEST_MAIN()

@@ -13,6 +13,7 @@ per-match "quality" score that behaves like a SIFT ratio test's 1 - ratio.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Tuple
 
@@ -555,3 +556,72 @@ def make_pair(kind: str = "generic", n: int = 1000, inlier_ratio: float = 0.5, n
         inliers=np.ascontiguousarray(inl[perm]), quality=np.ascontiguousarray(quality[perm], dtype=np.float64),
         image_size1=size1, image_size2=size2, E=E, F=F, kind=kind,
         points3d=np.ascontiguousarray(pts3d[perm]), meta=meta)
+
+
+def make_structured_pair(kind: str = "photo", n: int = 1000, inlier_ratio: float = 0.3,
+                         structured_fraction: float = 0.5, clusters: Optional[int] = None,
+                         wrong_angle_deg: Optional[float] = None, noise_px: float = 0.5, seed: int = 0,
+                         **kw) -> SyntheticPair:
+    """A pair whose outliers include clusters of wrong matches that agree with one wrong motion.
+
+    Repetitive facades, windows and road markings match to the wrong copy of a pattern: the wrong matches are
+    consistent among themselves, so they support a wrong epipolar geometry as strongly as true inliers support
+    the right one. ``structured_fraction`` of the outliers of :func:`make_pair` are replaced by 1-3 compact
+    clusters (``clusters``) of points seen in image 1 at the scene's depths and projected into image 2 through a
+    wrong motion: the true rotation turned by a few degrees and the translation direction turned by
+    ``wrong_angle_deg`` (random in [20, 60] by default). They get inlier-like match quality, as repeated
+    patterns pass the ratio test often enough to matter. ``meta['structured']`` flags them; ``inliers`` stays
+    the true inliers. Other keywords go to :func:`make_pair`.
+    """
+    if not 0.0 <= structured_fraction <= 1.0:
+        raise ValueError("structured_fraction must be in [0, 1]")
+    p = make_pair(kind=kind, n=n, inlier_ratio=inlier_ratio, noise_px=noise_px, seed=seed, **kw)
+    rng = np.random.default_rng([int(seed), 7919])
+    out_idx = np.flatnonzero(~p.inliers)
+    m = int(round(len(out_idx) * structured_fraction))
+    structured = np.zeros(p.n, bool)
+    if m == 0 or p.points3d is None or not np.any(p.inliers):
+        p.meta["structured"] = structured
+        return p
+    out_idx = rng.permutation(out_idx)[:m]
+    angle = np.deg2rad(rng.uniform(20.0, 60.0) if wrong_angle_deg is None else float(wrong_angle_deg))
+    axis = np.cross(p.t, rng.normal(size=3))
+    t_wrong = rotation_about_axis(axis, angle) @ p.t if np.linalg.norm(p.t) > 0 else rng.normal(size=3)
+    t_wrong = t_wrong / np.linalg.norm(t_wrong) * max(p.meta.get("baseline", 1.0), 1e-9)
+    R_wrong = _random_rotation(rng, np.deg2rad(5.0)) @ p.R
+    depths = p.points3d[p.inliers, 2]
+    depths = depths[np.isfinite(depths) & (depths > 0)]
+    (w1, h1), (w2, h2) = p.image_size1, p.image_size2
+    k = int(clusters) if clusters is not None else int(rng.integers(1, 4))
+    sizes = np.full(k, m // k)
+    sizes[: m % k] += 1
+    K1inv = np.linalg.inv(p.K1)
+    x1s, x2s = [], []
+    for c in range(k):
+        got1, got2 = np.zeros((0, 2)), np.zeros((0, 2))
+        for _ in range(50):
+            if len(got1) >= sizes[c]:
+                break
+            centre = rng.uniform([0.15 * w1, 0.15 * h1], [0.85 * w1, 0.85 * h1])
+            radius = rng.uniform(0.06, 0.15) * w1
+            z = rng.choice(depths) * np.exp(rng.normal(0.0, 0.1))     # one facade: about one depth
+            u = centre + rng.uniform(-radius, radius, (4 * sizes[c], 2))
+            ok1 = (u[:, 0] >= 0) & (u[:, 0] < w1) & (u[:, 1] >= 0) & (u[:, 1] < h1)
+            X = np.column_stack([u, np.ones(len(u))]) @ K1inv.T * (z * np.exp(rng.normal(0, 0.03, len(u))))[:, None]
+            X2 = X @ R_wrong.T + t_wrong
+            v = _project(p.K2, X2) + rng.normal(0.0, noise_px, (len(u), 2))
+            ok = ok1 & (X2[:, 2] > 0) & (v[:, 0] >= 0) & (v[:, 0] < w2) & (v[:, 1] >= 0) & (v[:, 1] < h2)
+            got1 = np.concatenate([got1, u[ok]])[: sizes[c]]
+            got2 = np.concatenate([got2, v[ok]])[: sizes[c]]
+        x1s.append(got1)
+        x2s.append(got2)
+    x1c, x2c = np.concatenate(x1s), np.concatenate(x2s)
+    idx = out_idx[: len(x1c)]
+    x1, x2, q = p.x1.copy(), p.x2.copy(), p.quality.copy()
+    x1[idx], x2[idx] = x1c, x2c
+    qa, qb = kw.get("inlier_quality", (4.0, 2.5))
+    q[idx] = rng.beta(qa, qb, len(idx))
+    structured[idx] = True
+    meta = dict(p.meta, structured=structured, wrong_R=R_wrong, wrong_t=t_wrong / np.linalg.norm(t_wrong))
+    return dataclasses.replace(p, x1=np.ascontiguousarray(x1), x2=np.ascontiguousarray(x2),
+                               quality=np.ascontiguousarray(q), meta=meta)

@@ -909,8 +909,8 @@ class Ransac {
   int64_t termination(const Mat3& best) {
     const double accept = opt_.sprt ? sprt_.acceptance_probability() : 1.0;
     const int count = inlier_mask(best, best_mask_.data());
-    p_random_ = std::pow(double(count) / d_.n, Problem::kMinimal) * accept;
-    int64_t k = ransac_needed(double(count) / d_.n, Problem::kMinimal, opt_.confidence, accept);
+    p_random_ = all_inlier_probability(count, d_.n, Problem::kMinimal) * accept;
+    int64_t k = ransac_needed_exact(count, d_.n, Problem::kMinimal, opt_.confidence, accept);
     if (prosac_order_) {
       const auto& ord = *prosac_order_;
       for (size_t i = 0; i < ord.size(); ++i) mask_sorted_[i] = best_mask_[size_t(ord[i])];
