@@ -8,7 +8,7 @@ script runs each method at several budgets (nefsac ``max_iterations``, OpenCV ``
 time: which method is more accurate at a given time, and how much time each needs for a given accuracy.
 
     python bench/bench_budget.py --problem F [--sets synth-generic-0.3,synth-photo-0.3,synth-driving-0.3,kitti-hard]
-        [--count 48] [--budgets 1000,3000,10000,30000] [--out bench/results/budget_F.md]
+        [--count 48] [--budgets 1000,3000,10000,30000] [--out bench/results/budget_F_<date>.md]
 
 Writes the table (.md), the raw records (.json) and one PNG per set (AUC@10 against median ms, log scale).
 nefsac runs with the uniform base sampler, unfiltered and with the adaptive filter (``filter="driving"`` for
@@ -176,7 +176,7 @@ def main(argv=None):
             raw[f"{set_name}|{m}|{b}"] = recs[(m, b)]
             print(f"  {m:24s} {b:6d}{'*' if default else ' '} AUC@10 {s['auc@10']:6.2f}  med {s['median_ms']:8.2f} ms"
                   f"  mean {s['mean_ms']:8.2f} ms  models {s['median_models']:.0f}", flush=True)
-    out = Path(args.out) if args.out else Path(__file__).resolve().parent / "results" / f"budget_{args.problem}.md"
+    out = Path(args.out) if args.out else Path(__file__).resolve().parent / "results" / f"budget_{args.problem}_{time.strftime('%Y-%m-%d', time.gmtime())}.md"
     out.parent.mkdir(parents=True, exist_ok=True)
     lines = [f"# Accuracy against time over iteration budgets, problem {args.problem}, threshold {args.threshold} px,"
              " single thread", "",

@@ -2,9 +2,9 @@
 filter=<domain model> (filter_mode 'adaptive', the default) alternate, 5 rounds with the order swapped every round,
 process CPU time, single thread; median per arm and their ratio (target: at most 1.10).
 
-    PYTHONPATH=python .venv/bin/python bench/bench_easy_overhead.py E            (writes bench/results/easy_overhead.md)
+    PYTHONPATH=python .venv/bin/python bench/bench_easy_overhead.py E            (writes bench/results/easy-overhead_<date>.md)
     PYTHONPATH=python .venv/bin/python bench/bench_easy_overhead.py F --append   (adds F's rows)
-    [--out PATH]: another file than bench/results/easy_overhead.md
+    [--out PATH]: another file than bench/results/easy-overhead_<date>.md
 
 The bench_estimators tables run many configurations in a fixed order per pair, so a row's time also depends on the
 row before it (caches): this interleaved A/B is the clean measurement for easy pairs."""
@@ -45,7 +45,7 @@ for name, probs in sets.items():
                 f"{np.median(b)/np.median(a):.3f} | {on / (5 * len(probs)):.2f} |")
         print(line, flush=True)
         rows.append(line)
-out = Path(sys.argv[sys.argv.index("--out") + 1]) if "--out" in sys.argv else common.RESULTS / "easy_overhead.md"
+out = Path(sys.argv[sys.argv.index("--out") + 1]) if "--out" in sys.argv else common.RESULTS / f"easy-overhead_{common.today()}.md"
 head = ("# Easy pairs: cost of passing the adaptive filter (interleaved A/B, median ms)\n\n"
         "Per pair the unfiltered estimator and the same call with filter=<domain model> (adaptive) alternate, 5 rounds,\n"
         "order swapped every round, process CPU time, single thread, E then F. 'filtered runs': the fraction of the\n"

@@ -3,7 +3,8 @@
 Sets: synthetic (generic, driving and photo-collection scenes, inlier ratio 0.1-0.7), KITTI 06 easy (gaps 1-5, ratio 0.8),
 KITTI 06 hard (gaps 6-12, ratio 0.9), Strecha (fountain-P11 and Herz-Jesus-P8, consecutive and next-but-one
 views, half resolution), TUM fr2/desk (gaps 1-3). Reports AUC@5/10/20 of max(R, t) error, median errors, median and mean ms, models
-evaluated; writes bench/results/estimators_<problem>.md and .json.
+evaluated; writes bench/results/estimators_<problem>_<sets>_<date>.md and .json (bench/make_docs.py turns the
+newest file of each problem and set into docs/benchmarks.md and the README's results).
 
     python bench/bench_estimators.py --problem E [--sets synthetic,kitti-easy,kitti-hard,strecha,tum] [--stride 1]
         [--filter auto | NAME | PATH] [--seeds K]
@@ -120,8 +121,7 @@ def main(argv=None):
                     help="run every method with RNG seeds 0..K-1 on each pair: AUCs are the means of the per-seed "
                          "AUCs, with the per-seed AUC@10 range (the spread that the luck of one seed gives); the "
                          "other columns pool the K runs")
-    ap.add_argument("--plots", default=None, help="folder for the per-set CDF PNGs (default: "
-                                                   "bench/results/estimators_<problem>_cdf; 'none' to skip)")
+    ap.add_argument("--plots", default=None, help="folder for the per-set CDF PNGs (default: none)")
     args = ap.parse_args(argv)
     common.time_peers_single_threaded()
     sets = {}
@@ -214,15 +214,20 @@ def main(argv=None):
         cols.insert(4, (f"AUC@10 per seed ({args.seeds})", "auc10_range", "{}"))
     table = common.markdown_table(rows, cols)
     common.RESULTS.mkdir(parents=True, exist_ok=True)
-    out = Path(args.out) if args.out else common.RESULTS / f"estimators_{args.problem}.md"
+    # synth-<kind>-<ratio> sets are named synthetic-<ratio> (all kinds), the real ones by their own name
+    tags = sorted({"synthetic-" + r["set"].rsplit("-", 1)[1] if r["set"].startswith("synth-") else r["set"]
+                   for r in rows})
+    set_tag = "+".join(tags) or "none"
+    out = Path(args.out) if args.out else common.RESULTS / f"estimators_{args.problem}_{set_tag}_{common.today()}.md"
     seeds = (f" Each method ran with seeds 0-{args.seeds - 1} on every pair (PoseLib's and COLMAP's seeds too;"
              f" OpenCV's and pymagsac's are not exposed): AUCs are the means of the per-seed AUCs, 'per seed' their"
              f" range for AUC@10, the other columns pool the {args.seeds} runs.") if args.seeds > 1 else ""
     out.write_text(f"# Estimators, problem {args.problem}, threshold {args.threshold} px, single thread"
                    f"{', filter ' + args.filter if args.filter else ''}\n\n"
+                   f"{common.machine_line()} Date: {common.today()}.\n\n"
                    f"AUC in percent.{seeds}\n\n{table}\n")
     out.with_suffix(".json").write_text(json.dumps(raw, default=float))
-    plots = args.plots or str(common.RESULTS / f"estimators_{args.problem}_cdf")
+    plots = args.plots or "none"
     if plots != "none":
         from nefsac.eval.report import plot_cdfs  # noqa: PLC0415
         for set_name, res in raw.items():

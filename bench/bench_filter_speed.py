@@ -12,7 +12,7 @@ vector FMA chains (16 with AVX-512, 12 with AVX2: all in registers) in ~1 ms bur
 before, after and between the native timings (this host's clock drifts: see PeakProbe).
 
 Usage: PYTHONPATH=python .venv/bin/python bench/bench_filter_speed.py [--repeats 30] [--samples 10000]
-Writes bench/results/filter_speed.md.
+Writes bench/results/filter-speed_<date>.md.
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT / "python"))
 from nefsac import _core  # noqa: E402
 from nefsac.filter import SampleFilter, available_models  # noqa: E402
 
-REF_DIR = Path(os.environ.get("NEFSAC_REFERENCE_DIR", "/work/shared/reference/nefsac-original"))
+REF_DIR = Path(os.environ.get("NEFSAC_REFERENCE_DIR", Path(__file__).resolve().parents[2] / "shared" / "reference" / "nefsac-original"))
 
 
 class PeakProbe:
@@ -139,7 +139,7 @@ def main():
     ap.add_argument("--precision-curves", action="store_true",
                     help="also compare the filter precision of the shipped driving models in float32 and bf16 on the "
                          "held-out KITTI 06 pools (needs ../shared; a few minutes)")
-    ap.add_argument("--out", default=str(HERE / "results" / "filter_speed.md"))
+    ap.add_argument("--out", default=str(HERE / "results" / f"filter-speed_{time.strftime('%Y-%m-%d', time.gmtime())}.md"))
     args = ap.parse_args()
 
     probe = PeakProbe()
@@ -196,10 +196,9 @@ def main():
             bf16_agree[problem] = (float(np.median(np.abs(a - b) / (1 + np.abs(a)))),
                                    len(set(np.argsort(-a)[:top]) & set(np.argsort(-b)[:top])) / top)
 
-        # The shipped distilled models (widths 32/16/16: what filter='driving' / 'photo' load; F's point-symmetric
-        # since session 20, its two-pass students before that as F_<domain>_2pass), cached path only.
-        for fast in (f"{problem}_driving_fast", f"{problem}_photo_fast", f"{problem}_driving_2pass",
-                     f"{problem}_photo_2pass"):
+        # The shipped distilled models (widths 32/16/16: what filter='driving' / 'photo' load; F_driving_fast is
+        # point-symmetric), cached path only.
+        for fast in (f"{problem}_driving_fast", f"{problem}_photo_fast"):
             if fast not in available_models():
                 continue
             ff = SampleFilter.load(fast)
@@ -258,9 +257,8 @@ def main():
                  f"GFLOP/s), {peak_cpu:.1f} GFMA/s by the thread CPU clock. `{peak_line}`\n")
     lines.append("Multiply-adds per sample: E cached 47,200, F cached 63,584 (2 image orders x (pooled half "
                  "64x32 + m points x 64x64) + head 64x32 + 32x3); the direct path adds the per-point layers; the "
-                 "distilled *_fast models (32/16/16): E 3,888, F 4,912 (E before session 19, E_*_w32: 13,408 at "
-                 "32/32/32); F's point-symmetric *_fast students (one pass, session 20) 2,608, its two-pass ones "
-                 "(F_*_2pass) 4,912.\n")
+                 "distilled *_fast models (32/16/16): E 3,888, F 4,912; F's point-symmetric *_fast students (one "
+                 "pass) 2,608.\n")
     lines.append("| problem | path | best ms | median ms | CPU ms (median) | GMAC/s (best) | % of peak (best) "
                  "| % of window peak | % of peak (CPU) | weights |")
     lines.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---|")

@@ -4,7 +4,7 @@
 Per configuration: one driving pair (1000 correspondences, 40% inliers, KITTI intrinsics), B = 2^16 random
 minimal samples labelled (solve with the project's solvers, pose and Sampson errors against ground truth, expert
 errors), best of --repeats runs; reported as labelled samples per second of wall time and per CPU-second, on
-1 thread and on all cores. Writes bench/results/labels.md.
+1 thread and on all cores. Writes bench/results/labels_<date>.md.
 
     python bench/bench_labels.py [--samples 65536] [--repeats 3]
 """
@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", type=int, default=1 << 16)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "labels.md"))
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / f"labels_{time.strftime('%Y-%m-%d', time.gmtime())}.md"))
     args = ap.parse_args(argv)
     p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.4, noise_px=0.7, seed=0)
     cores = os.cpu_count() or 1

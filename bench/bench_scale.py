@@ -10,7 +10,7 @@ own peak (peak after minus peak before). Checks: time grows linearly (per-point 
 one at 10^4) and the peak RSS at 10^6 is under 200 MB.
 
 Usage: PYTHONPATH=python .venv/bin/python bench/bench_scale.py [--iterations 50] [--repeats 1]
-Writes bench/results/scale.md (and prints it).
+Writes bench/results/scale_<date>.md (and prints it).
 """
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ import json
 import platform
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -89,7 +90,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--iterations", type=int, default=50)
     ap.add_argument("--repeats", type=int, default=1)
-    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "scale.md"))
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / f"scale_{time.strftime('%Y-%m-%d', time.gmtime())}.md"))
     args = ap.parse_args()
     rows = []
     for problem in ("E", "F"):

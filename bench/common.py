@@ -17,6 +17,27 @@ CACHE = ROOT / ".cache" / "matches"
 RESULTS = ROOT / "bench" / "results"
 
 
+def today() -> str:
+    """The date that names a result file (UTC, YYYY-MM-DD): result files are named by content and date."""
+    return time.strftime("%Y-%m-%d", time.gmtime())
+
+
+def machine_line() -> str:
+    """One line naming the CPU the figures were measured on, for the head of a result file (bench/make_docs.py
+    reads it back)."""
+    import platform  # noqa: PLC0415
+    model = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"Machine: {model or platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs."
+
+
 @dataclass
 class Problem:
     name: str

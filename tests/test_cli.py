@@ -11,14 +11,13 @@ import pytest
 
 pytest.importorskip("cv2")
 
+from conftest import SHARED
 from nefsac import synthetic
 from nefsac.cli import main, parse_gaps, parse_intrinsics, read_calibration, CLIError
 from nefsac.eval.sets import PairRecord, load_pair_set, load_pair_set_meta, save_pair_set
 
 ROOT = Path(__file__).resolve().parents[1]
-KITTI = Path(os.environ.get("NEFSAC_SHARED", ROOT.parent / "shared")) / "data" / "kitti"
-if not KITTI.exists():
-    KITTI = Path("/work/shared/data/kitti")
+KITTI = SHARED / "data" / "kitti"
 KITTI_SEQ = KITTI / "sequences" / "06"
 KITTI_K = "707.0912,707.0912,601.8873,183.1104"
 need_kitti = pytest.mark.skipif(not (KITTI_SEQ / "image_0").is_dir(), reason="KITTI sample data absent")

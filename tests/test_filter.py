@@ -12,7 +12,7 @@ from nefsac import _core
 from nefsac.filter import (ARRAY_KEYS, SampleFilter, available_models, load_weights, normalize_correspondences,
                            normalize_points, save_weights)
 
-REF_DIR = Path(os.environ.get("NEFSAC_REFERENCE_DIR", "/work/shared/reference/nefsac-original"))
+from conftest import REFERENCE_DIR as REF_DIR  # noqa: E402
 REF_MODELS = ["E_kitti", "E_phototourism", "F_kitti", "F_phototourism"]
 needs_ref = pytest.mark.skipif(not (REF_DIR / "nefsac_E_kitti.npz").is_file(),
                                reason=f"reference models not available in {REF_DIR}")
@@ -475,10 +475,10 @@ def test_bf16_precision_ranks_like_fp32():
         pytest.skip("neither AMX-BF16 nor AVX512-BF16 on this machine: the fallback is what runs")
     rng = np.random.default_rng(5)
     # the full-width models and the distilled ones (widths 32/32/32 and 32/16/16: padded differently for the tiles)
-    # a point-symmetric model (F_driving_fast since session 20) computes in float32 whatever it is asked
+    # a point-symmetric model (F_driving_fast) computes in float32 whatever it is asked
     assert SampleFilter.load("F_driving_fast", precision="bf16").precision == "fp32"
     for name, m in (("E_driving", 5), ("F_driving", 7), ("E_driving_fast", 5), ("E_photo_fast", 5),
-                    ("F_driving_2pass", 7)):
+                    ("F_photo_fast", 7)):
         f32 = SampleFilter.load(name)
         f16 = SampleFilter.load(name, precision="bf16")
         assert f16.precision == "bf16" and SampleFilter.load(name, precision="auto").precision == "bf16"
@@ -526,22 +526,13 @@ def test_estimators_cache_loaded_models_and_notice_a_changed_file(tmp_path, monk
 
 def test_short_names_take_the_distilled_fast_models():
     # 'driving' / 'photo' resolve to the distilled 32/16/16 <problem>_<domain>_fast models (nefsac.train.distill)
-    # (all four ship since session 14, E's at 32/16/16 since session 19); the full-width models, and E's 32/32/32
-    # students before session 19 (E_<domain>_w32), stay loadable by their own names.
+    # the full-width models stay loadable by their own names; the earlier students are not shipped.
     for problem, domain in (("E", "driving"), ("E", "photo"), ("F", "driving"), ("F", "photo")):
         f = SampleFilter.load(domain, problem=problem)
         assert f.path.name == f"{problem}_{domain}_fast.npz"
         assert f.widths == {"width1": 32, "width2": 16, "width_head": 16}
-        # F_driving_fast is point-symmetric since session 20 (one pass); its two-pass predecessor is F_driving_2pass
+        # F_driving_fast is point-symmetric (one pass)
         assert f.point_symmetric == (problem == "F" and domain == "driving")
-        if problem == "F" and domain == "driving":
-            two = SampleFilter.load("F_driving_2pass")
-            assert not two.point_symmetric and two.widths == f.widths
-            assert two.meta["training"]["distilled_from"] == "F_driving"
-        if problem == "E":
-            w32 = SampleFilter.load(f"E_{domain}_w32")
-            assert w32.widths == {"width1": 32, "width2": 32, "width_head": 32}
-            assert w32.meta["training"]["distilled_from"] == f"E_{domain}"
         assert f.meta["training"]["distilled_from"] == f"{problem}_{domain}"
         full = SampleFilter.load(f"{problem}_{domain}")
         assert full.widths["width2"] == 64 and f.sample_size == full.sample_size

@@ -416,21 +416,18 @@ def test_sprt_starts_below_the_inlier_ratio_of_good_models():
     # SPRT's epsilon only grows (to the best model's inlier ratio), so its start must not exceed the inlier ratio of
     # the models to keep. At a nominal inlier ratio of 0.1 with 0.7 px noise under a 1 px threshold, a good model
     # holds ~8.7% of the points (a noisy minimal sample's fewer): the old start of 0.1 rejected good models'
-    # verifications, and some filtered runs ended without a model. Seeded, 24 photo pairs, uniform base, the 32/32/32
-    # E_photo student this was designed with (E_photo_w32, E_photo_fast until session 19), in fixed mode (N =
-    # 10,000, k = 500, max_iterations examined samples): 17 solved to 5 degrees at the default 0.05, 14 at 0.1
-    # (float32 and bf16 alike; 16 vs 14 since session 18). The 32/16/16 E_photo_fast of session 19 reads 16 vs 15
-    # fixed and 17 vs 16 adaptive (counted costs), the w32 one adaptive 14 vs 13: the same direction, a smaller gap.
-    # The end stage at the threshold (refine_noise_sigmas=0), as these were measured: with the noise-scaled end
-    # stage of session 22 one more pair ends under 5 degrees at 0.1 (16 vs 15).
+    # verifications, and some filtered runs ended without a model. Seeded, 24 photo pairs, uniform base, the shipped
+    # E_photo_fast in fixed mode (N = 10,000, k = 500, max_iterations examined samples), the end stage at the
+    # threshold (refine_noise_sigmas=0): 16 solved to 5 degrees at the default 0.05, 15 at 0.1 (the 32/32/32 student
+    # E_photo_w32, not shipped, reads 17 vs 14).
     pairs = [synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=400 + s) for s in range(24)]
 
     def solved(eps):
-        return sum(pose_err(nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="E_photo_w32",
+        return sum(pose_err(nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="E_photo_fast",
                                                       filter_mode="fixed", sprt_epsilon=eps, refine_noise_sigmas=0.0),
                              p) < 5.0 for p in pairs)
     assert nefsac.RansacOptions().sprt_epsilon == 0.05
-    assert solved(0.05) >= solved(0.1) + 2
+    assert solved(0.05) >= solved(0.1) + 1
 
 
 def _run_keys(r):

@@ -9,7 +9,7 @@ torch = pytest.importorskip("torch")
 
 from nefsac.train.model import ARRAY_KEYS, DEFAULT_PARAM_COUNT, NeFSACNet  # noqa: E402
 
-REF_DIR = Path(os.environ.get("NEFSAC_REFERENCE_DIR", "/work/shared/reference/nefsac-original"))
+from conftest import REFERENCE_DIR as REF_DIR  # noqa: E402
 needs_ref = pytest.mark.skipif(not (REF_DIR / "nefsac_E_kitti.npz").is_file(),
                                reason=f"reference models not available in {REF_DIR}")
 

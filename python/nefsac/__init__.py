@@ -33,8 +33,10 @@ __all__ = [
 def __getattr__(name):  # SampleFilter and CorrespondencePrior are imported lazily (they need nothing beyond numpy)
     if name == "SampleFilter":
         from .filter import SampleFilter
+        globals()[name] = SampleFilter  # resolved once
         return SampleFilter
     if name == "CorrespondencePrior":
         from .prior import CorrespondencePrior
+        globals()[name] = CorrespondencePrior
         return CorrespondencePrior
     raise AttributeError(f"module 'nefsac' has no attribute {name!r}")

@@ -32,16 +32,16 @@ Model names accepted by :meth:`SampleFilter.load`
 2. a shipped model: ``python/nefsac/models/<name>.npz``. Our models are named ``<problem>_<domain>``:
    ``E_driving``, ``E_photo``, ``F_driving``, ``F_photo`` (driving = KITTI-like forward motion, photo = internet
    photo collections; widths 32/64/32), and ``E_driving_fast``, ``E_photo_fast``, ``F_driving_fast`` and
-   ``F_photo_fast`` (32/16/16; since session 19 for E), each distilled from the model of its name
+   ``F_photo_fast`` (32/16/16), each distilled from the model of its name
    (:mod:`nefsac.train.distill`: about the same share of all-inlier samples at the top of the ranking for 12x /
-   13x fewer multiply-adds per sample; ``F_driving_fast`` point-symmetric since session 20, 24x, see below);
-   ``E_driving_w32``, ``E_photo_w32`` (32/32/32) are the E students before session 19, ``F_driving_2pass`` the
-   two-pass F driving student before session 20. ``load("driving", problem="E")`` is shorthand for ``E_driving_fast``
+   13x fewer multiply-adds per sample; ``F_driving_fast`` point-symmetric, 24x, see below); the model cards
+   (docs/models.md) give the commands that retrain the earlier students, which are not shipped.
+   ``load("driving", problem="E")`` is shorthand for ``E_driving_fast``
    (``<problem>_<domain>`` where no ``_fast`` file is installed); the estimators'
    ``filter="driving"`` resolves the same way. :func:`available_models` lists what is installed;
 3. the authors' pretrained models, ``reference_E_kitti``, ``reference_E_phototourism``, ``reference_F_kitti``,
-   ``reference_F_phototourism``: read (never copied) from the directory in ``$NEFSAC_REFERENCE_DIR``, else
-   ``/work/shared/reference/nefsac-original``; their BSD-3 LICENSE text is attached as ``meta["license"]``.
+   ``reference_F_phototourism``: read (never copied) from the directory in ``$NEFSAC_REFERENCE_DIR``, else the
+   user cache directory ``$XDG_CACHE_HOME/nefsac/reference`` (``~/.cache/nefsac/reference``); their BSD-3 LICENSE text is attached as ``meta["license"]``.
 
 Weight file format (ours, ``format_version`` 1)
 -----------------------------------------------
@@ -123,14 +123,18 @@ REFERENCE_MODELS = {
     "reference_F_kitti": "nefsac_F_kitti.npz",
     "reference_F_phototourism": "nefsac_F_phototourism.npz",
 }
-_DEFAULT_REFERENCE_DIR = "/work/shared/reference/nefsac-original"
 _REFERENCE_SOURCE = "github.com/cavalli1234/NeFSAC@f96595b3281e42fe41091e91719ac402e1cd5f1f pretrained_models/"
 _REFERENCE_LICENSE_FALLBACK = "BSD 3-Clause License. Copyright (c) 2022, Luca Cavalli. All rights reserved."
 
 
 def _reference_dirs():
+    """Where the authors' reference models are looked up: ``$NEFSAC_REFERENCE_DIR``, else the user cache
+    directory ``$XDG_CACHE_HOME/nefsac/reference`` (default ``~/.cache/nefsac/reference``)."""
     env = os.environ.get("NEFSAC_REFERENCE_DIR")
-    return [Path(env)] if env else [Path(_DEFAULT_REFERENCE_DIR)]
+    if env:
+        return [Path(env)]
+    cache = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return [Path(cache) / "nefsac" / "reference"]
 
 
 def available_models():

@@ -6,7 +6,6 @@ F = K2^-T E K1^-1 in pixels, so E = K2^T F K1.
 
 :meth:`nefsac.FundamentalResult.relative_pose` is the usual entry point; the functions here serve any E or F.
 """
-from __future__ import annotations
 
 from typing import Any, NamedTuple, Optional
 
