@@ -40,7 +40,7 @@ from nefsac.eval.metrics import summarize  # noqa: E402
 # method -> (how to run it at a budget); peers by their registry names
 OURS = {"nefsac-uniform": {"sampler": "uniform"},
         "nefsac-uniform+filter": {"sampler": "uniform", "filter_mode": "adaptive"},
-        # the vote-guided batches without the correspondence prior (before session 23)
+        # the vote-guided batches without the correspondence prior 
         "nefsac-uniform+filter-noprior": {"sampler": "uniform", "filter_mode": "adaptive", "filter_prior": False}}
 PEERS = {"E": ["opencv-USAC_DEFAULT", "opencv-USAC_MAGSAC", "poselib", "pycolmap"],
          "F": ["opencv-USAC_DEFAULT", "opencv-USAC_MAGSAC", "poselib-F", "pycolmap-F"]}

@@ -56,10 +56,9 @@ FILTERED = {
     "nefsac-uniform+filter-adaptive": {"sampler": "uniform", "filter_mode": "adaptive"},
     # the adaptive rule on clock-measured costs (filter_costs='measured'; the default counts them)
     "nefsac-uniform+filter-adaptive-measured": {"sampler": "uniform", "filter_mode": "adaptive", "filter_costs": "measured"},
-    # without the correspondence prior (filter_prior=False: the guided batches weighted by the votes alone, as
-    # before session 23)
+    # without the correspondence prior (filter_prior=False: the guided batches weighted by the votes alone)
     "nefsac-uniform+filter-adaptive-noprior": {"sampler": "uniform", "filter_mode": "adaptive", "filter_prior": False},
-    # without the prior cascade (filter_cascade=1: the network scores every sample of a batch, as before session 25)
+    # without the prior cascade (filter_cascade=1: the network scores every sample of a batch)
     "nefsac-uniform+filter-adaptive-nocascade": {"sampler": "uniform", "filter_mode": "adaptive", "filter_cascade": 1.0},
     # without the vote-guided batches (filter_guided=False: every batch from the base sampler, as in the paper)
     "nefsac-uniform+filter-adaptive-unguided": {"sampler": "uniform", "filter_mode": "adaptive", "filter_guided": False},

@@ -36,8 +36,7 @@ static inline float vsum(V a) {
 
 // Independent chains: >= FMA latency (4) x FMA ports (2), with margin, and with the two constants within the
 // register file: 16 of 32 zmm; 12 of 16 ymm on AVX2 (16 chains there spilled three accumulators to the stack, whose
-// store-to-load round trips capped the probe at ~1.3 FMAs a cycle: the peak of sessions 17-18 before this fix,
-// 28.7 GFMA/s on the Zen 3 core, was that cap, not the core's).
+// store-to-load round trips cap the probe at ~1.3 FMAs a cycle: 28.7 GFMA/s on a Zen 3 core, not the core's peak).
 #if defined(__AVX512F__)
 static constexpr int NACC = 16;
 #else

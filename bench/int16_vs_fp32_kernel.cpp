@@ -2,7 +2,7 @@
 // register tile over K = 64 (the shape of mlp2's second layer on a sample's points), with the data in L1:
 // float32 FMA (8 multiply-adds per instruction, 2 ports on Zen 3) against int16 VPMADDWD + VPADDD (16
 // multiply-adds per pair of instructions). Reports GMAC/s for each; best of 5 rounds.
-// Session 19, AMD EPYC Zen 3 (AVX2): fp32 37-39, int16 33-37 GMAC/s: no gain. A chain probe on the same core
+// Measured on AMD EPYC Zen 3 (AVX2): fp32 37-39, int16 33-37 GMAC/s: no gain. A chain probe on the same core
 // read VPMADDWD at ~1 per cycle (2.1 G/s), VPMADDUBSW (int8 x uint8 -> saturated int16) at ~1.1 per cycle, so
 // the integer multipliers give the same multiply-adds per cycle as the two FMA ports, and int8 would need its
 // saturating int16 sums widened. The float32 kernels stay (network.cpp); the 5x-PyTorch target then needs the

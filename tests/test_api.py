@@ -373,10 +373,8 @@ def test_every_option_changes_behaviour(name, value, problem):
 def test_final_polish_lowers_forward_motion_errors():
     """The final polish (final_lo_rounds) on forward motion at inlier ratio 0.3: the sampling loop is the same
     (the polish runs after it), the final models are closer to the truth. Seeds 0-39 of the benchmark
-    generator, session 14 (SPRT epsilon 0.05): AUC@10 PROSAC 92.4 -> 94.3, uniform 93.5 -> 94.0; mean max(R, t)
-    error with PROSAC (the default) 0.76 -> 0.57 degrees: it must fall by 15%. (Until session 14 this ran 16
-    uniform pairs, 1.48 -> 0.65; with the lower epsilon the uniform loop's own models improved and one pair
-    decided their mean.)"""
+    generator: AUC@10 PROSAC 92.4 -> 94.3, uniform 93.5 -> 94.0; mean max(R, t) error with PROSAC (the default)
+    0.76 -> 0.57 degrees: it must fall by 15%."""
     err = {0: [], 4: []}
     for seed in range(40):
         p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=seed)
@@ -395,7 +393,7 @@ def test_refinement_runs_at_the_inliers_noise():
     """refine_noise_sigmas: with 0.25 px of noise under a 2 px threshold the polish and the final refinement run
     at ~2.5 x 0.25 px (stats['refine_threshold']) and the poses come out closer to the truth than at the
     threshold; the returned mask stays the threshold's (it is recomputed from F here); the sampling loop is the
-    same. Measured when it landed (session 22), these 16 pairs: mean max(R, t) error 0.251 -> 0.135 degrees, end
+    same. Measured on these 16 pairs: mean max(R, t) error 0.251 -> 0.135 degrees, end
     thresholds 0.54-0.72 px."""
     err = {0.0: [], 2.5: []}
     for seed in range(16):

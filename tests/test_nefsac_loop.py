@@ -75,8 +75,8 @@ def test_adaptive_filter_keeps_a_margin_before_switching_on():
     # comparison is close, and switched on as soon as it favoured the filter the rule did so in 10-25% of these
     # pairs (2-5 of 20) for 1.16x the unfiltered time over the easy-pair benchmark; with the switch-on margin
     # (kSwitchOnMargin 0.5) 1 of 20 here. Timing-based, so with room. (The distilled F_photo_fast behind
-    # filter="photo" since session 14 costs under half as much per score, and the rule switches it on in 11-12 of
-    # these 20 at ~1.04x: bench/results/easy_overhead.md; the margin is tested on the model it was set for.)
+    # filter="photo" costs under half as much per score, and the rule switches it on in 11-12 of these 20 at
+    # ~1.04x: docs/benchmarks.md, easy pairs; the margin is tested on the model it was set for.)
     on = 0
     for seed in range(20):
         p = synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.7, noise_px=0.7, seed=seed)
@@ -200,7 +200,7 @@ def test_adaptive_filter_stays_off_when_no_batch_fits_the_budget():
     r0 = nefsac.estimate_fundamental(p.x1, p.x2, **kw)
     assert r0.success and r0.reason == "max_iterations"
     # The rule compares measured costs: a preemption inside the 120 samples inflates their mean cost, so one of
-    # three runs is allowed to filter (seen once in a full suite run on a loaded 2-core machine, session 17).
+    # three runs is allowed to filter (seen once in a full suite run on a loaded 2-core machine).
     runs = [nefsac.estimate_fundamental(p.x1, p.x2, filter="photo", **kw) for _ in range(3)]
     assert all(r.success and r.reason == "max_iterations" for r in runs)
     off = [r.stats["samples_scored"] == 0 and r.stats["iterations"] == 120 for r in runs]
@@ -283,9 +283,7 @@ def test_guided_batches_end_f_runs_sooner_at_inlier_ratio_0_35():
 def test_guided_batches_find_more_models_at_inlier_ratio_0_1():
     # The effect, seeded, within the same time budget (adaptive mode: the budget is the unfiltered run's time):
     # over 40 synthetic driving pairs at inlier ratio 0.1 (uniform base, E_driving_fast) guidance raises AUC@10
-    # (89.8-90.1 vs 80.1-85.6 unguided in three runs). Until session 14 this was measured on photo scenes, where
-    # guidance solved 27 of 40 pairs to 5 degrees against 19; SPRT's initial epsilon (0.1, above a good model's
-    # 8.7% of the points there) was rejecting the unguided runs' good models, and with it at 0.05 both solve 27-30.
+    # (89.8-90.1 vs 80.1-85.6 unguided in three runs). On photo scenes both solve 27-30 of 40 pairs to 5 degrees.
     pairs = [synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=200 + s) for s in range(40)]
 
     def auc10(guided):
@@ -314,8 +312,8 @@ def test_f_batches_keep_their_first_size_where_scores_dominate():
     # samples pay a preempted core can read them the other way: most of six pairs must show it.
     # Once the batches' cost is measured they keep k = 32 of N = 1,280 (kScoreBoundKeep: the last batch's
     # unexamined tail is the waste); the first batch, sized on the cost priors and the warm-up's cold samples,
-    # may be the general first size (64 of 2,560). A run that ends within its first batch shows neither (session 18:
-    # with faster solvers and scoring some pairs stop after a few filtered samples): the first six pairs that drew
+    # may be the general first size (64 of 2,560). A run that ends within its first batch shows neither (some
+    # pairs stop after a few filtered samples): the first six pairs that drew
     # two batches or more are judged.
     constant = judged = 0
     for seed in range(16):
@@ -338,8 +336,7 @@ def test_marginal_runs_probe_with_small_unguided_batches():
     # switches on, the best model's count is within max_iterations (the unfiltered run would end within its
     # budget): the first two batches are cheap probes, unguided, at rate 8 (kMarginalRate: at most 8 x 64 scored
     # each), without the prior or its cascade (the network scores every sample). A run that goes on past them gets
-    # the prior-guided batches. Before session 26 these runs scored 1,280-2,560 samples a batch through the prior
-    # (computed for all 1,000 points). E, whose switch-on costs only its feature cache, keeps its rule: no probes.
+    # the prior-guided batches. E, whose switch-on costs only its feature cache, keeps its rule: no probes.
     probes = past = 0
     for seed in range(12):
         p = synthetic.make_pair(kind="photo", n=1000, inlier_ratio=0.7, noise_px=0.7, seed=seed)
@@ -374,10 +371,9 @@ def test_f_guides_only_once_a_model_is_known():
     # 0.3 (seed 13, F_photo then, an off-domain scene) the guided half's votes went astray and halved the base samples
     # that could find a model: none within the budget. Guided from the first model on, the run finds it as the
     # unguided one does, and E (guided while scarce only) does not guide at 0.3 beyond its model-less first batch,
-    # which the correspondence prior guides (filter_prior; without it, none).
-    # (At SPRT's initial epsilon of 0.1, the default until session 14, which this pair was chosen under: at 0.05
-    # the bad models of its long model-less start take twice the points to reject, and within the budget the run
-    # ends on a wrong model, guided or not.)
+    # which the correspondence prior guides (filter_prior; without it, none). The pair is judged at an SPRT start of
+    # 0.1: at 0.05 the bad models of its long model-less start take twice the points to reject, and within the
+    # budget the run ends on a wrong model, guided or not.
     p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=13)
     r = nefsac.estimate_fundamental(p.x1, p.x2, image_size1=p.image_size1, image_size2=p.image_size2,
                                     sampler="uniform", filter="photo", sprt_epsilon=0.1)
@@ -392,7 +388,7 @@ def test_termination_judges_every_filtered_sample_against_the_best_model():
     # p_f, the rate of all-inlier samples among the examined filtered ones, is counted against the current best
     # model over all of them (as eps of the RANSAC count is the best model's inlier fraction over all points),
     # re-counted at each new best: the samples examined before the model was found, the one that found it
-    # included, count too (before session 14 they were judged against the model best when each was examined).
+    # included, count too.
     # stats["filter_hits"] is that count. A run stopped after its single, filtered sample: that sample found the
     # model, so it is a hit (unless LO moved the model off one of its points); it used to be a miss, always.
     singles = 0

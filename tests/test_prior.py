@@ -133,7 +133,7 @@ def test_filter_prior_changes_the_run_and_is_checked():
 
 def test_prior_ends_hard_f_runs_sooner_at_the_same_accuracy():
     """F at inlier ratio 0.3, uniform base, adaptive filter, generic scenes (validation seeds 200-215): with the
-    shipped prior the guided batches are dense in inliers from the first one on. Session 23 (16 pairs): median
+    shipped prior the guided batches are dense in inliers from the first one on. Measured on 16 pairs: median
     samples scored ~24,000 -> ~3,000 and examined samples ~1,100 -> ~300 at the same mean error; the test asks
     for half the scores and no worse errors (+10% slack)."""
     from nefsac.eval.metrics import rotation_error_deg, translation_error_deg  # noqa: PLC0415

@@ -128,7 +128,7 @@ def test_concurrent_python_threads_are_safe(pairs):
 
 
 def test_filtered_calls_independent_of_earlier_calls_on_the_thread():
-    """Each thread keeps its last network ranker and batch buffers for the next filtered call (session 21): a call's
+    """Each thread keeps its last network ranker and batch buffers for the next filtered call: a call's
     result must not depend on what ran before it on that thread. The same calls, each on a fresh thread (nothing
     kept), against one thread running them back to back with other models, problems, point counts and batch
     sizes in between."""

@@ -67,7 +67,7 @@ A NumPy ``.npz`` (written by :func:`save_weights`, read with ``allow_pickle=Fals
 
   Unknown extra keys are preserved. Readers reject a larger ``format_version``.
 
-``point_symmetric: true`` (beyond the paper; ``F_driving_fast`` since session 20) marks the
+``point_symmetric: true`` (beyond the paper; ``F_driving_fast``) marks the
 point-symmetric variant of the same arrays: each correspondence's mlp1 feature is summed over both image orders,
 ``f_i = mlp1(x1, y1, x2, y2) + mlp1(x2, y2, x1, y1)``, and one pass of the rest follows (pool, mlp2, max, head),
 instead of two passes maxed at the end: image-swap invariant by construction, at half the per-sample arithmetic

@@ -13,7 +13,7 @@ Same architecture and parameter names as the authors' model (Cavalli et al., ECC
 
 LeakyReLU slope 0.01. Default widths (32, 64, 32) give 11,718 parameters.
 
-``point_symmetric=True`` (beyond the paper; the distilled ``F_driving_fast`` since session 20): the swap per correspondence instead,
+``point_symmetric=True`` (beyond the paper; the distilled ``F_driving_fast``): the swap per correspondence instead,
 ``f_i = mlp1(x_i) + mlp1(swap(x_i))``, then one pass of pool, mlp2 and max: the same arrays, invariant by
 construction, half the per-sample arithmetic (``point_symmetric`` in the weight file's ``__meta__``).
 """
