@@ -212,6 +212,21 @@ def test_eval_report_and_plots(tmp_path, capsys):
     assert (out / "report.md").read_text().count("| nefsac | 6 |") == 1 and (out / "rotation_cdf.png").exists()
 
 
+def test_eval_reports_a_filter_that_went_unused(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    s = _synthetic_set(tmp_path / "syn.npz", gaps=(1,), per_gap=3)   # easy pairs: PROSAC converges first
+    out = tmp_path / "evf"
+    rc, so, err = run(capsys, "eval", s, "--methods", "nefsac@flt:filter=driving,nefsac@fixed:filter=driving,"
+                      "sampler=uniform,filter_mode=fixed", "--out", out, "--no-progress")
+    assert rc == 0, err
+    assert "flt: filter used in 0 of 3 pairs" in so and "fixed: filter" not in so, so
+    md = (out / "report.md").read_text()
+    assert "Filters: `flt`: used in 0 of 3 pairs" in md
+    per_pair = json.loads((out / "results.json").read_text())["per_pair"]
+    assert [r["filter_used"] for r in per_pair["flt"]] == [False] * 3
+    assert [r["filter_used"] for r in per_pair["fixed"]] == [True] * 3
+
+
 @need_kitti
 def test_eval_kitti_set_fundamental(kitti_set, tmp_path, capsys):
     pytest.importorskip("matplotlib")
@@ -240,6 +255,21 @@ def test_pose_kitti_with_K_and_show(tmp_path, capsys):
     res = json.loads(out)
     assert res["success"] and res["inliers"] > 100 and res["rotation_deg"] < 2.0
     assert abs(res["t"][2]) > 0.95 and res["timings_ms"]["estimation"] > 0       # driving forward
+    assert len(res["inlier_mask"]) == res["matches"] == len(res["x1"]) == len(res["x2"])
+    assert sum(res["inlier_mask"]) == res["inliers"] and res["filter"] is None
+    # an easy pair with a filter: PROSAC converges before the adaptive rule switches it on, and pose says so
+    rc, out, err = run(capsys, "pose", im1, im2, "--K", KITTI_K, "--filter", "driving", "--max-features", "2000")
+    assert rc == 0, err
+    assert "filter: driving not used: PROSAC converged first" in out, out
+    rc, out, err = run(capsys, "pose", im1, im2, "--K", KITTI_K, "--filter", "driving", "--max-features", "2000",
+                       "--json")
+    res = json.loads(out)
+    assert res["filter"]["used"] is False and "PROSAC" in res["filter"]["reason"]
+    assert res["stats"]["filter_batches"] == 0
+    rc, out, err = run(capsys, "pose", im1, im2, "--K", KITTI_K, "--max-features", "2000", "--json",
+                       "--filter", "driving", "-o", "sampler=uniform", "-o", "filter_mode=fixed")
+    res = json.loads(out)
+    assert res["filter"]["used"] is True and res["filter"]["batches"] > 0 and "reason" not in res["filter"]
 
 
 # ------------------------------------------------------------------------------------------------ errors

@@ -556,3 +556,23 @@ def test_every_shipped_model_scores_as_pytorch(name):
         br = torch.sigmoid(logits).detach().numpy()
     np.testing.assert_allclose(f.score(x), ref, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(f.branches(x), br, rtol=1e-5, atol=1e-6)
+
+
+def test_unknown_filter_lists_only_the_loadable_filters_of_the_problem():
+    import nefsac
+    from nefsac import synthetic
+    p = synthetic.make_pair(kind="driving", n=200, inlier_ratio=0.6, seed=2)
+    for problem in ("E", "F"):
+        with pytest.raises(ValueError) as ei:
+            if problem == "E":
+                nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter="kitti")
+            else:
+                nefsac.estimate_fundamental(p.x1, p.x2, filter="kitti")
+        msg = str(ei.value)
+        listed = available_models(problem)
+        assert f"available for {problem}: " + ", ".join(listed) in msg, msg
+        other = "F" if problem == "E" else "E"
+        assert "prior_" not in msg and f"{other}_driving" not in msg and listed[:2] == ["driving", "photo"]
+        for name in listed:  # every name offered loads as a filter of this problem
+            assert SampleFilter.load(name, problem=problem).problem == problem
+    assert not any(n.startswith("prior_") for n in available_models())

@@ -137,12 +137,19 @@ def _reference_dirs():
     return [Path(cache) / "nefsac" / "reference"]
 
 
-def available_models():
-    """Names accepted by :meth:`SampleFilter.load`: shipped models, then reference models whose file is present."""
-    names = sorted(p.stem for p in MODELS_DIR.glob("*.npz")) if MODELS_DIR.is_dir() else []
+def available_models(problem: Optional[str] = None):
+    """Names accepted by :meth:`SampleFilter.load`: shipped filters, then reference models whose file is present
+    (the correspondence priors, ``prior_*``, are not filters: :class:`nefsac.CorrespondencePrior` loads them).
+    With ``problem`` ("E"/"F"), only the filters of that problem, after the short names 'driving' and 'photo'."""
+    names = sorted(p.stem for p in MODELS_DIR.glob("*.npz") if not p.stem.startswith("prior_")) \
+        if MODELS_DIR.is_dir() else []
     for name, fname in REFERENCE_MODELS.items():
         if any((d / fname).is_file() for d in _reference_dirs()):
             names.append(name)
+    if problem in SAMPLE_SIZE:
+        own = [n for n in names if n.startswith(f"{problem}_") or n.startswith(f"reference_{problem}_")]
+        short = [d for d in ("driving", "photo") if f"{problem}_{d}" in own or f"{problem}_{d}_fast" in own]
+        return short + own
     return names
 
 
@@ -392,7 +399,8 @@ def _resolve(name_or_path: Union[str, os.PathLike], problem: Optional[str]) -> P
                                  f"{[str(d) for d in dirs]} (set NEFSAC_REFERENCE_DIR)")
     return resolve_model(name, [MODELS_DIR / f"{name}.npz"], "model",
                          hint=f" in {MODELS_DIR} (a file is read when given as a path: it contains a "
-                              f"'/' or ends with .npz); available: {available_models()}")
+                              f"'/' or ends with .npz); available{' for ' + problem if problem in SAMPLE_SIZE else ''}: "
+                              f"{', '.join(available_models(problem))}")
 
 
 _LOADED: Dict[Tuple[str, Optional[str]], Tuple[str, int, int, "SampleFilter"]] = {}

@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..cli import MAX_GAP, _bounded, parse_frames, parse_gaps
+from ..cli._common import MAX_GAP, _bounded, parse_frames, parse_gaps
 
 __all__ = ["add_arguments", "run", "main", "DATA_SOURCES"]
 
