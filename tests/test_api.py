@@ -502,3 +502,80 @@ def test_a_transposed_camera_matrix_is_refused_by_every_entry_point():
         nefsac.estimate_essential(p.x1, p.x2, p.K1.T, p.K2)
     with pytest.raises(ValueError, match=r"K2 must have the last row"):
         nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2.T)
+
+
+# ------------------------------------------------------------------------------------------------ input UX
+def test_opencv_point_arrays_are_accepted():
+    p = synthetic.make_pair(kind="driving", n=400, inlier_ratio=0.6, seed=31)
+    c1, c2 = p.x1.reshape(-1, 1, 2), p.x2.reshape(-1, 1, 2).astype(np.float32)  # cv2's (n, 1, 2)
+    ref, got = (nefsac.estimate_essential(p.x1, p.x2.astype(np.float32), p.K1, p.K2),
+                nefsac.estimate_essential(c1, c2, p.K1, p.K2))
+    np.testing.assert_array_equal(ref.E, got.E)
+    np.testing.assert_array_equal(ref.inliers, got.inliers)
+    refF, gotF = nefsac.estimate_fundamental(p.x1, p.x2.astype(np.float32)), nefsac.estimate_fundamental(c1, c2)
+    np.testing.assert_array_equal(refF.F, gotF.F)
+    assert gotF.relative_pose(p.K1, p.K2).R.shape == (3, 3)  # the kept points are (n, 2)
+    (b,) = nefsac.estimate_essential_batch([(c1, c2, p.K1, p.K2)])
+    np.testing.assert_array_equal(b.inliers, got.inliers)
+    (bF,) = nefsac.estimate_fundamental_batch([(c1, c2)])
+    np.testing.assert_array_equal(bF.F, nefsac.estimate_fundamental(p.x1, p.x2.astype(np.float32)).F)
+    with pytest.raises(ValueError, match=r"x1 must have shape \(n, 2\), got \(400, 2, 1\) \(OpenCV's \(n, 1, 2\) is accepted too\)"):
+        nefsac.estimate_essential(p.x1.reshape(-1, 2, 1), p.x2, p.K1, p.K2)
+
+
+def test_options_and_quality_are_keyword_only_with_a_hint():
+    p = synthetic.make_pair(kind="driving", n=200, inlier_ratio=0.6, seed=32)
+    with pytest.raises(TypeError, match="F takes no intrinsics.*relative_pose"):
+        nefsac.estimate_fundamental(p.x1, p.x2, p.K1, p.K2)
+    with pytest.raises(TypeError, match="pass options and quality by keyword"):
+        nefsac.estimate_fundamental(p.x1, p.x2, nefsac.RansacOptions())
+    with pytest.raises(TypeError, match="pass options and quality by keyword"):
+        nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, nefsac.RansacOptions())
+    with pytest.raises(TypeError, match="options and threads by keyword"):
+        nefsac.estimate_essential_batch([(p.x1, p.x2, p.K1, p.K2)], None, 1)
+    with pytest.raises(TypeError, match="options and threads by keyword"):
+        nefsac.estimate_fundamental_batch([(p.x1, p.x2)], nefsac.RansacOptions())
+    r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, options=nefsac.RansacOptions(seed=3), quality=p.quality)
+    assert r.success and r.message == ""
+
+
+def test_normalized_coordinates_say_what_was_expected():
+    p = synthetic.make_pair(kind="driving", n=500, inlier_ratio=0.6, seed=33)
+
+    def normalized(x, K):
+        return (np.c_[x, np.ones(len(x))] @ np.linalg.inv(K).T)[:, :2]
+
+    n1, n2 = normalized(p.x1, p.K1), normalized(p.x2, p.K2)
+    r = nefsac.estimate_essential(n1, n2, p.K1, p.K2)
+    assert not r.success and r.reason == "degenerate_input"
+    assert "normalized coordinates" in r.message and "K1 = K2 = I" in r.message and "message=" in repr(r)
+    f = p.K1[0, 0]
+    assert f"{1.0 / f:.2g}" in r.message
+    ok = nefsac.estimate_essential(n1, n2, np.eye(3), np.eye(3), threshold=1.0 / f)  # what the message says
+    assert ok.success and ok.message == ""
+    assert max(rotation_error_deg(ok.R, p.R), translation_error_deg(ok.t, p.t)) < 2.0
+    rF = nefsac.estimate_fundamental(n1, n2)
+    assert not rF.success and rF.reason == "degenerate_input" and "F is estimated in pixels" in rF.message
+    # genuinely degenerate pixels (all points coincident) keep the plain reason
+    same = np.tile(p.x1[:1], (50, 1))
+    d = nefsac.estimate_essential(same, same + 1.0, p.K1, p.K2)
+    assert not d.success and d.message == ""
+
+
+def test_a_preloaded_filter_is_reused_without_loading(monkeypatch):
+    from nefsac import filter as filter_mod
+    flt = nefsac.SampleFilter.load("driving", problem="E")  # load once ...
+    p = synthetic.make_pair(kind="driving", n=400, inlier_ratio=0.3, seed=34)
+    by_name = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="driving")
+
+    def no_load(*a, **k):
+        raise AssertionError("the model was looked up again")
+
+    monkeypatch.setattr(filter_mod, "load_cached", no_load)
+    monkeypatch.setattr(filter_mod.SampleFilter, "load", no_load)
+    for _ in range(2):  # ... and pass it on: no file is read or resolved per call
+        r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=flt)
+        np.testing.assert_array_equal(r.E, by_name.E)
+        assert r.stats["samples_scored"] == by_name.stats["samples_scored"] > 0
+    with pytest.raises(AssertionError, match="looked up again"):
+        nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo")

@@ -1,6 +1,7 @@
 """The estimation API: input validation (clear ValueErrors naming the argument), then the native core."""
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import os
 from typing import Any, Iterable, List, Optional, Sequence, Tuple
@@ -47,8 +48,10 @@ def _points(name: str, x: Any) -> np.ndarray:
         raise ValueError(f"{name} must be float64 or float32 pixel coordinates, got integer dtype {a.dtype}")
     if a.dtype.itemsize not in (4, 8):  # float16 / longdouble; either byte order of float32/64 is fine
         raise ValueError(f"{name} must be float64 or float32, got {a.dtype}")
+    if a.ndim == 3 and a.shape[1:] == (1, 2):  # OpenCV's point arrays, (n, 1, 2)
+        a = a.reshape(a.shape[0], 2)
     if a.ndim != 2 or a.shape[1] != 2:
-        raise ValueError(f"{name} must have shape (n, 2), got {a.shape}")
+        raise ValueError(f"{name} must have shape (n, 2), got {a.shape} (OpenCV's (n, 1, 2) is accepted too)")
     if a.shape[0] > _MAX_POINTS:
         raise ValueError(f"{name} has {a.shape[0]} points, more than the supported {_MAX_POINTS}")
     a = np.ascontiguousarray(a, dtype=np.float64)
@@ -275,7 +278,49 @@ def _filter(f: Any, problem: str):
     return f._native
 
 
-def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, options: Optional[RansacOptions] = None,
+def _misplaced(fn: str, extra: tuple, hint: str) -> None:
+    """A TypeError for positional arguments past the points (and intrinsics): options and quality are keywords."""
+    if extra:
+        raise TypeError(f"{fn}() got {len(extra)} positional argument(s) too many: {hint}")
+
+
+def _threshold_of(options: Any, overrides: dict) -> float:
+    if "threshold" in overrides:
+        return overrides["threshold"]
+    if isinstance(options, RansacOptions):
+        return options.threshold
+    return options.get("threshold", RansacOptions.threshold) if isinstance(options, dict) else RansacOptions.threshold
+
+
+def _degenerate_hint(result, a: np.ndarray, b: np.ndarray, threshold: Any, K: Optional[np.ndarray] = None):
+    """``result`` with a ``message`` where 'degenerate_input' comes from points that look like normalized
+    coordinates (a spread of a few units where pixels, focal lengths and thresholds are hundreds)."""
+    if result.reason != "degenerate_input":
+        return result
+    span = float(max(np.ptp(a, axis=0).max(), np.ptp(b, axis=0).max()))
+    mag = float(max(np.abs(a).max(), np.abs(b).max()))  # normalized points lie near 0, pixels far from it
+    if not span > 0.0:
+        return result
+    try:
+        thr = float(threshold)
+    except (TypeError, ValueError):
+        return result
+    if K is not None:
+        f = float(min(abs(K[0, 0]), abs(K[1, 1])) / abs(K[2, 2]))
+        if not mag < 0.05 * f:
+            return result
+        msg = (f"the points span only {span:.3g} units against focal lengths of {f:.0f} px: they look like "
+               f"normalized coordinates (K^-1 x). Pass pixel coordinates with K1, K2, or K1 = K2 = I with a "
+               f"threshold of about 1 / f (here {1.0 / f:.2g})")
+    else:
+        if not mag < 20.0 * thr:
+            return result
+        msg = (f"the points span only {span:.3g} units against a threshold of {thr:g}: F is estimated in pixels. "
+               f"Pass pixel coordinates, or a threshold in the points' own units")
+    return dataclasses.replace(result, message=msg)
+
+
+def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, *_positional: Any, options: Optional[RansacOptions] = None,
                        quality: Any = None, **overrides: Any) -> EssentialResult:
     """Robust essential matrix (5-point) from pixel correspondences.
 
@@ -283,8 +328,12 @@ def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, options: Optional[Ran
         x1, x2: (n, 2) pixel coordinates in image 1 and 2 (float64 or float32, any memory order), n >= 5.
         K1, K2: (3, 3) intrinsics of the two cameras.
         options: a :class:`RansacOptions` (defaults when None); keyword ``overrides`` replace single options.
+            Keyword only, as ``quality``.
         quality: optional (n,) match quality, higher is better (e.g. 1 - ratio of the ratio test); the PROSAC
             sampler draws in decreasing quality.
+
+    OpenCV's (n, 1, 2) point arrays are accepted too. Points that look like normalized coordinates (given with
+    a K in pixels) give ``success=False, reason='degenerate_input'`` with a ``message`` saying what to pass.
 
     Returns:
         :class:`EssentialResult` with E, R, t (x2 = R x1 + t, unit t), the inlier mask and statistics.
@@ -292,36 +341,47 @@ def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, options: Optional[Ran
     Raises:
         ValueError: bad shapes or dtypes, NaN or inf, too few points, singular K, invalid options.
     """
+    _misplaced("estimate_essential", _positional, "pass options and quality by keyword: "
+               "estimate_essential(x1, x2, K1, K2, quality=q, options=opts)")
     a, b = _pair(x1, x2, 5)
     k1 = _intrinsics("K1", K1)
     k2 = _intrinsics("K2", K2)
     q = _quality(quality, a.shape[0])
     native, flt, pri = _resolve(options, overrides, "E")
-    return _essential_from_native(_core.estimate_essential(a, b, k1, k2, q, native, flt, pri))
+    r = _essential_from_native(_core.estimate_essential(a, b, k1, k2, q, native, flt, pri))
+    return _degenerate_hint(r, a, b, _threshold_of(options, overrides), k1) if not r.success else r
 
 
-def estimate_fundamental(x1: Any, x2: Any, options: Optional[RansacOptions] = None, quality: Any = None,
-                         image_size1: Optional[Sequence[int]] = None, image_size2: Optional[Sequence[int]] = None,
+def estimate_fundamental(x1: Any, x2: Any, *_positional: Any, options: Optional[RansacOptions] = None,
+                         quality: Any = None, image_size1: Optional[Sequence[int]] = None, image_size2: Optional[Sequence[int]] = None,
                          **overrides: Any) -> FundamentalResult:
     """Robust fundamental matrix (7-point, DEGENSAC) from pixel correspondences.
 
     Args:
         x1, x2: (n, 2) pixel coordinates, n >= 8 (7 points always fit a 7-point model, so nothing would
             verify it: fewer than 8 is a ValueError).
-        options, quality, overrides: as in :func:`estimate_essential`.
+        options, quality, overrides: as in :func:`estimate_essential` (keyword only). F needs no intrinsics:
+            for a pose, give them to :meth:`FundamentalResult.relative_pose`.
         image_size1, image_size2: optional (width, height) of the images in pixels (used by the NeFSAC filter's
             input normalization; without them the filter uses the points' bounding box).
 
     Returns:
         :class:`FundamentalResult` (F in pixels, rank 2, unit norm).
     """
+    if _positional:
+        k_given = any(np.shape(v) == (3, 3) for v in _positional[:2] if not isinstance(v, (RansacOptions, dict)))
+        _misplaced("estimate_fundamental", _positional,
+                   ("F takes no intrinsics (it is estimated in pixels): call estimate_fundamental(x1, x2, ...) "
+                    "and then result.relative_pose(K1, K2), or estimate_essential(x1, x2, K1, K2)" if k_given else
+                    "pass options and quality by keyword: estimate_fundamental(x1, x2, quality=q, options=opts)"))
     a, b = _pair(x1, x2, 7)
     q = _quality(quality, a.shape[0])
     s1 = _image_size("image_size1", image_size1)
     s2 = _image_size("image_size2", image_size2)
     native, flt, pri = _resolve(options, overrides, "F")
-    return _fundamental_from_native(_core.estimate_fundamental(a, b, q, native, s1[0], s1[1], s2[0], s2[1], flt,
-                                                                pri), _owned(a, x1), _owned(b, x2))
+    r = _fundamental_from_native(_core.estimate_fundamental(a, b, q, native, s1[0], s1[1], s2[0], s2[1], flt,
+                                                             pri), _owned(a, x1), _owned(b, x2))
+    return _degenerate_hint(r, a, b, _threshold_of(options, overrides)) if not r.success else r
 
 
 def _threads(threads: Optional[int]) -> int:
@@ -332,14 +392,17 @@ def _threads(threads: Optional[int]) -> int:
     return int(min(threads, 4096))  # the core never uses more threads than pairs; keep it a C int
 
 
-def estimate_essential_batch(pairs: Iterable[Sequence[Any]], options: Optional[RansacOptions] = None,
+def estimate_essential_batch(pairs: Iterable[Sequence[Any]], *_positional: Any, options: Optional[RansacOptions] = None,
                              threads: Optional[int] = None, **overrides: Any) -> List[EssentialResult]:
     """Many essential-matrix problems on several threads; results do not depend on ``threads``.
 
     Args:
         pairs: iterable of ``(x1, x2, K1, K2)`` or ``(x1, x2, K1, K2, quality)``.
         threads: worker threads (None or 0: all cores).
+        options, overrides: as in :func:`estimate_essential` (keyword only).
     """
+    _misplaced("estimate_essential_batch", _positional, "pass options and threads by keyword: "
+               "estimate_essential_batch(pairs, options=opts, threads=0)")
     prepared = []
     for i, p in enumerate(_pairs_list(pairs)):
         if len(p) not in (4, 5):
@@ -356,13 +419,16 @@ def estimate_essential_batch(pairs: Iterable[Sequence[Any]], options: Optional[R
     return [_essential_from_native(d) for d in out]
 
 
-def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], options: Optional[RansacOptions] = None,
-                               threads: Optional[int] = None, **overrides: Any) -> List[FundamentalResult]:
+def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], *_positional: Any,
+                               options: Optional[RansacOptions] = None, threads: Optional[int] = None, **overrides: Any) -> List[FundamentalResult]:
     """Many fundamental-matrix problems on several threads.
 
     Args:
         pairs: iterable of ``(x1, x2)``, ``(x1, x2, quality)`` or ``(x1, x2, quality, image_size1, image_size2)``.
+        options, threads, overrides: as in :func:`estimate_essential_batch` (keyword only).
     """
+    _misplaced("estimate_fundamental_batch", _positional, "pass options and threads by keyword: "
+               "estimate_fundamental_batch(pairs, options=opts, threads=0)")
     prepared, points = [], []
     for i, p in enumerate(_pairs_list(pairs)):
         if len(p) not in (2, 3, 5):

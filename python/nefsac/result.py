@@ -26,6 +26,8 @@ class EssentialResult:
             ``num_inliers`` 0 (no point is reported as an inlier of a refused model; E, R, t, F and ``cost``
             are those of the best model the run found, if any, for diagnosis only).
         reason: 'converged', 'max_iterations', 'too_few_points', 'degenerate_input', 'no_model' or 'no_motion'.
+        message: a sentence for a user where the reason needs one (e.g. 'degenerate_input' on points that look
+            like normalized coordinates: what was expected instead), else empty.
         stats: iterations, models_evaluated, samples_rejected, models_rejected, sprt_rejections,
             points_verified (point residuals computed verifying the loop's hypotheses), lo_runs, samples_scored
             (drawn into the filter's batches and ranked), samples_network (of those, scored by the network itself:
@@ -47,6 +49,7 @@ class EssentialResult:
     reason: str
     cost: float
     stats: Dict[str, Any]
+    message: str = field(default="", compare=False)
 
     def __repr__(self) -> str:
         return _repr(self)
@@ -60,7 +63,7 @@ class FundamentalResult:
         F: (3, 3) fundamental matrix in pixels, rank 2, unit Frobenius norm (x2^T F x1 = 0).
         inliers: (n,) bool, Sampson error under the threshold and the oriented epipolar constraint
             ((e' x x2) . (F x1) of the sign most inliers share; Chum, Werner, Matas 2004), scored so too.
-        num_inliers, success, reason, stats: as in :class:`EssentialResult`.
+        num_inliers, success, reason, stats, message: as in :class:`EssentialResult`.
 
     The result keeps the correspondences it was estimated from (the validated float64 arrays, not shown in its
     repr nor compared), so that :meth:`relative_pose` needs only the intrinsics.
@@ -75,6 +78,7 @@ class FundamentalResult:
     stats: Dict[str, Any]
     _x1: Optional[np.ndarray] = field(default=None, repr=False, compare=False)
     _x2: Optional[np.ndarray] = field(default=None, repr=False, compare=False)
+    message: str = field(default="", compare=False)
 
     def __repr__(self) -> str:
         return _repr(self)
@@ -127,7 +131,8 @@ def _repr(r) -> str:
     """One line: success, reason, inliers, iterations and milliseconds (the arrays are left out)."""
     return (f"{type(r).__name__}(success={r.success}, reason={r.reason!r}, num_inliers={r.num_inliers}/"
             f"{r.inliers.size}, iterations={r.stats.get('iterations')}, "
-            f"ms={1e3 * r.stats.get('seconds_total', 0.0):.2f})")
+            f"ms={1e3 * r.stats.get('seconds_total', 0.0):.2f}"
+            + (f", message={r.message!r})" if getattr(r, "message", "") else ")"))
 
 
 def _essential_from_native(d: Dict[str, Any]) -> EssentialResult:
