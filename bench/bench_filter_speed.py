@@ -22,7 +22,6 @@ import platform
 import re
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -31,7 +30,8 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-sys.path.insert(0, str(ROOT / "python"))
+# nefsac is the installed package (or an in-place build on PYTHONPATH=python); the checkout's python/ is not put
+# first on sys.path, where a fresh clone has no extension and would shadow the installed package.
 
 from nefsac import _core  # noqa: E402
 from nefsac.filter import SampleFilter, available_models  # noqa: E402

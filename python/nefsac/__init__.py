@@ -3,7 +3,16 @@
 The estimators (:func:`estimate_essential`, :func:`estimate_fundamental` and their ``_batch`` twins) run in a
 native C++17 core with the GIL released. Thresholds are in pixels. See README.md.
 """
-from . import _core
+try:
+    from . import _core
+except ImportError as _e:  # the extension is missing: a source checkout without a build shadows an installed nefsac
+    import os as _os
+    _here = _os.path.dirname(__file__)
+    if not any(n.startswith("_core_base") and n.endswith((".so", ".pyd")) for n in _os.listdir(_here)):
+        raise ImportError(f"nefsac's native extension is not built in {_here}: install the package (pip install .) "
+                          f"or build it in place (scripts/dev-build); a source checkout on sys.path or PYTHONPATH "
+                          f"hides an installed nefsac") from _e
+    raise
 from ._api import estimate_essential, estimate_essential_batch, estimate_fundamental, estimate_fundamental_batch
 from .options import RansacOptions
 from .result import EssentialResult, FundamentalResult
