@@ -576,3 +576,17 @@ def test_unknown_filter_lists_only_the_loadable_filters_of_the_problem():
         for name in listed:  # every name offered loads as a filter of this problem
             assert SampleFilter.load(name, problem=problem).problem == problem
     assert not any(n.startswith("prior_") for n in available_models())
+
+
+def test_the_package_ships_weights_only_and_every_model_has_a_card():
+    from nefsac.filter import MODELS_DIR
+    files = sorted(p.name for p in MODELS_DIR.iterdir() if p.name != "__pycache__")
+    assert files and all(f.endswith(".npz") for f in files), files  # no cards, figures or evaluation data
+    assert not any(n in f for f in files for n in ("_w32", "_2pass"))  # superseded students: retrain (docs/models.md)
+    cards = Path(__file__).resolve().parents[1] / "docs" / "models"
+    if cards.is_dir():  # a source checkout
+        index = (cards.parent / "models.md").read_text()
+        for f in files:
+            stem = f[:-4]
+            assert (cards / f"{stem}.md").is_file(), stem
+            assert f"`{stem}`" in index, stem
