@@ -7,7 +7,8 @@ Loaders (imported lazily so that ``import nefsac.data`` needs numpy only):
   kitti.load_kitti_pairs, strecha.load_strecha_pairs, tum.load_tum_pairs,
   scannet.load_superglue_pairs, phototourism.load_phototourism_pairs,
   malaga.load_malaga_pairs, poses_only.load_poses_only / synthetic_from_pose,
-  matching.match_sift, cache.MatchCache.
+  matching.match_sift, cache.MatchCache; pairs.build_pair_set (a correspondence set with ground truth, the
+  ``nefsac pairs`` command).
 """
 from __future__ import annotations
 
