@@ -373,10 +373,8 @@ def test_every_option_changes_behaviour(name, value, problem):
 def test_final_polish_lowers_forward_motion_errors():
     """The final polish (final_lo_rounds) on forward motion at inlier ratio 0.3: the sampling loop is the same
     (the polish runs after it), the final models are closer to the truth. Seeds 0-39 of the benchmark
-    generator, session 14 (SPRT epsilon 0.05): AUC@10 PROSAC 92.4 -> 94.3, uniform 93.5 -> 94.0; mean max(R, t)
-    error with PROSAC (the default) 0.76 -> 0.57 degrees: it must fall by 15%. (Until session 14 this ran 16
-    uniform pairs, 1.48 -> 0.65; with the lower epsilon the uniform loop's own models improved and one pair
-    decided their mean.)"""
+    generator: AUC@10 PROSAC 92.4 -> 94.3, uniform 93.5 -> 94.0; mean max(R, t) error with PROSAC (the default)
+    0.76 -> 0.57 degrees: it must fall by 15%."""
     err = {0: [], 4: []}
     for seed in range(40):
         p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=seed)
@@ -395,7 +393,7 @@ def test_refinement_runs_at_the_inliers_noise():
     """refine_noise_sigmas: with 0.25 px of noise under a 2 px threshold the polish and the final refinement run
     at ~2.5 x 0.25 px (stats['refine_threshold']) and the poses come out closer to the truth than at the
     threshold; the returned mask stays the threshold's (it is recomputed from F here); the sampling loop is the
-    same. Measured when it landed (session 22), these 16 pairs: mean max(R, t) error 0.251 -> 0.135 degrees, end
+    same. Measured on these 16 pairs: mean max(R, t) error 0.251 -> 0.135 degrees, end
     thresholds 0.54-0.72 px."""
     err = {0.0: [], 2.5: []}
     for seed in range(16):
@@ -504,3 +502,80 @@ def test_a_transposed_camera_matrix_is_refused_by_every_entry_point():
         nefsac.estimate_essential(p.x1, p.x2, p.K1.T, p.K2)
     with pytest.raises(ValueError, match=r"K2 must have the last row"):
         nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2.T)
+
+
+# ------------------------------------------------------------------------------------------------ input UX
+def test_opencv_point_arrays_are_accepted():
+    p = synthetic.make_pair(kind="driving", n=400, inlier_ratio=0.6, seed=31)
+    c1, c2 = p.x1.reshape(-1, 1, 2), p.x2.reshape(-1, 1, 2).astype(np.float32)  # cv2's (n, 1, 2)
+    ref, got = (nefsac.estimate_essential(p.x1, p.x2.astype(np.float32), p.K1, p.K2),
+                nefsac.estimate_essential(c1, c2, p.K1, p.K2))
+    np.testing.assert_array_equal(ref.E, got.E)
+    np.testing.assert_array_equal(ref.inliers, got.inliers)
+    refF, gotF = nefsac.estimate_fundamental(p.x1, p.x2.astype(np.float32)), nefsac.estimate_fundamental(c1, c2)
+    np.testing.assert_array_equal(refF.F, gotF.F)
+    assert gotF.relative_pose(p.K1, p.K2).R.shape == (3, 3)  # the kept points are (n, 2)
+    (b,) = nefsac.estimate_essential_batch([(c1, c2, p.K1, p.K2)])
+    np.testing.assert_array_equal(b.inliers, got.inliers)
+    (bF,) = nefsac.estimate_fundamental_batch([(c1, c2)])
+    np.testing.assert_array_equal(bF.F, nefsac.estimate_fundamental(p.x1, p.x2.astype(np.float32)).F)
+    with pytest.raises(ValueError, match=r"x1 must have shape \(n, 2\), got \(400, 2, 1\) \(OpenCV's \(n, 1, 2\) is accepted too\)"):
+        nefsac.estimate_essential(p.x1.reshape(-1, 2, 1), p.x2, p.K1, p.K2)
+
+
+def test_options_and_quality_are_keyword_only_with_a_hint():
+    p = synthetic.make_pair(kind="driving", n=200, inlier_ratio=0.6, seed=32)
+    with pytest.raises(TypeError, match="F takes no intrinsics.*relative_pose"):
+        nefsac.estimate_fundamental(p.x1, p.x2, p.K1, p.K2)
+    with pytest.raises(TypeError, match="pass options and quality by keyword"):
+        nefsac.estimate_fundamental(p.x1, p.x2, nefsac.RansacOptions())
+    with pytest.raises(TypeError, match="pass options and quality by keyword"):
+        nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, nefsac.RansacOptions())
+    with pytest.raises(TypeError, match="options and threads by keyword"):
+        nefsac.estimate_essential_batch([(p.x1, p.x2, p.K1, p.K2)], None, 1)
+    with pytest.raises(TypeError, match="options and threads by keyword"):
+        nefsac.estimate_fundamental_batch([(p.x1, p.x2)], nefsac.RansacOptions())
+    r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, options=nefsac.RansacOptions(seed=3), quality=p.quality)
+    assert r.success and r.message == ""
+
+
+def test_normalized_coordinates_say_what_was_expected():
+    p = synthetic.make_pair(kind="driving", n=500, inlier_ratio=0.6, seed=33)
+
+    def normalized(x, K):
+        return (np.c_[x, np.ones(len(x))] @ np.linalg.inv(K).T)[:, :2]
+
+    n1, n2 = normalized(p.x1, p.K1), normalized(p.x2, p.K2)
+    r = nefsac.estimate_essential(n1, n2, p.K1, p.K2)
+    assert not r.success and r.reason == "degenerate_input"
+    assert "normalized coordinates" in r.message and "K1 = K2 = I" in r.message and "message=" in repr(r)
+    f = p.K1[0, 0]
+    assert f"{1.0 / f:.2g}" in r.message
+    ok = nefsac.estimate_essential(n1, n2, np.eye(3), np.eye(3), threshold=1.0 / f)  # what the message says
+    assert ok.success and ok.message == ""
+    assert max(rotation_error_deg(ok.R, p.R), translation_error_deg(ok.t, p.t)) < 2.0
+    rF = nefsac.estimate_fundamental(n1, n2)
+    assert not rF.success and rF.reason == "degenerate_input" and "F is estimated in pixels" in rF.message
+    # genuinely degenerate pixels (all points coincident) keep the plain reason
+    same = np.tile(p.x1[:1], (50, 1))
+    d = nefsac.estimate_essential(same, same + 1.0, p.K1, p.K2)
+    assert not d.success and d.message == ""
+
+
+def test_a_preloaded_filter_is_reused_without_loading(monkeypatch):
+    from nefsac import filter as filter_mod
+    flt = nefsac.SampleFilter.load("driving", problem="E")  # load once ...
+    p = synthetic.make_pair(kind="driving", n=400, inlier_ratio=0.3, seed=34)
+    by_name = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="driving")
+
+    def no_load(*a, **k):
+        raise AssertionError("the model was looked up again")
+
+    monkeypatch.setattr(filter_mod, "load_cached", no_load)
+    monkeypatch.setattr(filter_mod.SampleFilter, "load", no_load)
+    for _ in range(2):  # ... and pass it on: no file is read or resolved per call
+        r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=flt)
+        np.testing.assert_array_equal(r.E, by_name.E)
+        assert r.stats["samples_scored"] == by_name.stats["samples_scored"] > 0
+    with pytest.raises(AssertionError, match="looked up again"):
+        nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="photo")
