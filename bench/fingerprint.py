@@ -74,11 +74,14 @@ def _synthetic_cases(quick: bool):
 
 
 def _configs(quick: bool):
-    base = [("prosac-msac", {}), ("uniform-msac", {"sampler": "uniform"}),
-            ("prosac-magsac", {"score": "magsac++"})]
+    # the plain estimator pinned (filter=None, PROSAC), the default pipeline ('default': filter='auto') beside it
+    base = [("prosac-msac", {"filter": None, "sampler": "prosac"}),
+            ("uniform-msac", {"filter": None, "sampler": "uniform"}),
+            ("prosac-magsac", {"filter": None, "sampler": "prosac", "score": "magsac++"}),
+            ("default", {})]
     filt = [("uniform-adaptive", {"sampler": "uniform", "filter": "driving"}),
             ("uniform-fixed", {"sampler": "uniform", "filter": "driving", "filter_mode": "fixed"}),
-            ("prosac-adaptive", {"filter": "photo"}),
+            ("prosac-adaptive", {"filter": "photo", "sampler": "prosac"}),
             ("uniform-adaptive-noprior", {"sampler": "uniform", "filter": "photo", "filter_prior": False})]
     return base + (filt[:2] if quick else filt)
 

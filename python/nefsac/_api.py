@@ -177,9 +177,9 @@ _OPTIONS_CACHE: dict = {}
 _CACHEABLE = (bool, int, float, str, type(None))
 
 
-def _resolve(options: Optional[RansacOptions], overrides: dict, problem: str):
+def _resolve(options: Optional[RansacOptions], overrides: dict, problem: str, domain: str = "photo"):
     """(native options: a parsed _core._NativeOptions or the options dict, native filter or None, native prior or
-    None) of a call."""
+    None, the RansacOptions) of a call; ``domain`` is the shipped filter that ``filter='auto'`` loads."""
     if options is None:
         # A filter object stays out of the key (a SampleFilter is not kept alive by the cache): the cached
         # options are filter-free and the filter goes to the core beside them, checked as check() does (no
@@ -190,7 +190,7 @@ def _resolve(options: Optional[RansacOptions], overrides: dict, problem: str):
         rest = {k: v for k, v in overrides.items() if k != "filter"} if flt is not None else overrides
         if not all(type(v) in _CACHEABLE for v in rest.values()):
             opts = RansacOptions(**overrides)
-            return _with_filter(opts._native(), opts.filter, opts.filter_prior, problem)
+            return _with_filter(opts._native(), opts, opts.filter, problem, domain)
         key = tuple(sorted((k, type(v), v) for k, v in rest.items()))
         hit = _OPTIONS_CACHE.get(key)
         if hit is None:
@@ -200,17 +200,46 @@ def _resolve(options: Optional[RansacOptions], overrides: dict, problem: str):
                 _OPTIONS_CACHE.clear()
             _OPTIONS_CACHE[key] = hit
         if flt is None:
-            return _with_filter(hit[1], hit[0].filter, hit[0].filter_prior, problem)
+            return _with_filter(hit[1], hit[0], hit[0].filter, problem, domain)
         if not isinstance(flt, (str, os.PathLike)) and not hasattr(flt, "_native"):
-            raise ValueError("filter must be None, a model name, a path or a nefsac.SampleFilter")
-        return _with_filter(hit[1], flt, hit[0].filter_prior, problem)
+            raise ValueError("filter must be None, 'auto', a model name, a path or a nefsac.SampleFilter")
+        return _with_filter(hit[1], hit[0], flt, problem, domain)
     opts = _explicit_options(options, overrides)
-    return _with_filter(opts._native(), opts.filter, opts.filter_prior, problem)
+    return _with_filter(opts._native(), opts, opts.filter, problem, domain)
 
 
-def _with_filter(native, f: Any, prior: Any, problem: str):
-    flt = _filter(f, problem)
-    return native, flt, (_prior(prior, problem) if flt is not None else None)
+def _with_filter(native, opts: RansacOptions, f: Any, problem: str, domain: str):
+    flt = _filter(f, problem, domain)
+    auto = isinstance(f, str) and f == "auto"
+    return native, flt, (_prior(opts.filter_prior, problem) if flt is not None else None), (opts, auto)
+
+
+def _domain_of_K(K: np.ndarray) -> str:
+    """The shipped filter that ``filter='auto'`` loads for a camera: 'driving' for a wide image (width at least
+    twice the height, read from the principal point: vehicle cameras such as KITTI's 1241 x 376), else 'photo'
+    (handheld, indoor and photo-collection images; on driving data it ranks almost as well, but slower)."""
+    return "driving" if K[0, 2] >= 2.0 * K[1, 2] > 0 else "photo"
+
+
+def _domain_of_image(size: Tuple[int, int], x: np.ndarray) -> str:
+    """As :func:`_domain_of_K` from an image size (width, height), or without one, from the points' extent."""
+    w, h = size
+    if w <= 0 or h <= 0:
+        span = x.max(axis=0) - x.min(axis=0) if len(x) else np.zeros(2)
+        w, h = float(span[0]), float(span[1])
+    return "driving" if w >= 2.0 * h > 0 else "photo"
+
+
+def _finish(r, how: Tuple[RansacOptions, bool], x2: np.ndarray, problem: str, domain: str,
+            image_size: Optional[Tuple[int, int]] = None):
+    """The Python side of a result: which shipped filter ``filter='auto'`` chose, and the significance test."""
+    opts, auto = how
+    if auto:
+        r.stats["filter_model"] = domain
+    if r.success:
+        r = _lazy("significance").apply(r, x2, opts.threshold, problem, opts.significance,
+                                        image_size if image_size and image_size[0] > 0 else None)
+    return r
 
 
 # The filter and prior modules, imported on first use (``import nefsac`` does not load them); an import statement
@@ -264,9 +293,11 @@ def _pair(x1: Any, x2: Any, minimal: int) -> Tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-def _filter(f: Any, problem: str):
+def _filter(f: Any, problem: str, domain: str = "photo"):
     if f is None:
         return None
+    if isinstance(f, str) and f == "auto":
+        f = domain
     filt = _lazy("filter")  # the native NeFSAC network
     if not isinstance(f, filt.SampleFilter):
         if not isinstance(f, (str, os.PathLike)):  # e.g. a CorrespondencePrior (it has a _native too)
@@ -347,8 +378,10 @@ def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, *_positional: Any, op
     k1 = _intrinsics("K1", K1)
     k2 = _intrinsics("K2", K2)
     q = _quality(quality, a.shape[0])
-    native, flt, pri = _resolve(options, overrides, "E")
-    r = _essential_from_native(_core.estimate_essential(a, b, k1, k2, q, native, flt, pri))
+    domain = _domain_of_K(k1)
+    native, flt, pri, opts = _resolve(options, overrides, "E", domain)
+    r = _finish(_essential_from_native(_core.estimate_essential(a, b, k1, k2, q, native, flt, pri)), opts, b, "E",
+                domain)
     return _degenerate_hint(r, a, b, _threshold_of(options, overrides), k1) if not r.success else r
 
 
@@ -378,9 +411,11 @@ def estimate_fundamental(x1: Any, x2: Any, *_positional: Any, options: Optional[
     q = _quality(quality, a.shape[0])
     s1 = _image_size("image_size1", image_size1)
     s2 = _image_size("image_size2", image_size2)
-    native, flt, pri = _resolve(options, overrides, "F")
+    domain = _domain_of_image(s1, a)
+    native, flt, pri, opts = _resolve(options, overrides, "F", domain)
     r = _fundamental_from_native(_core.estimate_fundamental(a, b, q, native, s1[0], s1[1], s2[0], s2[1], flt,
                                                              pri), _owned(a, x1), _owned(b, x2))
+    r = _finish(r, opts, b, "F", domain, s2)
     return _degenerate_hint(r, a, b, _threshold_of(options, overrides)) if not r.success else r
 
 
@@ -414,9 +449,11 @@ def estimate_essential_batch(pairs: Iterable[Sequence[Any]], *_positional: Any, 
         except ValueError as e:
             raise ValueError(f"pairs[{i}]: {e}") from None
         prepared.append((a, b, k1, k2, q))
-    native, flt, pri = _resolve(options, overrides, "E")
+    # filter='auto': one filter serves the batch, chosen from its first pair's camera
+    domain = _domain_of_K(prepared[0][2]) if prepared else "photo"
+    native, flt, pri, opts = _resolve(options, overrides, "E", domain)
     out = _core.estimate_essential_batch(prepared, native, _threads(threads), flt, pri)
-    return [_essential_from_native(d) for d in out]
+    return [_finish(_essential_from_native(d), opts, p[1], "E", domain) for d, p in zip(out, prepared)]
 
 
 def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], *_positional: Any,
@@ -442,6 +479,8 @@ def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], *_positional: Any
             raise ValueError(f"pairs[{i}]: {e}") from None
         prepared.append((a, b, q, s1[0], s1[1], s2[0], s2[1]))
         points.append((_owned(a, p[0]), _owned(b, p[1])))
-    native, flt, pri = _resolve(options, overrides, "F")
+    domain = _domain_of_image((prepared[0][3], prepared[0][4]), prepared[0][0]) if prepared else "photo"
+    native, flt, pri, opts = _resolve(options, overrides, "F", domain)
     out = _core.estimate_fundamental_batch(prepared, native, _threads(threads), flt, pri)
-    return [_fundamental_from_native(d, *kept) for d, kept in zip(out, points)]
+    return [_finish(_fundamental_from_native(d, *kept), opts, p[1], "F", domain, (p[5], p[6]))
+            for d, kept, p in zip(out, points, prepared)]

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any, Dict, Optional, Union
 import os
 
-_SAMPLERS = ("uniform", "prosac")
+_SAMPLERS = ("auto", "uniform", "prosac")
 _SCORES = ("msac", "magsac++")
 _LO = ("none", "lo", "lo+refine")
 _FILTER_MODES = ("fixed", "adaptive")
@@ -29,8 +29,11 @@ class RansacOptions:
         min_iterations: minimal samples examined before termination may stop [samples]. Default 50.
         max_iterations: hard cap on minimal samples examined [samples]. Default 10000.
         seed: seed of the call's random number generator; same inputs and seed give bit-identical results.
-        sampler: 'prosac' (draws in decreasing ``quality``; without a quality the uniform sampler is used and
-            ``stats['sampler']`` says so) or 'uniform'. Default 'prosac'.
+        sampler: 'auto' (the default: 'uniform' where a filter is in use, 'prosac' without one), 'prosac' (draws
+            in decreasing ``quality``; without a quality the uniform sampler is used and ``stats['sampler']`` says
+            so) or 'uniform'. On hard pairs the filter ranks better samples than the match quality orders: a
+            filtered uniform base scored 2-20 AUC@10 points above a filtered PROSAC on the hard validation sets,
+            where the adaptive rule keeps the filter off under PROSAC (docs/accuracy.md). Default 'auto'.
         score: 'msac' (truncated quadratic) or 'magsac++' (marginalized over the noise scale, threshold =
             the largest residual an inlier may have). Default 'msac'.
         sprt: SPRT verification of hypotheses (early rejection of bad models). Default True.
@@ -69,11 +72,19 @@ class RansacOptions:
             (both adapted during the run; epsilon only grows, to the best model's inlier ratio, so it must not
             start above the inlier ratio of the models to keep). Defaults 0.05 and 0.05.
         sprt_time_model: cost of a hypothesis in point verifications (SPRT's t_M). Default 200.
-        filter: NeFSAC sample filter: None, a shipped model name ('driving', 'photo': the distilled
-            ``<problem>_<domain>_fast`` model where one ships, else ``<problem>_<domain>``; or a full name such as
-            'E_driving'), a path, or a :class:`nefsac.SampleFilter`. A string is a path when it contains a '/' or
-            ends with .npz / .pt / .pth; any other string is a shipped name, looked up inside the package only
-            (docs/hardening.md). Default None.
+        filter: NeFSAC sample filter: 'auto' (the default: the shipped model of the camera's domain, 'driving'
+            for a wide image, width at least twice the height, as vehicle cameras have, else 'photo';
+            ``stats['filter_model']`` says which), None (the plain estimator, PROSAC by default), a shipped model
+            name ('driving', 'photo': the distilled ``<problem>_<domain>_fast`` model where one ships, else
+            ``<problem>_<domain>``; or a full name such as 'E_driving'), a path, or a :class:`nefsac.SampleFilter`.
+            A string is a path when it contains a '/' or ends with .npz / .pt / .pth; any other string is a
+            shipped name, looked up inside the package only (docs/hardening.md). In the default adaptive mode the
+            filter runs only where it pays: easy pairs converge before it switches on. Default 'auto'.
+        significance: a-contrario test of the returned model (:mod:`nefsac.significance`): the log10 of its
+            number of false alarms, the expected count of models that random matches would support as well, must
+            be below this bound, else ``success=False, reason='not_significant'`` (the model and mask are kept).
+            ``stats['log10_nfa']`` gives the value on every successful result. None: no test. Default 0.0
+            (NFA < 1).
         filter_batch: N, samples drawn and scored per batch [samples], at most 1,048,576 (2**20); the batch
             buffers are sized by the batches actually drawn (the adaptive mode's are often far smaller). Default
             10000.
@@ -118,7 +129,7 @@ class RansacOptions:
     min_iterations: int = 50
     max_iterations: int = 10000
     seed: int = 0
-    sampler: str = "prosac"
+    sampler: str = "auto"
     score: str = "msac"
     sprt: bool = True
     local_optimization: str = "lo+refine"
@@ -138,7 +149,7 @@ class RansacOptions:
     sprt_delta: float = 0.05
     sprt_epsilon: float = 0.05
     sprt_time_model: float = 200.0
-    filter: Any = None
+    filter: Any = "auto"
     filter_batch: int = 10000
     filter_keep: int = 500
     filter_mode: str = "adaptive"
@@ -147,6 +158,7 @@ class RansacOptions:
     filter_precision: str = "fp32"
     filter_cascade: Optional[float] = None
     filter_prior: Any = True
+    significance: Optional[float] = 0.0
 
     def __init__(self, **kwargs: Any) -> None:  # keyword-only, strict keys
         names = {f.name for f in dataclasses.fields(self)}
@@ -273,8 +285,10 @@ class RansacOptions:
         f = self.filter
         if f is not None and (not isinstance(f, (str, os.PathLike)) and not hasattr(f, "_native")
                               or type(f).__name__ == "CorrespondencePrior"):
-            raise ValueError("filter must be None, a model name, a path or a nefsac.SampleFilter, got "
+            raise ValueError("filter must be None, 'auto', a model name, a path or a nefsac.SampleFilter, got "
                              f"{type(f).__name__}")
+        if self.significance is not None:
+            num("significance", -1e300, 1e300)
         pr = self.filter_prior
         if not (pr is None or isinstance(pr, (bool, str, os.PathLike)) or hasattr(pr, "_native")):
             raise ValueError("filter_prior must be True, False, None, a path or a nefsac.CorrespondencePrior")
@@ -283,6 +297,9 @@ class RansacOptions:
         d = self.to_dict()
         d.pop("filter")
         d.pop("filter_prior")
+        d.pop("significance")  # applied by the Python API (nefsac.significance)
+        if d["sampler"] == "auto":
+            d["sampler"] = "uniform" if self.filter is not None else "prosac"
         if d["filter_cascade"] is None:
             d["filter_cascade"] = 0.0  # native: the model's recommendation
         return d
