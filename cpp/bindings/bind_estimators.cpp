@@ -151,7 +151,6 @@ nb::dict result_out(const Result& r, bool essential, const RankerFactory* ff) {
     out["R"] = mat_out(r.pose.R);
     out["t"] = array_out(r.pose.t.data(), {3});
   }
-  std::vector<bool> dummy;
   bool* mask = new bool[r.inliers.size()];
   for (size_t i = 0; i < r.inliers.size(); ++i) mask[i] = r.inliers[i] != 0;
   nb::capsule owner(mask, [](void* p) noexcept { delete[] static_cast<bool*>(p); });

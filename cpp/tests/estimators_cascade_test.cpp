@@ -55,14 +55,15 @@ TEST_CASE("the prior cascade scores the prior's top share with the network's own
   NetworkRankerFactory plain(w, false, nefsac::FilterPrecision::Float32, prior, 1.0);
   NetworkRankerFactory casc(w, false, nefsac::FilterPrecision::Float32, prior, 0.1);
   CHECK(!plain.has_cascade() && casc.has_cascade());
-  CHECK(casc.cascade_score_seconds_per_sample() < 0.5 * casc.score_seconds_per_sample());
-  CHECK(plain.cascade_score_seconds_per_sample() == plain.score_seconds_per_sample());
-  nefsac::SampleRanker* a = plain.make(f.d, f.in);
+  CHECK(casc.costs(n).guided_score_seconds < 0.5 * casc.costs(n).score_seconds);
+  CHECK(plain.costs(n).guided_score_seconds == plain.costs(n).score_seconds);
+  CHECK(casc.costs(n).point_weights && casc.costs(n).weights_seconds > 0.0);
+  std::unique_ptr<nefsac::SampleRanker> a = plain.make(f.d, f.in);
   std::vector<float> ref(B);
   a->score(f.idx.data(), B, ref.data());
   CHECK(a->samples_evaluated() == B);
-  plain.release(a);
-  nefsac::SampleRanker* r = casc.make(f.d, f.in);
+  plain.release(std::move(a));
+  std::unique_ptr<nefsac::SampleRanker> r = casc.make(f.d, f.in);
   std::vector<float> s(B);
   r->score(f.idx.data(), B, s.data());  // point weights not asked for yet: the network alone
   CHECK(s == ref && r->samples_evaluated() == B);
@@ -95,13 +96,13 @@ TEST_CASE("the prior cascade scores the prior's top share with the network's own
   // Calls of up to kCascadeMin samples: the network scores all of them.
   r->score(f.idx.data(), NetworkRankerFactory::kCascadeMin, s.data());
   CHECK(std::equal(s.begin(), s.begin() + NetworkRankerFactory::kCascadeMin, ref.begin()));
-  casc.release(r);
+  casc.release(std::move(r));
   // The spare ranker the next call reuses starts its count afresh and forgets the prior's weights.
-  nefsac::SampleRanker* again = casc.make(f.d, f.in);
+  std::unique_ptr<nefsac::SampleRanker> again = casc.make(f.d, f.in);
   CHECK(again->samples_evaluated() == 0);
   again->score(f.idx.data(), B, s.data());
   CHECK(s == ref);
-  casc.release(again);
+  casc.release(std::move(again));
 }
 
 TEST_CASE("the cascade share is checked, and without a prior it does not apply") {

@@ -24,49 +24,31 @@ class EssentialProblem : ProblemBase {
   static constexpr int kMinimal = 5;
   static constexpr int kNonMinimal = 8;
   static constexpr bool kDegeneracy = false;
-  // A guided sample (RankedSampler::set_guided) counts half a base sample towards termination: guided samples
-  // concentrate on the points the network's votes favour, and where those hold a wrong model's inliers they keep
-  // confirming it (synthetic photo scenes at inlier ratio 0.3, 24 pairs, uniform base, guided beyond scarcity:
-  // at full weight two runs stopped on a model with 10% fewer inliers, AUC@10 96.9 unguided -> 95.4; at half
-  // weight 97.2 in one run, 95.5 and 94.7 in two more, one or two pairs still stopping on a wrong model).
-  static constexpr double kGuidedHitWeight = 0.5;
-  // So E's batches are guided only while all-inlier samples are scarce (inlier ratio ~0.1), where guidance is
-  // what finds a model at all; beyond, its gain (synthetic driving / photo scenes at 0.3: 5.2 / 6.2 -> 4.0 /
-  // 5.6 ms) did not pay for those pairs.
-  static constexpr bool kGuideBeyondScarce = false;
-  // The adaptive filter's prior gain (robust/ransac.hpp): the precision gain assumed of a filter before its
-  // samples are seen. 4, though the shipped models keep 29-40x the base rate of all-inlier samples in their top
-  // 1/40 on synthetic scenes at inlier ratio 0.3: at 40, E's cost comparison (an examined sample costs ~8 us,
-  // 40 scores ~4.6 us) decides as before, but the evidence shrinks towards the higher prior and the batches come
-  // smaller and more often (synthetic scenes at 0.3, 24 pairs each: mean time generic 6.4 -> 8.3 ms, photo 5.4 ->
-  // 6.7 ms, driving AUC@10 92.5 -> 90.3).
-  static constexpr double kFilterPriorGain = 4.0;
-  // The switch-on margin (robust/ransac.hpp): none. E's prior gain of 4 already understates the filters (28-40x),
-  // and at 0.5 KITTI 06 hard (uniform base) went from 115 to 144 models, 2.28 to 2.79 ms median (same runs'
-  // USAC_DEFAULT 14 ms), while E's easy pairs stay within 1.04x without one.
-  static constexpr double kSwitchOnMargin = 1.0;
-  // Unit costs of filter_costs='counted' (robust/ransac.hpp), seconds: a draw with its sample check, a 5-point solve
-  // with its model checks, a verified model and each point it verified, and a scored sample's draw and ranking on
-  // top of the network's own prior (NetworkRankerFactory). Medians of 3 x 238 unfiltered uniform-base runs (KITTI
-  // 06 easy and hard, synthetic generic / driving / photo scenes at 0.3 and 0.7) on the AVX2 core of sessions
-  // 17-19: 0.12 us a draw, 7.0 us a solve (6.7-8.0 across the sets), verification 0.033 us + 9.3 ns a point (the
-  // sets' medians within 0.84-1.32x of it); a scored sample with the shipped 32/16/16 students 0.21-0.24 us in
-  // filtered runs (KITTI 06 hard, synthetic 0.3) where the prior says 0.21, so 0.02 us on top, as for F (the
-  // 32/32/32 students before session 19, whose 512-byte cache rows miss more: 0.52-0.68 us against 0.46).
-  static constexpr double kCostDraw = 0.12e-6, kCostSolve = 7.0e-6, kCostModel = 0.033e-6, kCostPoint = 9.3e-9;
-  static constexpr double kCostScored = 0.02e-6;
-  // The prior gain with counted costs: 8. With measured ones the rule's unit at the warm-up (sample 20) carries the
-  // call's cold caches (~0.4 ms at KITTI's sizes, several times a warm sample's 8 us over 20 samples), which made
-  // the filter look dearer to skip; at 4 with counted costs, 83 of KITTI 06 hard's 294 pairs (uniform base) never
-  // switched the filter on (median 208 models, 4.6 ms, against 93 and 3.5 ms measured); at 8 the runs match the
-  // measured rule's (93 models, the same batches and examined samples; 16 reads the same), as on the synthetic
-  // sets at 0.3, and the easy pairs stay within 1.04x (bench/results/easy_overhead_s19.md).
-  static constexpr double kCountedPriorGain = 8.0;
-  // Scarce batches (robust/ransac.hpp) where an unfiltered examined sample costs over this many scores: E's
-  // 5-point samples cost 20-30 scores of the 32/16/16 students, so its hard pairs at low inlier ratios go deep.
-  static constexpr double kScarceCostRatio = 8.0;
+  // The adaptive filter's tuning for E (FilterPolicy; bench/results/ holds the measurements behind the values).
+  static constexpr FilterPolicy filter_policy() {
+    FilterPolicy p;
+    // A guided hit counts half: guided samples concentrate on the points the votes favour, and where those hold
+    // a wrong model's inliers they keep confirming it.
+    p.guided_hit_weight = 0.5;
+    // Guided only while all-inlier samples are scarce, where guidance is what finds a model at all.
+    p.guide_beyond_scarce = false;
+    // An assumed gain of 4 with measured costs (the shipped models keep 29-40x; higher made the batches smaller and
+    // more frequent); 8 with counted ones, whose early unit does not carry the call's cold caches.
+    p.assumed_gain = 4.0;
+    p.counted_assumed_gain = 8.0;
+    p.switch_on_margin = 1.0;  // the low assumed gain already understates the filters
+    // Counted unit costs: medians of unfiltered uniform-base runs (KITTI 06, synthetic scenes) on an AVX2 core.
+    p.cost_draw = 0.12e-6;
+    p.cost_solve = 7.0e-6;
+    p.cost_model = 0.033e-6;
+    p.cost_point = 9.3e-9;
+    p.cost_scored = 0.02e-6;
+    // E's 5-point samples cost 20-30 scores: its hard pairs at low inlier ratios go deep.
+    p.scarce_cost_ratio = 8.0;
+    return p;
+  }
 
-  // Every inlier must lie in front of both cameras (robust/ransac.hpp, evaluate): the cheirality of each point
+  // Every inlier must lie in front of both cameras (robust/verifier.hpp, evaluate): the cheirality of each point
   // under the threshold, against the decomposition of E that puts most of the model's first inliers in front.
   static constexpr bool kPointCheck = true;
 
@@ -114,7 +96,6 @@ class EssentialProblem : ProblemBase {
     *E = essential_from_pose(pose.R, pose.t);
     return E->allFinite();
   }
-  bool degenerate(const Mat3&, const int*, Mat3*) { return false; }
   // Cheirality of E on every point under mask: how many lie in front of both cameras of the chosen pose.
   int pose_from_inliers(const Mat3& E, const std::vector<uint8_t>& mask, Pose* pose) {
     gathered_ = gather_mask(mask);
@@ -130,7 +111,6 @@ class EssentialProblem : ProblemBase {
     gathered_ = 0;
     return k;
   }
-  bool from_homography(const Mat3&, int, int, Mat3*) { return false; }
 
  private:
   Pose check_pose_;

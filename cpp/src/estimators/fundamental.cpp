@@ -23,45 +23,31 @@ class FundamentalProblem : ProblemBase {
   static constexpr int kMinimal = 7;
   static constexpr int kNonMinimal = 8;
   static constexpr bool kDegeneracy = true;
-  // Every inlier must satisfy the oriented epipolar constraint (robust/ransac.hpp, evaluate): the sign of
+  // Every inlier must satisfy the oriented epipolar constraint (robust/verifier.hpp, evaluate): the sign of
   // (e' x x2) . (F x1) that most of the model's first inliers share (point_setup, point_ok below).
   static constexpr bool kPointCheck = true;
-  // A guided sample (RankedSampler::set_guided) counts as a base sample towards termination: F's samples are
-  // cheap to examine and its runs need the hits (KITTI 06 hard, uniform base: median 4.6 ms unguided at inlier
-  // ratios ~0.35, 3.1 ms guided at full weight, 4.1 ms at half weight, AUC@10 96.7-96.9 in all three).
-  static constexpr double kGuidedHitWeight = 1.0;
-  // Guided beyond scarcity too (robust/ransac.hpp): F on KITTI 06 hard's inlier ratios (~0.35) ends its runs
-  // with the guided half's hits (the test_guided_batches_end_f_runs_sooner_at_inlier_ratio_0_35 case).
-  static constexpr bool kGuideBeyondScarce = true;
-  // The adaptive filter's prior gain (robust/ransac.hpp): the precision gain assumed of a filter before its
-  // samples are seen. The shipped models keep 30-40x the base rate of all-inlier samples in their top 1/40 on
-  // synthetic scenes at inlier ratio 0.3 (F_driving_fast: 33 / 40 / 30 on generic / driving / photo scenes). F's
-  // samples are cheap (~1.5 us against 40 scores at ~0.1 us in bf16), so the cost comparison is close and the
-  // prior decides it. KITTI 06 hard, uniform base: at 4, 34 of the 294 pairs never filtered and ran ~2,700
-  // unfiltered samples (4.7 ms median); at 32, one (median 2.5-2.6 ms), but easy pairs with an immature first
-  // model switched on too: synthetic photo scenes at inlier ratio 0.7 in 36-45% of runs, 1.12-1.14x the unfiltered
-  // time. At 8: those 5-8% of runs, 1.04-1.10x, and KITTI 06 hard 2.69 ms, AUC@10 97.02 (at 16: 1.13-1.15x).
-  static constexpr double kFilterPriorGain = 8.0;
-  // The switch-on margin (robust/ransac.hpp): the filtered cost predicted under half the unfiltered one. F's
-  // comparison is close (cheap samples), and early predictions are rough: synthetic photo scenes at inlier ratio
-  // 0.7 (uniform base, F_photo) switched on in 10-31% of runs for 1.16x the unfiltered time at 1; at 0.5 5-6%,
-  // 1.02-1.06x, and KITTI 06 hard unchanged.
-  static constexpr double kSwitchOnMargin = 0.5;
-  // Unit costs of filter_costs='counted' (robust/ransac.hpp; see essential.cpp), seconds, measured the same way:
-  // 0.16 us a draw, 0.9 us a 7-point solve with its checks (0.90-1.12 across the sets), verification 0.11 us +
-  // 7.1 ns a point (0.95-1.40x across the sets); a scored sample 0.25-0.27 us in filtered runs, the prior 0.24.
-  static constexpr double kCostDraw = 0.16e-6, kCostSolve = 0.9e-6, kCostModel = 0.11e-6, kCostPoint = 7.1e-9;
-  static constexpr double kCostScored = 0.02e-6;
-  static constexpr double kCountedPriorGain = kFilterPriorGain;  // the counted rule matches the measured one at 8
-  // Scarce batches (robust/ransac.hpp) where an unfiltered examined sample costs over this many scores. F's
-  // 7-point samples cost 3-5 scores of the full-width models, 8-9 of the two-pass 32/16/16 students and 14-17 of
-  // the point-symmetric ones shipped since session 20 (0.125 against 0.215 us a score). At 8 those went scarce
-  // on their hard pairs, scored 1.6-2.4x as many samples in deeper batches, and lost the cheaper scores' gain
-  // (validation pairs at inlier ratio 0.3, uniform base: driving 17,680 against 10,780 scored, 0.995x the time of
-  // the two-pass student; photo 1.11x, 5 of 96 pairs over 10 degrees against 1); at 16 their runs take the
-  // two-pass student's path (the same decisions as with its cost prior), and the two-pass students' runs are
-  // unchanged (the same batches on the same pairs, synthetic photo and generic scenes at 0.3).
-  static constexpr double kScarceCostRatio = 16.0;
+  // The adaptive filter's tuning for F (FilterPolicy; bench/results/ holds the measurements behind the values).
+  static constexpr FilterPolicy filter_policy() {
+    FilterPolicy p;
+    // F's samples are cheap to examine and its runs need the guided hits: they count in full, and F guides its
+    // batches once a model is known (KITTI 06 hard's inlier ratios, ~0.35, end sooner).
+    p.guided_hit_weight = 1.0;
+    p.guide_beyond_scarce = true;
+    // F's cost comparison is close (cheap samples), so the assumed gain decides it: 8 (4 left hard pairs
+    // unfiltered, 32 switched easy pairs on), and a filter that is off must promise half the unfiltered cost.
+    p.assumed_gain = 8.0;
+    p.counted_assumed_gain = 8.0;
+    p.switch_on_margin = 0.5;
+    // Counted unit costs, measured as E's.
+    p.cost_draw = 0.16e-6;
+    p.cost_solve = 0.9e-6;
+    p.cost_model = 0.11e-6;
+    p.cost_point = 7.1e-9;
+    p.cost_scored = 0.02e-6;
+    // F's 7-point samples cost 3-17 scores by model: at 16 only the hardest pairs go deep.
+    p.scarce_cost_ratio = 16.0;
+    return p;
+  }
 
   FundamentalProblem(const Correspondences& d, double h_threshold_cond)
       : ProblemBase(d), h_thr_sq_(h_threshold_cond * h_threshold_cond) {}

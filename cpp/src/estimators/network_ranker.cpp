@@ -50,7 +50,7 @@ class NetworkRanker final : public SampleRanker {
     guided_batch_ = true;
   }
   int64_t samples_evaluated() const override { return evaluated_; }
-  void set_guided_batch(bool guided) override { guided_batch_ = guided; }
+  void begin_batch(BatchKind kind) override { guided_batch_ = kind == BatchKind::Guided; }
   // The correspondence prior (null: none) and its input, the points in the model's convention; its weights are
   // computed on the first point_weights() call, i.e. when the sampler first draws a guided batch: an estimate
   // whose filtered batches are never guided (E beyond scarcity) never pays for the prior (~0.5 ms per 1,000
@@ -141,7 +141,7 @@ class NetworkRanker final : public SampleRanker {
   std::vector<int32_t> sel_;                   // and their network scores (grown to the largest call, then kept)
   std::vector<float> sel_scores_;
   int64_t evaluated_ = 0;                      // samples the network scored since set_points
-  bool guided_batch_ = true;                   // the batch being scored is a guided one (set_guided_batch)
+  bool guided_batch_ = true;                   // the batch being scored is a guided one (begin_batch)
 };
 
 // The last released ranker of this thread, kept for the next make() with the same weights and precision (the
@@ -201,7 +201,7 @@ NetworkRankerFactory::NetworkRankerFactory(std::shared_ptr<const NetworkWeights>
   cascade_score_seconds_ = cascade_ < 1.0 ? kCascadeSecondsPerSample + cascade_ * score_seconds_ : score_seconds_;
 }
 
-SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInput& in) {
+std::unique_ptr<SampleRanker> NetworkRankerFactory::make(const Correspondences& d, const PairInput& in) {
   std::vector<float> pts(size_t(d.n) * 4);
   if (essential_) {
     for (int i = 0; i < d.n; ++i) {  // conditioned coordinates of E are K^-1 x
@@ -222,19 +222,29 @@ SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInp
     std::unique_ptr<NetworkRanker> r = std::move(t_spare);
     r->set_points(pts, d.n);
     r->set_prior(prior_.get(), pts, d.n, cascade_);
-    return r.release();
+    return r;
   }
-  auto* r = new NetworkRanker(*weights_, precision_, pts, d.n);
+  auto r = std::make_unique<NetworkRanker>(*weights_, precision_, pts, d.n);
   r->set_prior(prior_.get(), pts, d.n, cascade_);
   return r;
 }
 
-void NetworkRankerFactory::release(SampleRanker* r) {
-  auto* nr = static_cast<NetworkRanker*>(r);  // made by make()
-  if (!nr) return;
-  if (nr->bytes() > kSpareMaxBytes) { delete nr; return; }
+void NetworkRankerFactory::release(std::unique_ptr<SampleRanker> r) {
+  if (!r) return;
+  std::unique_ptr<NetworkRanker> nr(static_cast<NetworkRanker*>(r.release()));  // made by make()
+  if (nr->bytes() > kSpareMaxBytes) return;
   nr->clear_prior();
-  t_spare.reset(nr);  // frees the previous spare, if any
+  t_spare = std::move(nr);  // frees the previous spare, if any
+}
+
+RankerCosts NetworkRankerFactory::costs(int n) const {
+  RankerCosts c;
+  c.setup_seconds = 1.6e-7 * n + 2e-5;
+  c.weights_seconds = prior_seconds_per_point_ * n;
+  c.score_seconds = score_seconds_;
+  c.guided_score_seconds = cascade_score_seconds_;
+  c.point_weights = prior_ != nullptr;
+  return c;
 }
 
 }  // namespace nefsac

@@ -118,7 +118,7 @@ void RankedSampler::build_alias() {
     const double r = (double(votes[i]) + 0.5) / (double(seen[i]) + 0.5 * kVoteRate);
     w[i] = r * r;
   }
-  // The ranker's per-correspondence weights (the correspondence prior), multiplied in.
+  // The ranker's per-point weights, multiplied in.
   if (const double* pw = ranker_ ? ranker_->point_weights() : nullptr)
     for (int i = 0; i < n; ++i) w[i] *= pw[i];
   double total = 0.0;
@@ -246,8 +246,8 @@ void RankedSampler::refill(Rng& rng) {
     ++guided_batches_;
   }
   base_->next_batch(rng, &pool_[size_t(ng) * m_], batch_ - ng);
-  ranker_->set_guided_batch(guide);
-  if (ng > 0) {  // each half in its own call: a ranker may rank within a call (the prior cascade)
+  ranker_->begin_batch(guide ? BatchKind::Guided : BatchKind::Base);
+  if (ng > 0) {  // each half in its own call: a ranker may rank within a call (a staged ranker)
     ranker_->score(pool_.data(), ng, scores_.data());
     ranker_->score(pool_.data() + size_t(ng) * m_, batch_ - ng, scores_.data() + ng);
   } else {

@@ -1,5 +1,6 @@
 // The public C++ API: robust estimation of E (5-point) and F (7-point) from pixel correspondences.
 #pragma once
+#include <memory>
 #include <vector>
 
 #include "nefsac/robust/options.hpp"
@@ -19,23 +20,18 @@ struct PairInput {
   int width1 = 0, height1 = 0, width2 = 0, height2 = 0;  // F only (0: unknown)
 };
 
-// Builds the NeFSAC ranker for one call, given the points in the storage order of the estimator (pixels and
-// conditioned coordinates are available through Correspondences). May return nullptr (no filtering).
+// Builds the sample filter's ranker for one call, given the points in the storage order of the estimator (pixels
+// and conditioned coordinates are available through Correspondences). May return nullptr (no filtering).
 struct Correspondences;
 class RankerFactory {
  public:
   virtual ~RankerFactory() = default;
   // Called lazily (when the loop turns the filter on), possibly from several threads at once.
-  virtual SampleRanker* make(const Correspondences& data, const PairInput& input) = 0;
-  virtual void release(SampleRanker* r) = 0;
-  virtual double setup_seconds(int n) const { return 0.0; }          // predicted cost of make()
-  virtual double prior_seconds(int n) const { return 0.0; }          // ... and of the rankers' point weights
-  virtual double score_seconds_per_sample() const { return 1e-6; }  // predicted cost of scoring
-  // Whether the rankers score their guided batches through the prior cascade (NetworkRankerFactory), and the
-  // predicted cost of a score then.
-  virtual bool has_cascade() const { return false; }
-  virtual double cascade_score_seconds_per_sample() const { return score_seconds_per_sample(); }
-  virtual bool has_prior() const { return false; }  // whose rankers give point_weights() (a correspondence prior)
+  virtual std::unique_ptr<SampleRanker> make(const Correspondences& data, const PairInput& input) = 0;
+  // Takes back a ranker that make() built, once its call is done (the default frees it).
+  virtual void release(std::unique_ptr<SampleRanker> ranker) { (void)ranker; }
+  // The rankers' predicted costs for n points (the adaptive rule's starting point).
+  virtual RankerCosts costs(int n) const { (void)n; return {}; }
 };
 
 Result estimate_essential(const PairInput& in, const RansacOptions& opt, RankerFactory* filter = nullptr);

@@ -38,22 +38,14 @@ class NetworkRankerFactory final : public RankerFactory {
   static constexpr double kDefaultCascadeE = 1.0, kDefaultCascadeF = 0.1;
   // Thread-safe. release() keeps the ranker as this thread's spare (one per thread, up to 16 MB), which the
   // next make() on that thread with the same weights and precision reuses with the new points.
-  SampleRanker* make(const Correspondences& data, const PairInput& input) override;
-  void release(SampleRanker* r) override;
-  // Predicted cost of make() for n points and of scoring one sample, in seconds (used by the adaptive rule before
-  // its own measurements). Per sample: a + b x the cached path's multiply-adds (2 image orders x (w2 w1 + m w2^2)
-  // + wh w2 + 3 wh; one order for a point-symmetric model, whose a is half: a is per pass): 0.11 us + 26 ps,
-  // fitted to the 8-lane float32 kernels; the wider levels are faster, but the prediction does not depend on the
-  // level. Setup: ~0.05-0.085 us per point measured (set_points, n = 500-2,000).
-  // Constants, the same on every kernel level, so that the adaptive rule decides alike on every CPU: fitted to the
-  // 8-lane float32 kernels (0.12-0.21 us per point measured at 600-1,000 points).
-  double setup_seconds(int n) const { return 1.6e-7 * n + 2e-5; }
-  double prior_seconds(int n) const override { return prior_seconds_per_point_ * n; }
-  double score_seconds_per_sample() const override { return score_seconds_; }
-  double cascade_score_seconds_per_sample() const override { return cascade_score_seconds_; }
-  bool has_cascade() const override { return cascade_ < 1.0; }
+  std::unique_ptr<SampleRanker> make(const Correspondences& data, const PairInput& input) override;
+  void release(std::unique_ptr<SampleRanker> r) override;
+  // Predicted costs, constants of the model's size, the same on every kernel level so that the adaptive rule
+  // decides alike on every CPU: setup 0.16 us per point + 20 us (fitted to the 8-lane float32 kernels); a score
+  // a + b x the cached path's multiply-adds (see the constructor); the prior's weights per point from its size.
+  RankerCosts costs(int n) const override;
   double cascade() const { return cascade_; }  // 1 without a prior
-  bool has_prior() const override { return prior_ != nullptr; }
+  bool has_cascade() const { return cascade_ < 1.0; }
   NetworkPrecision precision() const { return precision_; }
 
  private:

@@ -2,8 +2,8 @@
 //  - UniformSampler: m distinct indices uniformly at random.
 //  - ProsacSampler: O. Chum, J. Matas, "Matching with PROSAC - progressive sample consensus", CVPR 2005:
 //    samples from a growing top-n of the points sorted by decreasing quality.
-//  - RankedSampler: the NeFSAC hook. Draws a batch of N samples from a base sampler, ranks them with a
-//    SampleRanker (the neural filter) and hands out the best k in decreasing score. With no ranker it is a
+//  - RankedSampler: the sample filter's hook. Draws a batch of N samples from a base sampler, ranks them with a
+//    SampleRanker and hands out the best k in decreasing score. With no ranker it is a
 //    pass-through (the do-nothing default). Guided batches (set_guided; beyond the paper): the top 1/kVoteRate
 //    of each batch's base-sampler samples votes for their correspondences (a guided half's top, a quarter vote
 //    each); later batches draw half their samples
@@ -24,7 +24,7 @@ class Sampler {
   virtual int sample_size() const = 0;
   // Writes the next sample's m indices.
   virtual void next(Rng& rng, int* idx) = 0;
-  // Writes count samples (m indices each) for a network batch (RankedSampler): the next() draws by default.
+  // Writes count samples (m indices each) for a ranked batch (RankedSampler): the next() draws by default.
   virtual void next_batch(Rng& rng, int* idx, int count) {
     const int m = sample_size();
     for (int b = 0; b < count; ++b) next(rng, idx + std::size_t(b) * m);
@@ -47,7 +47,7 @@ class UniformSampler final : public Sampler {
   }
   // A batch's samples from both 32-bit halves of each 64-bit draw (Lemire's mapping with rejection on each half,
   // the threshold computed once): half the generator calls of next() and no virtual call per sample. The draws
-  // of the network's batches were ~8% of a filtered F run's per-score cost. Portable and seeded as next().
+  // of the ranked batches were ~8% of a filtered F run's per-score cost. Portable and seeded as next().
   void next_batch(Rng& rng, int* idx, int count) override;
 
  private:
@@ -72,21 +72,34 @@ class ProsacSampler final : public Sampler {
   int64_t TN_;
 };
 
-// Ranks a batch of samples: higher score is better.
+// The kind of a batch about to be scored (RankedSampler): drawn from the base sampler alone, or a guided one
+// (drawn partly from per-point weights, see set_guided).
+enum class BatchKind { Base, Guided };
+
+// Ranks a batch of samples: higher score is better. The robust layer's only view of a sample filter.
 class SampleRanker {
  public:
   virtual ~SampleRanker() = default;
   // idx: B * m storage indices; writes B scores.
   virtual void score(const int* idx, int B, float* scores) = 0;
-  // Optional per-correspondence sampling weights for the guided half of the batches (storage order, n values,
-  // positive), e.g. a correspondence prior's squared probabilities; nullptr: none.
+  // Optional per-point sampling weights for the guided half of the batches (storage order, n values, positive);
+  // nullptr: none.
   virtual const double* point_weights() const { return nullptr; }
-  // Samples its model itself scored since the call began (the NeFSAC network; its prior cascade ranks the rest
-  // without it); -1: the ranker does not say (then every sample scored counts).
+  // Called before each batch is scored, with its kind.
+  virtual void begin_batch(BatchKind kind) { (void)kind; }
+  // Samples scored in full since the call began (a ranker may rank some by a cheaper first stage); -1: every
+  // sample scored counts.
   virtual int64_t samples_evaluated() const { return -1; }
-  // Called before each batch is scored: whether it is a guided one (drawn partly from point_weights()). The
-  // NeFSAC ranker's prior cascade runs on guided batches only.
-  virtual void set_guided_batch(bool guided) { (void)guided; }
+};
+
+// The predicted costs of a ranker, in seconds, for the adaptive filter's rule (its own measurements refine the
+// score costs in the measured mode).
+struct RankerCosts {
+  double setup_seconds = 0.0;          // making the ranker for a call, the point weights apart
+  double weights_seconds = 0.0;        // computing its point weights (0: none)
+  double score_seconds = 1e-6;         // scoring one sample
+  double guided_score_seconds = 1e-6;  // scoring one sample of a guided batch
+  bool point_weights = false;          // the rankers give point_weights()
 };
 
 class RankedSampler final : public Sampler {
@@ -96,7 +109,7 @@ class RankedSampler final : public Sampler {
   // The batch buffers, taken from this thread's spare set at construction and handed back at destruction (up to
   // 16 MB), so that consecutive calls on one thread reuse them: fresh ones (~0.45 MB at N = 10,000, F) cost their
   // page faults and zeroing on every call, 9% of a filtered F run on synthetic driving scenes at 0.3 (8.4 -> 7.6 ms
-  // median, paired, session 21). Sized in refill; their contents never carry over.
+  // median, paired). Sized in refill; their contents never carry over.
   struct BatchBuffers {
     std::vector<int> pool;       // batch * m
     std::vector<float> scores;   // batch
@@ -127,7 +140,7 @@ class RankedSampler final : public Sampler {
   // Voting: the top 1/kVoteRate of a batch's base samples vote for their points (the guided half's top with
   // weight kGuidedVoteWeight); weight_i = (votes_i + 1/2) /
   // (appearances_i + kVoteRate / 2) (the base rate 1/kVoteRate when a point has no record), raised to
-  // kVotePower, times the ranker's point_weights() where it gives them (the correspondence prior), mixed with
+  // kVotePower, times the ranker's point_weights() where it gives them, mixed with
   // kVoteUniform of the uniform distribution so that no point's weight vanishes.
   static constexpr int kVoteRate = 40;
   static constexpr double kVotePower = 2.0;
