@@ -168,7 +168,7 @@ nb::dict result_out(const Result& r, bool essential, const RankerFactory* ff) {
   s["lo_runs"] = st.lo_runs;
   s["degenerate_samples"] = st.degenerate_samples;
   s["samples_scored"] = st.samples_scored;
-  s["samples_network"] = st.samples_network;
+  s["samples_network"] = st.samples_evaluated;
   s["filter_batches"] = st.filter_batches;
   s["filter_guided_batches"] = st.filter_guided_batches;
   s["samples_filtered"] = st.samples_filtered;

@@ -1,15 +1,13 @@
 // Essential matrix estimation: 5-point minimal solver, cheirality on the sample, LS / LM on (R, t).
 #include <algorithm>
 #include <cmath>
-#include <numeric>
-
-#include <Eigen/SVD>
 
 #include "nefsac/estimators/estimators.hpp"
 #include "nefsac/estimators/prepare.hpp"
 #include "nefsac/estimators/problem_base.hpp"
 #include "nefsac/estimators/run.hpp"
 #include "nefsac/geometry/epipolar.hpp"
+#include "nefsac/geometry/motion.hpp"
 #include "nefsac/robust/ransac.hpp"
 #include "nefsac/solvers/essential_5pt.hpp"
 #include "nefsac/solvers/homography.hpp"
@@ -157,62 +155,13 @@ Result estimate_essential(const PairInput& input, const RansacOptions& opt, Rank
     res.success = false;
     res.reason = Reason::DegenerateInput;  // the inliers are collinear in an image: the model is not defined
   }
-  // No motion: the inliers show no parallax: the identity (x2 = x1, zero motion) or a rotation alone
-  // (H = K2 R K1^-1 for either rotation of the decomposition of E, or the rotation fitted to the inliers'
-  // rays: pure rotation, t undefined) maps them to within the threshold (twice the threshold for a rotation).
-  // The fitted rotation: under pure rotation E's own rotation is poorly determined (the cheirality of the
-  // inliers picks a t, and the rotation follows it by ~0.2 degrees, 1.6 px at f = 500).
-  {
-    std::vector<Mat3> Hs{Mat3::Identity()};
-    size_t fitted = 0;  // index in Hs of the rotation fitted to the inliers (0: none)
-    Mat3 Rs[4];
-    Vec3 ts[4];
-    if (res.success && decompose_essential(res.model, Rs, ts))
-      for (const Mat3& R : Rs) Hs.push_back(in.K2 * R * in.K1.inverse());
-    if (res.success) {
-      // Orthogonal Procrustes (Kabsch): the rotation R minimizing sum |b2 - R b1|^2 over the inliers' unit rays,
-      // refitted twice on the half of them that it maps closest (an outlier among the inliers, with its large
-      // displacement, tilts a plain fit: 0.3 degrees off from one of 231 on a generic scene).
-      const Vec3 *r1 = nullptr, *r2 = nullptr;  // the inliers' unit rays (the problem's gather buffers)
-      const size_t nr = size_t(problem.inlier_rays(&r1, &r2));
-      std::vector<int> use(nr);
-      std::iota(use.begin(), use.end(), 0);
-      std::vector<std::pair<double, int>> err;
-      err.reserve(nr);
-      Mat3 R = Mat3::Identity();
-      for (int round = 0; round < 3 && !use.empty(); ++round) {
-        Mat3 C = Mat3::Zero();
-        for (int k : use) C += r2[size_t(k)] * r1[size_t(k)].transpose();
-        const Eigen::JacobiSVD<Mat3> svd(C, Eigen::ComputeFullU | Eigen::ComputeFullV);
-        Mat3 D = Mat3::Identity();
-        if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0) D(2, 2) = -1.0;
-        R = svd.matrixU() * D * svd.matrixV().transpose();
-        const size_t half = std::max<size_t>(3, nr / 2);
-        if (round == 2 || half >= nr) break;
-        err.clear();
-        for (size_t k = 0; k < nr; ++k) err.emplace_back((r2[k] - R * r1[k]).squaredNorm(), int(k));
-        std::nth_element(err.begin(), err.begin() + long(half), err.end());
-        use.clear();
-        for (size_t k = 0; k < half; ++k) use.push_back(err[k].second);
-      }
-      if (R.allFinite()) { fitted = Hs.size(); Hs.push_back(in.K2 * R * in.K1.inverse()); }
-    }
-    std::vector<double> parallax;
-    parallax.reserve(size_t(res.num_inliers));
-    for (size_t h = 0; h < Hs.size(); ++h) {
-      const Mat3& H = Hs[h];
-      parallax.clear();
-      for (int i = 0; i < d.n; ++i)
-        if (res.inliers[i]) parallax.push_back(std::sqrt(homography_transfer_sq(H, d.x1[i], d.y1[i], d.x2[i], d.y2[i])));
-      if (parallax.empty()) break;
-      std::nth_element(parallax.begin(), parallax.begin() + parallax.size() / 2, parallax.end());
-      // E's rotations carry the error of E's estimate: twice the threshold for them. The rotation fitted to the
-      // inliers (the last H) leaves only their noise under pure rotation (synthetic, 0.5 px: median 0.74-0.98
-      // px), and real small motions leave more (TUM fr2/desk, gaps 1-3: 1.43 px and up; at twice the threshold
-      // 12 of its 54 pairs read no motion): 1.25 x the threshold.
-      const double tol = h == 0 ? opt.threshold : h == fitted ? 1.25 * opt.threshold : 2.0 * opt.threshold;
-      if (parallax[parallax.size() / 2] < tol) { res.success = false; res.reason = Reason::NoMotion; break; }
-    }
+  // No motion: the inliers show no parallax (geometry/motion.hpp); the rays are the problem's gather buffers.
+  const Vec3 *r1 = nullptr, *r2 = nullptr;
+  const int nr = res.success ? problem.inlier_rays(&r1, &r2) : 0;
+  const MaskedPoints pts{d.x1.data(), d.y1.data(), d.x2.data(), d.y2.data(), res.inliers.data(), d.n};
+  if (shows_no_motion(pts, opt.threshold, res.success ? &res.model : nullptr, in.K1, in.K2, r1, r2, nr)) {
+    res.success = false;
+    res.reason = Reason::NoMotion;
   }
   to_caller_order(d, &res);
   res.stats.seconds_total = seconds_since(t0);

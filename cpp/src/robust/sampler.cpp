@@ -234,7 +234,7 @@ void RankedSampler::refill(Rng& rng) {
   // Timed from the draws on: drawing N base samples is part of a batch's cost (~8% of it for E at 0.25 us a score).
   const auto t0 = std::chrono::steady_clock::now();
   // Guided: the first half of the batch from the vote weights, the second from the base sampler; each half is
-  // ranked on its own and the examined samples alternate between the two, so guided samples (which the network
+  // ranked on its own and the examined samples alternate between the two, so guided samples (which the ranker
   // tends to like, being built from points it liked) never crowd the base samples out of the top k; the guided
   // half's votes count kGuidedVoteWeight, so the weights can sharpen without feeding on themselves.
   const bool guide = guided_ && (votes_recorded_ || (ranker_ && ranker_->point_weights()));
@@ -253,7 +253,7 @@ void RankedSampler::refill(Rng& rng) {
   } else {
     ranker_->score(pool_.data(), batch_, scores_.data());
   }
-  // Best k in decreasing score; ties by draw order so the result is deterministic. A NaN score (the network
+  // Best k in decreasing score; ties by draw order so the result is deterministic. A NaN score (the ranker
   // overflowing float32 on extreme coordinates) ranks last, as -inf; -0 and +0 tie. Each sample's (score, draw
   // order) is one 64-bit key whose integer order is that total order (the score's bits made monotonic, then the
   // complemented index): selecting on plain integers cost half of the comparator on scores through the indices

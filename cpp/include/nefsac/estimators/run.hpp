@@ -25,7 +25,7 @@ void run_robust(Problem& problem, const PairInput& in, const Correspondences& d,
     res->stats.samples_scored = samplers.ranked->samples_scored();
     const SampleRanker* ranker = ransac.filter().ranker();
     const int64_t evaluated = ranker ? ranker->samples_evaluated() : 0;
-    res->stats.samples_network = evaluated >= 0 ? evaluated : res->stats.samples_scored;
+    res->stats.samples_evaluated = evaluated >= 0 ? evaluated : res->stats.samples_scored;
     res->stats.filter_batches = samplers.ranked->batches();
     res->stats.filter_guided_batches = samplers.ranked->guided_batches();
     res->stats.samples_filtered = ransac.filter().samples_filtered();

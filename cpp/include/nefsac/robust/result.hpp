@@ -38,7 +38,7 @@ struct Stats {
   int64_t lo_runs = 0;            // local optimizations run
   int64_t degenerate_samples = 0;   // F: 7-point samples flagged by DEGENSAC
   int64_t samples_scored = 0;     // NeFSAC: samples drawn into the filter's batches and ranked
-  int64_t samples_network = 0;    // NeFSAC: of those, scored by the network itself (fewer with the prior cascade)
+  int64_t samples_evaluated = 0;  // of those, scored in full by the ranker (fewer where it ranks in stages)
   int64_t filter_batches = 0;     // NeFSAC: batches drawn
   int64_t filter_guided_batches = 0;  // NeFSAC: of those, drawn from the correspondences' votes
   int64_t samples_filtered = 0;   // NeFSAC: examined samples that came from the filter's ranked batches

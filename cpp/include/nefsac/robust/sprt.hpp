@@ -25,7 +25,7 @@ class Sprt {
     if (eps > eps_) { eps_ = eps; design(); }
   }
   // A rejected model had `fits` of `tested` points fitting: running mean of delta over the rejected models,
-  // with the initial delta counted as one prior observation.
+  // with the initial delta counted as one observation.
   void update_delta(int fits, int tested) {
     if (tested <= 0) return;
     delta_sum_ += double(fits) / tested;

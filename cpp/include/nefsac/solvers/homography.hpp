@@ -2,6 +2,7 @@
 // O. Chum, T. Werner, J. Matas, "Two-view geometry estimation unaffected by a dominant plane", CVPR 2005;
 // Hartley & Zisserman, Result 13.6 (H = A - e' (M^-1 b)^T).
 #pragma once
+#include "nefsac/geometry/motion.hpp"  // homography_transfer_sq
 #include "nefsac/geometry/types.hpp"
 
 namespace nefsac {
@@ -11,15 +12,6 @@ bool solve_homography_4pt(const Vec3* x1, const Vec3* x2, Mat3* H);
 bool fit_homography_linear(const Vec3* x1, const Vec3* x2, const double* w, int n, Mat3* H);
 // The homography induced by the plane through 3 correspondences, compatible with F (x2^T F x1 = 0).
 bool homography_from_fundamental_3pt(const Mat3& F, const Vec3* x1, const Vec3* x2, Mat3* H);
-// Squared symmetric transfer error is not used; this is the squared one-sided transfer error |x2 - H x1|^2.
-inline double homography_transfer_sq(const Mat3& H, double x1, double y1, double x2, double y2) {
-  const double u = H(0, 0) * x1 + H(0, 1) * y1 + H(0, 2);
-  const double v = H(1, 0) * x1 + H(1, 1) * y1 + H(1, 2);
-  const double w = H(2, 0) * x1 + H(2, 1) * y1 + H(2, 2);
-  if (w == 0.0) return 1e300;
-  const double du = u / w - x2, dv = v / w - y2;
-  return du * du + dv * dv;
-}
 // Plane and parallax (H&Z 13.3): F = [e']_x H with the epipole e' from two correspondences off the plane.
 bool fundamental_from_homography_2pt(const Mat3& H, const Vec3* x1, const Vec3* x2, Mat3* F);
 }  // namespace nefsac
