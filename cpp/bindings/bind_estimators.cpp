@@ -12,6 +12,7 @@
 
 #include "bindings.hpp"
 #include "filter_factory.hpp"
+#include "options.hpp"
 #include "nefsac/estimators/estimators.hpp"
 
 using namespace nefsac;
@@ -33,105 +34,6 @@ nb::object array_out(const T* src, std::initializer_list<size_t> shape) {
 nb::object mat_out(const Mat3& M) {
   Eigen::Matrix<double, 3, 3, Eigen::RowMajor> r = M;
   return array_out(r.data(), {3, 3});
-}
-
-template <class E>
-E parse_enum(const nb::dict& d, const char* key, std::initializer_list<std::pair<const char*, E>> values, E def) {
-  if (!d.contains(key)) return def;
-  std::string v;
-  try {
-    v = nb::cast<std::string>(d[key]);
-  } catch (const nb::cast_error&) {  // not a str: a ValueError naming the option, not a bad_cast
-    throw nb::value_error((std::string("options.") + key + ": expected a string").c_str());
-  }
-  for (auto& kv : values)
-    if (v == kv.first) return kv.second;
-  throw nb::value_error((std::string("options.") + key + ": unknown value '" + v + "'").c_str());
-}
-
-RansacOptions parse_options(const nb::dict& d) {
-  RansacOptions o;
-  static const char* known[] = {"threshold", "confidence", "min_iterations", "max_iterations", "seed", "sampler",
-                                "score", "sprt", "local_optimization", "lo_iterations", "lo_sample_size",
-                                "lo_irls_iterations", "lo_rounds", "lo_threshold_multiplier", "final_lo_rounds",
-                                "final_lo_iterations", "final_refinement",
-                                "refine_iterations", "refine_threshold_multiplier", "refine_noise_sigmas", "degensac", "prosac_growth_max_samples", "sprt_delta",
-                                "sprt_epsilon", "sprt_time_model", "filter_batch", "filter_keep", "filter_mode", "filter_guided", "filter_costs", "filter_precision",
-                                "filter_cascade"};
-  for (auto item : d) {
-    const std::string k = nb::cast<std::string>(item.first);
-    bool ok = false;
-    for (const char* kk : known) ok |= (k == kk);
-    if (!ok) throw nb::value_error(("unknown option '" + k + "'").c_str());
-  }
-  // A value of the wrong type or out of the field's range is a ValueError naming the option (not
-  // std::bad_cast, not a silent truncation of e.g. 2**40 into an int field).
-  auto bad = [](const char* k, const char* what) {
-    return nb::value_error((std::string("options.") + k + ": " + what).c_str());
-  };
-  auto get_d = [&](const char* k, double& v) {
-    if (!d.contains(k)) return;
-    try { v = nb::cast<double>(d[k]); } catch (const nb::cast_error&) { throw bad(k, "expected a number"); }
-  };
-  auto get_i = [&](const char* k, auto& v) {
-    if (!d.contains(k)) return;
-    using T = std::decay_t<decltype(v)>;
-    int64_t x;
-    try { x = nb::cast<int64_t>(d[k]); } catch (const nb::cast_error&) { throw bad(k, "expected an integer within int64"); }
-    if (x < int64_t(std::numeric_limits<T>::min()) || x > int64_t(std::numeric_limits<T>::max()))
-      throw bad(k, "out of range of the native field");
-    v = T(x);
-  };
-  auto get_b = [&](const char* k, bool& v) {
-    if (!d.contains(k)) return;
-    try { v = nb::cast<bool>(d[k]); } catch (const nb::cast_error&) { throw bad(k, "expected a bool"); }
-  };
-  get_d("threshold", o.threshold);
-  get_d("confidence", o.confidence);
-  get_i("min_iterations", o.min_iterations);
-  get_i("max_iterations", o.max_iterations);
-  if (d.contains("seed")) {
-    try { o.seed = nb::cast<uint64_t>(d["seed"]); } catch (const nb::cast_error&) { throw bad("seed", "expected an integer in [0, 2**64)"); }
-  }
-  o.sampler = parse_enum(d, "sampler", {{"uniform", SamplerKind::Uniform}, {"prosac", SamplerKind::Prosac}}, o.sampler);
-  o.score = parse_enum(d, "score", {{"msac", ScoreKind::Msac}, {"magsac++", ScoreKind::MagsacPP}}, o.score);
-  get_b("sprt", o.sprt);
-  o.local_optimization = parse_enum(d, "local_optimization",
-      {{"none", LocalOptKind::None}, {"lo", LocalOptKind::Lo}, {"lo+refine", LocalOptKind::LoRefine}}, o.local_optimization);
-  get_i("lo_iterations", o.lo_iterations);
-  get_i("lo_sample_size", o.lo_sample_size);
-  get_i("lo_irls_iterations", o.lo_irls_iterations);
-  get_i("lo_rounds", o.lo_rounds);
-  get_i("final_lo_rounds", o.final_lo_rounds);
-  get_i("final_lo_iterations", o.final_lo_iterations);
-  get_d("lo_threshold_multiplier", o.lo_threshold_multiplier);
-  get_b("final_refinement", o.final_refinement);
-  get_i("refine_iterations", o.refine_iterations);
-  get_d("refine_threshold_multiplier", o.refine_threshold_multiplier);
-  get_d("refine_noise_sigmas", o.refine_noise_sigmas);
-  get_b("degensac", o.degensac);
-  get_i("prosac_growth_max_samples", o.prosac_growth_max_samples);
-  get_d("sprt_delta", o.sprt_delta);
-  get_d("sprt_epsilon", o.sprt_epsilon);
-  get_d("sprt_time_model", o.sprt_time_model);
-  get_i("filter_batch", o.filter_batch);
-  get_i("filter_keep", o.filter_keep);
-  get_b("filter_guided", o.filter_guided);
-  o.filter_costs = parse_enum(d, "filter_costs", {{"counted", FilterCosts::Counted}, {"measured", FilterCosts::Measured}}, o.filter_costs);
-  o.filter_mode = parse_enum(d, "filter_mode", {{"fixed", FilterMode::Fixed}, {"adaptive", FilterMode::Adaptive}}, o.filter_mode);
-  o.filter_precision = parse_enum(d, "filter_precision", {{"auto", FilterPrecision::Auto}, {"fp32", FilterPrecision::Float32},
-                                  {"bf16", FilterPrecision::BFloat16}}, o.filter_precision);
-  get_d("filter_cascade", o.filter_cascade);
-  const std::string err = o.check();
-  if (!err.empty()) throw nb::value_error(("options." + err).c_str());
-  return o;
-}
-
-// Options of a call: a _NativeOptions (parsed once, kept by the Python API's options cache: parsing the 29-key dict
-// cost ~24 us a call) or the dict itself.
-RansacOptions options_in(const nb::handle& o) {
-  if (nb::isinstance<RansacOptions>(o)) return nb::cast<const RansacOptions&>(o);
-  return parse_options(nb::cast<nb::dict>(o));
 }
 
 // The arithmetic the filter's scorers ran in ("none" without a filter).
@@ -214,12 +116,12 @@ PairInput pair_in(const Points& x1, const Points& x2, const nb::object& quality)
 template <class Fn>
 nb::list run_batch_out(const std::vector<PairInput>& ins, const nb::object& options, int threads, const nb::object& filter,
                        const nb::object& prior, int sample_size, Fn&& estimate_batch) {
-  const RansacOptions opt = options_in(options);
-  auto ff = filter_factory_from(filter, sample_size, opt.filter_precision, prior, opt.filter_cascade);
+  const NativeOptions opt = options_in(options);
+  auto ff = filter_factory_from(filter, sample_size, opt.filter, prior);
   std::vector<Result> rs;
   {
     nb::gil_scoped_release release;
-    rs = estimate_batch(ins, opt, threads, ff.get());
+    rs = estimate_batch(ins, opt.ransac, threads, ff.get());
   }
   nb::list out;
   for (const auto& r : rs) out.append(result_out(r, sample_size == 5, ff.get()));
@@ -228,21 +130,19 @@ nb::list run_batch_out(const std::vector<PairInput>& ins, const nb::object& opti
 }  // namespace
 
 void bind_estimators(nb::module_& m) {
-  nb::class_<RansacOptions>(m, "_NativeOptions", "Parsed, validated options (the Python API's cache holds these).")
-      .def("__init__", [](RansacOptions* self, const nb::dict& d) { new (self) RansacOptions(parse_options(d)); },
-           nb::arg("options"));
+  bind_options(m);
   m.def("estimate_essential",
         [](const Points& x1, const Points& x2, const Mat3In& K1, const Mat3In& K2, nb::object quality,
            const nb::object& options, nb::object filter, nb::object prior) {
           PairInput in = pair_in(x1, x2, quality);
           in.K1 = mat_in(K1);
           in.K2 = mat_in(K2);
-          const RansacOptions opt = options_in(options);
-          auto ff = filter_factory_from(filter, 5, opt.filter_precision, prior, opt.filter_cascade);
+          const NativeOptions opt = options_in(options);
+          auto ff = filter_factory_from(filter, 5, opt.filter, prior);
           Result r;
           {
             nb::gil_scoped_release release;
-            r = estimate_essential(in, opt, ff.get());
+            r = estimate_essential(in, opt.ransac, ff.get());
           }
           return result_out(r, true, ff.get());
         },
@@ -253,12 +153,12 @@ void bind_estimators(nb::module_& m) {
            int h2, nb::object filter, nb::object prior) {
           PairInput in = pair_in(x1, x2, quality);
           in.width1 = w1; in.height1 = h1; in.width2 = w2; in.height2 = h2;
-          const RansacOptions opt = options_in(options);
-          auto ff = filter_factory_from(filter, 7, opt.filter_precision, prior, opt.filter_cascade);
+          const NativeOptions opt = options_in(options);
+          auto ff = filter_factory_from(filter, 7, opt.filter, prior);
           Result r;
           {
             nb::gil_scoped_release release;
-            r = estimate_fundamental(in, opt, ff.get());
+            r = estimate_fundamental(in, opt.ransac, ff.get());
           }
           return result_out(r, false, ff.get());
         },

@@ -11,23 +11,22 @@ const std::shared_ptr<const nefsac::NetworkWeights>& nefsac_network_weights(nb::
 std::shared_ptr<const nefsac::PriorNetwork> nefsac_prior_network(nb::handle obj);  // bind_filter.cpp
 double nefsac_network_cascade(nb::handle obj);  // bind_filter.cpp: the model's recommended cascade share (0: none)
 
-// cascade: options.filter_cascade; 0 (the default, None in Python) takes the model's recommendation (its metadata),
-// else the problem's default (NetworkRankerFactory::kDefaultCascadeE / F).
-
-inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(
-    const nb::object& filter, int sample_size, nefsac::FilterPrecision precision = nefsac::FilterPrecision::Float32,
-    const nb::object& prior = nb::none(), double cascade = 0.0) {
+// The model's recommended cascade share (its metadata) goes to the factory, which resolves the share (the option,
+// else the recommendation, else the problem's default).
+inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(const nb::object& filter, int sample_size,
+                                                                  const nefsac::FilterOptions& opt,
+                                                                  const nb::object& prior = nb::none()) {
   if (filter.is_none()) return nullptr;
   const std::shared_ptr<const nefsac::NetworkWeights>& w = nefsac_network_weights(filter);
   if (w->sample_size != sample_size)
     throw nb::value_error("filter: the model's sample size does not match the problem (5 for E, 7 for F)");
   try {
-    if (precision == nefsac::FilterPrecision::BFloat16 && !nefsac::NetworkScorer::bfloat16_supported())
+    if (opt.precision == nefsac::FilterPrecision::BFloat16 && !nefsac::NetworkScorer::bfloat16_supported())
       throw nb::value_error("options.filter_precision: 'bf16' needs AMX-BF16 or AVX512-BF16, which this build or "
                             "machine lacks; use 'auto' or 'fp32'");
     std::shared_ptr<const nefsac::PriorNetwork> pn = prior.is_none() ? nullptr : nefsac_prior_network(prior);
-    if (!(cascade > 0.0)) cascade = nefsac_network_cascade(filter);  // 0 (none): the problem's default
-    return std::make_unique<nefsac::NetworkRankerFactory>(w, sample_size == 5, precision, std::move(pn), cascade);
+    return std::make_unique<nefsac::NetworkRankerFactory>(w, sample_size == 5, opt.precision, std::move(pn), opt.cascade,
+                                                          nefsac_network_cascade(filter));
   } catch (const std::invalid_argument& e) {
     throw nb::value_error(e.what());
   }

@@ -1,22 +1,41 @@
 """Typed options of the robust estimator.
 
-`RansacOptions` mirrors the native ``nefsac::RansacOptions`` struct. It takes keywords only, rejects unknown
-keys, validates every value (``ValueError`` naming the option) and converts to the dict the native core reads.
+`RansacOptions` mirrors the native options: ``nefsac::RansacOptions`` (the loop) and ``nefsac::FilterOptions``
+(the filter's rankers), whose field tables (``_core._option_fields()``: names, kinds, defaults, ranges, choices)
+are the one list of the options. The dataclass declares the same fields with the same defaults (the flat keywords;
+tests/test_options_table.py fails where they disagree) plus the Python-only ``filter`` and ``filter_prior``, and its
+check() takes every range and choice from the native tables. It takes keywords only, rejects unknown keys (with the
+nearest names), validates every value (``ValueError`` naming the option) and converts to the dict the native core
+reads.
 """
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
-from typing import Any, Dict, Optional, Union
+import difflib
+import math
 import os
+from dataclasses import dataclass
+from typing import Any, Dict, List, Optional
 
-_SAMPLERS = ("uniform", "prosac")
-_SCORES = ("msac", "magsac++")
-_LO = ("none", "lo", "lo+refine")
-_FILTER_MODES = ("fixed", "adaptive")
-_FILTER_COSTS = ("counted", "measured")
-_FILTER_PRECISIONS = ("auto", "fp32", "bf16")
-MAX_FILTER_BATCH = 2**20  # the native kMaxFilterBatch (cpp/include/nefsac/robust/options.hpp)
+from . import _core
+
+# The native field tables (cpp/include/nefsac/robust/options.hpp, estimators/filter_options.hpp), in order.
+_NATIVE_FIELDS: List[Dict[str, Any]] = list(_core._option_fields())
+# Options of the Python layer only: the filter and prior models (given to the core beside the options).
+_PYTHON_ONLY = ("filter", "filter_prior")
+MAX_FILTER_BATCH = int(next(f["hi"] for f in _NATIVE_FIELDS if f["name"] == "filter_batch"))  # kMaxFilterBatch
+_INT_MAX = {"int": 2**31 - 1, "int64": 2**63 - 1, "uint64": 2**64 - 1}
+
+
+def _unknown(keys, names) -> str:
+    """The unknown-option message, with the nearest valid names."""
+    hints = []
+    for k in keys:
+        near = difflib.get_close_matches(str(k), sorted(names), n=3, cutoff=0.6)
+        if near:
+            hints.append(f"{k!r}: did you mean {', '.join(repr(n) for n in near)}?")
+    hint = f" ({'; '.join(hints)})" if hints else ""
+    return f"unknown option(s) {sorted(keys)}{hint}; valid options: {sorted(names)}"
 
 
 @dataclass(repr=True, eq=True)
@@ -40,9 +59,8 @@ class RansacOptions:
         lo_sample_size: inner sample size (0: 7 x the minimal sample, capped at half the inliers). Default 0.
         lo_irls_iterations: reweighted least-squares steps with a shrinking threshold. Default 3.
         lo_rounds: an LO run is repeated from its own result while that lowers the cost, at most this many
-            rounds. Before the final polish (``final_lo_rounds``) 8 rounds lifted forward motion (synthetic driving
-            pairs at inlier ratio 0.3, AUC@10 83.0 -> 91.2); with the polish on they add about 1 ms for a mixed
-            result (driving 0.3 / 0.5: 91.9 / 93.7 -> 91.3 / 94.2; bench/results/estimators_E_polish.md). Default 1.
+            rounds. With the final polish (``final_lo_rounds``) on, more rounds add about 1 ms for a mixed result
+            (bench/results/estimators_E_polish.md). Default 1.
         lo_threshold_multiplier: the IRLS threshold starts at this multiple of ``threshold``. Default 3.0.
         final_lo_rounds: final polish, after the sampling loop and before the final refinement: rounds of
             ``final_lo_iterations`` inner-LO fits (random ``lo_sample_size`` subsets of the best model's inliers,
@@ -98,8 +116,8 @@ class RansacOptions:
             while all-inlier samples are scarce): the share, in (0, 1], of each batch half that the network scores,
             after the correspondence prior has ranked the half's samples by the product of their points'
             probabilities; the rest rank below every scored sample. The network then costs about a tenth, and the
-            prior's ranking adds to its own (README, "Session 25": F at inlier ratio 0.3 0.7-0.9x the time at the
-            same AUC@10, far higher AUC@10 at 0.1). 1 scores every sample with the network (as before session 25). None: the filter model's recommendation (its
+            prior's ranking adds to its own (README, "Benchmarks": F at inlier ratio 0.3 0.7-0.9x the time at the
+            same AUC@10, far higher AUC@10 at 0.1). 1 scores every sample with the network. None: the filter model's recommendation (its
             metadata's ``cascade``; the shipped models give none), else 0.1 for F and 1 (off) for E, whose
             guided batches gained time but not accuracy reliably (a share of 0.25: 0.5-0.9x the time, AUC@10 at
             inlier ratio 0.1 +6 / 0 / -6 on photo / generic / driving scenes). PROSAC runs,
@@ -109,7 +127,7 @@ class RansacOptions:
             (~0.45-0.65 ms per 1,000 correspondences on an AVX2 core); its squared probabilities weight the guided
             half of every batch, the first included, on top of the votes, and the prior cascade ranks those
             batches by them (``filter_cascade``). True: the shipped prior of the problem (``prior_E`` / ``prior_F``);
-            False or None: the votes alone (sessions 11-22); a path or a :class:`nefsac.CorrespondencePrior`.
+            False or None: the votes alone; a path or a :class:`nefsac.CorrespondencePrior`.
             Only used with a filter, ``filter_guided``, adaptive mode and the uniform base sampler. Default True.
     """
 
@@ -150,9 +168,9 @@ class RansacOptions:
 
     def __init__(self, **kwargs: Any) -> None:  # keyword-only, strict keys
         names = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(kwargs) - names)
+        unknown = sorted(set(kwargs) - names, key=str)
         if unknown:
-            raise ValueError(f"unknown option(s) {unknown}; valid options: {sorted(names)}")
+            raise ValueError(_unknown(unknown, names))
         for f in dataclasses.fields(self):
             object.__setattr__(self, f.name, kwargs.get(f.name, f.default))
         self.check()
@@ -160,8 +178,9 @@ class RansacOptions:
     def __setattr__(self, name: str, value: Any) -> None:
         """Assignment is validated as construction is: an invalid value raises ValueError naming the option and
         leaves the options unchanged."""
-        if name not in {f.name for f in dataclasses.fields(self)}:
-            raise ValueError(f"unknown option {name!r}")
+        names = {f.name for f in dataclasses.fields(self)}
+        if name not in names:
+            raise ValueError(_unknown([name], names).replace("unknown option(s)", "unknown option", 1))
         old = getattr(self, name)
         object.__setattr__(self, name, value)
         try:
@@ -173,9 +192,9 @@ class RansacOptions:
     def replace(self, **overrides: Any) -> "RansacOptions":
         """A copy with some options changed (strict keys)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        unknown = sorted(set(overrides) - set(d))
+        unknown = sorted(set(overrides) - set(d), key=str)
         if unknown:
-            raise ValueError(f"unknown option(s) {unknown}; valid options: {sorted(d)}")
+            raise ValueError(_unknown(unknown, d))
         d.update(overrides)
         return RansacOptions(**d)
 
@@ -193,7 +212,6 @@ class RansacOptions:
                 object.__setattr__(self, name, v)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ValueError(f"{name} must be a number, got {type(v).__name__}")
-            import math
             if not math.isfinite(v):
                 raise ValueError(f"{name} must be finite, got {v}")
             if lo is not None and (v <= lo if lo_open else v < lo):
@@ -231,45 +249,27 @@ class RansacOptions:
             if not isinstance(v, bool):
                 raise ValueError(f"{name} must be a bool, got {type(v).__name__}")
 
-        num("threshold", 0.0, 1e300)  # the native check wants its square finite-ish too
-        num("confidence", 0.0, 1.0)
-        integer("min_iterations", 0, 2**63 - 1)
-        integer("max_iterations", 1, 2**63 - 1)
-        if self.min_iterations > self.max_iterations:
-            raise ValueError("min_iterations must be <= max_iterations")
-        integer("seed", 0, None)
-        if self.seed >= 2**64:
-            raise ValueError("seed must be < 2**64")
-        choice("sampler", _SAMPLERS)
-        choice("score", _SCORES)
-        boolean("sprt")
-        choice("local_optimization", _LO)
-        integer("lo_iterations", 0)
-        integer("lo_sample_size", 0)
-        integer("lo_irls_iterations", 0)
-        integer("lo_rounds", 1)
-        num("lo_threshold_multiplier", 1.0, lo_open=False)
-        integer("final_lo_rounds", 0)
-        integer("final_lo_iterations", 0)
-        boolean("final_refinement")
-        integer("refine_iterations", 0)
-        num("refine_threshold_multiplier", 1.0, 1e6, lo_open=False)
-        num("refine_noise_sigmas", 0.0, 1e6, lo_open=False)
-        boolean("degensac")
-        integer("prosac_growth_max_samples", 1)
-        num("sprt_delta", 0.0, 1.0)
-        num("sprt_epsilon", 0.0, 1.0)
-        num("sprt_time_model", 0.0)
-        integer("filter_batch", 1, MAX_FILTER_BATCH)
-        integer("filter_keep", 1)
-        if self.filter_keep > self.filter_batch:
-            raise ValueError("filter_keep must be <= filter_batch")
-        choice("filter_mode", _FILTER_MODES)
-        boolean("filter_guided")
-        choice("filter_costs", _FILTER_COSTS)
-        choice("filter_precision", _FILTER_PRECISIONS)
-        if self.filter_cascade is not None:
-            num("filter_cascade", 0.0, 1.0, hi_open=False)
+        # Every native field by its table's kind and range (the cascade apart: None is its default here).
+        for nf in _NATIVE_FIELDS:
+            name, kind = nf["name"], nf["kind"]
+            if name == "filter_cascade":
+                if self.filter_cascade is not None:
+                    num("filter_cascade", 0.0, nf["hi"], hi_open=nf["hi_open"])
+            elif kind == "float":
+                num(name, nf["lo"], nf["hi"] if math.isfinite(nf["hi"]) else None, nf["lo_open"], nf["hi_open"])
+            elif kind in _INT_MAX:
+                hi = _INT_MAX[kind] if not math.isfinite(nf["hi"]) else int(nf["hi"])
+                integer(name, int(nf["lo"]), None if kind == "uint64" else hi)
+                if kind == "uint64" and getattr(self, name) > hi:
+                    raise ValueError(f"{name} must be < 2**64")
+            elif kind == "bool":
+                boolean(name)
+            else:
+                choice(name, nf["choices"])
+            if name == "max_iterations" and self.min_iterations > self.max_iterations:
+                raise ValueError("min_iterations must be <= max_iterations")
+            if name == "filter_keep" and self.filter_keep > self.filter_batch:
+                raise ValueError("filter_keep must be <= filter_batch")
         f = self.filter
         if f is not None and (not isinstance(f, (str, os.PathLike)) and not hasattr(f, "_native")
                               or type(f).__name__ == "CorrespondencePrior"):

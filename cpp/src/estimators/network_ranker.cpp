@@ -171,10 +171,11 @@ void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int 
 
 NetworkRankerFactory::NetworkRankerFactory(std::shared_ptr<const NetworkWeights> weights, bool essential,
                                            FilterPrecision precision, std::shared_ptr<const PriorNetwork> prior,
-                                           double cascade)
+                                           double cascade, double recommended)
     : weights_(std::move(weights)), essential_(essential), prior_(std::move(prior)) {
   if (!weights_) throw std::invalid_argument("filter: no weights");
   if (!(cascade >= 0.0 && cascade <= 1.0)) throw std::invalid_argument("filter_cascade must be in [0, 1]");
+  if (!(cascade > 0.0) && recommended > 0.0 && recommended <= 1.0) cascade = recommended;
   if (cascade == 0.0) cascade = essential_ ? kDefaultCascadeE : kDefaultCascadeF;
   cascade_ = prior_ ? cascade : 1.0;
   if (prior_) {

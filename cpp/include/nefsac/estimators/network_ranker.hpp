@@ -6,7 +6,7 @@
 #include "nefsac/estimators/estimators.hpp"
 #include "nefsac/filter/network.hpp"
 #include "nefsac/filter/prior.hpp"
-#include "nefsac/robust/options.hpp"
+#include "nefsac/estimators/filter_options.hpp"
 
 namespace nefsac {
 
@@ -17,24 +17,24 @@ class NetworkRankerFactory final : public RankerFactory {
   // precision: Auto runs the BFloat16 path where NetworkScorer::bfloat16_supported(), else Float32.
   // prior: optional correspondence prior (same input convention); its squared probabilities become the rankers'
   // point_weights() (RankedSampler's guided half).
-  // cascade (with a prior, in [0, 1]; RansacOptions::filter_cascade): once its point weights are computed, a
+  // cascade (with a prior, in [0, 1]; FilterOptions::cascade): once its point weights are computed, a
   // ranker scores a call's samples by the prior first (the sum of their points' log weights) and runs the network
   // on the top `cascade` share of them only (at least kCascadeMin); the rest rank below every network score. 1
-  // or no prior: the network scores every sample; 0: the problem's default (kDefaultCascadeE / F).
+  // or no prior: the network scores every sample; 0: `recommended` (the model's metadata) where it is > 0, else the
+  // problem's default (kDefaultCascadeE / F). The one place the share's default is resolved.
   // The weights are checked (NetworkWeights::check) and shared with the rankers: the first form shares the
   // caller's (the Python filter's, without a copy per call), the second copies them once.
   NetworkRankerFactory(std::shared_ptr<const NetworkWeights> weights, bool essential,
                        FilterPrecision precision = FilterPrecision::Float32,
-                       std::shared_ptr<const PriorNetwork> prior = nullptr, double cascade = 0.0);
+                       std::shared_ptr<const PriorNetwork> prior = nullptr, double cascade = 0.0,
+                       double recommended = 0.0);
   NetworkRankerFactory(const NetworkWeights& weights, bool essential, FilterPrecision precision = FilterPrecision::Float32,
-                       std::shared_ptr<const PriorNetwork> prior = nullptr, double cascade = 0.0)
+                       std::shared_ptr<const PriorNetwork> prior = nullptr, double cascade = 0.0, double recommended = 0.0)
       : NetworkRankerFactory(std::make_shared<const NetworkWeights>(weights), essential, precision, std::move(prior),
-                             cascade) {}
+                             cascade, recommended) {}
   static constexpr int kCascadeMin = 32;  // calls of up to this many samples are scored by the network alone
-  // The default shares (README, "Session 25": synthetic scenes at inlier ratios 0.1 to 0.7, KITTI 06 hard). E's
-  // is 1, the cascade off: E guides while all-inlier samples are scarce, and there a share of 0.25 gave 0.5-0.9x
-  // the time but mixed accuracy (AUC@10 at 0.1: photo +5.8, generic +0.1, driving -5.8 / -0.6 over 24 pairs
-  // each; at 0.3 one photo pair of the benchmark's 48 ended on a wrong model: 97.3 -> 95.5, under PoseLib's 97.1).
+  // The default shares (README, "Benchmarks"): E's is 1, the cascade off (E guides while all-inlier samples are
+  // scarce, where a share of 0.25 saved time but gave mixed accuracy); F's 0.1.
   static constexpr double kDefaultCascadeE = 1.0, kDefaultCascadeF = 0.1;
   // Thread-safe. release() keeps the ranker as this thread's spare (one per thread, up to 16 MB), which the
   // next make() on that thread with the same weights and precision reuses with the new points.

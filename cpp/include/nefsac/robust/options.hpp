@@ -1,7 +1,12 @@
-// Options of the robust estimator: a plain struct with defaults (units in comments) and check().
+// Options of the robust estimator: a plain struct with defaults (units in comments), its field table (the one
+// list of the options' names, ranges and choices, which the bindings parse and the Python dataclass is checked
+// against) and check().
 #pragma once
+#include <cmath>
 #include <cstdint>
+#include <limits>
 #include <string>
+#include <type_traits>
 
 namespace nefsac {
 
@@ -12,8 +17,6 @@ enum class FilterMode { Fixed, Adaptive };
 // What the adaptive rule weighs: costs counted from the run's work at fixed unit costs (deterministic for a seed),
 // or measured with the clock (follows the machine's load; a loaded run may take another path).
 enum class FilterCosts { Counted, Measured };
-// Arithmetic of the network's bulk layer (nefsac::NetworkPrecision): Auto = BFloat16 where the machine runs it.
-enum class FilterPrecision { Auto, Float32, BFloat16 };
 
 // The largest filter_batch accepted: the batch buffers are sized by the batches drawn, at most
 // kMaxFilterBatch * (m + 3) * 4 bytes (~40 MB for F).
@@ -33,9 +36,9 @@ struct RansacOptions {
   int lo_sample_size = 0;        // inner sample size (0: 7 * minimal sample size, capped by the inliers / 2)
   int lo_irls_iterations = 3;    // iteratively reweighted LS steps with a shrinking threshold
   int lo_rounds = 1;             // LO repeated on its own result while it lowers the cost, at most this often
+  double lo_threshold_multiplier = 3.0;  // IRLS starts at this multiple of the threshold
   int final_lo_rounds = 4;       // final polish: rounds of inner-LO fits on the best model, while they lower the cost
   int final_lo_iterations = 20;  // inner-LO fits per polish round
-  double lo_threshold_multiplier = 3.0;  // IRLS starts at this multiple of the threshold
   bool final_refinement = true;  // nonlinear refinement on the final inliers (E: on (R, t); F: rank 2)
   int refine_iterations = 20;    // LM iterations of the final refinement
   double refine_threshold_multiplier = 2.0;  // the final refinement uses points within this x threshold
@@ -46,53 +49,110 @@ struct RansacOptions {
   bool degensac = true;          // F only: DEGENSAC homography test + plane-and-parallax
   int prosac_growth_max_samples = 200000;  // PROSAC's T_N
   double sprt_delta = 0.05;      // initial SPRT delta (probability a point fits a bad model), adapted
-  // Initial SPRT epsilon (inlier ratio; raised to the best model's as the run finds better ones). It must not exceed
-  // the inlier ratio of the models to keep: at a nominal 0.1 with 0.7 px noise under a 1 px threshold a good model
-  // holds ~8.7% of the points, and at 0.1 the test (A ~7.4, delta measured 0.003-0.005) rejected a good model's
-  // verification often enough that filtered runs ended without one (session 14: 0.1 -> 0.05, E synthetic at
-  // inlier ratio 0.1, 16 pairs x 3 scenes x 2 seed sets, sum of AUC@10 405 -> 435; at 0.3 and on KITTI 06 hard
-  // the same AUC, 1-4% more time rejecting bad models before the first good one).
+  // Initial SPRT epsilon (inlier ratio; raised to the best model's as the run finds better ones). It must not
+  // exceed the inlier ratio of the models to keep (at 0.1, filtered runs at a nominal inlier ratio of 0.1 ended
+  // without a good model).
   double sprt_epsilon = 0.05;
   double sprt_time_model = 200;  // cost of one hypothesis, in point verifications (SPRT's t_M)
-  // NeFSAC filter (the ranker itself is passed to the estimator separately)
+  // The sample filter's loop options (the ranker itself, and its own options, are given to the estimator apart)
   int filter_batch = 10000;      // N: samples drawn and scored per batch
   int filter_keep = 500;         // k: best samples of a batch that are examined, in order
   FilterMode filter_mode = FilterMode::Adaptive;
   bool filter_guided = true;     // adaptive, uniform base: scarce all-inlier samples -> vote-guided batches
   FilterCosts filter_costs = FilterCosts::Counted;  // adaptive: the costs its rule and its budget weigh
-  FilterPrecision filter_precision = FilterPrecision::Float32;  // read by the NetworkRankerFactory of the bindings
-  // With a correspondence prior (uniform base, guided batches): the share of each batch half that the network
-  // scores, the half's samples first ranked by the product of their points' prior probabilities (the prior
-  // cascade; 1: the network scores every sample). 0: the filter model's recommendation, else the problem's
-  // default (NetworkRankerFactory: F 0.1; E 1, off). Read by the bindings, which build the NetworkRankerFactory.
-  double filter_cascade = 0.0;
 
-  // Empty when valid, else the name of the first bad option and why.
-  std::string check() const {
-    if (!(threshold > 0.0) || !(threshold < 1e300)) return "threshold must be a positive finite number of pixels";
-    if (!(confidence > 0.0 && confidence < 1.0)) return "confidence must be in (0, 1)";
-    if (min_iterations < 0) return "min_iterations must be >= 0";
-    if (max_iterations < 1) return "max_iterations must be >= 1";
-    if (min_iterations > max_iterations) return "min_iterations must be <= max_iterations";
-    if (!(filter_cascade >= 0.0 && filter_cascade <= 1.0)) return "filter_cascade must be in [0, 1] (0: the model's)";
-    if (lo_iterations < 0) return "lo_iterations must be >= 0";
-    if (lo_sample_size < 0) return "lo_sample_size must be >= 0";
-    if (lo_irls_iterations < 0) return "lo_irls_iterations must be >= 0";
-    if (lo_rounds < 1) return "lo_rounds must be >= 1";
-    if (final_lo_rounds < 0) return "final_lo_rounds must be >= 0";
-    if (final_lo_iterations < 0) return "final_lo_iterations must be >= 0";
-    if (!(lo_threshold_multiplier >= 1.0)) return "lo_threshold_multiplier must be >= 1";
-    if (refine_iterations < 0) return "refine_iterations must be >= 0";
-    if (!(refine_threshold_multiplier >= 1.0 && refine_threshold_multiplier < 1e6)) return "refine_threshold_multiplier must be >= 1";
-    if (!(refine_noise_sigmas >= 0.0 && refine_noise_sigmas < 1e6)) return "refine_noise_sigmas must be in [0, 1e6) (0: off)";
-    if (prosac_growth_max_samples < 1) return "prosac_growth_max_samples must be >= 1";
-    if (!(sprt_delta > 0.0 && sprt_delta < 1.0)) return "sprt_delta must be in (0, 1)";
-    if (!(sprt_epsilon > 0.0 && sprt_epsilon < 1.0)) return "sprt_epsilon must be in (0, 1)";
-    if (!(sprt_time_model > 0.0)) return "sprt_time_model must be > 0";
-    if (filter_batch < 1 || filter_batch > kMaxFilterBatch) return "filter_batch must be in [1, 1048576]";
-    if (filter_keep < 1 || filter_keep > filter_batch) return "filter_keep must be in [1, filter_batch]";
-    return {};
-  }
+  std::string check() const;  // empty when valid, else the name of the first bad option and why
 };
+
+// The range of a numeric option: lo < v (lo <= v when !lo_open), v < hi (v <= hi when !hi_open).
+struct OptionRange {
+  double lo, hi;
+  bool lo_open = false, hi_open = false;
+};
+constexpr double kNoBound = std::numeric_limits<double>::infinity();
+// The names of an enum option's values, in the enum's order.
+template <class E, int N>
+struct OptionChoices {
+  const char* names[N];
+};
+
+// The field table of RansacOptions: calls v(name, member pointer, range) for each number and bool (a bool's range
+// is unused), v(name, member pointer, choices) for each enum, in the order of the struct.
+template <class V>
+void visit_option_fields(V&& v) {
+  using O = RansacOptions;
+  v("threshold", &O::threshold, OptionRange{0.0, 1e300, true, true});
+  v("confidence", &O::confidence, OptionRange{0.0, 1.0, true, true});
+  v("min_iterations", &O::min_iterations, OptionRange{0.0, kNoBound});
+  v("max_iterations", &O::max_iterations, OptionRange{1.0, kNoBound});
+  v("seed", &O::seed, OptionRange{0.0, kNoBound});
+  v("sampler", &O::sampler, OptionChoices<SamplerKind, 2>{{"uniform", "prosac"}});
+  v("score", &O::score, OptionChoices<ScoreKind, 2>{{"msac", "magsac++"}});
+  v("sprt", &O::sprt, OptionRange{0.0, 1.0});
+  v("local_optimization", &O::local_optimization, OptionChoices<LocalOptKind, 3>{{"none", "lo", "lo+refine"}});
+  v("lo_iterations", &O::lo_iterations, OptionRange{0.0, kNoBound});
+  v("lo_sample_size", &O::lo_sample_size, OptionRange{0.0, kNoBound});
+  v("lo_irls_iterations", &O::lo_irls_iterations, OptionRange{0.0, kNoBound});
+  v("lo_rounds", &O::lo_rounds, OptionRange{1.0, kNoBound});
+  v("lo_threshold_multiplier", &O::lo_threshold_multiplier, OptionRange{1.0, kNoBound});
+  v("final_lo_rounds", &O::final_lo_rounds, OptionRange{0.0, kNoBound});
+  v("final_lo_iterations", &O::final_lo_iterations, OptionRange{0.0, kNoBound});
+  v("final_refinement", &O::final_refinement, OptionRange{0.0, 1.0});
+  v("refine_iterations", &O::refine_iterations, OptionRange{0.0, kNoBound});
+  v("refine_threshold_multiplier", &O::refine_threshold_multiplier, OptionRange{1.0, 1e6, false, true});
+  v("refine_noise_sigmas", &O::refine_noise_sigmas, OptionRange{0.0, 1e6, false, true});
+  v("degensac", &O::degensac, OptionRange{0.0, 1.0});
+  v("prosac_growth_max_samples", &O::prosac_growth_max_samples, OptionRange{1.0, kNoBound});
+  v("sprt_delta", &O::sprt_delta, OptionRange{0.0, 1.0, true, true});
+  v("sprt_epsilon", &O::sprt_epsilon, OptionRange{0.0, 1.0, true, true});
+  v("sprt_time_model", &O::sprt_time_model, OptionRange{0.0, kNoBound, true, true});
+  v("filter_batch", &O::filter_batch, OptionRange{1.0, double(kMaxFilterBatch)});
+  v("filter_keep", &O::filter_keep, OptionRange{1.0, kNoBound});
+  v("filter_mode", &O::filter_mode, OptionChoices<FilterMode, 2>{{"fixed", "adaptive"}});
+  v("filter_guided", &O::filter_guided, OptionRange{0.0, 1.0});
+  v("filter_costs", &O::filter_costs, OptionChoices<FilterCosts, 2>{{"counted", "measured"}});
+}
+
+// Whether x lies in r; else a message "must be ..." naming the bound it misses.
+inline std::string option_range_error(double x, const OptionRange& r) {
+  if (std::isnan(x)) return "must be a number";
+  auto num = [](double b) {
+    std::string s = std::to_string(b);
+    s.erase(s.find_last_not_of('0') + 1);
+    if (!s.empty() && s.back() == '.') s.pop_back();
+    return b >= 1e300 ? std::string("1e300") : s;
+  };
+  if (r.lo_open ? !(x > r.lo) : !(x >= r.lo)) return std::string("must be ") + (r.lo_open ? "> " : ">= ") + num(r.lo);
+  if (r.hi != kNoBound && (r.hi_open ? !(x < r.hi) : !(x <= r.hi)))
+    return std::string("must be ") + (r.hi_open ? "< " : "<= ") + num(r.hi);
+  return {};
+}
+
+// The first field of s outside its table's range: "<name> must be ...", else empty. table(v) visits the fields.
+template <class S, class Table>
+std::string option_fields_error(const S& s, Table&& table) {
+  std::string err;
+  table([&](const char* name, auto member, const auto& spec) {
+    using Spec = std::decay_t<decltype(spec)>;
+    if constexpr (std::is_same_v<Spec, OptionRange>) {
+      using T = std::decay_t<decltype(s.*member)>;
+      if constexpr (!std::is_same_v<T, bool>) {
+        if (err.empty()) {
+          const std::string e = option_range_error(double(s.*member), spec);
+          if (!e.empty()) err = std::string(name) + " " + e;
+        }
+      }
+    }
+  });
+  return err;
+}
+
+inline std::string RansacOptions::check() const {
+  std::string err = option_fields_error(*this, [](auto&& v) { visit_option_fields(v); });
+  if (!err.empty()) return err;
+  if (min_iterations > max_iterations) return "min_iterations must be <= max_iterations";
+  if (filter_keep > filter_batch) return "filter_keep must be <= filter_batch";
+  return {};
+}
 
 }  // namespace nefsac
