@@ -14,8 +14,8 @@
 
 namespace nefsac {
 namespace {
-// The correspondence prior's predicted cost on the AVX2 core (session 23), for setup_seconds: 0.42 ms for 1,000
-// points at C = 32, 6 blocks, which session 24's kernel measures (0.45-0.5 ms; session 23's took 0.8-1.1).
+// The correspondence prior's predicted cost on the AVX2 core, for costs(): 0.42 ms for 1,000 points at C = 32,
+// 6 blocks (its kernel measures 0.45-0.5 ms).
 constexpr double kPriorSecondsPerMac = 3.0e-11;
 constexpr double kPriorSecondsPerPoint = 5.0e-8;
 bool same_floats(const std::vector<float>& a, const std::vector<float>& b) {
@@ -32,7 +32,7 @@ bool same_weights(const NetworkWeights& a, const NetworkWeights& b) {
 }
 
 // The prior cascade's own cost per sample (the log-weight sums of a sample's points, its key, the selection and
-// the gather), on top of the network's share: on the AVX2 core (session 25, batches of 640 F samples of 1,000
+// the gather), on top of the network's share: on the AVX2 core (batches of 640 F samples of 1,000
 // points, 32/16/16 network) 42-48 ns a sample at a share of 0.1 against 320 ns for the network alone.
 constexpr double kCascadeSecondsPerSample = 1.2e-8;
 
@@ -147,7 +147,7 @@ class NetworkRanker final : public SampleRanker {
 // The last released ranker of this thread, kept for the next make() with the same weights and precision (the
 // bindings build a factory per call, from the SampleFilter's weights): a new one costs its weights' layout and
 // fresh scratch and point-cache pages, whose page faults were 2% of a filtered F run on 1,000 points (synthetic
-// driving scenes at 0.3, paired, session 21). set_points recomputes the whole cache, so nothing carries over
+// driving scenes at 0.3, paired). set_points recomputes the whole cache, so nothing carries over
 // between calls (tests/test_threads.py).
 thread_local std::unique_ptr<NetworkRanker> t_spare;
 constexpr std::size_t kSpareMaxBytes = std::size_t(16) << 20;  // larger ones (huge point sets) are freed

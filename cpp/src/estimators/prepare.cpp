@@ -142,7 +142,7 @@ void prosac_order_by_quality(const double* q, const std::vector<int>& original, 
   // refuses it; the core may still see one) ranks last, as -inf; -0 and +0 tie. A stable LSD radix sort over a
   // 64-bit key whose integer order is the decreasing order of the quality, its input in increasing caller index
   // (so ties keep that order), passes whose byte is the same for every key skipped: the comparison sort it
-  // replaces took 1-2% of an easy PROSAC call on 1,000 points (paired, session 21).
+  // replaces took 1-2% of an easy PROSAC call on 1,000 points (paired).
   const int n = int(original.size());
   std::vector<uint64_t> key(static_cast<size_t>(n)), key2(static_cast<size_t>(n));
   std::vector<int> at(static_cast<size_t>(n)), at2(static_cast<size_t>(n));

@@ -109,7 +109,7 @@ void RankedSampler::set_guided(bool on, int n) {
 void RankedSampler::build_alias() {
   static_assert(kVotePower == 2.0, "the weights below are squared");
   // Plain arrays and counters, the weights in a loop of their own (vectorised) and the split into small and large
-  // columns without a branch (it was unpredictable): the same table as the push_back version before session 21.
+  // columns without a branch (it was unpredictable): the same table as a push_back construction.
   const int n = n_;
   double* w = weight_.data();
   const float* votes = votes_.data();
@@ -152,8 +152,8 @@ void RankedSampler::build_alias() {
 // sample's. Callers run draw() on a local copy of the generator (its state then stays in registers: through a
 // reference every output store may alias it, and each draw reloaded and stored the state); for m = 5 and 7 the
 // loop is compile-time-sized (the duplicate checks unrolled, the drawn indices held in registers). The same
-// sequence of generator calls and the same samples as the loops before session 21, at 0.95x the time of a
-// filtered F run on synthetic driving scenes at 0.3 (paired).
+// sequence of generator calls and the same samples as per-sample loops, at 0.95x their time in a filtered F run
+// on synthetic driving scenes at 0.3 (paired).
 namespace {
 template <int M, class Draw>
 inline void distinct_samples_m(int m_rt, int* idx, int count, Draw& draw) {
@@ -257,7 +257,7 @@ void RankedSampler::refill(Rng& rng) {
   // overflowing float32 on extreme coordinates) ranks last, as -inf; -0 and +0 tie. Each sample's (score, draw
   // order) is one 64-bit key whose integer order is that total order (the score's bits made monotonic, then the
   // complemented index): selecting on plain integers cost half of the comparator on scores through the indices
-  // (3% of F's filtered CPU time on KITTI 06 hard, session 16).
+  // (3% of F's filtered CPU time on KITTI 06 hard).
   const float* s = scores_.data();
   uint64_t* keys = keys_.data();
   for (int i = 0; i < batch_; ++i) {

@@ -87,7 +87,7 @@ bool inverse_iterations(const Mat9& A, double shift, int iters, Vec9* v) {
 // gap is certified apart: A + trace v v^T - kSecondTol x trace I (whose eigenvalues are A's but the smallest, lifted
 // by the trace) must factor, i.e. A's second eigenvalue exceeds kSecondTol x trace, the callers' uniqueness bound;
 // then *second reports 2 kSecondTol. Otherwise (no settling, no certificate) false, and the caller runs the
-// Rayleigh quotient iterations below, which decide the degenerate cases as before.
+// Rayleigh quotient iterations below, which decide the degenerate cases.
 constexpr double kFastShift = 1e-9;
 constexpr double kSecondTol = 1e-11;  // the uniqueness bound on the second eigenvalue / trace (fit_conditioned)
 bool smallest_eigenvector_fast(const Mat9& A, double tr, Vec9* v, double* second) {
@@ -96,7 +96,7 @@ bool smallest_eigenvector_fast(const Mat9& A, double tr, Vec9* v, double* second
   if (llt.info() != Eigen::Success) return false;
   // The inverse (A + s I)^-1 = L^-T L^-1 once (L^-1 by columns: independent chains), then each step is a 9 x 9
   // matrix-vector product: the two triangular solves of a step were dependent chains of divisions and
-  // multiply-adds, about a microsecond of the 8-point fit's 3 in LO (AVX2 core, session 18).
+  // multiply-adds, about a microsecond of the 8-point fit's 3 in LO (AVX2 core).
   double L[9][9], Li[9][9] = {};
   for (int i = 0; i < 9; ++i)
     for (int j = 0; j <= i; ++j) L[i][j] = llt.matrixLLT()(i, j);

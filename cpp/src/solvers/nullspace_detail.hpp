@@ -4,7 +4,7 @@
 // substitution and Gram-Schmidt. It declines wherever a pivot falls below 1e-4 of its column's largest entry
 // (near rank deficiency or an unlucky column order); those samples take a Householder QR with column pivoting
 // of the transpose. The 7-point solver uses both; the 5-point one the QR alone (see essential_5pt.cpp). Fixed
-// sizes, no allocation. Session 16, 20,000 random samples at three coordinate scales: 7x9 in 258 ns against 555 ns
+// sizes, no allocation. On 20,000 random samples at three coordinate scales: 7x9 in 258 ns against 555 ns
 // for the QR alone, 2-4 of 20,000 declined, projectors onto the two null spaces equal to 1.2e-12 (the 7-point null
 // space was 10% of F's filtered CPU time on KITTI 06 hard).
 #pragma once

@@ -64,7 +64,7 @@ struct NetworkWeights {
 // BFloat16 inputs and weights with float32 accumulation on the AMX tile unit (Intel AMX-BF16, Sapphire Rapids and
 // later; Linux grants the tile state on request), else with AVX512-BF16's VDPBF16PS (AMD Zen 4, Intel Cooper Lake;
 // E_driving_fast 1.55 -> 1.17 ms, F_driving_fast 1.08 -> 0.86 ms, full-width F_driving 6.85 -> 4.62 ms per 10,000
-// cached samples on a Zen 4 core, session 16). The point cache, biases, activations, max-pools and the output
+// cached samples on a Zen 4 core). The point cache, biases, activations, max-pools and the output
 // layer stay float32. BFloat16 keeps 8 significant bits of those products' inputs: log-scores move by ~1e-3
 // relative, the ranking (what the filter needs) hardly at all (bench/results/filter_speed.md: precision curves of
 // the shipped models in fp32 and bf16 on held-out KITTI pools). 3x faster per sample (E ~2.2 ms, F ~2.8 ms per
