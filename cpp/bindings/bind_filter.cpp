@@ -15,6 +15,7 @@
 
 #include "bindings.hpp"
 #include "nefsac/filter/network.hpp"
+#include "nefsac/estimators/network_ranker.hpp"  // parse_input_normalization
 #include "nefsac/filter/prior.hpp"
 #include "nefsac/parallel.hpp"
 
@@ -85,6 +86,7 @@ struct PyNetworkScorer {
   std::vector<float> points;
   int64_t points_version = 0;
   double cascade = 0.0;  // the model's recommended prior-cascade share (its metadata; 0: none)
+  std::string normalization;  // the model's input convention (its metadata; empty: the problem's default)
 };
 
 // Samples per thread below which a call does not split (thread start-up ~20-50 us against ~0.2-2 us a sample).
@@ -130,6 +132,10 @@ const std::shared_ptr<const nefsac::NetworkWeights>& nefsac_network_weights(nb::
   if (!nb::isinstance<PyNetworkScorer>(obj))
     throw nb::type_error("expected a nefsac._core._NetworkScorer (SampleFilter._native)");
   return nb::cast<PyNetworkScorer&>(obj).weights;
+}
+std::string nefsac_network_normalization(nb::handle obj) {
+  nefsac_network_weights(obj);  // the type check
+  return nb::cast<PyNetworkScorer&>(obj).normalization;
 }
 double nefsac_network_cascade(nb::handle obj) {
   nefsac_network_weights(obj);  // the type check
@@ -256,6 +262,16 @@ void bind_filter(nb::module_& m) {
             s.cascade = c;
           },
           "The model's recommended share for the estimators' prior cascade (options.filter_cascade=None); 0: none.")
+      .def_prop_rw(
+          "input_normalization", [](PyNetworkScorer& s) { return s.normalization; },
+          [](PyNetworkScorer& s, const std::string& n) {
+            nefsac::InputNormalization v;
+            if (!nefsac::parse_input_normalization(n.c_str(), &v))
+              throw nb::value_error("input_normalization must be 'camera' or 'image_unit'");
+            s.normalization = n;
+          },
+          "The model's input convention for the estimators (its metadata's input_normalization; '': the problem's "
+          "default, camera for E and image_unit for F).")
       .def(
           "score_samples",
           [](PyNetworkScorer& s, const AnyArray& samples, int threads) {

@@ -3,13 +3,15 @@
 #pragma once
 #include <memory>
 #include <stdexcept>
+#include <string>
 
 #include "bindings.hpp"
 #include "nefsac/estimators/network_ranker.hpp"
 
 const std::shared_ptr<const nefsac::NetworkWeights>& nefsac_network_weights(nb::handle obj);  // bind_filter.cpp
 std::shared_ptr<const nefsac::PriorNetwork> nefsac_prior_network(nb::handle obj);  // bind_filter.cpp
-double nefsac_network_cascade(nb::handle obj);  // bind_filter.cpp: the model's recommended cascade share (0: none)
+double nefsac_network_cascade(nb::handle obj);
+std::string nefsac_network_normalization(nb::handle obj);  // bind_filter.cpp: the model's input convention ('': default)  // bind_filter.cpp: the model's recommended cascade share (0: none)
 
 // The model's recommended cascade share (its metadata) goes to the factory, which resolves the share (the option,
 // else the recommendation, else the problem's default).
@@ -25,8 +27,12 @@ inline std::unique_ptr<nefsac::RankerFactory> filter_factory_from(const nb::obje
       throw nb::value_error("options.filter_precision: 'bf16' needs AMX-BF16 or AVX512-BF16, which this build or "
                             "machine lacks; use 'auto' or 'fp32'");
     std::shared_ptr<const nefsac::PriorNetwork> pn = prior.is_none() ? nullptr : nefsac_prior_network(prior);
-    return std::make_unique<nefsac::NetworkRankerFactory>(w, sample_size == 5, opt.precision, std::move(pn), opt.cascade,
-                                                          nefsac_network_cascade(filter));
+    auto f = std::make_unique<nefsac::NetworkRankerFactory>(w, sample_size == 5, opt.precision, std::move(pn),
+                                                            opt.cascade, nefsac_network_cascade(filter));
+    const std::string norm = nefsac_network_normalization(filter);
+    nefsac::InputNormalization n;
+    if (!norm.empty() && nefsac::parse_input_normalization(norm.c_str(), &n)) f->set_input_normalization(n);
+    return f;
   } catch (const std::invalid_argument& e) {
     throw nb::value_error(e.what());
   }

@@ -458,6 +458,7 @@ class SampleFilter:
         )
         if self.cascade is not None:
             self._native.cascade = self.cascade
+        self._native.input_normalization = self.input_normalization  # the convention the estimators feed it
 
     @classmethod
     def load(cls, name_or_path: Union[str, os.PathLike], problem: Optional[str] = None,

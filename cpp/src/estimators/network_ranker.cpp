@@ -8,6 +8,7 @@
 #include <limits>
 #include <memory>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "nefsac/robust/data.hpp"
@@ -172,7 +173,8 @@ void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int 
 NetworkRankerFactory::NetworkRankerFactory(std::shared_ptr<const NetworkWeights> weights, bool essential,
                                            FilterPrecision precision, std::shared_ptr<const PriorNetwork> prior,
                                            double cascade, double recommended)
-    : weights_(std::move(weights)), essential_(essential), prior_(std::move(prior)) {
+    : weights_(std::move(weights)), essential_(essential),
+      normalization_(essential ? InputNormalization::Camera : InputNormalization::ImageUnit), prior_(std::move(prior)) {
   if (!weights_) throw std::invalid_argument("filter: no weights");
   if (!(cascade >= 0.0 && cascade <= 1.0)) throw std::invalid_argument("filter_cascade must be in [0, 1]");
   if (!(cascade > 0.0) && recommended > 0.0 && recommended <= 1.0) cascade = recommended;
@@ -202,23 +204,49 @@ NetworkRankerFactory::NetworkRankerFactory(std::shared_ptr<const NetworkWeights>
   cascade_score_seconds_ = cascade_ < 1.0 ? kCascadeSecondsPerSample + cascade_ * score_seconds_ : score_seconds_;
 }
 
-std::unique_ptr<SampleRanker> NetworkRankerFactory::make(const Correspondences& d, const PairInput& in) {
-  std::vector<float> pts(size_t(d.n) * 4);
-  if (essential_) {
+const char* input_normalization_name(InputNormalization n) {
+  return n == InputNormalization::Camera ? "camera" : "image_unit";
+}
+
+bool parse_input_normalization(const char* name, InputNormalization* n) {
+  const std::string s(name);
+  if (s == "camera") { *n = InputNormalization::Camera; return true; }
+  if (s == "image_unit") { *n = InputNormalization::ImageUnit; return true; }
+  return false;
+}
+
+void filter_input_points(InputNormalization norm, bool essential, const Correspondences& d, const PairInput& in,
+                         std::vector<float>* points) {
+  if (norm == InputNormalization::Camera && !essential)
+    throw std::invalid_argument("filter: a camera-normalized model needs the calibrated (E) problem");
+  std::vector<float>& pts = *points;
+  pts.resize(size_t(d.n) * 4);
+  if (norm == InputNormalization::Camera) {
     for (int i = 0; i < d.n; ++i) {  // conditioned coordinates of E are K^-1 x
       const Vec3 a = d.c1(i), b = d.c2(i);
       pts[4 * i + 0] = float(a(0)); pts[4 * i + 1] = float(a(1));
       pts[4 * i + 2] = float(b(0)); pts[4 * i + 3] = float(b(1));
     }
-  } else {
-    double sx1, sy1, sx2, sy2, ox1, oy1, ox2, oy2;
-    unit_scale(d.x1, d.y1, in.width1, in.height1, &sx1, &sy1, &ox1, &oy1);
-    unit_scale(d.x2, d.y2, in.width2, in.height2, &sx2, &sy2, &ox2, &oy2);
-    for (int i = 0; i < d.n; ++i) {
-      pts[4 * i + 0] = float(d.x1[i] * sx1 + ox1); pts[4 * i + 1] = float(d.y1[i] * sy1 + oy1);
-      pts[4 * i + 2] = float(d.x2[i] * sx2 + ox2); pts[4 * i + 3] = float(d.y2[i] * sy2 + oy2);
-    }
+    return;
   }
+  double sx1, sy1, sx2, sy2, ox1, oy1, ox2, oy2;
+  unit_scale(d.x1, d.y1, in.width1, in.height1, &sx1, &sy1, &ox1, &oy1);
+  unit_scale(d.x2, d.y2, in.width2, in.height2, &sx2, &sy2, &ox2, &oy2);
+  for (int i = 0; i < d.n; ++i) {
+    pts[4 * i + 0] = float(d.x1[i] * sx1 + ox1); pts[4 * i + 1] = float(d.y1[i] * sy1 + oy1);
+    pts[4 * i + 2] = float(d.x2[i] * sx2 + ox2); pts[4 * i + 3] = float(d.y2[i] * sy2 + oy2);
+  }
+}
+
+void NetworkRankerFactory::set_input_normalization(InputNormalization n) {
+  if (n == InputNormalization::Camera && !essential_)
+    throw std::invalid_argument("filter: a camera-normalized model needs the calibrated (E) problem");
+  normalization_ = n;
+}
+
+std::unique_ptr<SampleRanker> NetworkRankerFactory::make(const Correspondences& d, const PairInput& in) {
+  std::vector<float> pts;
+  filter_input_points(normalization_, essential_, d, in, &pts);
   if (t_spare && t_spare->same(*weights_, precision_)) {
     std::unique_ptr<NetworkRanker> r = std::move(t_spare);
     r->set_points(pts, d.n);

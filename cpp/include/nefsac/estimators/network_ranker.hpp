@@ -2,6 +2,7 @@
 // features cached once per estimate (NetworkScorer::set_points), batches scored by NetworkScorer::score_indices.
 #pragma once
 #include <memory>
+#include <vector>
 
 #include "nefsac/estimators/estimators.hpp"
 #include "nefsac/filter/network.hpp"
@@ -9,6 +10,18 @@
 #include "nefsac/estimators/filter_options.hpp"
 
 namespace nefsac {
+
+// The filter model's input convention (its metadata's input_normalization): "camera", K^-1 x dehomogenised (the
+// E problem's conditioned coordinates), or "image_unit", each image's pixels mapped to [-1, 1] by its width and
+// height (the points' bounding box where the image size is unknown).
+enum class InputNormalization { Camera, ImageUnit };
+// The metadata's name of a convention, and the convention of a name (false: unknown).
+const char* input_normalization_name(InputNormalization n);
+bool parse_input_normalization(const char* name, InputNormalization* n);
+// The points of an estimate (storage order) in the model's convention, (n, 4) float32 rows (x1, y1, x2, y2).
+// Camera needs the E problem's conditioning (K^-1): essential.
+void filter_input_points(InputNormalization norm, bool essential, const Correspondences& data, const PairInput& input,
+                         std::vector<float>* points);
 
 class NetworkRankerFactory final : public RankerFactory {
  public:
@@ -47,10 +60,14 @@ class NetworkRankerFactory final : public RankerFactory {
   double cascade() const { return cascade_; }  // 1 without a prior
   bool has_cascade() const { return cascade_ < 1.0; }
   NetworkPrecision precision() const { return precision_; }
+  // The model's input convention (default: camera for E, image_unit for F); camera needs E (invalid_argument).
+  void set_input_normalization(InputNormalization n);
+  InputNormalization input_normalization() const { return normalization_; }
 
  private:
   std::shared_ptr<const NetworkWeights> weights_;  // never null
   bool essential_;
+  InputNormalization normalization_;
   NetworkPrecision precision_;
   double score_seconds_ = 1e-6, cascade_score_seconds_ = 1e-6;
   std::shared_ptr<const PriorNetwork> prior_;
