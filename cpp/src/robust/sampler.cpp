@@ -109,7 +109,7 @@ void RankedSampler::set_guided(bool on, int n) {
 void RankedSampler::build_alias() {
   static_assert(kVotePower == 2.0, "the weights below are squared");
   // Plain arrays and counters, the weights in a loop of their own (vectorised) and the split into small and large
-  // columns without a branch (it was unpredictable): the same table as the push_back version before session 21.
+  // columns without a branch (it was unpredictable): the same table as a push_back construction.
   const int n = n_;
   double* w = weight_.data();
   const float* votes = votes_.data();
@@ -118,7 +118,7 @@ void RankedSampler::build_alias() {
     const double r = (double(votes[i]) + 0.5) / (double(seen[i]) + 0.5 * kVoteRate);
     w[i] = r * r;
   }
-  // The ranker's per-correspondence weights (the correspondence prior), multiplied in.
+  // The ranker's per-point weights, multiplied in.
   if (const double* pw = ranker_ ? ranker_->point_weights() : nullptr)
     for (int i = 0; i < n; ++i) w[i] *= pw[i];
   double total = 0.0;
@@ -152,8 +152,8 @@ void RankedSampler::build_alias() {
 // sample's. Callers run draw() on a local copy of the generator (its state then stays in registers: through a
 // reference every output store may alias it, and each draw reloaded and stored the state); for m = 5 and 7 the
 // loop is compile-time-sized (the duplicate checks unrolled, the drawn indices held in registers). The same
-// sequence of generator calls and the same samples as the loops before session 21, at 0.95x the time of a
-// filtered F run on synthetic driving scenes at 0.3 (paired).
+// sequence of generator calls and the same samples as per-sample loops, at 0.95x their time in a filtered F run
+// on synthetic driving scenes at 0.3 (paired).
 namespace {
 template <int M, class Draw>
 inline void distinct_samples_m(int m_rt, int* idx, int count, Draw& draw) {
@@ -234,7 +234,7 @@ void RankedSampler::refill(Rng& rng) {
   // Timed from the draws on: drawing N base samples is part of a batch's cost (~8% of it for E at 0.25 us a score).
   const auto t0 = std::chrono::steady_clock::now();
   // Guided: the first half of the batch from the vote weights, the second from the base sampler; each half is
-  // ranked on its own and the examined samples alternate between the two, so guided samples (which the network
+  // ranked on its own and the examined samples alternate between the two, so guided samples (which the ranker
   // tends to like, being built from points it liked) never crowd the base samples out of the top k; the guided
   // half's votes count kGuidedVoteWeight, so the weights can sharpen without feeding on themselves.
   const bool guide = guided_ && (votes_recorded_ || (ranker_ && ranker_->point_weights()));
@@ -246,18 +246,18 @@ void RankedSampler::refill(Rng& rng) {
     ++guided_batches_;
   }
   base_->next_batch(rng, &pool_[size_t(ng) * m_], batch_ - ng);
-  ranker_->set_guided_batch(guide);
-  if (ng > 0) {  // each half in its own call: a ranker may rank within a call (the prior cascade)
+  ranker_->begin_batch(guide ? BatchKind::Guided : BatchKind::Base);
+  if (ng > 0) {  // each half in its own call: a ranker may rank within a call (a staged ranker)
     ranker_->score(pool_.data(), ng, scores_.data());
     ranker_->score(pool_.data() + size_t(ng) * m_, batch_ - ng, scores_.data() + ng);
   } else {
     ranker_->score(pool_.data(), batch_, scores_.data());
   }
-  // Best k in decreasing score; ties by draw order so the result is deterministic. A NaN score (the network
+  // Best k in decreasing score; ties by draw order so the result is deterministic. A NaN score (the ranker
   // overflowing float32 on extreme coordinates) ranks last, as -inf; -0 and +0 tie. Each sample's (score, draw
   // order) is one 64-bit key whose integer order is that total order (the score's bits made monotonic, then the
   // complemented index): selecting on plain integers cost half of the comparator on scores through the indices
-  // (3% of F's filtered CPU time on KITTI 06 hard, session 16).
+  // (3% of F's filtered CPU time on KITTI 06 hard).
   const float* s = scores_.data();
   uint64_t* keys = keys_.data();
   for (int i = 0; i < batch_; ++i) {
