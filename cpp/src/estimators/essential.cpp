@@ -146,7 +146,15 @@ Result estimate_essential(const PairInput& input, const RansacOptions& opt, Rank
   // synthetic driving scenes at 0.3 (24 pairs, uniform base; 94.7 judging all) 93.1 / 94.0 / 94.1 / 93.6.
   EssentialProblem problem(d, kMinParallaxThresholds * opt.threshold * d.cond_per_px);
   run_robust(problem, in, d, opt, rng, filter, 4.0, &res);
-  if (res.inliers.empty()) { res.inliers.assign(in.n, 0); res.stats.seconds_total = seconds_since(t0); return res; }
+  if (res.inliers.empty()) {
+    res.inliers.assign(in.n, 0);
+    // No model at all: points that did not move (x2 = x1 within the threshold, over all of them) read as no
+    // motion, not as a missing model (a filtered run may find no model there where a plain one finds a spurious one).
+    const MaskedPoints all{d.x1.data(), d.y1.data(), d.x2.data(), d.y2.data(), nullptr, d.n};
+    if (shows_no_motion(all, opt.threshold, nullptr, in.K1, in.K2, nullptr, nullptr, 0)) res.reason = Reason::NoMotion;
+    res.stats.seconds_total = seconds_since(t0);
+    return res;
+  }
   // Pose from all inliers, gathered into the problem's buffers (no copy of the data: peak memory at n = 10^6).
   const int in_front = problem.pose_from_inliers(res.model, res.inliers, &res.pose);
   res.success = res.num_inliers >= EssentialProblem::kMinimal && in_front > 0;

@@ -49,7 +49,7 @@ bool shows_no_motion(const MaskedPoints& pts, double threshold, const Mat3* E, c
     const Mat3& H = Hs[h];
     parallax.clear();
     for (int i = 0; i < pts.n; ++i)
-      if (pts.inliers[i])
+      if (!pts.inliers || pts.inliers[i])
         parallax.push_back(std::sqrt(homography_transfer_sq(H, pts.x1[i], pts.y1[i], pts.x2[i], pts.y2[i])));
     if (parallax.empty()) break;
     std::nth_element(parallax.begin(), parallax.begin() + parallax.size() / 2, parallax.end());

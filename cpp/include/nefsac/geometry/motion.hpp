@@ -16,7 +16,7 @@ inline double homography_transfer_sq(const Mat3& H, double x1, double y1, double
   return du * du + dv * dv;
 }
 
-// Pixel points (structure of arrays) with an inlier mask.
+// Pixel points (structure of arrays) with an inlier mask (null: every point).
 struct MaskedPoints {
   const double *x1, *y1, *x2, *y2;
   const uint8_t* inliers;
