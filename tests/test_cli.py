@@ -216,7 +216,8 @@ def test_eval_reports_a_filter_that_went_unused(tmp_path, capsys):
     pytest.importorskip("matplotlib")
     s = _synthetic_set(tmp_path / "syn.npz", gaps=(1,), per_gap=3)   # easy pairs: PROSAC converges first
     out = tmp_path / "evf"
-    rc, so, err = run(capsys, "eval", s, "--methods", "nefsac@flt:filter=driving,nefsac@fixed:filter=driving,"
+    rc, so, err = run(capsys, "eval", s, "--methods", "nefsac@flt:filter=driving,sampler=prosac,"
+                      "nefsac@fixed:filter=driving,"
                       "sampler=uniform,filter_mode=fixed", "--out", out, "--no-progress")
     assert rc == 0, err
     assert "flt: filter used in 0 of 3 pairs" in so and "fixed: filter" not in so, so
@@ -256,13 +257,22 @@ def test_pose_kitti_with_K_and_show(tmp_path, capsys):
     assert res["success"] and res["inliers"] > 100 and res["rotation_deg"] < 2.0
     assert abs(res["t"][2]) > 0.95 and res["timings_ms"]["estimation"] > 0       # driving forward
     assert len(res["inlier_mask"]) == res["matches"] == len(res["x1"]) == len(res["x2"])
-    assert sum(res["inlier_mask"]) == res["inliers"] and res["filter"] is None
-    # an easy pair with a filter: PROSAC converges before the adaptive rule switches it on, and pose says so
-    rc, out, err = run(capsys, "pose", im1, im2, "--K", KITTI_K, "--filter", "driving", "--max-features", "2000")
+    assert sum(res["inlier_mask"]) == res["inliers"]
+    # the default filter='auto': the driving model for KITTI's wide camera, reported as a filter of the run
+    assert res["options"]["filter"] == "auto" and res["stats"]["filter_model"] == "driving"
+    assert set(res["filter"]) >= {"used", "batches"}
+    rc, out, err = run(capsys, "pose", im1, im2, "--calib", KITTI_SEQ / "calib.txt", "--json",
+                       "--max-features", "2000", "--filter", "none")   # the plain estimator: no filter
+    res = json.loads(out)
+    assert rc == 0 and res["success"] and res["filter"] is None and "filter_model" not in res["stats"]
+    # an easy pair with a filter under PROSAC: PROSAC converges before the adaptive rule switches it on, and pose
+    # says so
+    rc, out, err = run(capsys, "pose", im1, im2, "--K", KITTI_K, "--filter", "driving", "--max-features", "2000",
+                       "-o", "sampler=prosac")
     assert rc == 0, err
     assert "filter: driving not used: PROSAC converged first" in out, out
     rc, out, err = run(capsys, "pose", im1, im2, "--K", KITTI_K, "--filter", "driving", "--max-features", "2000",
-                       "--json")
+                       "-o", "sampler=prosac", "--json")
     res = json.loads(out)
     assert res["filter"]["used"] is False and "PROSAC" in res["filter"]["reason"]
     assert res["stats"]["filter_batches"] == 0

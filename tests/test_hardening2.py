@@ -379,7 +379,10 @@ def test_fundamental_needs_eight_points_and_failures_have_empty_masks(pair):
             assert r.inliers.shape == (n,)
             if not r.success:
                 failed += 1
-                assert r.num_inliers == 0 and not r.inliers.any(), r
+                if r.reason == "not_significant":  # a model was found and kept, for inspection: its own mask
+                    assert r.stats["log10_nfa"] >= 0.0 and r.inliers.sum() == r.num_inliers > 0, r
+                else:
+                    assert r.num_inliers == 0 and not r.inliers.any(), r
     assert failed > 10
 
 

@@ -29,8 +29,8 @@ def register(sub) -> argparse.ArgumentParser:
     q.add_argument("--calib", default=None, help="calibration file of camera 1")
     q.add_argument("--calib2", default=None, help="calibration file of camera 2")
     q.add_argument("--problem", default="E", type=str.upper, choices=("E", "F"))
-    q.add_argument("--filter", default=None, help="NeFSAC sample filter: a model name (driving, photo, ...) or "
-                   "a model file")
+    q.add_argument("--filter", default=None, help="NeFSAC sample filter: auto (the default: the shipped model of "
+                   "the camera's domain), none (the plain estimator), a model name (driving, photo, ...) or a model file")
     q.add_argument("--threshold", type=_threshold, default=1.0, help="inlier threshold (pixels)")
     q.add_argument("--option", "-o", action="append", default=None, metavar="KEY=VALUE",
                    help="any RansacOptions field, e.g. -o score=magsac++ (repeatable)")
@@ -140,12 +140,13 @@ def cmd_pose(args) -> int:
         except MethodError as e:
             raise CLIError(str(e), code=e.code) from None
     if args.filter is not None:
-        overrides["filter"] = args.filter
+        overrides["filter"] = convert_option(f"--filter {args.filter}", "filter", args.filter, types)
     try:
         opts = RansacOptions(**overrides)
     except ValueError as e:
         raise CLIError(f"--option: {e}") from None
-    if opts.filter is not None:
+    # filter='auto' (the default) picks its model from the camera in the call: nothing to preload
+    if opts.filter is not None and not (isinstance(opts.filter, str) and opts.filter == "auto"):
         from ..filter import SampleFilter  # noqa: PLC0415
         try:
             opts = opts.replace(filter=SampleFilter.load(opts.filter, problem=problem))
@@ -226,7 +227,10 @@ def cmd_pose(args) -> int:
         print("stats: " + ", ".join(f"{k}={st[k]:.3f}" if isinstance(st.get(k), float) else f"{k}={st.get(k)}"
                                     for k in keys if k in st))
         if usage is not None:
-            print(f"filter: {args.filter or _option_json(opts.filter)} "
+            name = args.filter or _option_json(opts.filter)
+            if "filter_model" in st:
+                name = f"{name} ({st['filter_model']})"
+            print(f"filter: {name} "
                   + (f"used ({usage['batches']} ranked batches)" if usage["used"] else f"not used: {usage['reason']}"))
         stages = [(k[len('seconds_'):], 1e3 * v) for k, v in st.items() if k.startswith("seconds_") and v]
         if stages:

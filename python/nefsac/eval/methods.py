@@ -72,7 +72,9 @@ def split_method_tokens(texts: Sequence[str]) -> List[str]:
 
 
 
-_OPTIONAL_TYPES = {"filter_cascade": float}  # options whose default is None: None or a value of this type
+# options that take None besides a value of this type (filter_cascade's default is None; significance=None turns the
+# test off)
+_OPTIONAL_TYPES = {"filter_cascade": float, "significance": float}
 
 
 
@@ -183,12 +185,13 @@ def parse_methods(texts: Sequence[str], problem: str = "E", load_filters: bool =
                 ro = RansacOptions(**params)
             except ValueError as e:
                 raise MethodError(f"method {spec!r}: {e}") from None
-            if load_filters and ro.filter is not None:
+            # filter='auto' (the default) picks its model per pair, from the camera: nothing to preload
+            if load_filters and ro.filter is not None and not (isinstance(ro.filter, str) and ro.filter == "auto"):
                 from ..filter import SampleFilter  # noqa: PLC0415
                 try:
                     ro = ro.replace(filter=SampleFilter.load(ro.filter, problem=problem))
                 except (OSError, ValueError) as e:
-                    raise MethodError(f"method {spec!r}: filter={params['filter']}: {e}") from None
+                    raise MethodError(f"method {spec!r}: filter={ro.filter}: {e}") from None
             out.append(Method(label=label.strip() or spec, kind="nefsac", base="nefsac", params=params, options=ro))
         else:
             fn, sig_fn = _peer_function(base, problem)
