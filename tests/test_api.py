@@ -232,7 +232,10 @@ def test_too_few_inliers_no_model():
     x1 = rng.uniform([0, 0], [640, 480], size=(6, 2))
     x2 = rng.uniform([0, 0], [640, 480], size=(6, 2))
     r = nefsac.estimate_essential(x1, x2, K, K)
-    assert isinstance(r.success, bool) and r.reason in ("no_model", "converged", "max_iterations")
+    # 6 random matches: at most a minimal sample agrees with any model, which random matches always support
+    assert r.success is False and r.reason in ("no_model", "not_significant"), r
+    if r.reason == "not_significant":
+        assert r.stats["log10_nfa"] >= 0.0
 
 
 GOOD = dict(n=50)
@@ -337,7 +340,7 @@ OPTION_CHANGES = [
     ("final_refinement", False, "E"), ("refine_iterations", 1, "E"), ("refine_threshold_multiplier", 1.0, "E"), ("refine_noise_sigmas", 1.0, "F"),
     ("refine_noise_sigmas", 1.0, "E"), ("prosac_growth_max_samples", 50, "E"),
     ("sprt_delta", 0.45, "E"), ("sprt_epsilon", 0.6, "E"), ("sprt_time_model", 5.0, "E"),
-    ("degensac", False, "F"),
+    ("degensac", False, "F"), ("filter", None, "E"), ("filter", None, "F"),
 ]
 
 
@@ -356,6 +359,8 @@ def test_every_option_changes_behaviour(name, value, problem):
         p = synthetic.make_pair(kind="generic", n=800, inlier_ratio=0.5, noise_px=0.5, seed=4, planar_fraction=0.8)
         run = lambda **kw: nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, **kw)
     base = {"min_iterations": 0} if name not in ("min_iterations",) else {}
+    if name in ("sampler", "prosac_growth_max_samples"):  # PROSAC's options: the plain estimator, where it is the
+        base["filter"] = None                              # default sampler (a filter makes it 'uniform')
     if name == "max_iterations":
         base["sampler"] = "uniform"
     if name == "final_lo_rounds":  # on this pair PROSAC's model is already polished
@@ -467,14 +472,18 @@ def test_cached_options_do_not_keep_a_filter():
     flt = nefsac.SampleFilter.load("driving", problem="E")
     run = lambda **kw: nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter_mode="fixed", **kw)
     assert run(filter=flt).stats["samples_scored"] > 0
-    assert run().stats["samples_scored"] == 0
+    assert run(filter=None).stats["samples_scored"] == 0
     assert run(filter="driving").stats["samples_scored"] > 0
-    assert run().stats["samples_scored"] == 0  # a filter given by name is part of the cache key, not kept either
+    # a filter given by name is part of the cache key, not kept either
+    assert run(filter=None).stats["samples_scored"] == 0
     from nefsac._api import _resolve
     from nefsac.filter import load_cached
     assert _resolve(None, {"filter": "driving"}, "E")[1] is load_cached("driving", problem="E")._native
     assert _resolve(None, {"filter": "photo"}, "E")[1] is load_cached("photo", problem="E")._native
-    assert _resolve(None, {}, "E")[1] is None
+    assert _resolve(None, {"filter": None}, "E")[1] is None
+    # the default 'auto' resolves to the shipped model of the call's domain, not to a filter of an earlier call
+    assert _resolve(None, {}, "E", "driving")[1] is load_cached("driving", problem="E")._native
+    assert _resolve(None, {}, "E", "photo")[1] is load_cached("photo", problem="E")._native
     with pytest.raises(ValueError, match="filter must be None"):
         run(filter=3)
 

@@ -36,7 +36,7 @@ def test_random_untrained_filter_still_finds_the_model():
     flt = random_filter()
     base, filt = [], []
     for p in hard_pairs():
-        r0 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform")
+        r0 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=None)
         r1 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=flt, filter_mode="fixed")
         assert r1.success and r1.stats["samples_scored"] > 0
         base.append(pose_err(r0, p))
@@ -66,8 +66,10 @@ def test_adaptive_filter_skips_easy_pairs():
     flt = random_filter()
     r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, filter=flt)
     assert r.success and r.stats["samples_scored"] == 0
-    base = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality)
-    assert np.array_equal(r.E, base.E)  # the unfiltered run, exactly
+    # the default sampler under a filter is the uniform one: the unfiltered run of the same sampler, exactly
+    assert r.stats["sampler"] == "uniform"
+    base = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, filter=None, sampler="uniform")
+    assert np.array_equal(r.E, base.E)
 
 
 def test_adaptive_filter_keeps_a_margin_before_switching_on():
@@ -123,7 +125,7 @@ def test_reference_kitti_filter_cuts_models_on_hard_driving_pairs(shared_data):
     m0, m1 = [], []
     e0, e1 = [], []
     for p in hard_pairs(6, ratio=0.3):
-        r0 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform")
+        r0 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=None)
         r1 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=flt, filter_mode="fixed")
         m0.append(r0.stats["models_evaluated"])
         m1.append(r1.stats["models_evaluated"])
@@ -152,7 +154,7 @@ def test_filter_precision_option():
         assert np.array_equal(x.E, y.E) and x.stats["iterations"] == y.stats["iterations"]
     assert all(r.stats["filter_precision"] == "fp32" for r in runs["fp32"])
     assert all(r.stats["filter_precision"] == same for r in runs["auto"])
-    r0 = nefsac.estimate_essential(pairs[0].x1, pairs[0].x2, pairs[0].K1, pairs[0].K2)
+    r0 = nefsac.estimate_essential(pairs[0].x1, pairs[0].x2, pairs[0].K1, pairs[0].K2, filter=None)
     assert r0.stats["filter_precision"] == "none"
 
 
@@ -164,7 +166,7 @@ def test_adaptive_filter_turns_on_when_the_budget_cannot_reach_the_confidence():
     kw = dict(sampler="uniform", image_size1=p.image_size1, image_size2=p.image_size2)
     r = nefsac.estimate_fundamental(p.x1, p.x2, filter="photo", **kw)
     assert r.success and r.stats["samples_scored"] > 0
-    r0 = nefsac.estimate_fundamental(p.x1, p.x2, **kw)
+    r0 = nefsac.estimate_fundamental(p.x1, p.x2, filter=None, **kw)
     assert r0.reason == "max_iterations"
     easy = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.95, noise_px=0.7, seed=4)
     re = nefsac.estimate_fundamental(easy.x1, easy.x2, filter="photo", sampler="uniform",
@@ -180,7 +182,7 @@ def test_adaptive_filter_spends_max_iterations_in_time():
     p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=4)
     kw = dict(sampler="uniform", image_size1=p.image_size1, image_size2=p.image_size2)
     r = nefsac.estimate_fundamental(p.x1, p.x2, filter="photo", **kw)
-    base = nefsac.estimate_fundamental(p.x1, p.x2, **kw)
+    base = nefsac.estimate_fundamental(p.x1, p.x2, filter=None, **kw)
     assert base.success and base.reason == "max_iterations"
     assert r.success and r.stats["samples_scored"] > 0
     assert r.stats["iterations"] <= base.stats["iterations"]
@@ -197,7 +199,7 @@ def test_adaptive_filter_stays_off_when_no_batch_fits_the_budget():
     # the distilled F_photo_fast's batch fits in 200 samples' time.)
     p = synthetic.make_pair(kind="generic", n=1000, inlier_ratio=0.5, noise_px=0.7, seed=4)
     kw = dict(sampler="uniform", image_size1=p.image_size1, image_size2=p.image_size2, max_iterations=120)
-    r0 = nefsac.estimate_fundamental(p.x1, p.x2, **kw)
+    r0 = nefsac.estimate_fundamental(p.x1, p.x2, filter=None, **kw)
     assert r0.success and r0.reason == "max_iterations"
     # The rule compares measured costs: a preemption inside the 120 samples inflates their mean cost, so one of
     # three runs is allowed to filter (seen once in a full suite run on a loaded 2-core machine).
@@ -234,7 +236,7 @@ def test_adaptive_filter_raises_its_rate_while_all_inlier_samples_are_scarce():
     p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.1, noise_px=0.7, seed=1)
     r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter="driving")
     st = r.stats
-    r0 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform")
+    r0 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, sampler="uniform", filter=None)
     assert r0.stats["samples_filtered"] == 0 and r0.stats["samples_scored"] == 0
     assert st["filter_batches"] >= 4 and st["samples_filtered"] > 0
     if st["filter_precision"] != "bf16":  # an examined sample costs ~10 float32 scores: near the gate (8)

@@ -128,7 +128,7 @@ def test_filter_prior_changes_the_run_and_is_checked():
     with pytest.raises(ValueError, match="filter_prior must be"):
         run(filter_prior=2.5)
     # without a filter the prior is never loaded (a missing path is not an error then)
-    nefsac.estimate_fundamental(p.x1, p.x2, filter_prior="/no/such/prior.npz")
+    nefsac.estimate_fundamental(p.x1, p.x2, filter=None, filter_prior="/no/such/prior.npz")
 
 
 def test_prior_ends_hard_f_runs_sooner_at_the_same_accuracy():
