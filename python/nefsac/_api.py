@@ -301,7 +301,7 @@ def _filter(f: Any, problem: str, domain: str = "photo"):
     filt = _lazy("filter")  # the native NeFSAC network
     if not isinstance(f, filt.SampleFilter):
         if not isinstance(f, (str, os.PathLike)):  # e.g. a CorrespondencePrior (it has a _native too)
-            raise ValueError(f"filter must be None, a model name, a path or a nefsac.SampleFilter, got "
+            raise ValueError(f"filter must be None, 'auto', a model name, a path or a nefsac.SampleFilter, got "
                              f"{type(f).__name__}")
         f = filt.load_cached(f, problem=problem)
     if f.problem != problem:
