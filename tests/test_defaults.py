@@ -187,17 +187,21 @@ def test_batches_apply_the_same_rules_on_any_thread_count(driving, photo):
         runs = {t: fn(pairs, threads=t) for t in (1, 2, 3)}
         assert [signature(r) for r in runs[1]] == [signature(r) for r in runs[2]] == [signature(r) for r in runs[3]]
         out = runs[1]
-        # one shipped model for the whole batch, from its first pair (here a driving camera)
-        assert [r.stats["filter_model"] for r in out] == ["driving"] * 3
+        # each pair gets its own camera's model (the pairs of a domain run as one native batch)
+        assert [r.stats["filter_model"] for r in out] == ["driving", "photo", "photo"]
         assert out[0].success and out[2].success and out[0].stats["log10_nfa"] < 0 and out[2].stats["log10_nfa"] < 0
         assert not out[1].success and out[1].reason == "not_significant" and out[1].stats["log10_nfa"] > 0
-        # the first pair as a single call: the same result
-        single = (nefsac.estimate_essential(*pe[0][:4], quality=pe[0][4]) if fn is nefsac.estimate_essential_batch
-                  else nefsac.estimate_fundamental(pf[0][0], pf[0][1], quality=pf[0][2], image_size1=pf[0][3],
-                                                   image_size2=pf[0][4]))
-        assert signature(single) == signature(out[0])
-        # a batch led by the photo pair picks 'photo'
-        assert {r.stats["filter_model"] for r in fn(pairs[::-1], threads=2)} == {"photo"}
+        # every pair as a single call: the same result, in the caller's order
+        for k in (0, 2):
+            single = (nefsac.estimate_essential(*pe[k][:4], quality=pe[k][4]) if fn is nefsac.estimate_essential_batch
+                      else nefsac.estimate_fundamental(pf[k][0], pf[k][1], quality=pf[k][2], image_size1=pf[k][3],
+                                                       image_size2=pf[k][4]))
+            assert signature(single) == signature(out[k])
+        rev = fn(pairs[::-1], threads=2)
+        assert [signature(r) for r in rev] == [signature(r) for r in out[::-1]]
+        # a named filter serves every pair
+        assert all(r.stats["filter_batches"] >= 0 and "filter_model" not in r.stats
+                   for r in fn(pairs, threads=2, filter="photo"))
         # filter=None and significance=None apply to every pair
         plain = fn(pairs, threads=2, filter=None, significance=None)
         assert all("filter_model" not in r.stats and r.stats["filter_batches"] == 0 for r in plain)

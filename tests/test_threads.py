@@ -49,18 +49,16 @@ def test_batch_bit_identical_on_1_2_8_threads(pairs, problem):
     assert len(runs[1]) == 500
     differing = [i for i in range(500) if not (runs[1][i] == runs[2][i] == runs[8][i])]
     assert not differing, f"{len(differing)} pairs differ between thread counts, e.g. {differing[:5]}"
-    # and the batch equals one call per pair (spot check); filter='auto' picks one shipped model for the whole
-    # batch, from its first pair, so the single calls name that model (their own camera may pick the other one)
-    model = fn(items[:1], threads=1, **OPTS)[0].stats["filter_model"]
+    # and the batch equals one call per pair (spot check): filter='auto' picks each pair's own camera's model
     for i in range(0, 500, 50):
         p = pairs[i]
         if problem == "E":
             single = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality if i % 2 else None,
-                                               filter=model, **OPTS)
+                                               **OPTS)
         else:
             single = nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality if i % 2 else None,
                                                  image_size1=p.image_size1 if i % 2 else None,
-                                                 image_size2=p.image_size2 if i % 2 else None, filter=model, **OPTS)
+                                                 image_size2=p.image_size2 if i % 2 else None, **OPTS)
         assert signature(single) == runs[1][i], i
     assert sum(r.count(b"True, 'converged'") + r.count(b"True, 'max_iterations'") for r in runs[1]) > 300
 

@@ -449,11 +449,25 @@ def estimate_essential_batch(pairs: Iterable[Sequence[Any]], *_positional: Any, 
         except ValueError as e:
             raise ValueError(f"pairs[{i}]: {e}") from None
         prepared.append((a, b, k1, k2, q))
-    # filter='auto': one filter serves the batch, chosen from its first pair's camera
-    domain = _domain_of_K(prepared[0][2]) if prepared else "photo"
-    native, flt, pri, opts = _resolve(options, overrides, "E", domain)
-    out = _core.estimate_essential_batch(prepared, native, _threads(threads), flt, pri)
-    return [_finish(_essential_from_native(d), opts, p[1], "E", domain) for d, p in zip(out, prepared)]
+    # filter='auto': each pair gets its camera's model; the pairs of one domain run as one native batch
+    domains = [_domain_of_K(p[2]) for p in prepared]
+    results: List[Any] = [None] * len(prepared)
+    for domain in _groups(domains):
+        idx = [i for i, d in enumerate(domains) if d == domain]
+        native, flt, pri, how = _resolve(options, overrides, "E", domain)
+        if not how[1] and len(idx) < len(prepared):  # not 'auto': one filter for all, one batch
+            idx = list(range(len(prepared)))
+        out = _core.estimate_essential_batch([prepared[i] for i in idx], native, _threads(threads), flt, pri)
+        for i, d in zip(idx, out):
+            results[i] = _finish(_essential_from_native(d), how, prepared[i][1], "E", domain)
+        if len(idx) == len(prepared):
+            break
+    return results
+
+
+def _groups(domains: List[str]) -> List[str]:
+    """The distinct domains in order of first appearance (at least one, for an empty batch)."""
+    return list(dict.fromkeys(domains)) or ["photo"]
 
 
 def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], *_positional: Any,
@@ -479,8 +493,17 @@ def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], *_positional: Any
             raise ValueError(f"pairs[{i}]: {e}") from None
         prepared.append((a, b, q, s1[0], s1[1], s2[0], s2[1]))
         points.append((_owned(a, p[0]), _owned(b, p[1])))
-    domain = _domain_of_image((prepared[0][3], prepared[0][4]), prepared[0][0]) if prepared else "photo"
-    native, flt, pri, opts = _resolve(options, overrides, "F", domain)
-    out = _core.estimate_fundamental_batch(prepared, native, _threads(threads), flt, pri)
-    return [_finish(_fundamental_from_native(d, *kept), opts, p[1], "F", domain, (p[5], p[6]))
-            for d, kept, p in zip(out, points, prepared)]
+    domains = [_domain_of_image((p[3], p[4]), p[0]) for p in prepared]
+    results: List[Any] = [None] * len(prepared)
+    for domain in _groups(domains):
+        idx = [i for i, d in enumerate(domains) if d == domain]
+        native, flt, pri, how = _resolve(options, overrides, "F", domain)
+        if not how[1] and len(idx) < len(prepared):  # not 'auto': one filter for all, one batch
+            idx = list(range(len(prepared)))
+        out = _core.estimate_fundamental_batch([prepared[i] for i in idx], native, _threads(threads), flt, pri)
+        for i, d in zip(idx, out):
+            p = prepared[i]
+            results[i] = _finish(_fundamental_from_native(d, *points[i]), how, p[1], "F", domain, (p[5], p[6]))
+        if len(idx) == len(prepared):
+            break
+    return results
