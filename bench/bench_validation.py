@@ -65,7 +65,7 @@ def run_nefsac(problem, cfg, p, set_name, threshold, seed):
             except ValueError:
                 R = t = None
     extra = {"success": bool(r.success), "reason": r.reason, "inliers": int(r.num_inliers)}
-    for k in ("filter_used", "confidence", "nfa", "log_nfa"):
+    for k in ("filter_model", "log10_nfa", "filter_batches"):
         if k in r.stats:
             v = r.stats[k]
             extra[k] = v if isinstance(v, (bool, str)) else float(v)
