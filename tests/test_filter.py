@@ -411,9 +411,10 @@ def test_load_errors(tmp_path):
 # ---------------------------------------------------------------------------------------------------------------
 def test_normalize_points():
     x = np.array([[0.0, 0.0], [640.0, 480.0], [320.0, 240.0]])
-    np.testing.assert_allclose(normalize_points(x, image_size=(640, 480)), [[-1, -1], [1, 1], [0, 0]])
+    # the estimators' arithmetic (x * (2 / W) - 1, K^-1 x): exact to the rounding of the scale
+    np.testing.assert_allclose(normalize_points(x, image_size=(640, 480)), [[-1, -1], [1, 1], [0, 0]], atol=1e-15)
     K = np.array([[500.0, 0, 320], [0, 400.0, 240], [0, 0, 1]])
-    np.testing.assert_allclose(normalize_points(x, K=K), [[-0.64, -0.6], [0.64, 0.6], [0, 0]])
+    np.testing.assert_allclose(normalize_points(x, K=K), [[-0.64, -0.6], [0.64, 0.6], [0, 0]], atol=1e-15)
     with pytest.raises(ValueError):
         normalize_points(x)
     with pytest.raises(ValueError):

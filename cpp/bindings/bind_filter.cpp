@@ -196,6 +196,28 @@ void bind_filter(nb::module_& m) {
           },
           nb::arg("points"), "points: float32 (n, 4) correspondences in the model's input convention -> (n,) logits.");
 
+  // nefsac.filter.normalize_points' arithmetic: the estimators' (nefsac::normalize_image_points).
+  m.def(
+      "_normalize_points",
+      [](const nb::ndarray<const double, nb::shape<-1, 2>, nb::c_contig, nb::device::cpu>& x, const std::string& norm,
+         const nb::ndarray<const double, nb::shape<3, 3>, nb::c_contig, nb::device::cpu>& K, int W, int H) {
+        nefsac::InputNormalization nv;
+        if (!nefsac::parse_input_normalization(norm.c_str(), &nv))
+          throw nb::value_error("input_normalization must be 'camera' or 'image_unit'");
+        const int n = int(x.shape(0));
+        std::vector<double> xs(static_cast<size_t>(n)), ys(static_cast<size_t>(n));
+        for (int i = 0; i < n; ++i) { xs[size_t(i)] = x(i, 0); ys[size_t(i)] = x(i, 1); }
+        nefsac::Mat3 Km;
+        for (int r = 0; r < 3; ++r)
+          for (int c = 0; c < 3; ++c) Km(r, c) = K(r, c);
+        double* out = new double[size_t(n) * 2 + 1];
+        nb::capsule owner(out, [](void* p) noexcept { delete[] static_cast<double*>(p); });
+        nefsac::normalize_image_points(nv, xs.data(), ys.data(), n, Km, W, H, out);
+        size_t shape[2] = {size_t(n), 2};
+        return nb::ndarray<nb::numpy, double>(out, 2, shape, owner);
+      },
+      nb::arg("x"), nb::arg("normalization"), nb::arg("K"), nb::arg("width"), nb::arg("height"),
+      "Pixel points (n, 2) in a filter input convention ('camera': K; 'image_unit': width, height).");
   m.def("bfloat16_supported", &nefsac::NetworkScorer::bfloat16_supported,
         "True when the native network can run its bf16 (AMX) path on this machine.");
   nb::class_<PyNetworkScorer>(m, "_NetworkScorer",

@@ -597,7 +597,8 @@ def _score_threads(threads) -> int:
 # Input conventions
 # ---------------------------------------------------------------------------------------------------------------
 def normalize_points(x, K=None, image_size=None) -> np.ndarray:
-    """Pixel coordinates (n, 2) of one image -> the network's input convention, float64 (n, 2).
+    """Pixel coordinates (n, 2) of one image -> the network's input convention, float64 (n, 2), by the same
+    native function the estimators feed their filter with (``nefsac::normalize_image_points``).
 
     ``K`` (3, 3): camera coordinates ``K^-1 [x, y, 1]^T`` dehomogenised (E models, "camera").
     ``image_size`` (W, H): ``x' = 2 x / W - 1``, ``y' = 2 y / H - 1`` (F models, "image_unit").
@@ -616,12 +617,18 @@ def normalize_points(x, K=None, image_size=None) -> np.ndarray:
             Kinv = np.linalg.inv(K)
         except np.linalg.LinAlgError:
             raise ValueError("K is singular") from None
-        h = np.concatenate([x, np.ones((x.shape[0], 1))], axis=1) @ Kinv.T
-        return h[:, :2] / h[:, 2:3]
+        if not np.all(np.isfinite(Kinv)):
+            raise ValueError("K is singular")
+        from nefsac import _core  # noqa: PLC0415 (lazily, as SampleFilter)
+        return _core._normalize_points(np.ascontiguousarray(x), "camera", np.ascontiguousarray(K), 0, 0)
     size = np.asarray(image_size, dtype=np.float64).reshape(-1)
     if size.shape != (2,) or not np.all(size > 0):
         raise ValueError(f"image_size: expected (W, H) > 0, got {image_size!r}")
-    return 2.0 * x / size - 1.0
+    w, h = float(size[0]), float(size[1])
+    if w != int(w) or h != int(h) or w > 2**31 - 1 or h > 2**31 - 1:
+        return 2.0 * x / size - 1.0  # a non-integer size: not an image's (the native convention takes pixels)
+    from nefsac import _core  # noqa: PLC0415
+    return _core._normalize_points(np.ascontiguousarray(x), "image_unit", np.eye(3), int(w), int(h))
 
 
 def normalize_correspondences(x1, x2, K1=None, K2=None, image_size1=None, image_size2=None) -> np.ndarray:

@@ -155,15 +155,15 @@ constexpr std::size_t kSpareMaxBytes = std::size_t(16) << 20;  // larger ones (h
 
 // One image to [-1, 1]: x' = sx x + ox. With the image size, x' = 2 x / W - 1; without it, the points' bounding
 // box [min, max] maps to [-1, 1] (a side under a pixel counts as one pixel), wherever the coordinates start.
-void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int W, int H, double* sx, double* sy,
-                double* ox, double* oy) {
+void unit_scale(const double* x, const double* y, int n, int W, int H, double* sx, double* sy, double* ox,
+                double* oy) {
   if (W > 0 && H > 0) {
     *sx = 2.0 / double(W); *sy = 2.0 / double(H);
     *ox = -1.0; *oy = -1.0;
     return;
   }
-  const auto [x0, x1] = std::minmax_element(x.begin(), x.end());
-  const auto [y0, y1] = std::minmax_element(y.begin(), y.end());
+  const auto [x0, x1] = std::minmax_element(x, x + n);
+  const auto [y0, y1] = std::minmax_element(y, y + n);
   const double w = std::max(*x1 - *x0, 1.0), h = std::max(*y1 - *y0, 1.0);
   *sx = 2.0 / w; *sy = 2.0 / h;
   *ox = -1.0 - *sx * *x0; *oy = -1.0 - *sy * *y0;
@@ -230,11 +230,31 @@ void filter_input_points(InputNormalization norm, bool essential, const Correspo
     return;
   }
   double sx1, sy1, sx2, sy2, ox1, oy1, ox2, oy2;
-  unit_scale(d.x1, d.y1, in.width1, in.height1, &sx1, &sy1, &ox1, &oy1);
-  unit_scale(d.x2, d.y2, in.width2, in.height2, &sx2, &sy2, &ox2, &oy2);
+  unit_scale(d.x1.data(), d.y1.data(), d.n, in.width1, in.height1, &sx1, &sy1, &ox1, &oy1);
+  unit_scale(d.x2.data(), d.y2.data(), d.n, in.width2, in.height2, &sx2, &sy2, &ox2, &oy2);
   for (int i = 0; i < d.n; ++i) {
     pts[4 * i + 0] = float(d.x1[i] * sx1 + ox1); pts[4 * i + 1] = float(d.y1[i] * sy1 + oy1);
     pts[4 * i + 2] = float(d.x2[i] * sx2 + ox2); pts[4 * i + 3] = float(d.y2[i] * sy2 + oy2);
+  }
+}
+
+void normalize_image_points(InputNormalization norm, const double* x, const double* y, int n, const Mat3& K, int W,
+                            int H, double* out) {
+  if (norm == InputNormalization::Camera) {
+    const Mat3 Kinv = K.inverse();
+    for (int i = 0; i < n; ++i) {
+      const Vec3 p = Correspondences::conditioned(Kinv, x[i], y[i]);
+      out[2 * i] = p(0);
+      out[2 * i + 1] = p(1);
+    }
+    return;
+  }
+  if (n <= 0) return;
+  double sx, sy, ox, oy;
+  unit_scale(x, y, n, W, H, &sx, &sy, &ox, &oy);
+  for (int i = 0; i < n; ++i) {
+    out[2 * i] = x[i] * sx + ox;
+    out[2 * i + 1] = y[i] * sy + oy;
   }
 }
 

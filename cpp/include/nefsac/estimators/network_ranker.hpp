@@ -23,6 +23,12 @@ bool parse_input_normalization(const char* name, InputNormalization* n);
 void filter_input_points(InputNormalization norm, bool essential, const Correspondences& data, const PairInput& input,
                          std::vector<float>* points);
 
+// One image's pixel points (x, y: n each) in a convention, as the estimators feed them: camera with K
+// (K^-1 [x, y, 1]^T dehomogenised), image_unit with the image size W, H (0: the points' bounding box). out: n
+// (x', y') pairs. nefsac.filter.normalize_points calls this.
+void normalize_image_points(InputNormalization norm, const double* x, const double* y, int n, const Mat3& K, int W,
+                            int H, double* out);
+
 class NetworkRankerFactory final : public RankerFactory {
  public:
   // essential: the model takes K^-1-normalized coordinates; otherwise each image scaled to [-1, 1] by its width
