@@ -15,6 +15,7 @@
 
 #include "bindings.hpp"
 #include "nefsac/filter/network.hpp"
+#include "nefsac/estimators/network_ranker.hpp"  // parse_input_normalization
 #include "nefsac/filter/prior.hpp"
 #include "nefsac/parallel.hpp"
 
@@ -85,6 +86,7 @@ struct PyNetworkScorer {
   std::vector<float> points;
   int64_t points_version = 0;
   double cascade = 0.0;  // the model's recommended prior-cascade share (its metadata; 0: none)
+  std::string normalization;  // the model's input convention (its metadata; empty: the problem's default)
 };
 
 // Samples per thread below which a call does not split (thread start-up ~20-50 us against ~0.2-2 us a sample).
@@ -130,6 +132,10 @@ const std::shared_ptr<const nefsac::NetworkWeights>& nefsac_network_weights(nb::
   if (!nb::isinstance<PyNetworkScorer>(obj))
     throw nb::type_error("expected a nefsac._core._NetworkScorer (SampleFilter._native)");
   return nb::cast<PyNetworkScorer&>(obj).weights;
+}
+std::string nefsac_network_normalization(nb::handle obj) {
+  nefsac_network_weights(obj);  // the type check
+  return nb::cast<PyNetworkScorer&>(obj).normalization;
 }
 double nefsac_network_cascade(nb::handle obj) {
   nefsac_network_weights(obj);  // the type check
@@ -190,6 +196,28 @@ void bind_filter(nb::module_& m) {
           },
           nb::arg("points"), "points: float32 (n, 4) correspondences in the model's input convention -> (n,) logits.");
 
+  // nefsac.filter.normalize_points' arithmetic: the estimators' (nefsac::normalize_image_points).
+  m.def(
+      "_normalize_points",
+      [](const nb::ndarray<const double, nb::shape<-1, 2>, nb::c_contig, nb::device::cpu>& x, const std::string& norm,
+         const nb::ndarray<const double, nb::shape<3, 3>, nb::c_contig, nb::device::cpu>& K, int W, int H) {
+        nefsac::InputNormalization nv;
+        if (!nefsac::parse_input_normalization(norm.c_str(), &nv))
+          throw nb::value_error("input_normalization must be 'camera' or 'image_unit'");
+        const int n = int(x.shape(0));
+        std::vector<double> xs(static_cast<size_t>(n)), ys(static_cast<size_t>(n));
+        for (int i = 0; i < n; ++i) { xs[size_t(i)] = x(i, 0); ys[size_t(i)] = x(i, 1); }
+        nefsac::Mat3 Km;
+        for (int r = 0; r < 3; ++r)
+          for (int c = 0; c < 3; ++c) Km(r, c) = K(r, c);
+        double* out = new double[size_t(n) * 2 + 1];
+        nb::capsule owner(out, [](void* p) noexcept { delete[] static_cast<double*>(p); });
+        nefsac::normalize_image_points(nv, xs.data(), ys.data(), n, Km, W, H, out);
+        size_t shape[2] = {size_t(n), 2};
+        return nb::ndarray<nb::numpy, double>(out, 2, shape, owner);
+      },
+      nb::arg("x"), nb::arg("normalization"), nb::arg("K"), nb::arg("width"), nb::arg("height"),
+      "Pixel points (n, 2) in a filter input convention ('camera': K; 'image_unit': width, height).");
   m.def("bfloat16_supported", &nefsac::NetworkScorer::bfloat16_supported,
         "True when the native network can run its bf16 (AMX) path on this machine.");
   nb::class_<PyNetworkScorer>(m, "_NetworkScorer",
@@ -256,6 +284,16 @@ void bind_filter(nb::module_& m) {
             s.cascade = c;
           },
           "The model's recommended share for the estimators' prior cascade (options.filter_cascade=None); 0: none.")
+      .def_prop_rw(
+          "input_normalization", [](PyNetworkScorer& s) { return s.normalization; },
+          [](PyNetworkScorer& s, const std::string& n) {
+            nefsac::InputNormalization v;
+            if (!nefsac::parse_input_normalization(n.c_str(), &v))
+              throw nb::value_error("input_normalization must be 'camera' or 'image_unit'");
+            s.normalization = n;
+          },
+          "The model's input convention for the estimators (its metadata's input_normalization; '': the problem's "
+          "default, camera for E and image_unit for F).")
       .def(
           "score_samples",
           [](PyNetworkScorer& s, const AnyArray& samples, int threads) {

@@ -8,14 +8,15 @@
 #include <limits>
 #include <memory>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "nefsac/robust/data.hpp"
 
 namespace nefsac {
 namespace {
-// The correspondence prior's predicted cost on the AVX2 core (session 23), for setup_seconds: 0.42 ms for 1,000
-// points at C = 32, 6 blocks, which session 24's kernel measures (0.45-0.5 ms; session 23's took 0.8-1.1).
+// The correspondence prior's predicted cost on the AVX2 core, for costs(): 0.42 ms for 1,000 points at C = 32,
+// 6 blocks (its kernel measures 0.45-0.5 ms).
 constexpr double kPriorSecondsPerMac = 3.0e-11;
 constexpr double kPriorSecondsPerPoint = 5.0e-8;
 bool same_floats(const std::vector<float>& a, const std::vector<float>& b) {
@@ -32,7 +33,7 @@ bool same_weights(const NetworkWeights& a, const NetworkWeights& b) {
 }
 
 // The prior cascade's own cost per sample (the log-weight sums of a sample's points, its key, the selection and
-// the gather), on top of the network's share: on the AVX2 core (session 25, batches of 640 F samples of 1,000
+// the gather), on top of the network's share: on the AVX2 core (batches of 640 F samples of 1,000
 // points, 32/16/16 network) 42-48 ns a sample at a share of 0.1 against 320 ns for the network alone.
 constexpr double kCascadeSecondsPerSample = 1.2e-8;
 
@@ -50,7 +51,7 @@ class NetworkRanker final : public SampleRanker {
     guided_batch_ = true;
   }
   int64_t samples_evaluated() const override { return evaluated_; }
-  void set_guided_batch(bool guided) override { guided_batch_ = guided; }
+  void begin_batch(BatchKind kind) override { guided_batch_ = kind == BatchKind::Guided; }
   // The correspondence prior (null: none) and its input, the points in the model's convention; its weights are
   // computed on the first point_weights() call, i.e. when the sampler first draws a guided batch: an estimate
   // whose filtered batches are never guided (E beyond scarcity) never pays for the prior (~0.5 ms per 1,000
@@ -141,28 +142,28 @@ class NetworkRanker final : public SampleRanker {
   std::vector<int32_t> sel_;                   // and their network scores (grown to the largest call, then kept)
   std::vector<float> sel_scores_;
   int64_t evaluated_ = 0;                      // samples the network scored since set_points
-  bool guided_batch_ = true;                   // the batch being scored is a guided one (set_guided_batch)
+  bool guided_batch_ = true;                   // the batch being scored is a guided one (begin_batch)
 };
 
 // The last released ranker of this thread, kept for the next make() with the same weights and precision (the
 // bindings build a factory per call, from the SampleFilter's weights): a new one costs its weights' layout and
 // fresh scratch and point-cache pages, whose page faults were 2% of a filtered F run on 1,000 points (synthetic
-// driving scenes at 0.3, paired, session 21). set_points recomputes the whole cache, so nothing carries over
+// driving scenes at 0.3, paired). set_points recomputes the whole cache, so nothing carries over
 // between calls (tests/test_threads.py).
 thread_local std::unique_ptr<NetworkRanker> t_spare;
 constexpr std::size_t kSpareMaxBytes = std::size_t(16) << 20;  // larger ones (huge point sets) are freed
 
 // One image to [-1, 1]: x' = sx x + ox. With the image size, x' = 2 x / W - 1; without it, the points' bounding
 // box [min, max] maps to [-1, 1] (a side under a pixel counts as one pixel), wherever the coordinates start.
-void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int W, int H, double* sx, double* sy,
-                double* ox, double* oy) {
+void unit_scale(const double* x, const double* y, int n, int W, int H, double* sx, double* sy, double* ox,
+                double* oy) {
   if (W > 0 && H > 0) {
     *sx = 2.0 / double(W); *sy = 2.0 / double(H);
     *ox = -1.0; *oy = -1.0;
     return;
   }
-  const auto [x0, x1] = std::minmax_element(x.begin(), x.end());
-  const auto [y0, y1] = std::minmax_element(y.begin(), y.end());
+  const auto [x0, x1] = std::minmax_element(x, x + n);
+  const auto [y0, y1] = std::minmax_element(y, y + n);
   const double w = std::max(*x1 - *x0, 1.0), h = std::max(*y1 - *y0, 1.0);
   *sx = 2.0 / w; *sy = 2.0 / h;
   *ox = -1.0 - *sx * *x0; *oy = -1.0 - *sy * *y0;
@@ -171,10 +172,12 @@ void unit_scale(const std::vector<double>& x, const std::vector<double>& y, int 
 
 NetworkRankerFactory::NetworkRankerFactory(std::shared_ptr<const NetworkWeights> weights, bool essential,
                                            FilterPrecision precision, std::shared_ptr<const PriorNetwork> prior,
-                                           double cascade)
-    : weights_(std::move(weights)), essential_(essential), prior_(std::move(prior)) {
+                                           double cascade, double recommended)
+    : weights_(std::move(weights)), essential_(essential),
+      normalization_(essential ? InputNormalization::Camera : InputNormalization::ImageUnit), prior_(std::move(prior)) {
   if (!weights_) throw std::invalid_argument("filter: no weights");
   if (!(cascade >= 0.0 && cascade <= 1.0)) throw std::invalid_argument("filter_cascade must be in [0, 1]");
+  if (!(cascade > 0.0) && recommended > 0.0 && recommended <= 1.0) cascade = recommended;
   if (cascade == 0.0) cascade = essential_ ? kDefaultCascadeE : kDefaultCascadeF;
   cascade_ = prior_ ? cascade : 1.0;
   if (prior_) {
@@ -201,40 +204,96 @@ NetworkRankerFactory::NetworkRankerFactory(std::shared_ptr<const NetworkWeights>
   cascade_score_seconds_ = cascade_ < 1.0 ? kCascadeSecondsPerSample + cascade_ * score_seconds_ : score_seconds_;
 }
 
-SampleRanker* NetworkRankerFactory::make(const Correspondences& d, const PairInput& in) {
-  std::vector<float> pts(size_t(d.n) * 4);
-  if (essential_) {
+const char* input_normalization_name(InputNormalization n) {
+  return n == InputNormalization::Camera ? "camera" : "image_unit";
+}
+
+bool parse_input_normalization(const char* name, InputNormalization* n) {
+  const std::string s(name);
+  if (s == "camera") { *n = InputNormalization::Camera; return true; }
+  if (s == "image_unit") { *n = InputNormalization::ImageUnit; return true; }
+  return false;
+}
+
+void filter_input_points(InputNormalization norm, bool essential, const Correspondences& d, const PairInput& in,
+                         std::vector<float>* points) {
+  if (norm == InputNormalization::Camera && !essential)
+    throw std::invalid_argument("filter: a camera-normalized model needs the calibrated (E) problem");
+  std::vector<float>& pts = *points;
+  pts.resize(size_t(d.n) * 4);
+  if (norm == InputNormalization::Camera) {
     for (int i = 0; i < d.n; ++i) {  // conditioned coordinates of E are K^-1 x
       const Vec3 a = d.c1(i), b = d.c2(i);
       pts[4 * i + 0] = float(a(0)); pts[4 * i + 1] = float(a(1));
       pts[4 * i + 2] = float(b(0)); pts[4 * i + 3] = float(b(1));
     }
-  } else {
-    double sx1, sy1, sx2, sy2, ox1, oy1, ox2, oy2;
-    unit_scale(d.x1, d.y1, in.width1, in.height1, &sx1, &sy1, &ox1, &oy1);
-    unit_scale(d.x2, d.y2, in.width2, in.height2, &sx2, &sy2, &ox2, &oy2);
-    for (int i = 0; i < d.n; ++i) {
-      pts[4 * i + 0] = float(d.x1[i] * sx1 + ox1); pts[4 * i + 1] = float(d.y1[i] * sy1 + oy1);
-      pts[4 * i + 2] = float(d.x2[i] * sx2 + ox2); pts[4 * i + 3] = float(d.y2[i] * sy2 + oy2);
-    }
+    return;
   }
+  double sx1, sy1, sx2, sy2, ox1, oy1, ox2, oy2;
+  unit_scale(d.x1.data(), d.y1.data(), d.n, in.width1, in.height1, &sx1, &sy1, &ox1, &oy1);
+  unit_scale(d.x2.data(), d.y2.data(), d.n, in.width2, in.height2, &sx2, &sy2, &ox2, &oy2);
+  for (int i = 0; i < d.n; ++i) {
+    pts[4 * i + 0] = float(d.x1[i] * sx1 + ox1); pts[4 * i + 1] = float(d.y1[i] * sy1 + oy1);
+    pts[4 * i + 2] = float(d.x2[i] * sx2 + ox2); pts[4 * i + 3] = float(d.y2[i] * sy2 + oy2);
+  }
+}
+
+void normalize_image_points(InputNormalization norm, const double* x, const double* y, int n, const Mat3& K, int W,
+                            int H, double* out) {
+  if (norm == InputNormalization::Camera) {
+    const Mat3 Kinv = K.inverse();
+    for (int i = 0; i < n; ++i) {
+      const Vec3 p = Correspondences::conditioned(Kinv, x[i], y[i]);
+      out[2 * i] = p(0);
+      out[2 * i + 1] = p(1);
+    }
+    return;
+  }
+  if (n <= 0) return;
+  double sx, sy, ox, oy;
+  unit_scale(x, y, n, W, H, &sx, &sy, &ox, &oy);
+  for (int i = 0; i < n; ++i) {
+    out[2 * i] = x[i] * sx + ox;
+    out[2 * i + 1] = y[i] * sy + oy;
+  }
+}
+
+void NetworkRankerFactory::set_input_normalization(InputNormalization n) {
+  if (n == InputNormalization::Camera && !essential_)
+    throw std::invalid_argument("filter: a camera-normalized model needs the calibrated (E) problem");
+  normalization_ = n;
+}
+
+std::unique_ptr<SampleRanker> NetworkRankerFactory::make(const Correspondences& d, const PairInput& in) {
+  std::vector<float> pts;
+  filter_input_points(normalization_, essential_, d, in, &pts);
   if (t_spare && t_spare->same(*weights_, precision_)) {
     std::unique_ptr<NetworkRanker> r = std::move(t_spare);
     r->set_points(pts, d.n);
     r->set_prior(prior_.get(), pts, d.n, cascade_);
-    return r.release();
+    return r;
   }
-  auto* r = new NetworkRanker(*weights_, precision_, pts, d.n);
+  auto r = std::make_unique<NetworkRanker>(*weights_, precision_, pts, d.n);
   r->set_prior(prior_.get(), pts, d.n, cascade_);
   return r;
 }
 
-void NetworkRankerFactory::release(SampleRanker* r) {
-  auto* nr = static_cast<NetworkRanker*>(r);  // made by make()
-  if (!nr) return;
-  if (nr->bytes() > kSpareMaxBytes) { delete nr; return; }
+void NetworkRankerFactory::release(std::unique_ptr<SampleRanker> r) {
+  if (!r) return;
+  std::unique_ptr<NetworkRanker> nr(static_cast<NetworkRanker*>(r.release()));  // made by make()
+  if (nr->bytes() > kSpareMaxBytes) return;
   nr->clear_prior();
-  t_spare.reset(nr);  // frees the previous spare, if any
+  t_spare = std::move(nr);  // frees the previous spare, if any
+}
+
+RankerCosts NetworkRankerFactory::costs(int n) const {
+  RankerCosts c;
+  c.setup_seconds = 1.6e-7 * n + 2e-5;
+  c.weights_seconds = prior_seconds_per_point_ * n;
+  c.score_seconds = score_seconds_;
+  c.guided_score_seconds = cascade_score_seconds_;
+  c.point_weights = prior_ != nullptr;
+  return c;
 }
 
 }  // namespace nefsac
