@@ -1314,6 +1314,9 @@ def build_parser(with_train: bool = False) -> Tuple[argparse.ArgumentParser, Opt
     q.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     q.set_defaults(func=cmd_pose)
 
+    from .cli_colmap import register as _register_colmap  # nefsac colmap (python/nefsac/cli_colmap.py)
+    _register_colmap(sub)
+
     # train
     reason = None
     t = sub.add_parser("train", help="train a NeFSAC sample filter (needs the 'train' extra)",

@@ -1,0 +1,265 @@
+"""nefsac.colmap: two-view verification of COLMAP databases (synthetic databases written through pycolmap)."""
+import os
+import shutil
+import sqlite3
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pycolmap = pytest.importorskip("pycolmap")
+
+from nefsac import colmap  # noqa: E402
+from nefsac.colmap_synthetic import make_synthetic_database  # noqa: E402
+
+FAST = dict(filter=None)  # the synthetic pairs are easy: the filter's adaptive rule would not switch on anyway
+
+
+def _rel(gt, i1, i2):
+    R1, t1 = gt["poses"][i1 - 1]
+    R2, t2 = gt["poses"][i2 - 1]
+    R = R2 @ R1.T
+    return R, t2 - R @ t1
+
+
+def _angle(R):
+    return np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+
+
+@pytest.fixture(scope="module")
+def base_db(tmp_path_factory):
+    p = tmp_path_factory.mktemp("colmap") / "base.db"
+    gt = make_synthetic_database(p, num_images=6, seed=1)
+    return p, gt
+
+
+def _copy(src, tmp_path, name="db.db"):
+    dst = tmp_path / name
+    shutil.copy(src, dst)
+    return dst
+
+
+def test_calibrated_rows_read_by_pycolmap_with_the_true_poses(base_db, tmp_path):
+    path, gt = base_db
+    db = _copy(path, tmp_path)
+    s = colmap.verify_database(db, options=colmap.VerifyOptions(**FAST), threads=2, progress=False)
+    assert s.pairs == 15 and s.verified == 15 and s.configs == {"CALIBRATED": 15}
+    d = pycolmap.Database.open(str(db))
+    pids, geoms = d.read_two_view_geometries()
+    d.close()
+    assert len(pids) == 15
+    for pid, g in zip(pids, geoms):
+        assert g.config == pycolmap.TwoViewGeometryConfiguration.CALIBRATED
+        i1, i2 = colmap.images_from_pair_id(pid)
+        R, t = _rel(gt, i1, i2)
+        pose = g.cam2_from_cam1
+        assert _angle(pose.rotation.matrix() @ R.T) < 0.5
+        assert np.degrees(np.arccos(np.clip(pose.translation @ t / np.linalg.norm(t), -1, 1))) < 1.0
+        im = np.asarray(g.inlier_matches)
+        assert im.shape[0] >= 150 and (im[:, 0] == im[:, 1]).mean() > 0.98  # the synthetic inliers pair equal ids
+
+
+@pytest.mark.parametrize("kw, expect", [
+    (dict(planar=True), {"PLANAR"}),
+    (dict(rotation_only=True), {"PANORAMIC"}),
+    (dict(prior_focal_length=False), {"UNCALIBRATED"}),
+    (dict(model="OPENCV"), {"CALIBRATED"}),
+    (dict(model="SIMPLE_RADIAL"), {"CALIBRATED"}),
+])
+def test_configurations(tmp_path, kw, expect):
+    db = tmp_path / "c.db"
+    make_synthetic_database(db, num_images=4, seed=2, **kw)
+    s = colmap.verify_database(db, options=colmap.VerifyOptions(**FAST), threads=1, progress=False)
+    assert set(s.configs) == expect, s.line()
+
+
+def test_distorted_keypoints_are_undistorted_before_E(tmp_path):
+    """With a strongly distorting camera, E on raw keypoints loses inliers; undistorted it keeps them."""
+    db = tmp_path / "d.db"
+    gt = make_synthetic_database(db, num_images=3, seed=4, model="SIMPLE_RADIAL",
+                                 params=[900.0, 512.0, 384.0, -0.25], outlier_ratio=0.2)
+    with colmap.ColmapDatabase(db) as d:
+        tasks = d.tasks([(p, None) for p in next(d.iter_pair_ids(10))])
+    o = colmap.VerifyOptions(threshold=1.0, **FAST)
+    for t in tasks:
+        g = colmap.verify_pair(t, o)
+        raw = colmap.PairTask(**{**t.__dict__, "x1": t.raw1, "x2": t.raw2})
+        g_raw = colmap.verify_pair(raw, o)
+        assert g.config_name == "CALIBRATED" and g.inlier_matches.shape[0] > 1.08 * g_raw.inlier_matches.shape[0]
+        i1, i2 = colmap.images_from_pair_id(t.pair_id)
+        R, _ = _rel(gt, i1, i2)
+        Rq = pycolmap.Rotation3d(np.r_[g.qvec[1:], g.qvec[:1]]).matrix()
+        assert _angle(Rq @ R.T) < 0.3
+
+
+def test_undistort_points_camera_dict_matches_pycolmap():
+    cam = {"model": "OPENCV", "width": 640, "height": 480, "params": [500, 510, 320, 240, -0.2, 0.05, 0.001, 0.0]}
+    x = np.array([[10.0, 20.0], [320.0, 240.0], [600.0, 400.0]])
+    u, K = colmap.undistort_points(cam, x)
+    pc = pycolmap.Camera(model="OPENCV", width=640, height=480, params=cam["params"])
+    n = (np.linalg.inv(K) @ np.c_[u, np.ones(3)].T).T
+    back = np.asarray(pc.img_from_cam(np.ascontiguousarray(n)))
+    assert np.allclose(back, x, atol=1e-6)
+    assert np.allclose(u[1], [320, 240])
+    with pytest.raises(ValueError, match="camera"):
+        colmap.undistort_points({"model": "OPENCV", "width": 640, "height": 480, "params": [1, 2]}, x)
+
+
+def test_results_do_not_depend_on_threads_or_chunking(base_db, tmp_path):
+    path, _ = base_db
+    rows = []
+    for threads, chunk in ((1, 256), (2, 4), (2, 1)):
+        db = _copy(path, tmp_path, f"t{threads}_{chunk}.db")
+        colmap.verify_database(db, options=colmap.VerifyOptions(chunk_size=chunk, **FAST), threads=threads,
+                               progress=False)
+        rows.append(colmap.read_geometries(db))
+    assert rows[0] == rows[1] == rows[2]
+    db = _copy(path, tmp_path, "seed.db")
+    colmap.verify_database(db, options=colmap.VerifyOptions(seed=7, **FAST), threads=2, progress=False)
+    other = colmap.read_geometries(db)
+    assert other.keys() == rows[0].keys() and other != rows[0]  # the seed changes the estimates
+
+
+def test_pair_seed_and_ids():
+    assert colmap.pair_seed(0, 5) != colmap.pair_seed(0, 6) != colmap.pair_seed(1, 5)
+    assert 0 <= colmap.pair_seed(2**64 - 1, 2**40) < 2**63
+    pid = colmap.pair_id_from_images(7, 3)
+    assert colmap.images_from_pair_id(pid) == (3, 7)
+
+
+def test_killed_run_keeps_rows_and_resumes(base_db, tmp_path):
+    path, _ = base_db
+    ref = _copy(path, tmp_path, "ref.db")
+    o = colmap.VerifyOptions(chunk_size=4, **FAST)
+    colmap.verify_database(ref, options=o, threads=1, progress=False)
+    want = colmap.read_geometries(ref)
+    db = _copy(path, tmp_path)
+    con = sqlite3.connect(db)  # a row of an earlier run, not in the first chunk, must survive the kill
+    last = max(want)
+    con.execute("INSERT INTO two_view_geometries (pair_id, rows, cols, data, config) VALUES (?, 0, 2, NULL, 1)",
+                (last,))
+    con.commit()
+    con.close()
+
+    class Killed(Exception):
+        pass
+
+    def kill(n):
+        raise Killed
+
+    with pytest.raises(Killed):
+        colmap.verify_database(db, options=o, threads=1, progress=False, on_chunk=kill)
+    got = colmap.read_geometries(db)
+    assert len(got) == 5 and got[last] == (0, 2, None, 1, None, None, None, None, None)
+    assert all(got[p] == want[p] for p in got if p != last)
+    s = colmap.verify_database(db, options=o, threads=2, progress=False)  # resumes: skips the rows it has
+    assert s.pairs == 10
+    got = colmap.read_geometries(db)
+    assert all(got[p] == want[p] for p in want if p != last) and got[last][3] == 1
+    s = colmap.verify_database(db, options=o, threads=2, progress=False, overwrite=True)
+    assert s.pairs == 15 and colmap.read_geometries(db) == want
+
+
+def test_pairs_file_and_per_pair_threshold(base_db, tmp_path):
+    path, _ = base_db
+    db = _copy(path, tmp_path)
+    pf = tmp_path / "pairs.txt"
+    pf.write_text("# two pairs\nimg00000.png img00001.png\nimg00002.png img00001.png 0.05\n\n")
+    s = colmap.verify_database(db, pairs_file=pf, options=colmap.VerifyOptions(**FAST), progress=False)
+    assert s.pairs == 2
+    rows = colmap.read_geometries(db)
+    tight = rows[colmap.pair_id_from_images(2, 3)]
+    loose = rows[colmap.pair_id_from_images(1, 2)]
+    assert tight[0] < loose[0]  # the 0.05 px threshold keeps fewer inliers
+    for bad, msg in (("img00000.png nope.png\n", "no image named"), ("a b c d\n", "expected"),
+                     ("img00000.png img00001.png -1\n", "positive"), ("img00000.png img00000.png\n", "itself")):
+        pf.write_text(bad)
+        with pytest.raises(ValueError, match=msg):
+            colmap.verify_database(db, pairs_file=pf, progress=False)
+    with pytest.raises(ValueError, match="pairs file"):
+        colmap.verify_database(db, pairs_file=tmp_path / "missing.txt", progress=False)
+
+
+def test_bad_files_give_clear_errors(tmp_path, base_db):
+    with pytest.raises(colmap.DatabaseError, match="no such file"):
+        colmap.verify_database(tmp_path / "none.db", progress=False)
+    junk = tmp_path / "junk.db"
+    junk.write_bytes(b"not a database at all" * 10)
+    with pytest.raises(colmap.DatabaseError, match="not an SQLite"):
+        colmap.verify_database(junk, progress=False)
+    trunc = tmp_path / "trunc.db"
+    trunc.write_bytes(base_db[0].read_bytes()[:5000])
+    with pytest.raises(colmap.DatabaseError):
+        colmap.verify_database(trunc, progress=False)
+    foreign = tmp_path / "foreign.db"
+    con = sqlite3.connect(foreign)
+    con.execute("CREATE TABLE t (a INTEGER)")
+    con.commit()
+    con.close()
+    with pytest.raises(colmap.DatabaseError, match="no table"):
+        colmap.verify_database(foreign, progress=False)
+    db = _copy(base_db[0], tmp_path)
+    con = sqlite3.connect(db, isolation_level=None)
+    con.execute("BEGIN EXCLUSIVE")
+    try:
+        with pytest.raises(colmap.DatabaseError, match="cannot write|unreadable"):
+            colmap.ColmapDatabase(db, timeout=0.1).check_writable()
+    finally:
+        con.execute("ROLLBACK")
+        con.close()
+    with pytest.raises(ValueError, match="engine"):
+        colmap.verify_database(db, engine="mpi", progress=False)
+    with pytest.raises(ValueError, match="threshold"):
+        colmap.VerifyOptions(threshold=0)
+    with pytest.raises(ValueError, match="seed"):
+        colmap.VerifyOptions(ransac={"seed": 3})
+    with pytest.raises(ValueError):
+        colmap.VerifyOptions(ransac={"no_such_option": 1})
+
+
+def test_bad_pairs_get_reasons(base_db, tmp_path):
+    path, _ = base_db
+    db = _copy(path, tmp_path)
+    con = sqlite3.connect(db)
+    ids = [r[0] for r in con.execute("SELECT pair_id FROM matches ORDER BY pair_id")]
+    con.execute("UPDATE matches SET data = ? WHERE pair_id = ?", (b"\x01\x02\x03", ids[0]))
+    con.execute("UPDATE matches SET rows = 5, data = ? WHERE pair_id = ?",
+                (np.arange(10, dtype=np.uint32).tobytes(), ids[1]))
+    con.execute("UPDATE matches SET rows = 20, data = ? WHERE pair_id = ?",
+                (np.full(40, 10**6, dtype=np.uint32).tobytes(), ids[2]))
+    con.commit()
+    con.close()
+    s = colmap.verify_database(db, options=colmap.VerifyOptions(**FAST), threads=2, progress=False)
+    assert s.pairs == 15 and s.verified == 12
+    assert s.reasons == {"corrupt_matches": 1, "too_few_matches": 1, "match_index_out_of_range": 1}
+    rows = colmap.read_geometries(db)
+    assert rows[ids[0]][3] == colmap.CONFIGURATIONS["DEGENERATE"] and rows[ids[0]][0] == 0
+
+
+def test_incremental_mapping_consumes_the_database(base_db, tmp_path):
+    path, gt = base_db
+    db = _copy(path, tmp_path)
+    colmap.verify_database(db, options=colmap.VerifyOptions(**FAST), progress=False)
+    out = tmp_path / "sparse"
+    out.mkdir()
+    recs = pycolmap.incremental_mapping(str(db), str(tmp_path), str(out))
+    assert len(recs) == 1
+    rec = recs[0]
+    assert rec.num_reg_images() == 6 and rec.num_points3D() > 300
+    assert rec.compute_mean_reprojection_error() < 1.5
+
+
+def test_cli_verify(base_db, tmp_path):
+    path, _ = base_db
+    db = _copy(path, tmp_path)
+    env = dict(os.environ)
+    import nefsac
+    env["PYTHONPATH"] = os.path.dirname(os.path.dirname(nefsac.__file__)) + os.pathsep + env.get("PYTHONPATH", "")
+    r = subprocess.run([sys.executable, "-m", "nefsac", "colmap", "verify", str(db), "--threads", "2",
+                        "--filter", "none"], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "verify [" in r.stderr and "pairs 15, verified 15" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "nefsac", "colmap", "verify", str(tmp_path / "none.db")],
+                       capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode != 0 and "no such file" in r.stderr and "Traceback" not in r.stderr
