@@ -305,14 +305,26 @@ def _transfer_inliers(H: np.ndarray, x1: np.ndarray, x2: np.ndarray, threshold: 
     return ok & (e2 <= threshold * threshold)
 
 
-def _fit_homography(x1: np.ndarray, x2: np.ndarray, mask: np.ndarray, threshold: float):
+def _homography_iterations(ratio: float, confidence: float = 0.9999) -> int:
+    """Samples that find, with ``confidence``, an all-inlier 4-point sample where ``ratio`` of the points fit
+    one homography; three times that, at least 20."""
+    p = max(min(ratio, 0.999), 0.05) ** 4
+    return max(20, int(3 * np.ceil(np.log(1 - confidence) / np.log(1 - p))))
+
+
+def _fit_homography(x1: np.ndarray, x2: np.ndarray, mask: np.ndarray, threshold: float, ratio: float = 0.8):
     """H fitted (RANSAC, OpenCV's fixed-seed generator: deterministic) to the epipolar inliers, then counted on
-    every match; (H, inlier mask) or (None, None)."""
+    every match; (H, inlier mask) or (None, None).
+
+    The test asks only whether more than ``ratio`` of the epipolar inliers fit one H, so the sampling stops at
+    the samples that find such an H with probability 0.9999 (:func:`_homography_iterations`: 51 at 0.8)
+    instead of running to the iteration cap on the (usual) non-planar pairs."""
     import cv2  # noqa: PLC0415
     a, b = x1[mask], x2[mask]
     if a.shape[0] < 4:
         return None, None
-    H, _ = cv2.findHomography(a, b, cv2.RANSAC, float(threshold), maxIters=2000, confidence=0.999)
+    H, _ = cv2.findHomography(a, b, cv2.RANSAC, float(threshold), maxIters=_homography_iterations(ratio),
+                              confidence=0.999)
     if H is None or not np.isfinite(H).all():
         return None, None
     return H, _transfer_inliers(H, x1, x2, threshold)
@@ -373,7 +385,7 @@ def verify_pair(task: PairTask, options: Optional[VerifyOptions] = None) -> Pair
         mask, n_best, config = f["inliers"], nF, cfg["UNCALIBRATED"]
     else:  # COLMAP's last resort: a homography on every match (a pure rotation defeats E and F)
         mask, n_best, config = np.ones(m, bool), 0, cfg["DEGENERATE"]
-    H, h_mask = _fit_homography(x1, x2, mask, thr)
+    H, h_mask = _fit_homography(x1, x2, mask, thr, o.max_H_inlier_ratio if n_best else 0.25)
     nH = int(h_mask.sum()) if h_mask is not None else 0
     if config == cfg["DEGENERATE"]:
         if nH < min_in:
