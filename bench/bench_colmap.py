@@ -64,6 +64,9 @@ def kitti06():
 
 
 SETS = {"fountain": lambda: strecha("fountain-P11"), "herzjesu": lambda: strecha("Herz-Jesus-P8"), "kitti06": kitti06}
+# The mapper's initial pair on a driving sequence: forward motion and small triangulation angles (its defaults,
+# 0.95 and 16 degrees, find no initial pair on KITTI's sequential pairs), the same for both verifiers.
+MAPPER = {"kitti06": {"init_max_forward_motion": 1.0, "init_min_tri_angle": 4.0}}
 
 
 def build_base(db: Path, image_dir: Path, names, K, pairing: str, args) -> None:
@@ -126,13 +129,15 @@ def run_nefsac(db: Path, threads: int, filt) -> float:
     return time.perf_counter() - t0
 
 
-def mapping(db: Path, image_dir: Path, out: Path, names, gt, threads: int):
+def mapping(db: Path, image_dir: Path, out: Path, names, gt, threads: int, mapper=None):
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
     opts = pycolmap.IncrementalPipelineOptions()
     opts.num_threads = threads
     opts.random_seed = 0
+    for k, v in (mapper or {}).items():
+        setattr(opts.mapper, k, v)
     t0 = time.perf_counter()
     recs = pycolmap.incremental_mapping(str(db), str(image_dir), str(out), options=opts)
     secs = time.perf_counter() - t0
@@ -208,7 +213,8 @@ def main() -> int:
         ratios = [n / p for n, p in zip(times["nefsac"], times["pycolmap"])]
         for who in ("pycolmap", "nefsac"):
             db = work / f"{s}_{who}.db"
-            m = mapping(db, image_dir, work / f"{s}_{who}_sparse", names, gt, args.threads)
+            m = mapping(db, image_dir, work / f"{s}_{who}_sparse", names, gt, args.threads,
+                        MAPPER.get(s))
             cfg, inl = configs(db)
             rows.append(dict(set=s, who=who, images=len(names), pairs=n_pairs, secs=statistics.median(times[who]),
                              ratio=statistics.median(ratios), cfg=cfg, inliers=inl, **m))
@@ -224,7 +230,9 @@ def main() -> int:
         f"(keypoints in full-resolution pixels), at most {args.max_features} features each; PINHOLE cameras with the "
         f"known intrinsics (prior focal length: both verifiers take the calibrated path); exhaustive pairs (Strecha), "
         f"sequential pairs up to gap {args.overlap} (KITTI 06, first {len(SETS['kitti06']()[1]) if 'kitti06' in sets else 51} frames). "
-        "Both at their defaults: threshold 4 px, min 15 inliers, E/F ratio 0.95, H/E ratio 0.8.",
+        "Both at their defaults: threshold 4 px, min 15 inliers, E/F ratio 0.95, H/E ratio 0.8. The mapper at its "
+        "defaults but on KITTI " + ", ".join(f"{k} = {v}" for k, v in MAPPER["kitti06"].items()) + " (its "
+        "defaults find no initial pair in forward motion).",
         "",
         "AUC@5/10: relative pose of every image pair from the reconstruction vs the ground truth, max(rotation, "
         "translation direction) error in degrees; a pair with an unregistered image is a failure.",

@@ -263,3 +263,19 @@ def test_cli_verify(base_db, tmp_path):
     r = subprocess.run([sys.executable, "-m", "nefsac", "colmap", "verify", str(tmp_path / "none.db")],
                        capture_output=True, text=True, env=env, timeout=120)
     assert r.returncode != 0 and "no such file" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_homography_fit_finds_the_plane_among_outliers():
+    rng = np.random.default_rng(0)
+    H = np.array([[1.1, 0.05, 20.0], [-0.03, 0.95, -10.0], [1e-4, -5e-5, 1.0]])
+    x1 = rng.uniform(0, 800, (300, 2))
+    p = np.c_[x1, np.ones(300)] @ H.T
+    x2 = p[:, :2] / p[:, 2:] + rng.normal(0, 0.3, (300, 2))
+    out = rng.random(300) < 0.15
+    x2[out] = rng.uniform(0, 800, (out.sum(), 2))
+    Hf, inl = colmap._fit_homography(x1, x2, np.ones(300, bool), 2.0, 0.8, seed=3)
+    assert Hf is not None and (inl == ~out).mean() > 0.98
+    assert np.allclose(Hf / Hf[2, 2], H, rtol=0, atol=np.abs(H) * 0.02 + 1e-6)
+    Hg, inl2 = colmap._fit_homography(x1, x2, np.ones(300, bool), 2.0, 0.8, seed=3)
+    assert np.array_equal(Hf, Hg) and np.array_equal(inl, inl2)  # seeded
+    assert colmap._fit_homography(x1[:3], x2[:3], np.ones(3, bool), 2.0) == (None, None)

@@ -312,22 +312,98 @@ def _homography_iterations(ratio: float, confidence: float = 0.9999) -> int:
     return max(20, int(3 * np.ceil(np.log(1 - confidence) / np.log(1 - p))))
 
 
-def _fit_homography(x1: np.ndarray, x2: np.ndarray, mask: np.ndarray, threshold: float, ratio: float = 0.8):
-    """H fitted (RANSAC, OpenCV's fixed-seed generator: deterministic) to the epipolar inliers, then counted on
-    every match; (H, inlier mask) or (None, None).
+def _normalizer(x: np.ndarray) -> np.ndarray:
+    """Hartley's similarity: centroid to the origin, mean distance sqrt(2)."""
+    c = x.mean(axis=0)
+    d = np.sqrt(((x - c) ** 2).sum(axis=1)).mean()
+    s = np.sqrt(2.0) / d if d > 0 else 1.0
+    return np.array([[s, 0.0, -s * c[0]], [0.0, s, -s * c[1]], [0.0, 0.0, 1.0]])
 
-    The test asks only whether more than ``ratio`` of the epipolar inliers fit one H, so the sampling stops at
-    the samples that find such an H with probability 0.9999 (:func:`_homography_iterations`: 51 at 0.8)
-    instead of running to the iteration cap on the (usual) non-planar pairs."""
-    import cv2  # noqa: PLC0415
-    a, b = x1[mask], x2[mask]
-    if a.shape[0] < 4:
+
+def _dlt(a: np.ndarray, b: np.ndarray) -> Optional[np.ndarray]:
+    """Least-squares homography b ~ H a of n >= 4 normalized points (the DLT's smallest singular vector)."""
+    n = a.shape[0]
+    A = np.zeros((2 * n, 9))
+    A[0::2, 0:2], A[0::2, 2] = a, 1.0
+    A[0::2, 6:8], A[0::2, 8] = -b[:, :1] * a, -b[:, 0]
+    A[1::2, 3:5], A[1::2, 5] = a, 1.0
+    A[1::2, 6:8], A[1::2, 8] = -b[:, 1:] * a, -b[:, 1]
+    try:  # the normal equations' smallest eigenvector (a 9 x 9 problem: no BLAS call on the 2n x 9 matrix)
+        h = np.linalg.eigh(A.T @ A)[1][:, 0]
+    except np.linalg.LinAlgError:
+        return None
+    return h.reshape(3, 3) if np.isfinite(h).all() else None
+
+
+def _transfer_sq(Hs: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(k, n) squared transfer errors |b - H a|^2 of k homographies (element-wise: no BLAS on small arrays;
+    inf where a point maps to infinity)."""
+    x, y = np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1])
+    H = np.ascontiguousarray(Hs.reshape(-1, 9).T)[:, :, None]  # (9, k, 1)
+    w = H[6] * x + H[7] * y + H[8]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        du = (H[0] * x + H[1] * y + H[2]) / w - np.ascontiguousarray(b[:, 0])
+        dv = (H[3] * x + H[4] * y + H[5]) / w - np.ascontiguousarray(b[:, 1])
+        e2 = du * du + dv * dv
+    return np.where(np.isfinite(e2), e2, np.inf)
+
+
+def _fit_homography(x1: np.ndarray, x2: np.ndarray, mask: np.ndarray, threshold: float, ratio: float = 0.8,
+                    seed: int = 0):
+    """H fitted to the epipolar inliers and counted (transfer error in image 2 under the threshold) on every
+    match: (H in pixels, inlier mask) or (None, None).
+
+    The test asks only whether more than ``ratio`` of the epipolar inliers fit one H, so the sampling draws just
+    the 4-point samples that find such an H with probability 0.9999 (:func:`_homography_iterations`: 51 at 0.8),
+    all solved at once (normalized 8 x 8 systems) and scored on every inlier; the best is refitted (normalized
+    DLT) on its inliers twice. Seeded, deterministic, no OpenCV."""
+    idx = np.flatnonzero(mask)
+    if idx.size < 4:
         return None, None
-    H, _ = cv2.findHomography(a, b, cv2.RANSAC, float(threshold), maxIters=_homography_iterations(ratio),
-                              confidence=0.999)
-    if H is None or not np.isfinite(H).all():
+    T1, T2 = _normalizer(x1[idx]), _normalizer(x2[idx])
+    a = x1[idx] @ T1[:2, :2].T + T1[:2, 2]
+    b = x2[idx] @ T2[:2, :2].T + T2[:2, 2]
+    scale = T2[0, 0]  # pixels -> normalized units in image 2
+    thr2 = (threshold * scale) ** 2
+    k = _homography_iterations(ratio)
+    rng = np.random.default_rng(seed)
+    S = np.argsort(rng.random((k, idx.size)), axis=1)[:, :4] if idx.size <= 64 else \
+        np.stack([rng.choice(idx.size, 4, replace=False) for _ in range(k)])
+    pa, pb = a[S], b[S]  # (k, 4, 2)
+    M = np.zeros((k, 8, 8))
+    r = np.zeros((k, 8))
+    M[:, 0::2, 0:2], M[:, 0::2, 2] = pa, 1.0
+    M[:, 0::2, 6:8] = -pb[:, :, :1] * pa
+    M[:, 1::2, 3:5], M[:, 1::2, 5] = pa, 1.0
+    M[:, 1::2, 6:8] = -pb[:, :, 1:] * pa
+    r[:, 0::2], r[:, 1::2] = pb[:, :, 0], pb[:, :, 1]
+    det = np.linalg.det(M)
+    ok = np.abs(det) > 1e-10
+    if not ok.any():
         return None, None
-    return H, _transfer_inliers(H, x1, x2, threshold)
+    M[~ok] = np.eye(8)
+    h = np.linalg.solve(M, r[:, :, None])[:, :, 0]
+    Hs = np.concatenate([h, np.ones((k, 1))], axis=1).reshape(k, 3, 3)
+    e2 = _transfer_sq(Hs, a, b)
+    counts = np.where(ok, (e2 <= thr2).sum(axis=1), -1)
+    best = int(np.argmax(counts))
+    H = Hs[best]
+    inl = e2[best] <= thr2
+    for _ in range(2):  # refit on the inliers, keep it while it holds as many
+        if inl.sum() < 4:
+            break
+        H2 = _dlt(a[inl], b[inl])
+        if H2 is None:
+            break
+        inl2 = _transfer_sq(H2[None], a, b)[0] <= thr2
+        if inl2.sum() < inl.sum():
+            break
+        H, inl = H2, inl2
+    Hp = np.linalg.inv(T2) @ H @ T1
+    if not np.isfinite(Hp).all() or abs(Hp[2, 2]) < 1e-300:
+        return None, None
+    Hp = Hp / Hp[2, 2]
+    return Hp, _transfer_inliers(Hp, x1, x2, threshold)
 
 
 def _is_watermark(task: PairTask, mask: np.ndarray, o: VerifyOptions) -> bool:
@@ -385,7 +461,7 @@ def verify_pair(task: PairTask, options: Optional[VerifyOptions] = None) -> Pair
         mask, n_best, config = f["inliers"], nF, cfg["UNCALIBRATED"]
     else:  # COLMAP's last resort: a homography on every match (a pure rotation defeats E and F)
         mask, n_best, config = np.ones(m, bool), 0, cfg["DEGENERATE"]
-    H, h_mask = _fit_homography(x1, x2, mask, thr, o.max_H_inlier_ratio if n_best else 0.25)
+    H, h_mask = _fit_homography(x1, x2, mask, thr, o.max_H_inlier_ratio if n_best else 0.25, seed)
     nH = int(h_mask.sum()) if h_mask is not None else 0
     if config == cfg["DEGENERATE"]:
         if nH < min_in:

@@ -1,0 +1,244 @@
+"""The Ray engine of :func:`nefsac.colmap.verify_database` (the optional extra ``nefsac[distributed]``).
+
+The driver reads the pairs of a COLMAP database in tasks of ``chunk_size`` pairs (100-1,000 is the useful range:
+the per-task overhead, docs/colmap.md, is then a small share), ships each task's data to a pool of actors and
+writes what comes back:
+
+- the unit of work is :func:`nefsac.colmap.verify_pair`, pure and seeded from (seed, pair id), so the rows do not
+  depend on the engine, the number of workers or the chunking (tests/test_distributed.py compares them with the
+  threads engine's byte for byte);
+- an actor keeps the estimators' options and the filter's weights loaded and runs its task on as many threads as
+  it has CPUs (the native estimators release the GIL); a killed actor is restarted and its task retried (the
+  work has no side effects);
+- each finished task is appended to the shard folder as one ``shard-<first>-<last>.npz`` (written under a
+  temporary name, then renamed: a shard is complete or absent); the driver alone writes the database, one
+  transaction per shard. A run killed at any point resumes: the shards present are merged first, the pairs with
+  a row are skipped. The folder is removed when a run completes.
+
+``address``: ``ray.init``'s (None: a local cluster of ``workers`` CPUs; 'auto': the cluster this machine is part
+of; 'ray://HEAD:10001': a remote cluster through Ray Client). nefsac must be installed on every node.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import time
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from .colmap import (ColmapDatabase, PairGeometry, PairTask, Progress, Summary, VerifyOptions, _chunks,
+                     verify_tasks)
+
+__all__ = ["verify_database_ray", "write_shard", "read_shard", "worker_pids"]
+
+_ACTORS: List[Any] = []  # the actors of the run in progress (worker_pids)
+_REASON_CHARS = 200
+
+
+def _ray():
+    try:
+        import ray  # noqa: PLC0415
+    except ImportError:
+        raise ImportError("the ray engine needs Ray: pip install 'nefsac[distributed]' (or pip install ray)") from None
+    return ray
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Shards: plain arrays (np.load with allow_pickle=False reads them back)
+
+
+def write_shard(path: Any, geoms: Sequence[PairGeometry]) -> None:
+    """Writes one task's results atomically (a temporary file renamed into place)."""
+    n = len(geoms)
+    counts = np.array([g.inlier_matches.shape[0] for g in geoms], np.int64)
+    inl = (np.concatenate([np.asarray(g.inlier_matches, np.uint32).reshape(-1, 2) for g in geoms])
+           if n else np.zeros((0, 2), np.uint32))
+    mats = {}
+    for k in ("F", "E", "H"):
+        a = np.full((n, 3, 3), np.nan)
+        for i, g in enumerate(geoms):
+            if getattr(g, k) is not None:
+                a[i] = getattr(g, k)
+        mats[k] = a
+    q = np.full((n, 4), np.nan)
+    t = np.full((n, 3), np.nan)
+    for i, g in enumerate(geoms):
+        if g.qvec is not None:
+            q[i], t[i] = g.qvec, g.tvec
+    has = np.array([[getattr(g, k) is not None for k in ("F", "E", "H", "qvec")] for g in geoms], bool).reshape(n, 4)
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        np.savez(fh, pair_id=np.array([g.pair_id for g in geoms], np.int64),
+                 config=np.array([g.config for g in geoms], np.int32),
+                 num_matches=np.array([g.num_matches for g in geoms], np.int64),
+                 reason=np.array([g.reason[:_REASON_CHARS] for g in geoms], f"<U{_REASON_CHARS}"),
+                 counts=counts, inliers=inl, F=mats["F"], E=mats["E"], H=mats["H"], qvec=q, tvec=t, has=has)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def read_shard(path: Any) -> List[PairGeometry]:
+    """The results of a shard file; a ValueError names a file that is not one."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            d = {k: z[k] for k in ("pair_id", "config", "num_matches", "reason", "counts", "inliers", "F", "E", "H",
+                                   "qvec", "tvec", "has")}
+    except (OSError, KeyError, ValueError) as e:
+        raise ValueError(f"{path}: not a nefsac shard ({e})") from None
+    n = d["pair_id"].shape[0]
+    if any(d[k].shape[0] != n for k in ("config", "num_matches", "reason", "counts", "F", "qvec", "has")) \
+            or int(d["counts"].sum()) != d["inliers"].shape[0]:
+        raise ValueError(f"{path}: inconsistent shard")
+    out, off = [], 0
+    for i in range(n):
+        c = int(d["counts"][i])
+        has = d["has"][i]
+        out.append(PairGeometry(int(d["pair_id"][i]), int(d["config"][i]),
+                                np.ascontiguousarray(d["inliers"][off:off + c], np.uint32),
+                                F=d["F"][i].copy() if has[0] else None, E=d["E"][i].copy() if has[1] else None,
+                                H=d["H"][i].copy() if has[2] else None, qvec=d["qvec"][i].copy() if has[3] else None,
+                                tvec=d["tvec"][i].copy() if has[3] else None, reason=str(d["reason"][i]),
+                                num_matches=int(d["num_matches"][i])))
+        off += c
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The actor
+
+
+class _Verifier:
+    """Keeps the options (and, through nefsac.colmap's per-process cache, the filter weights) of a run."""
+
+    def __init__(self, options: VerifyOptions, threads: int):
+        self.options = options
+        self.threads = max(1, int(threads))
+        from .colmap import _estimators  # noqa: PLC0415
+        _estimators(options)  # load the filter's weights once per actor
+
+    def run(self, tasks: List[PairTask]) -> List[PairGeometry]:
+        return verify_tasks(tasks, self.options, self.threads)
+
+    def pid(self) -> int:
+        return os.getpid()
+
+
+def worker_pids() -> List[int]:
+    """Process ids of the actors of the run in progress (diagnostics; the tests kill one)."""
+    ray = _ray()
+    return [ray.get(a.pid.remote()) for a in list(_ACTORS)]
+
+
+def _run_key(path: str, options: VerifyOptions) -> str:
+    """What a shard folder belongs to: the database and the options (other options: other shards)."""
+    h = hashlib.sha256(repr((os.path.abspath(path), options)).encode()).hexdigest()
+    return h[:16]
+
+
+def verify_database_ray(path: Any, pairs_file: Any = None, options: Optional[VerifyOptions] = None,
+                        workers: int = 0, address: Optional[str] = None, overwrite: bool = False,
+                        progress: Any = None, shard_dir: Any = None, tasks_per_chunk: Optional[int] = None,
+                        on_chunk: Optional[Callable[[int], None]] = None, threads_per_worker: int = 1,
+                        in_flight: int = 2) -> Summary:
+    """:func:`nefsac.colmap.verify_database` on a Ray cluster (see the module's docstring).
+
+    ``workers``: actors (0: the cluster's CPUs / ``threads_per_worker``), each with ``threads_per_worker`` CPUs
+    and threads; ``in_flight``: tasks queued per actor; ``tasks_per_chunk``: pairs per task (default: the
+    options' ``chunk_size``)."""
+    ray = _ray()
+    o = options or VerifyOptions()
+    path = os.fspath(path)
+    per_task = int(tasks_per_chunk or o.chunk_size)
+    if per_task < 1:
+        raise ValueError(f"tasks_per_chunk must be positive, got {per_task}")
+    t0 = time.perf_counter()
+    summary = Summary()
+    shards = Path(shard_dir) if shard_dir is not None else Path(path + ".nefsac-shards")
+    key = _run_key(path, o)
+    with ColmapDatabase(path) as db:
+        db.check_writable()
+        pairs = db.read_pairs_file(pairs_file) if pairs_file is not None else None
+        if overwrite and shards.exists():
+            shutil.rmtree(shards)
+        shards.mkdir(parents=True, exist_ok=True)
+        kfile = shards / "run.key"
+        if kfile.exists() and kfile.read_text().strip() != key:  # shards of other options: not ours to merge
+            shutil.rmtree(shards)
+            shards.mkdir(parents=True)
+        kfile.write_text(key + "\n")
+        merged = set()
+        for f in sorted(shards.glob("shard-*.npz")):  # a killed run's finished tasks
+            geoms = read_shard(f)
+            db.write(geoms)
+            merged.update(g.pair_id for g in geoms)
+            for g in geoms:
+                summary.add(g)
+        if overwrite:
+            wanted = pairs
+        else:
+            wanted = None if pairs is None else [p for p in pairs if p[0] not in merged]
+        chunks = list(_chunks(db, wanted, per_task, skip_verified=not overwrite))
+        total = sum(len(c) for c in chunks)
+        bar = Progress(total, stream=progress or None, enabled=progress is not False)
+        started_here = False
+        if not ray.is_initialized():
+            kw: Dict[str, Any] = dict(include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
+            if address is None:
+                kw["num_cpus"] = workers * threads_per_worker if workers else None
+            ray.init(address=address, **kw)
+            started_here = True
+        try:
+            n_act = workers or max(1, int(ray.cluster_resources().get("CPU", 1)) // threads_per_worker)
+            actor_cls = ray.remote(num_cpus=threads_per_worker, max_restarts=-1, max_task_retries=-1)(_Verifier)
+            opts_ref = ray.put(o)
+            actors = [actor_cls.remote(opts_ref, threads_per_worker) for _ in range(n_act)]
+            _ACTORS[:] = actors
+            pending: Dict[Any, int] = {}
+            queue = list(range(len(chunks)))
+            load = {i: 0 for i in range(n_act)}
+            owner: Dict[Any, int] = {}
+
+            def submit():
+                while queue:
+                    a = min(load, key=load.get)
+                    if load[a] >= in_flight:
+                        return
+                    k = queue.pop(0)
+                    ref = actors[a].run.remote(db.tasks(chunks[k]))
+                    pending[ref], owner[ref] = k, a
+                    load[a] += 1
+
+            submit()
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                ref = ready[0]
+                k, a = pending.pop(ref), owner.pop(ref)
+                load[a] -= 1
+                geoms = ray.get(ref)
+                submit()
+                c = chunks[k]
+                write_shard(shards / f"shard-{c[0][0]:020d}-{c[-1][0]:020d}.npz", geoms)
+                db.write(geoms)
+                for g in geoms:
+                    summary.add(g)
+                bar.update(len(geoms))
+                if on_chunk is not None:
+                    on_chunk(len(geoms))
+        finally:
+            _ACTORS.clear()
+            for a in locals().get("actors", []):
+                try:
+                    ray.kill(a)
+                except Exception:  # noqa: BLE001 - an actor already gone
+                    pass
+            if started_here:
+                ray.shutdown()
+        bar.close()
+    shutil.rmtree(shards, ignore_errors=True)
+    summary.seconds = time.perf_counter() - t0
+    return summary
