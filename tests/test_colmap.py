@@ -279,3 +279,49 @@ def test_homography_fit_finds_the_plane_among_outliers():
     Hg, inl2 = colmap._fit_homography(x1, x2, np.ones(300, bool), 2.0, 0.8, seed=3)
     assert np.array_equal(Hf, Hg) and np.array_equal(inl, inl2)  # seeded
     assert colmap._fit_homography(x1[:3], x2[:3], np.ones(3, bool), 2.0) == (None, None)
+
+
+def _tasks(db):
+    with colmap.ColmapDatabase(db) as d:
+        return d.tasks([(p, None) for p in next(d.iter_pair_ids(100))])
+
+
+def test_wrong_intrinsics_fall_back_to_F_unless_trusted(tmp_path):
+    db = tmp_path / "w.db"
+    make_synthetic_database(db, num_images=3, seed=6, db_params=[200.0, 200.0, 512.0, 384.0])
+    tasks = _tasks(db)
+    strict = [colmap.verify_pair(t, colmap.VerifyOptions(**FAST)).config_name for t in tasks]
+    trust = [colmap.verify_pair(t, colmap.VerifyOptions(check_fundamental=False, **FAST)) for t in tasks]
+    assert strict.count("UNCALIBRATED") >= 2
+    assert all(g.F is None for g in trust) and [g.config_name for g in trust] != strict
+
+
+def test_options_change_the_decision(tmp_path):
+    make_synthetic_database(tmp_path / "p.db", num_images=3, seed=2, planar=True)
+    make_synthetic_database(tmp_path / "r.db", num_images=3, seed=2, rotation_only=True)
+    planar, rot = _tasks(tmp_path / "p.db")[0], _tasks(tmp_path / "r.db")[0]
+    o = colmap.VerifyOptions(**FAST)
+    assert colmap.verify_pair(planar, o).config_name == "PLANAR"
+    assert colmap.verify_pair(planar, o.replace(max_H_inlier_ratio=1.0)).config_name == "CALIBRATED"
+    assert colmap.verify_pair(rot, o).config_name == "PANORAMIC"
+    assert colmap.verify_pair(rot, o.replace(panoramic_tolerance=0.0)).config_name == "PLANAR"
+    g = colmap.verify_pair(planar, o.replace(compute_pose=False))
+    assert g.qvec is None and colmap.verify_pair(planar, o).qvec is not None
+    assert colmap.verify_pair(planar, o.replace(min_num_inliers=10**6)).reason == "too_few_matches"
+    assert colmap.verify_pair(planar, o.replace(threshold=1e-3)).config_name == "DEGENERATE"
+
+
+def test_watermark(tmp_path):
+    rng = np.random.default_rng(1)
+    n = 200
+    x1 = np.r_[np.c_[rng.uniform(0, 60, n // 2), rng.uniform(0, 480, n // 2)],
+               np.c_[rng.uniform(580, 640, n // 2), rng.uniform(0, 480, n // 2)]]
+    x2 = x1 + [0.3, 0.2] + rng.normal(0, 0.2, x1.shape)
+    x2[:20] = rng.uniform(0, 640, (20, 2))
+    K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
+    t = colmap.PairTask(1, np.c_[np.arange(n), np.arange(n)].astype(np.uint32), x1, x2, x1, x2, K, K, (640, 480),
+                        (640, 480), False)
+    o = colmap.VerifyOptions(**FAST)
+    assert colmap.verify_pair(t, o).config_name == "WATERMARK"
+    assert colmap.verify_pair(t, o.replace(detect_watermark=False)).config_name != "WATERMARK"
+    assert colmap.verify_pair(t, o.replace(watermark_border_size=0.0)).config_name != "WATERMARK"

@@ -92,8 +92,10 @@ class VerifyOptions:
             else it is verified as uncalibrated (wrong intrinsics). Default 0.95.
         max_H_inlier_ratio: more H inliers than this share of the epipolar model's make the pair PLANAR or
             PANORAMIC. Default 0.8.
-        check_fundamental: estimate F beside E for calibrated pairs (COLMAP's E/F test); False trusts the
-            intrinsics and halves the work. Default True.
+        check_fundamental: estimate F beside E for calibrated pairs (COLMAP's E/F test), unless E holds more
+            than ``min_E_F_inlier_ratio`` of all the matches (then the test passes whatever F finds; the
+            inliers are E's, where COLMAP would take F's if F had more); False trusts the intrinsics. Default
+            True.
         detect_watermark: COLMAP's watermark test (inliers in the image border moving by one translation).
             Default True.
         watermark_border_size, watermark_min_inlier_ratio, watermark_max_error: its parameters (share of the
@@ -335,6 +337,9 @@ def _dlt(a: np.ndarray, b: np.ndarray) -> Optional[np.ndarray]:
     return h.reshape(3, 3) if np.isfinite(h).all() else None
 
 
+_RANK_POINTS = 256
+
+
 def _transfer_sq(Hs: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(k, n) squared transfer errors |b - H a|^2 of k homographies (element-wise: no BLAS on small arrays;
     inf where a point maps to infinity)."""
@@ -355,8 +360,8 @@ def _fit_homography(x1: np.ndarray, x2: np.ndarray, mask: np.ndarray, threshold:
 
     The test asks only whether more than ``ratio`` of the epipolar inliers fit one H, so the sampling draws just
     the 4-point samples that find such an H with probability 0.9999 (:func:`_homography_iterations`: 51 at 0.8),
-    all solved at once (normalized 8 x 8 systems) and scored on every inlier; the best is refitted (normalized
-    DLT) on its inliers twice. Seeded, deterministic, no OpenCV."""
+    all solved at once (normalized 8 x 8 systems) and ranked on at most 256 of the inliers; the best is scored on
+    all and refitted (normalized DLT) on its inliers twice. Seeded, deterministic, no OpenCV."""
     idx = np.flatnonzero(mask)
     if idx.size < 4:
         return None, None
@@ -367,8 +372,7 @@ def _fit_homography(x1: np.ndarray, x2: np.ndarray, mask: np.ndarray, threshold:
     thr2 = (threshold * scale) ** 2
     k = _homography_iterations(ratio)
     rng = np.random.default_rng(seed)
-    S = np.argsort(rng.random((k, idx.size)), axis=1)[:, :4] if idx.size <= 64 else \
-        np.stack([rng.choice(idx.size, 4, replace=False) for _ in range(k)])
+    S = rng.integers(0, idx.size, (k, 4))  # a sample with a repeated point is singular: refused below
     pa, pb = a[S], b[S]  # (k, 4, 2)
     M = np.zeros((k, 8, 8))
     r = np.zeros((k, 8))
@@ -384,11 +388,14 @@ def _fit_homography(x1: np.ndarray, x2: np.ndarray, mask: np.ndarray, threshold:
     M[~ok] = np.eye(8)
     h = np.linalg.solve(M, r[:, :, None])[:, :, 0]
     Hs = np.concatenate([h, np.ones((k, 1))], axis=1).reshape(k, 3, 3)
-    e2 = _transfer_sq(Hs, a, b)
+    # The samples are ranked on at most 256 of the points (preemptive scoring: the ranking, not the count, is
+    # what this step needs), the best one then scored and refitted on all of them.
+    rank = rng.integers(0, idx.size, _RANK_POINTS) if idx.size > _RANK_POINTS else slice(None)
+    e2 = _transfer_sq(Hs, a[rank], b[rank])
     counts = np.where(ok, (e2 <= thr2).sum(axis=1), -1)
     best = int(np.argmax(counts))
     H = Hs[best]
-    inl = e2[best] <= thr2
+    inl = _transfer_sq(H[None], a, b)[0] <= thr2
     for _ in range(2):  # refit on the inliers, keep it while it holds as many
         if inl.sum() < 4:
             break
@@ -444,8 +451,11 @@ def verify_pair(task: PairTask, options: Optional[VerifyOptions] = None) -> Pair
     x1, x2 = task.x1, task.x2
     try:
         e = est.essential(x1, x2, task.K1, task.K2, thr, seed) if task.calibrated else None
-        f = (est.fundamental(x1, x2, task.size1, task.size2, thr, seed)
-             if (not task.calibrated or o.check_fundamental) else None)
+        # F for the E/F test, unless E's inliers alone pass it: F cannot hold more than the m matches, so
+        # nE / m > min_E_F_inlier_ratio decides the test without F
+        need_f = not task.calibrated or (o.check_fundamental and not (
+            e["success"] and e["num_inliers"] > o.min_E_F_inlier_ratio * m))
+        f = est.fundamental(x1, x2, task.size1, task.size2, thr, seed) if need_f else None
     except (ValueError, RuntimeError) as ex:  # e.g. a camera matrix the core refuses
         return _degenerate(task, f"estimator_error: {ex}", m)
     nE = int(e["num_inliers"]) if (e is not None and e["success"]) else 0

@@ -42,12 +42,14 @@ def make_synthetic_database(path: Any, num_images: int = 8, points: int = 600, p
                             matches_per_pair: int = 300, outlier_ratio: float = 0.3, noise: float = 0.5,
                             model: str = "PINHOLE", params: Optional[Sequence[float]] = None, width: int = 1024,
                             height: int = 768, prior_focal_length: bool = True, planar: bool = False,
-                            rotation_only: bool = False, seed: int = 0, commit_every: int = 2000) -> Dict[str, Any]:
+                            rotation_only: bool = False, seed: int = 0,
+                            db_params: Optional[Sequence[float]] = None) -> Dict[str, Any]:
     """Writes a database and returns its ground truth: ``{"poses": [(R, t) per image id - 1], "K": K,
     "image_ids": [...], "pairs": [(id1, id2), ...]}``.
 
     ``pairs``: image index pairs (0-based) to match; default all. ``model``/``params``: the COLMAP camera of
     every image (default PINHOLE f=0.9 width); keypoints are distorted through it (``img_from_cam``).
+    ``db_params``: other parameters to write for that camera (wrong intrinsics), default ``params``.
     """
     import pycolmap  # noqa: PLC0415
     rng = np.random.default_rng(seed)
@@ -69,7 +71,12 @@ def make_synthetic_database(path: Any, num_images: int = 8, points: int = 600, p
     db = pycolmap.Database.open(os.fspath(path))
     kps = []
     try:
-        cid = db.write_camera(cam)
+        written = cam
+        if db_params is not None:
+            written = pycolmap.Camera(model=model, width=width, height=height,
+                                      params=np.asarray(db_params, np.float64))
+            written.has_prior_focal_length = bool(prior_focal_length)
+        cid = db.write_camera(written)
         ids = []
         for i, (R, t) in enumerate(poses):
             img = pycolmap.Image(name=f"img{i:05d}.png", camera_id=cid)
