@@ -67,6 +67,7 @@ def main() -> int:
     ap.add_argument("--work", default=str(Path(os.environ.get("TMPDIR", "/tmp")) / "nefsac_bench_colmap_scale"))
     ap.add_argument("--out", default=str(REPO / "bench" / "results" / "colmap_scale_2026-12-24.md"))
     ap.add_argument("--skip-full", action="store_true", help="only the subset runs")
+    ap.add_argument("--repeats", type=int, default=2, help="interleaved rounds of the subset runs (the fastest kept)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--db", help=argparse.SUPPRESS)
     ap.add_argument("--engine", default="threads", help=argparse.SUPPRESS)
@@ -108,7 +109,7 @@ def main() -> int:
         return r
 
     sub_runs = {}
-    for rep in range(2):  # interleaved, twice; the faster of the two (the machine is shared) is kept
+    for rep in range(args.repeats):  # interleaved rounds; the fastest (the machine is shared) is kept
         for engine, workers, chunk in (("threads", 1, 256), ("threads", 2, 256), ("ray", 1, 100), ("ray", 1, 1000),
                                        ("ray", 2, 100), ("ray", 2, 1000)):
             r = measure(f"subset {engine} {workers}", engine, workers, chunk, pf)
@@ -119,8 +120,9 @@ def main() -> int:
     lines = [
         "# nefsac colmap verify at scale: a synthetic database",
         "",
-        f"`bench/bench_colmap_scale.py --pairs {args.pairs} --subset {args.subset} --matches {args.matches}` on this "
-        f"{os.cpu_count()}-core machine (shared with other jobs: each figure the faster of two interleaved runs). "
+        f"`bench/bench_colmap_scale.py --pairs {args.pairs} --subset {args.subset} --matches {args.matches} --repeats {args.repeats}` on this "
+        f"{os.cpu_count()}-core machine (shared with other jobs: each figure the fastest of {args.repeats} interleaved "
+        f"round(s)). "
         f"The database: {n_img} images (one PINHOLE camera with a prior focal length), {args.pairs} pairs of "
         f"{args.matches} raw matches (30% outliers), {size_mb:.0f} MB, written through pycolmap's Database API "
         "(`nefsac.colmap_synthetic`). Default options (E, F for COLMAP's E/F test, the H test; filter 'photo', "

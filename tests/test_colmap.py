@@ -278,7 +278,7 @@ def test_homography_fit_finds_the_plane_among_outliers():
     assert np.allclose(Hf / Hf[2, 2], H, rtol=0, atol=np.abs(H) * 0.02 + 1e-6)
     Hg, inl2 = colmap._fit_homography(x1, x2, np.ones(300, bool), 2.0, 0.8, seed=3)
     assert np.array_equal(Hf, Hg) and np.array_equal(inl, inl2)  # seeded
-    assert colmap._fit_homography(x1[:3], x2[:3], np.ones(3, bool), 2.0) == (None, None)
+    assert colmap._fit_homography(x1[:4], x2[:4], np.ones(4, bool), 2.0) == (None, None)
 
 
 def _tasks(db):

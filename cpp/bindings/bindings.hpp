@@ -8,3 +8,4 @@ void bind_filter(nb::module_& m);      // bind_filter.cpp: native NeFSAC network
 void bind_labels(nb::module_& m);      // bind_labels.cpp: batched minimal-sample labelling for training
 void bind_cpu(nb::module_& m);         // bind_cpu.cpp: cpu_info (kernel levels)
 void bind_pose(nb::module_& m);        // bind_pose.cpp: pose_from_essential (cheirality, no OpenCV)
+void bind_homography(nb::module_& m);  // bind_homography.cpp: estimate_homography (+ batch)

@@ -11,4 +11,5 @@ NB_MODULE(NEFSAC_MODULE, m) {
   bind_filter(m);
   bind_labels(m);
   bind_pose(m);
+  bind_homography(m);
 }

@@ -5,8 +5,9 @@ native C++17 core with the GIL released. Thresholds are in pixels. See README.md
 """
 from . import _core
 from ._api import estimate_essential, estimate_essential_batch, estimate_fundamental, estimate_fundamental_batch
+from ._api import estimate_homography, estimate_homography_batch
 from .options import RansacOptions
-from .result import EssentialResult, FundamentalResult
+from .result import EssentialResult, FundamentalResult, HomographyResult
 
 __version__ = "0.1.0"
 
@@ -26,6 +27,7 @@ cpu_info()  # a bad NEFSAC_CPU fails here, naming the variable, not inside the f
 
 __all__ = [
     "estimate_essential", "estimate_fundamental", "estimate_essential_batch", "estimate_fundamental_batch",
+    "estimate_homography", "estimate_homography_batch", "HomographyResult",
     "RansacOptions", "EssentialResult", "FundamentalResult", "SampleFilter", "CorrespondencePrior", "cpu_info",
 ]
 

@@ -10,8 +10,10 @@ import numpy as np
 from . import _core
 from .options import RansacOptions
 from .result import EssentialResult, FundamentalResult, _essential_from_native, _fundamental_from_native
+from .result import HomographyResult, _homography_from_native
 
-__all__ = ["estimate_essential", "estimate_fundamental", "estimate_essential_batch", "estimate_fundamental_batch"]
+__all__ = ["estimate_essential", "estimate_fundamental", "estimate_essential_batch", "estimate_fundamental_batch",
+           "estimate_homography", "estimate_homography_batch"]
 
 
 _MAX_POINTS = 2**31 - 1      # the native core indexes points with int
@@ -379,3 +381,62 @@ def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], options: Optional
     native, flt, pri = _resolve(options, overrides, "F")
     out = _core.estimate_fundamental_batch(prepared, native, _threads(threads), flt, pri)
     return [_fundamental_from_native(d, *kept) for d, kept in zip(out, points)]
+
+
+def _homography_options(options: Optional[RansacOptions], overrides: dict) -> tuple:
+    """The options a homography reads: (threshold, confidence, min_iterations, max_iterations, seed, lo_refits)."""
+    if "filter" in overrides and overrides["filter"] is not None:
+        raise ValueError("filter: the homography estimator has no NeFSAC filter (a model for H is not shipped)")
+    o = RansacOptions(**overrides) if options is None else _explicit_options(options, overrides)
+    if o.filter is not None:
+        raise ValueError("filter: the homography estimator has no NeFSAC filter (a model for H is not shipped)")
+    lo = 0 if o.local_optimization == "none" else max(1, o.lo_irls_iterations)
+    return (float(o.threshold), float(o.confidence), int(o.min_iterations), int(o.max_iterations),
+            int(o.seed) & (2**64 - 1), lo)
+
+
+def estimate_homography(x1: Any, x2: Any, options: Optional[RansacOptions] = None,
+                        **overrides: Any) -> HomographyResult:
+    """Robust homography x2 ~ H x1 (4-point solver, LO-RANSAC) from pixel correspondences.
+
+    The loop draws uniform 4-point samples (conditioned coordinates), scores each H by MSAC on the one-sided
+    transfer error |x2 - H x1| in pixels, refits each new best by weighted DLT on its inliers
+    (``lo_irls_iterations`` refits; ``local_optimization='none'``: none) and stops at ``confidence`` (the
+    standard count from the inlier ratio, at least ``min_iterations``, at most ``max_iterations``). Of the
+    :class:`RansacOptions` it reads ``threshold`` (pixels), ``confidence``, ``min_iterations``,
+    ``max_iterations``, ``seed``, ``local_optimization`` and ``lo_irls_iterations``; the sample filter does
+    not apply (a ValueError).
+
+    Args:
+        x1, x2: (n, 2) pixel coordinates, n >= 5 (four points always fit a homography).
+
+    Returns:
+        :class:`HomographyResult`.
+    """
+    a, b = _pair(x1, x2, 4)
+    if a.shape[0] < 5:
+        raise ValueError(f"x1 has {a.shape[0]} correspondences: a homography needs at least 5 (a minimal sample "
+                         f"of 4 and one more to verify it)")
+    return _homography_from_native(_core.estimate_homography(a, b, *_homography_options(options, overrides)))
+
+
+def estimate_homography_batch(pairs: Iterable[Sequence[Any]], options: Optional[RansacOptions] = None,
+                              threads: Optional[int] = None, **overrides: Any) -> List[HomographyResult]:
+    """Many homographies on several threads (the GIL released); results do not depend on ``threads``.
+
+    Args:
+        pairs: iterable of ``(x1, x2)``.
+    """
+    prepared = []
+    for i, p in enumerate(_pairs_list(pairs)):
+        if len(p) != 2:
+            raise ValueError(f"pairs[{i}] must be (x1, x2)")
+        try:
+            a, b = _pair(p[0], p[1], 4)
+            if a.shape[0] < 5:
+                raise ValueError(f"x1 has {a.shape[0]} correspondences: a homography needs at least 5")
+        except ValueError as e:
+            raise ValueError(f"pairs[{i}]: {e}") from None
+        prepared.append((a, b))
+    out = _core.estimate_homography_batch(prepared, *_homography_options(options, overrides), _threads(threads))
+    return [_homography_from_native(d) for d in out]

@@ -314,103 +314,25 @@ def _homography_iterations(ratio: float, confidence: float = 0.9999) -> int:
     return max(20, int(3 * np.ceil(np.log(1 - confidence) / np.log(1 - p))))
 
 
-def _normalizer(x: np.ndarray) -> np.ndarray:
-    """Hartley's similarity: centroid to the origin, mean distance sqrt(2)."""
-    c = x.mean(axis=0)
-    d = np.sqrt(((x - c) ** 2).sum(axis=1)).mean()
-    s = np.sqrt(2.0) / d if d > 0 else 1.0
-    return np.array([[s, 0.0, -s * c[0]], [0.0, s, -s * c[1]], [0.0, 0.0, 1.0]])
-
-
-def _dlt(a: np.ndarray, b: np.ndarray) -> Optional[np.ndarray]:
-    """Least-squares homography b ~ H a of n >= 4 normalized points (the DLT's smallest singular vector)."""
-    n = a.shape[0]
-    A = np.zeros((2 * n, 9))
-    A[0::2, 0:2], A[0::2, 2] = a, 1.0
-    A[0::2, 6:8], A[0::2, 8] = -b[:, :1] * a, -b[:, 0]
-    A[1::2, 3:5], A[1::2, 5] = a, 1.0
-    A[1::2, 6:8], A[1::2, 8] = -b[:, 1:] * a, -b[:, 1]
-    try:  # the normal equations' smallest eigenvector (a 9 x 9 problem: no BLAS call on the 2n x 9 matrix)
-        h = np.linalg.eigh(A.T @ A)[1][:, 0]
-    except np.linalg.LinAlgError:
-        return None
-    return h.reshape(3, 3) if np.isfinite(h).all() else None
-
-
-_RANK_POINTS = 256
-
-
-def _transfer_sq(Hs: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(k, n) squared transfer errors |b - H a|^2 of k homographies (element-wise: no BLAS on small arrays;
-    inf where a point maps to infinity)."""
-    x, y = np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1])
-    H = np.ascontiguousarray(Hs.reshape(-1, 9).T)[:, :, None]  # (9, k, 1)
-    w = H[6] * x + H[7] * y + H[8]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        du = (H[0] * x + H[1] * y + H[2]) / w - np.ascontiguousarray(b[:, 0])
-        dv = (H[3] * x + H[4] * y + H[5]) / w - np.ascontiguousarray(b[:, 1])
-        e2 = du * du + dv * dv
-    return np.where(np.isfinite(e2), e2, np.inf)
-
-
 def _fit_homography(x1: np.ndarray, x2: np.ndarray, mask: np.ndarray, threshold: float, ratio: float = 0.8,
                     seed: int = 0):
-    """H fitted to the epipolar inliers and counted (transfer error in image 2 under the threshold) on every
-    match: (H in pixels, inlier mask) or (None, None).
+    """H fitted to the epipolar inliers (nefsac's native LO-RANSAC, :func:`nefsac.estimate_homography`'s core,
+    the GIL released) and counted (transfer error in image 2 under the threshold) on every match: (H in pixels,
+    inlier mask) or (None, None).
 
-    The test asks only whether more than ``ratio`` of the epipolar inliers fit one H, so the sampling draws just
-    the 4-point samples that find such an H with probability 0.9999 (:func:`_homography_iterations`: 51 at 0.8),
-    all solved at once (normalized 8 x 8 systems) and ranked on at most 256 of the inliers; the best is scored on
-    all and refitted (normalized DLT) on its inliers twice. Seeded, deterministic, no OpenCV."""
+    The test asks only whether more than ``ratio`` of the epipolar inliers fit one H, so the run draws at most
+    the samples that find such an H with probability 0.9999 (:func:`_homography_iterations`: 51 at 0.8), and
+    fewer where its own termination (confidence 0.9999 at the best H's inlier ratio) comes first."""
+    from . import _core  # noqa: PLC0415
     idx = np.flatnonzero(mask)
-    if idx.size < 4:
+    if idx.size < 5:
         return None, None
-    T1, T2 = _normalizer(x1[idx]), _normalizer(x2[idx])
-    a = x1[idx] @ T1[:2, :2].T + T1[:2, 2]
-    b = x2[idx] @ T2[:2, :2].T + T2[:2, 2]
-    scale = T2[0, 0]  # pixels -> normalized units in image 2
-    thr2 = (threshold * scale) ** 2
-    k = _homography_iterations(ratio)
-    rng = np.random.default_rng(seed)
-    S = rng.integers(0, idx.size, (k, 4))  # a sample with a repeated point is singular: refused below
-    pa, pb = a[S], b[S]  # (k, 4, 2)
-    M = np.zeros((k, 8, 8))
-    r = np.zeros((k, 8))
-    M[:, 0::2, 0:2], M[:, 0::2, 2] = pa, 1.0
-    M[:, 0::2, 6:8] = -pb[:, :, :1] * pa
-    M[:, 1::2, 3:5], M[:, 1::2, 5] = pa, 1.0
-    M[:, 1::2, 6:8] = -pb[:, :, 1:] * pa
-    r[:, 0::2], r[:, 1::2] = pb[:, :, 0], pb[:, :, 1]
-    det = np.linalg.det(M)
-    ok = np.abs(det) > 1e-10
-    if not ok.any():
+    r = _core.estimate_homography(np.ascontiguousarray(x1[idx]), np.ascontiguousarray(x2[idx]), float(threshold),
+                                  0.9999, 0, _homography_iterations(ratio), int(seed), 2)
+    if not r["success"]:
         return None, None
-    M[~ok] = np.eye(8)
-    h = np.linalg.solve(M, r[:, :, None])[:, :, 0]
-    Hs = np.concatenate([h, np.ones((k, 1))], axis=1).reshape(k, 3, 3)
-    # The samples are ranked on at most 256 of the points (preemptive scoring: the ranking, not the count, is
-    # what this step needs), the best one then scored and refitted on all of them.
-    rank = rng.integers(0, idx.size, _RANK_POINTS) if idx.size > _RANK_POINTS else slice(None)
-    e2 = _transfer_sq(Hs, a[rank], b[rank])
-    counts = np.where(ok, (e2 <= thr2).sum(axis=1), -1)
-    best = int(np.argmax(counts))
-    H = Hs[best]
-    inl = _transfer_sq(H[None], a, b)[0] <= thr2
-    for _ in range(2):  # refit on the inliers, keep it while it holds as many
-        if inl.sum() < 4:
-            break
-        H2 = _dlt(a[inl], b[inl])
-        if H2 is None:
-            break
-        inl2 = _transfer_sq(H2[None], a, b)[0] <= thr2
-        if inl2.sum() < inl.sum():
-            break
-        H, inl = H2, inl2
-    Hp = np.linalg.inv(T2) @ H @ T1
-    if not np.isfinite(Hp).all() or abs(Hp[2, 2]) < 1e-300:
-        return None, None
-    Hp = Hp / Hp[2, 2]
-    return Hp, _transfer_inliers(Hp, x1, x2, threshold)
+    H = np.asarray(r["model"], np.float64)
+    return H, _transfer_inliers(H, x1, x2, threshold)
 
 
 def _is_watermark(task: PairTask, mask: np.ndarray, o: VerifyOptions) -> bool:

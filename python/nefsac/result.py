@@ -123,6 +123,37 @@ class FundamentalResult:
         return pose
 
 
+@dataclass(frozen=True)
+class HomographyResult:
+    """Result of :func:`nefsac.estimate_homography`.
+
+    Attributes:
+        H: (3, 3) homography in pixels, x2 ~ H x1, scaled to H[2, 2] = 1 (unit Frobenius norm where H[2, 2] ~ 0).
+        inliers: (n,) bool: transfer error |x2 - H x1| in pixels under the threshold, against the returned H.
+        num_inliers, success, reason, cost, stats: as in :class:`EssentialResult` (stats: iterations,
+            models_evaluated, lo_runs, seconds_total).
+    """
+
+    H: np.ndarray
+    inliers: np.ndarray
+    num_inliers: int
+    success: bool
+    reason: str
+    cost: float
+    stats: Dict[str, Any]
+
+    def __repr__(self) -> str:
+        return _repr(self)
+
+
+def _homography_from_native(d: Dict[str, Any]) -> HomographyResult:
+    ok = bool(d["success"])
+    inl = np.asarray(d["inliers"], bool)
+    return HomographyResult(H=np.asarray(d["model"]), inliers=inl if ok else np.zeros_like(inl),
+                            num_inliers=int(d["num_inliers"]) if ok else 0, success=ok, reason=str(d["reason"]),
+                            cost=float(d["cost"]), stats=dict(d["stats"]))
+
+
 def _repr(r) -> str:
     """One line: success, reason, inliers, iterations and milliseconds (the arrays are left out)."""
     return (f"{type(r).__name__}(success={r.success}, reason={r.reason!r}, num_inliers={r.num_inliers}/"
