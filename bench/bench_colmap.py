@@ -244,7 +244,7 @@ def main() -> int:
     for r in rows:
         lines.append(f"| {r['set']} | {r['who']} | {r['pairs']} | {r['secs']:.3f} | "
                      f"{r['ratio']:.3f} | {r['cfg']} | {r['inliers']} | {r['reg']}/{r['images']} | {r['points']} | "
-                     f"{r['reproj']:.3f} | {r['auc5']:.1f} | {r['auc10']:.1f} |")
+                     f"{r['reproj']:.3f} | {r['auc5']:.2f} | {r['auc10']:.2f} |")
     out.write_text("\n".join(lines) + "\n")
     print(out)
     return 0

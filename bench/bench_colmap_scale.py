@@ -101,6 +101,9 @@ def main() -> int:
     rows = []
 
     def measure(label, engine, workers, chunk, pairs_file):
+        for side in ("", "-journal", "-wal", "-shm"):  # a killed run's journal must not roll into the copy
+            Path(str(db) + side).unlink(missing_ok=True)
+        shutil.rmtree(str(db) + ".nefsac-shards", ignore_errors=True)
         shutil.copy(base, db)
         r = run(args, db, engine, workers, chunk, pairs_file)
         r.update(label=label, engine=engine, workers=workers, chunk=chunk)
@@ -134,9 +137,10 @@ def main() -> int:
         "|---|---|---|---|---|---|---|---|",
     ]
     for (engine, workers, chunk), r in sub_runs.items():
-        base1 = sub_runs[(engine, 1, chunk)]["seconds"]
+        b1 = sub_runs[(engine, 1, chunk)]
         lines.append(f"| {engine} | {workers} | {chunk} | {r['seconds']:.1f} | {r['pairs'] / r['seconds']:.0f} | "
-                     f"{base1 / r['seconds']:.2f} | {r['rss_mb']:.0f} | {r['ray_init']:.1f} |")
+                     f"{(r['pairs'] / r['seconds']) / (b1['pairs'] / b1['seconds']):.2f} | {r['rss_mb']:.0f} | "
+                     f"{r['ray_init']:.1f} |")
     lines += ["", "## Ray's overhead per pair", "",
               "(Ray run - threads run at the same number of workers) / pairs; the cluster's start is outside the "
               "timed run (column 'Ray start s' above).", "",
@@ -146,7 +150,7 @@ def main() -> int:
         if engine != "ray":
             continue
         t = sub_runs[("threads", workers, 256)]
-        over = (r["seconds"] - t["seconds"]) / r["pairs"] * 1e3
+        over = (r["seconds"] / r["pairs"] - t["seconds"] / t["pairs"]) * 1e3
         lines.append(f"| {workers} | {chunk} | {over:.3f} | {over / (t['seconds'] / t['pairs'] * 1e3):.2f} |")
     if full is not None:
         lines += ["", f"## The whole database ({args.pairs} pairs)", "",

@@ -50,6 +50,11 @@ _REQUIRED = {"cameras": ("camera_id", "model", "width", "height", "params", "pri
              "two_view_geometries": ("pair_id", "rows", "cols", "data", "config")}
 
 
+# A matches row without a geometry: a primary-key lookup per row (a NOT IN subquery was materialized again for
+# every chunk, a cost growing with the rows written: 0.45 s a chunk at 100,000).
+_UNVERIFIED = (" AND NOT EXISTS (SELECT 1 FROM two_view_geometries AS g WHERE g.pair_id = matches.pair_id)")
+
+
 class DatabaseError(ValueError):
     """The file is not a COLMAP database nefsac can verify (missing, corrupt, foreign, locked, read-only)."""
 
@@ -576,13 +581,13 @@ class ColmapDatabase:
     def count_pairs(self, skip_verified: bool = False) -> int:
         q = "SELECT COUNT(*) FROM matches WHERE rows > 0"
         if skip_verified:
-            q += " AND pair_id NOT IN (SELECT pair_id FROM two_view_geometries)"
+            q += _UNVERIFIED
         return int(self.con.execute(q).fetchone()[0])
 
     def iter_pair_ids(self, chunk: int, skip_verified: bool = False) -> Iterator[List[int]]:
         """Pair ids with matches, ascending, ``chunk`` at a time (keyset pagination: nothing stays open)."""
         last = -1
-        extra = " AND pair_id NOT IN (SELECT pair_id FROM two_view_geometries)" if skip_verified else ""
+        extra = _UNVERIFIED if skip_verified else ""
         while True:
             ids = [int(r[0]) for r in self.con.execute(
                 f"SELECT pair_id FROM matches WHERE pair_id > ? AND rows > 0{extra} ORDER BY pair_id LIMIT ?",
