@@ -47,6 +47,45 @@ def child(args) -> int:
     return 0
 
 
+def overhead_child(args) -> int:
+    """Ray's cost per pair without the work: a task's data to an actor that returns precomputed geometries of
+    the same size, and back (the minimum of 7 round trips), against the driver's reading of the task and the
+    verification itself (one thread)."""
+    import ray
+    from nefsac import colmap
+    db = colmap.ColmapDatabase(args.db)
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+
+    class Echo:
+        def __init__(self, geoms):
+            self.g = geoms
+
+        def run(self, tasks):
+            return self.g[:len(tasks)]
+
+    ids = next(db.iter_pair_ids(1000))
+    tasks = db.tasks([(p, None) for p in ids])
+    t0 = time.perf_counter()
+    geoms = colmap.verify_tasks(tasks[:300], colmap.VerifyOptions(), 1)
+    verify_ms = (time.perf_counter() - t0) / 300 * 1e3
+    geoms = colmap.verify_tasks(tasks, colmap.VerifyOptions(), 1)
+    a = ray.remote(num_cpus=1)(Echo).remote(geoms)
+    ray.get(a.run.remote(tasks[:1]))
+    out = {"verify_ms": verify_ms}
+    for n in (100, 1000):
+        reads, trips = [], []
+        for _ in range(7):
+            t0 = time.perf_counter()
+            tk = db.tasks([(p, None) for p in ids[:n]])
+            t1 = time.perf_counter()
+            ray.get(a.run.remote(tk))
+            reads.append(time.perf_counter() - t1)
+            trips.append(t1 - t0)
+        out[str(n)] = {"read_ms": min(trips) / n * 1e3, "trip_ms": min(reads) / n * 1e3}
+    print(json.dumps(out))
+    return 0
+
+
 def run(args, db: Path, engine: str, workers: int, chunk: int, pairs_file=None) -> dict:
     cmd = [sys.executable, __file__, "--child", "--db", str(db), "--engine", engine, "--workers", str(workers),
            "--chunk", str(chunk)]
@@ -74,9 +113,14 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=1, help=argparse.SUPPRESS)
     ap.add_argument("--chunk", type=int, default=256, help=argparse.SUPPRESS)
     ap.add_argument("--pairs-file", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--overhead-only", action="store_true", help="only the round-trip measurement (its section "
+                    "replaces the one of the results file)")
+    ap.add_argument("--overhead-child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         return child(args)
+    if args.overhead_child:
+        return overhead_child(args)
     from nefsac.colmap_synthetic import make_synthetic_database
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -92,6 +136,28 @@ def main() -> int:
         base.with_suffix(".tmp").rename(base)
         print(f"database: {n_img} images, {args.pairs} pairs, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     size_mb = base.stat().st_size / 2**20
+    env = dict(os.environ, PYTHONPATH=str(REPO / "python"))
+    r = subprocess.run([sys.executable, __file__, "--overhead-child", "--db", str(base)], capture_output=True,
+                       text=True, env=env)
+    if r.returncode != 0:
+        raise SystemExit(f"the round-trip measurement failed:\n{r.stderr[-3000:]}")
+    ov = json.loads(r.stdout.strip().splitlines()[-1])
+    section = ["## Ray's round trip per pair", "",
+               "A task's data (keypoints and matches of its pairs, as the driver ships them) to an actor that returns "
+               "precomputed geometries of the same size, and back: Ray's scheduling and transfer cost per pair "
+               "without the work (minimum of 7 trips), next to the driver's reading of the task and the "
+               f"verification itself ({ov['verify_ms']:.2f} ms a pair on one thread, default options).", "",
+               "| pairs per task | round trip ms per pair | share of the verification | driver's read ms per pair |",
+               "|---|---|---|---|"]
+    for n in ("100", "1000"):
+        section.append(f"| {n} | {ov[n]['trip_ms']:.3f} | {ov[n]['trip_ms'] / ov['verify_ms']:.1%} | "
+                       f"{ov[n]['read_ms']:.3f} |")
+    if args.overhead_only:
+        text = Path(args.out).read_text() if Path(args.out).exists() else ""
+        head = text.split("## Ray's round trip per pair")[0].rstrip("\n")
+        Path(args.out).write_text((head + "\n\n" if head else "") + "\n".join(section) + "\n")
+        print(args.out)
+        return 0
     # the subset: the first pairs, as a pairs file of image names
     pf = work / f"subset_{args.subset}.txt"
     names = [f"img{i:05d}.png" for i in range(n_img)]
@@ -159,6 +225,7 @@ def main() -> int:
                   f"| threads | 2 | {full['seconds']:.0f} | {full['pairs'] / full['seconds']:.0f} | "
                   f"{full['pairs'] / full['seconds'] / 2:.0f} | {full['rss_mb']:.0f} | "
                   f"{sub_runs[('threads', 2, 256)]['rss_mb']:.0f} |"]
+    lines += [""] + section
     Path(args.out).write_text("\n".join(lines) + "\n")
     print(args.out)
     return 0
