@@ -1,6 +1,7 @@
 // Robust homography: LO-RANSAC on the 4-point solver with MSAC scoring of the transfer error in pixels.
 #include "nefsac/estimators/homography.hpp"
 
+#include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <algorithm>
 #include <chrono>
@@ -37,7 +38,8 @@ struct Scored {
 class Problem {
  public:
   Problem(const double* x1, const double* x2, int n, const HomographyOptions& o, const Mat3& T1, const Mat3& T2)
-      : x1_(x1), x2_(x2), n_(n), t2_(o.threshold * o.threshold), T1_(T1), T2inv_(T2.inverse()), c1_(n), c2_(n) {
+      : x1_(x1), x2_(x2), n_(n), t2_(o.threshold * o.threshold), T1_(T1), T2_(T2), T1inv_(T1.inverse()),
+        T2inv_(T2.inverse()), c1_(n), c2_(n) {
     for (int i = 0; i < n; ++i) {
       c1_[size_t(i)] = T1 * Vec3(x1[2 * i], x1[2 * i + 1], 1.0);
       c2_[size_t(i)] = T2 * Vec3(x2[2 * i], x2[2 * i + 1], 1.0);
@@ -75,6 +77,58 @@ class Problem {
     if (g1_.size() < 5) return false;
     return fit_homography_linear(g1_.data(), g2_.data(), w_.data(), int(g1_.size()), Hc) && Hc->allFinite();
   }
+  // Levenberg-Marquardt on the transfer error of the inliers of the pixel homography H (in conditioned
+  // coordinates: the same minimizer, a similarity away), Hc(2, 2) = 1; the refined pixel homography in *out.
+  bool refine(const Mat3& H, int iters, Mat3* out) const {
+    std::vector<int> in;
+    for (int i = 0; i < n_; ++i)
+      if (homography_transfer_sq(H, x1_[2 * i], x1_[2 * i + 1], x2_[2 * i], x2_[2 * i + 1]) <= t2_) in.push_back(i);
+    if (in.size() < 5) return false;
+    Mat3 Hc = T2_ * H * T1inv_;
+    if (!(std::abs(Hc(2, 2)) > 1e-12 * Hc.norm())) return false;
+    Hc /= Hc(2, 2);
+    auto cost = [&](const Mat3& M) {
+      double c = 0.0;
+      for (int i : in) {
+        const Vec3 &a = c1_[size_t(i)], &b = c2_[size_t(i)];
+        const Vec3 p = M * a;
+        if (p(2) == 0.0) return std::numeric_limits<double>::infinity();
+        c += (p(0) / p(2) - b(0)) * (p(0) / p(2) - b(0)) + (p(1) / p(2) - b(1)) * (p(1) / p(2) - b(1));
+      }
+      return c;
+    };
+    double c0 = cost(Hc), lambda = 1e-3;
+    for (int it = 0; it < iters && std::isfinite(c0); ++it) {
+      Eigen::Matrix<double, 8, 8> A = Eigen::Matrix<double, 8, 8>::Zero();
+      Eigen::Matrix<double, 8, 1> g = Eigen::Matrix<double, 8, 1>::Zero();
+      for (int i : in) {
+        const Vec3 &a = c1_[size_t(i)], &b = c2_[size_t(i)];
+        const Vec3 p = Hc * a;
+        const double w = p(2), px = p(0) / w, py = p(1) / w;
+        Eigen::Matrix<double, 8, 1> jx, jy;
+        jx << a(0) / w, a(1) / w, 1.0 / w, 0.0, 0.0, 0.0, -px * a(0) / w, -px * a(1) / w;
+        jy << 0.0, 0.0, 0.0, a(0) / w, a(1) / w, 1.0 / w, -py * a(0) / w, -py * a(1) / w;
+        A.noalias() += jx * jx.transpose() + jy * jy.transpose();
+        g.noalias() += jx * (px - b(0)) + jy * (py - b(1));
+      }
+      bool improved = false;
+      for (int k = 0; k < 6 && !improved; ++k) {
+        Eigen::Matrix<double, 8, 8> D = A;
+        D.diagonal() *= (1.0 + lambda);
+        const Eigen::Matrix<double, 8, 1> d = D.ldlt().solve(-g);
+        if (!d.allFinite()) break;
+        Mat3 C = Hc;
+        for (int q = 0; q < 8; ++q) C(q / 3, q % 3) += d(q);
+        const double c1 = cost(C);
+        if (c1 < c0) { Hc = C; improved = c0 - c1 > 1e-12 * c0; c0 = c1; lambda = std::max(lambda * 0.1, 1e-9); }
+        else lambda *= 10.0;
+        if (c1 < c0 || improved) break;
+      }
+      if (!improved) break;
+    }
+    *out = to_pixels(Hc);
+    return out->allFinite();
+  }
   bool solve(const int* idx, Mat3* Hc) const {
     Vec3 a[4], b[4];
     for (int k = 0; k < 4; ++k) { a[k] = c1_[size_t(idx[k])]; b[k] = c2_[size_t(idx[k])]; }
@@ -85,7 +139,7 @@ class Problem {
   const double *x1_, *x2_;
   int n_;
   double t2_;
-  Mat3 T1_, T2inv_;
+  Mat3 T1_, T2_, T1inv_, T2inv_;
   std::vector<Vec3> c1_, c2_, g1_, g2_;
   std::vector<double> w_;
 };
@@ -159,6 +213,14 @@ HomographyResult estimate_homography(const double* x1, const double* x2, int n, 
   if (!std::isfinite(best_s.cost)) {
     res.reason = Reason::NoModel;
     return done();
+  }
+  // The final polish: Levenberg-Marquardt on the inliers' transfer error, kept where the MSAC cost does not rise.
+  if (opt.lo_refits > 0) {
+    Mat3 Hr;
+    if (p.refine(best, 10, &Hr)) {
+      const Scored sr = p.score(Hr, best_s.cost * (1.0 + 1e-12) + 1e-300);
+      if (sr.cost <= best_s.cost) { best = Hr; best_s = sr; }
+    }
   }
   res.H = normalized(best);
   res.cost = best_s.cost;
