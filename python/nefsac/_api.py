@@ -401,7 +401,8 @@ def estimate_homography(x1: Any, x2: Any, options: Optional[RansacOptions] = Non
 
     The loop draws uniform 4-point samples (conditioned coordinates), scores each H by MSAC on the one-sided
     transfer error |x2 - H x1| in pixels, refits each new best by weighted DLT on its inliers
-    (``lo_irls_iterations`` refits; ``local_optimization='none'``: none) and stops at ``confidence`` (the
+    (``lo_irls_iterations`` refits; ``local_optimization='none'``: none, nor the final Levenberg-Marquardt
+    polish of the transfer error on the inliers) and stops at ``confidence`` (the
     standard count from the inlier ratio, at least ``min_iterations``, at most ``max_iterations``). Of the
     :class:`RansacOptions` it reads ``threshold`` (pixels), ``confidence``, ``min_iterations``,
     ``max_iterations``, ``seed``, ``local_optimization`` and ``lo_irls_iterations``; the sample filter does
