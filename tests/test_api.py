@@ -378,14 +378,15 @@ def test_every_option_changes_behaviour(name, value, problem):
 def test_final_polish_lowers_forward_motion_errors():
     """The final polish (final_lo_rounds) on forward motion at inlier ratio 0.3: the sampling loop is the same
     (the polish runs after it), the final models are closer to the truth. Seeds 0-39 of the benchmark
-    generator: AUC@10 PROSAC 92.4 -> 94.3, uniform 93.5 -> 94.0; mean max(R, t) error with PROSAC (the default)
-    0.76 -> 0.57 degrees: it must fall by 15%."""
+    generator: AUC@10 PROSAC 92.4 -> 94.3, uniform 93.5 -> 94.0; mean max(R, t) error with PROSAC (the plain
+    estimator, filter=None) 0.76 -> 0.57 degrees: it must fall by 15%."""
     err = {0: [], 4: []}
     for seed in range(40):
         p = synthetic.make_pair(kind="driving", n=1000, inlier_ratio=0.3, noise_px=0.7, seed=seed)
         its = set()
         for rounds in err:
-            r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, final_lo_rounds=rounds)
+            r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, final_lo_rounds=rounds,
+                                          filter=None)
             assert r.success
             err[rounds].append(max(rotation_error_deg(r.R, p.R), translation_error_deg(r.t, p.t)))
             its.add((r.stats["iterations"], r.stats["models_evaluated"]))

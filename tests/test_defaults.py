@@ -45,10 +45,12 @@ def test_auto_filter_picks_the_domain_from_K_for_E(driving, photo):
     for p, domain in ((driving, "driving"), (photo, "photo")):
         r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality)
         assert r.success and r.stats["filter_model"] == domain, r.stats
-        # the same run as naming that shipped model
+        # the result is the plain run's or the run that names that shipped model, as stats['pipeline'] says
         named = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, filter=domain)
-        assert "filter_model" not in named.stats
-        assert signature(named) == signature(r, ignore=("filter_model",))
+        plain = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, filter=None)
+        assert "filter_model" not in named.stats and "pipeline" not in named.stats
+        same = named if r.stats["pipeline"] == "filtered" else plain
+        assert signature(same) == signature(r, ignore=("filter_model", "pipeline"))
     # the rule reads the principal point: the same points with a wide or a 4:3 camera
     x1, x2 = photo.x1, photo.x2
     assert nefsac.estimate_essential(x1, x2, K_WIDE, K_WIDE).stats["filter_model"] == "driving"
@@ -85,9 +87,35 @@ def test_filter_none_is_the_plain_estimator(driving):
     assert nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, filter=None).stats["sampler"] == "uniform"
     f = nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, filter=None)
     assert f.success and f.stats["sampler"] == "prosac" and f.stats["filter_batches"] == 0
-    # a filter in use (the default) reports its precision and runs over the uniform sampler
-    d = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality)
+    # a filter in use reports its precision and runs over the uniform sampler
+    d = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, filter="driving")
     assert d.stats["filter_precision"] != "none" and d.stats["sampler"] == "uniform"
+    # the default's plain stage is this plain estimator
+    r2 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality)
+    if r2.stats["pipeline"] != "filtered":
+        assert signature(r2, ignore=("filter_model", "pipeline")) == signature(r)
+
+
+# ------------------------------------------------------------------------------------------------ two stages
+def test_default_pipeline_runs_the_filter_where_the_plain_run_is_hard():
+    from nefsac import _api
+    easy = synthetic.make_pair(kind="driving", n=600, inlier_ratio=0.8, noise_px=0.5, seed=6)
+    r = nefsac.estimate_essential(easy.x1, easy.x2, easy.K1, easy.K2, quality=easy.quality)
+    assert r.stats["pipeline"] == "plain" and r.num_inliers >= _api._HARD_INLIER_SHARE * easy.n
+    # a hard pair runs both; the returned result is the one of lower cost
+    hard = synthetic.make_structured_pair(kind="photo", n=1000, inlier_ratio=0.25, structured_fraction=0.3, seed=2)
+    args = (hard.x1, hard.x2, hard.K1, hard.K2)
+    d = nefsac.estimate_essential(*args, quality=hard.quality)
+    plain = nefsac.estimate_essential(*args, quality=hard.quality, filter=None)
+    filt = nefsac.estimate_essential(*args, quality=hard.quality, filter="photo")
+    assert d.stats["pipeline"] in ("filtered", "plain-kept")
+    best = filt if d.stats["pipeline"] == "filtered" else plain
+    assert best.cost == min(plain.cost, filt.cost) == d.cost
+    assert signature(d, ignore=("filter_model", "pipeline")) == signature(best)
+    # a batch applies the same rule pair by pair
+    b = nefsac.estimate_essential_batch([args + (hard.quality,), (easy.x1, easy.x2, easy.K1, easy.K2, easy.quality)])
+    assert [x.stats["pipeline"] for x in b] == [d.stats["pipeline"], "plain"]
+    assert signature(b[0]) == signature(d) and signature(b[1]) == signature(r)
 
 
 # ------------------------------------------------------------------------------------------------ sampler='auto'
@@ -101,11 +129,20 @@ def test_auto_sampler_is_uniform_under_a_filter_and_prosac_without():
         F = lambda **kw: nefsac.estimate_fundamental(p.x1, p.x2, quality=p.quality, image_size1=p.image_size1,
                                                      image_size2=p.image_size2, **extra, **kw)
         for run in (E, F):
-            for flt in ("driving", "auto"):
+            for flt in ("driving",):
                 auto, uniform = run(filter=flt, sampler="auto"), run(filter=flt, sampler="uniform")
                 prosac = run(filter=flt, sampler="prosac")
                 assert signature(auto) == signature(uniform) != signature(prosac)
                 assert auto.stats["sampler"] == "uniform"
+            # filter='auto' with sampler='auto' is the two-stage pipeline: the plain run (PROSAC), then on hard
+            # pairs the filtered uniform run, the lower cost kept
+            d = run()
+            assert d.stats["pipeline"] in ("plain", "plain-kept", "filtered")
+            assert d.stats["sampler"] == ("uniform" if d.stats["pipeline"] == "filtered" else "prosac")
+            # an explicit sampler leaves one run: filter='auto' is then the named model
+            one = run(filter="auto", sampler="uniform")
+            assert "pipeline" not in one.stats and one.stats["filter_model"] == "driving"
+            assert signature(one, ignore=("filter_model",)) == signature(run(filter="driving", sampler="uniform"))
             if extra:
                 assert auto.stats["filter_batches"] > 0
             auto, prosac = run(filter=None, sampler="auto"), run(filter=None, sampler="prosac")

@@ -232,10 +232,40 @@ def _domain_of_image(size: Tuple[int, int], x: np.ndarray) -> str:
     return "driving" if w >= 2.0 * h > 0 else "photo"
 
 
+# The default pipeline (filter='auto', sampler='auto'): the plain estimator first; where its best model holds under
+# this share of the correspondences, or the run did not converge, the filtered uniform run too, and the result of
+# lower cost. Easy pairs pay for one plain run; on hard ones the filter's ranking finds what PROSAC's order misses,
+# and where the quality order is the better guide (inlier ratios near 0.1 with an informative quality) the plain
+# result's lower cost keeps it (docs/accuracy.md).
+_HARD_INLIER_SHARE = 0.5
+
+
+def _is_hard(plain, n: int) -> bool:
+    return not (plain.success and plain.reason == "converged" and plain.num_inliers >= _HARD_INLIER_SHARE * n)
+
+
+def _pick(plain, filtered):
+    """(result, which) of the two runs of the default pipeline: the successful one, else the lower cost."""
+    if filtered is None:
+        return plain, "plain"
+    if not plain.success or (filtered.success and filtered.cost < plain.cost):
+        return filtered, "filtered"
+    return plain, "plain-kept"
+
+
+def _two_stage(how, flt) -> bool:
+    """Whether a call runs the default pipeline's two stages (filter='auto' with sampler='auto')."""
+    return flt is not None and how[1] and how[0].sampler == "auto"
+
+
 def _finish(r, how: Tuple[RansacOptions, bool], x2: np.ndarray, problem: str, domain: str,
-            image_size: Optional[Tuple[int, int]] = None):
-    """The Python side of a result: which shipped filter ``filter='auto'`` chose, and the significance test."""
+            image_size: Optional[Tuple[int, int]] = None, which: Optional[str] = None):
+    """The Python side of a result: which stage of the default pipeline it comes from (``stats['pipeline']``:
+    'plain', the easy exit; 'filtered' or 'plain-kept', which of the two runs was returned), which shipped filter
+    ``filter='auto'`` chose (``stats['filter_model']``), and the significance test."""
     opts, auto = how
+    if which is not None:
+        r.stats["pipeline"] = which
     if auto:
         r.stats["filter_model"] = domain
     if r.success:
@@ -381,9 +411,14 @@ def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, *_positional: Any, op
     k2 = _intrinsics("K2", K2)
     q = _quality(quality, a.shape[0])
     domain = _domain_of_K(k1)
-    native, flt, pri, opts = _resolve(options, overrides, "E", domain)
-    r = _finish(_essential_from_native(_core.estimate_essential(a, b, k1, k2, q, native, flt, pri)), opts, b, "E",
-                domain)
+    native, flt, pri, how = _resolve(options, overrides, "E", domain)
+    run = lambda f, p: _essential_from_native(_core.estimate_essential(a, b, k1, k2, q, native, f, p))  # noqa: E731
+    if _two_stage(how, flt):
+        plain = run(None, None)
+        r, which = _pick(plain, run(flt, pri) if _is_hard(plain, a.shape[0]) else None)
+        r = _finish(r, how, b, "E", domain, which=which)
+    else:
+        r = _finish(run(flt, pri), how, b, "E", domain)
     return _degenerate_hint(r, a, b, _threshold_of(options, overrides), k1) if not r.success else r
 
 
@@ -414,10 +449,15 @@ def estimate_fundamental(x1: Any, x2: Any, *_positional: Any, options: Optional[
     s1 = _image_size("image_size1", image_size1)
     s2 = _image_size("image_size2", image_size2)
     domain = _domain_of_image(s1, a)
-    native, flt, pri, opts = _resolve(options, overrides, "F", domain)
-    r = _fundamental_from_native(_core.estimate_fundamental(a, b, q, native, s1[0], s1[1], s2[0], s2[1], flt,
-                                                             pri), _owned(a, x1), _owned(b, x2))
-    r = _finish(r, opts, b, "F", domain, s2)
+    native, flt, pri, how = _resolve(options, overrides, "F", domain)
+    run = lambda f, p: _fundamental_from_native(  # noqa: E731
+        _core.estimate_fundamental(a, b, q, native, s1[0], s1[1], s2[0], s2[1], f, p), _owned(a, x1), _owned(b, x2))
+    if _two_stage(how, flt):
+        plain = run(None, None)
+        r, which = _pick(plain, run(flt, pri) if _is_hard(plain, a.shape[0]) else None)
+        r = _finish(r, how, b, "F", domain, s2, which=which)
+    else:
+        r = _finish(run(flt, pri), how, b, "F", domain, s2)
     return _degenerate_hint(r, a, b, _threshold_of(options, overrides)) if not r.success else r
 
 
@@ -459,12 +499,25 @@ def estimate_essential_batch(pairs: Iterable[Sequence[Any]], *_positional: Any, 
         native, flt, pri, how = _resolve(options, overrides, "E", domain)
         if not how[1] and len(idx) < len(prepared):  # not 'auto': one filter for all, one batch
             idx = list(range(len(prepared)))
-        out = _core.estimate_essential_batch([prepared[i] for i in idx], native, _threads(threads), flt, pri)
-        for i, d in zip(idx, out):
-            results[i] = _finish(_essential_from_native(d), how, prepared[i][1], "E", domain)
+        run = lambda ids, f, p: [_essential_from_native(d) for d in  # noqa: E731
+                                 _core.estimate_essential_batch([prepared[i] for i in ids], native, _threads(threads),
+                                                                f, p)]
+        for i, r, which in _batch_stages(idx, run, flt, pri, how, [prepared[i][0].shape[0] for i in idx]):
+            results[i] = _finish(r, how, prepared[i][1], "E", domain, which=which)
         if len(idx) == len(prepared):
             break
     return results
+
+
+def _batch_stages(idx: List[int], run, flt, pri, how, sizes: List[int]):
+    """(index, result, pipeline stage or None) of a batch's pairs: one native batch, or under the default pipeline
+    the plain batch and then one filtered batch of the pairs that turned out hard."""
+    if not _two_stage(how, flt):
+        return [(i, r, None) for i, r in zip(idx, run(idx, flt, pri))]
+    plain = run(idx, None, None)
+    hard = [k for k, r in enumerate(plain) if _is_hard(r, sizes[k])]
+    filtered = dict(zip(hard, run([idx[k] for k in hard], flt, pri))) if hard else {}
+    return [(i, *_pick(r, filtered.get(k))) for k, (i, r) in enumerate(zip(idx, plain))]
 
 
 def _groups(domains: List[str]) -> List[str]:
@@ -502,10 +555,12 @@ def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], *_positional: Any
         native, flt, pri, how = _resolve(options, overrides, "F", domain)
         if not how[1] and len(idx) < len(prepared):  # not 'auto': one filter for all, one batch
             idx = list(range(len(prepared)))
-        out = _core.estimate_fundamental_batch([prepared[i] for i in idx], native, _threads(threads), flt, pri)
-        for i, d in zip(idx, out):
+        run = lambda ids, f, p: [_fundamental_from_native(d, *points[i]) for i, d in  # noqa: E731
+                                 zip(ids, _core.estimate_fundamental_batch([prepared[i] for i in ids], native,
+                                                                           _threads(threads), f, p))]
+        for i, r, which in _batch_stages(idx, run, flt, pri, how, [prepared[i][0].shape[0] for i in idx]):
             p = prepared[i]
-            results[i] = _finish(_fundamental_from_native(d, *points[i]), how, p[1], "F", domain, (p[5], p[6]))
+            results[i] = _finish(r, how, p[1], "F", domain, (p[5], p[6]), which=which)
         if len(idx) == len(prepared):
             break
     return results

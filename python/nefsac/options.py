@@ -92,12 +92,15 @@ class RansacOptions:
         sprt_time_model: cost of a hypothesis in point verifications (SPRT's t_M). Default 200.
         filter: NeFSAC sample filter: 'auto' (the default: the shipped model of the camera's domain, 'driving'
             for a wide image, width at least twice the height, as vehicle cameras have, else 'photo';
-            ``stats['filter_model']`` says which), None (the plain estimator, PROSAC by default), a shipped model
-            name ('driving', 'photo': the distilled ``<problem>_<domain>_fast`` model where one ships, else
+            ``stats['filter_model']`` says which; with ``sampler='auto'`` it runs as the two-stage default pipeline:
+            the plain estimator first, and where its model holds under half the correspondences or it did not
+            converge, the filtered uniform run too, the result of lower cost returned, ``stats['pipeline']`` saying
+            which: 'plain', 'plain-kept' or 'filtered'), None (the plain estimator, PROSAC by default), a shipped
+            model name ('driving', 'photo': the distilled ``<problem>_<domain>_fast`` model where one ships, else
             ``<problem>_<domain>``; or a full name such as 'E_driving'), a path, or a :class:`nefsac.SampleFilter`.
             A string is a path when it contains a '/' or ends with .npz / .pt / .pth; any other string is a
             shipped name, looked up inside the package only (docs/hardening.md). In the default adaptive mode the
-            filter runs only where it pays: easy pairs converge before it switches on. Default 'auto'.
+            filter runs only where it pays. Default 'auto'.
         significance: a-contrario test of the returned model (:mod:`nefsac.significance`): the log10 of its
             number of false alarms, the expected count of models that random matches would support as well, must
             be below this bound, else ``success=False, reason='not_significant'`` (the model and mask are kept).
