@@ -17,6 +17,10 @@ writes what comes back:
 
 ``address``: ``ray.init``'s (None: a local cluster of ``workers`` CPUs; 'auto': the cluster this machine is part
 of; 'ray://HEAD:10001': a remote cluster through Ray Client). nefsac must be installed on every node.
+
+The same engine serves ``nefsac eval`` (:func:`evaluate`): :func:`map_chunks` runs a worker class's ``run`` over
+chunks of items, on threads of this process or on Ray actors (which keep the parsed methods and their filters
+loaded), and returns the results in the items' order whatever the engine, the worker count or the chunking.
 """
 from __future__ import annotations
 
@@ -25,14 +29,17 @@ import os
 import shutil
 import time
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Optional, Sequence
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from .colmap import (ColmapDatabase, PairGeometry, PairTask, Progress, Summary, VerifyOptions, _chunks,
                      verify_tasks)
 
-__all__ = ["verify_database_ray", "write_shard", "read_shard", "worker_pids"]
+__all__ = ["verify_database_ray", "write_shard", "read_shard", "worker_pids", "map_chunks", "evaluate",
+           "EvalWorker", "ENGINES"]
+
+ENGINES = ("threads", "ray")
 
 _ACTORS: List[Any] = []  # the actors of the run in progress (worker_pids)
 _REASON_CHARS = 200
@@ -242,3 +249,171 @@ def verify_database_ray(path: Any, pairs_file: Any = None, options: Optional[Ver
     shutil.rmtree(shards, ignore_errors=True)
     summary.seconds = time.perf_counter() - t0
     return summary
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The generic engine: chunks of items through a worker class, on threads or on Ray actors
+
+
+def _init_ray(ray, address: Optional[str], num_cpus: Optional[int]) -> bool:
+    """Starts Ray unless it runs already; True when this call started it (and shuts it down)."""
+    if ray.is_initialized():
+        return False
+    kw: Dict[str, Any] = dict(include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
+    if address is None:
+        kw["num_cpus"] = num_cpus or None
+    ray.init(address=address, **kw)
+    return True
+
+
+def map_chunks(worker_cls: type, init_args: Sequence[Any], items: Sequence[Any], engine: str = "threads",
+               workers: int = 0, address: Optional[str] = None, chunk_size: int = 100, in_flight: int = 2,
+               on_chunk: Optional[Callable[[int], None]] = None, local_worker: Any = None) -> List[Any]:
+    """``worker_cls(*init_args).run(chunk)`` (a list with one result per item of the chunk) over ``items`` in
+    chunks of ``chunk_size``; the results of every item, in the items' order.
+
+    ``engine`` 'threads': one worker (``local_worker`` if given) shared by ``workers`` threads of this process
+    (0: all cores; the work must release the GIL to gain); 'ray': ``workers`` actors (0: the cluster's CPUs), each
+    built once and kept for the run (a killed actor is restarted and its chunk retried), at most ``in_flight``
+    chunks queued per actor; ``address`` as ``ray.init``'s. ``on_chunk``: called with a chunk's item count as it
+    finishes (progress)."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be 'threads' or 'ray', got {engine!r}")
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 0:
+        raise ValueError(f"workers must be a non-negative integer (0: all cores), got {workers!r}")
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    if address is not None and engine != "ray":
+        raise ValueError("address is the ray engine's (engine='ray')")
+    items = list(items)
+    chunks = [items[i:i + chunk_size] for i in range(0, len(items), chunk_size)]
+    out: List[Optional[List[Any]]] = [None] * len(chunks)
+
+    def done(k: int, res: List[Any]) -> None:
+        if len(res) != len(chunks[k]):
+            raise RuntimeError(f"worker returned {len(res)} results for a chunk of {len(chunks[k])}")
+        out[k] = res
+        if on_chunk is not None:
+            on_chunk(len(res))
+
+    if engine == "threads":
+        from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415
+        w = local_worker if local_worker is not None else worker_cls(*init_args)
+        n = workers or (os.cpu_count() or 1)
+        if n <= 1 or len(chunks) <= 1:
+            for k, c in enumerate(chunks):
+                done(k, w.run(c))
+        else:
+            with ThreadPoolExecutor(n) as pool:
+                futs = [pool.submit(w.run, c) for c in chunks]
+                for k, f in enumerate(futs):
+                    done(k, f.result())
+        return [r for res in out for r in res]  # type: ignore[union-attr]
+    ray = _ray()
+    started_here = _init_ray(ray, address, workers)
+    actors: List[Any] = []
+    try:
+        n_act = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        n_act = max(1, min(n_act, len(chunks)))
+        actor_cls = ray.remote(num_cpus=1, max_restarts=-1, max_task_retries=-1)(worker_cls)
+        args_refs = [ray.put(a) for a in init_args]
+        actors = [actor_cls.remote(*args_refs) for _ in range(n_act)]
+        _ACTORS[:] = actors
+        queue = list(range(len(chunks)))
+        load = {i: 0 for i in range(n_act)}
+        pending: Dict[Any, Tuple[int, int]] = {}
+
+        def submit() -> None:
+            while queue:
+                a = min(load, key=load.get)
+                if load[a] >= in_flight:
+                    return
+                k = queue.pop(0)
+                pending[actors[a].run.remote(chunks[k])] = (k, a)
+                load[a] += 1
+
+        submit()
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            k, a = pending.pop(ready[0])
+            load[a] -= 1
+            res = ray.get(ready[0])
+            submit()
+            done(k, res)
+    finally:
+        _ACTORS.clear()
+        for a in actors:
+            try:
+                ray.kill(a)
+            except Exception:  # noqa: BLE001 - an actor already gone
+                pass
+        if started_here:
+            ray.shutdown()
+    return [r for res in out for r in res]  # type: ignore[union-attr]
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# nefsac eval on the engine
+
+
+class EvalWorker:
+    """The per-pair work of ``nefsac eval``: every method on each pair of a chunk (a pure function of the pair,
+    the method specs and the threshold: each nefsac method runs with its own ``seed`` option on every pair, as the
+    in-process loop does, so the engines agree). Built once per actor: the methods are parsed and their filters
+    loaded there, and the first pair is run once untimed (``warmup``)."""
+
+    def __init__(self, specs: Sequence[str], problem: str, threshold: float, timing: str = "cpu",
+                 keep: Sequence[str] = (), warmup: bool = True, methods: Any = None):
+        from .eval.methods import KEEP_FIELDS, parse_methods  # noqa: PLC0415
+        bad = [k for k in keep if k not in KEEP_FIELDS]
+        if bad:
+            raise ValueError(f"keep: unknown field {bad[0]!r}; valid: {', '.join(KEEP_FIELDS)}")
+        if timing not in ("cpu", "wall"):
+            raise ValueError(f"timing must be 'cpu' or 'wall', got {timing!r}")
+        self.methods = methods if methods is not None else parse_methods(list(specs), problem)
+        self.problem, self.threshold, self.timing, self.keep = problem, float(threshold), timing, tuple(keep)
+        self._warm = not warmup
+        try:
+            import cv2  # noqa: PLC0415
+            cv2.setNumThreads(1)
+        except ImportError:
+            pass
+
+    def run(self, records: Sequence[Any]) -> List[Dict[str, Dict[str, Any]]]:
+        """One ``{label: record}`` per pair (the records of :func:`nefsac.eval.methods.run_method`)."""
+        if not self._warm and records:
+            for m in self.methods:
+                m.run(records[0], self.problem, self.threshold)
+            self._warm = True
+        out = []
+        for rec in records:
+            row = {}
+            for m in self.methods:
+                r = m.run(rec, self.problem, self.threshold, clock=time.thread_time, keep=self.keep)
+                r["seconds"] = r["cpu_seconds"] if self.timing == "cpu" else r["wall_seconds"]
+                row[m.label] = r
+            out.append(row)
+        return out
+
+    def pid(self) -> int:
+        return os.getpid()
+
+
+def evaluate(records: Sequence[Any], specs: Sequence[str], problem: str = "E", threshold: float = 1.0,
+             engine: str = "threads", workers: int = 0, address: Optional[str] = None, chunk_size: int = 16,
+             timing: str = "cpu", keep: Sequence[str] = (), warmup: bool = True, methods: Any = None,
+             on_chunk: Optional[Callable[[int], None]] = None) -> Dict[str, List[Dict[str, Any]]]:
+    """``nefsac eval``'s per-pair evaluation on the engine: ``{label: [record per pair]}`` in the pairs' order.
+
+    ``specs``: method specs (``nefsac:key=value``, peer names); ``methods``: the parsed ones, reused by the threads
+    engine (the Ray actors parse ``specs`` themselves). ``keep``: the memory-heavy per-pair fields to return,
+    among 'mask' (``inlier_mask``) and 'stats' (``stats``); by default neither is made, shipped or kept.
+    ``cpu_seconds`` is the CPU time of the worker's thread."""
+    w = None
+    if engine == "threads":
+        w = EvalWorker(specs, problem, threshold, timing, keep, warmup, methods=methods)
+    rows = map_chunks(EvalWorker, (list(specs), problem, float(threshold), timing, tuple(keep), warmup), records,
+                      engine=engine, workers=workers, address=address, chunk_size=chunk_size, on_chunk=on_chunk,
+                      local_worker=w)
+    labels = list(rows[0]) if rows else []
+    return {label: [row[label] for row in rows] for label in labels}

@@ -45,6 +45,16 @@ def register(sub) -> argparse.ArgumentParser:
     e.add_argument("--no-warmup", action="store_true", help="do not run each method once before timing")
     e.add_argument("--timing", choices=("cpu", "wall"), default="cpu", help="run time reported: CPU time of the "
                    "process (robust to other load; every method runs single-threaded) or wall time")
+    e.add_argument("--engine", choices=("threads", "ray"), default=None, help="run the per-pair evaluation on "
+                   "nefsac.distributed's engine: 'threads' (WORKERS threads of this process) or 'ray' (WORKERS Ray "
+                   "actors, each keeping the methods and their filters loaded; pip install 'nefsac[distributed]'); "
+                   "the per-pair results are those of the default in-process loop, cpu timing is per thread "
+                   "(default: the single-threaded in-process loop)")
+    e.add_argument("--address", default=None, help="--engine ray: the cluster (ray.init's address: 'auto', "
+                   "'ray://HEAD:10001'; default: a local cluster of WORKERS CPUs)")
+    e.add_argument("--workers", type=_non_negative_int, default=0, help="--engine: threads or Ray actors (0: all "
+                   "cores, or the cluster's CPUs)")
+    e.add_argument("--chunk-size", type=_positive_int, default=16, help="--engine: pairs per task")
     e.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_eval)
@@ -81,8 +91,28 @@ def _replot(args) -> int:
 
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return v
+
+
 def cmd_eval(args) -> int:
     from ..eval.sets import load_pair_set, load_pair_set_meta  # noqa: PLC0415
+
+    engine = getattr(args, "engine", None)
+    if engine is None:
+        for flag, val, default in (("--address", getattr(args, "address", None), None),
+                                   ("--workers", getattr(args, "workers", 0), 0),
+                                   ("--chunk-size", getattr(args, "chunk_size", 16), 16)):
+            if val != default:
+                raise CLIError(f"{flag} needs --engine threads|ray")
+    elif args.address is not None and engine != "ray":
+        raise CLIError("--address needs --engine ray")
 
     if args.replot:
         if args.sets:
@@ -99,8 +129,9 @@ def cmd_eval(args) -> int:
         if not _exists(p):
             raise CLIError(f"correspondence set not found: {s}")
         set_paths.append(p)
+    specs = list(args.methods or default_methods(problem))
     try:
-        methods = parse_methods(args.methods or default_methods(problem), problem)
+        methods = parse_methods(specs, problem)
     except MethodError as e:
         raise CLIError(str(e), code=e.code) from None
     out = Path(args.out)
@@ -128,6 +159,8 @@ def cmd_eval(args) -> int:
     except OSError as e:
         raise CLIError(f"--out: cannot create {out}: {e}") from None
 
+    if engine is not None:
+        return _eval_on_engine(args, problem, specs, methods, records, set_info)
     if not args.no_warmup:    # first calls pay imports and allocations; not timed
         for m in methods:
             m.run(records[0], problem, args.threshold)
@@ -147,6 +180,24 @@ def cmd_eval(args) -> int:
     wall = time.perf_counter() - t0
     return _write_eval(args, problem, methods, records, results, set_info, wall)
 
+
+def _eval_on_engine(args, problem, specs, methods, records, set_info) -> int:
+    """The per-pair evaluation through nefsac.distributed's engine (--engine threads|ray)."""
+    from .. import distributed  # noqa: PLC0415
+    t0 = time.perf_counter()
+    bar = _progress(total=len(records), desc=f"eval {problem} ({len(methods)} methods, {args.engine})",
+                    enabled=not args.no_progress)
+    try:
+        results = distributed.evaluate(records, specs, problem, args.threshold, engine=args.engine,
+                                       workers=args.workers, address=args.address, chunk_size=args.chunk_size,
+                                       timing=args.timing, warmup=not args.no_warmup, methods=methods,
+                                       on_chunk=bar.update)
+    except ImportError as e:
+        raise CLIError(str(e)) from None
+    finally:
+        bar.close()
+    wall = time.perf_counter() - t0
+    return _write_eval(args, problem, methods, records, results, set_info, wall)
 
 
 def _ranges(vals: Sequence[int]) -> str:
@@ -194,6 +245,10 @@ def _write_eval(args, problem, methods, records, results, set_info, wall, env=No
              "reports RANSAC iterations instead, shown in that column; '-' when the peer reports neither). "
              "Versions: " + ", ".join(f"{k} {v}" for k, v in env.items() if k in
                                       ("nefsac", "opencv", "poselib", "pycolmap", "pymagsac")) + "."]
+    if getattr(args, "engine", None):
+        notes += ["", f"Engine: {args.engine} ({args.workers or 'all'} workers, {args.chunk_size} pairs per task"
+                  + (f", cluster {args.address}" if args.address else "") + "); ms: CPU time of the worker's thread"
+                  if args.timing == "cpu" else ")"]
     unused = {}
     for label, recs in results.items():
         flags = [r.get("filter_used") for r in recs if r.get("filter_used") is not None]

@@ -49,8 +49,9 @@ class Method:
     options: Any = None           # RansacOptions for nefsac
     fn: Optional[Callable] = None  # the peer function
 
-    def run(self, rec, problem: str, threshold: float) -> Dict[str, Any]:
-        return run_method(self, rec, problem, threshold)
+    def run(self, rec, problem: str, threshold: float, clock: Optional[Callable[[], float]] = None,
+            keep: Sequence[str] = ()) -> Dict[str, Any]:
+        return run_method(self, rec, problem, threshold, clock=clock, keep=keep)
 
 
 
@@ -247,9 +248,23 @@ def filter_usage(options, stats: Dict[str, Any]) -> Optional[Dict[str, Any]]:
     return out
 
 
-def run_method(m: Method, rec, problem: str, threshold: float) -> Dict[str, Any]:
-    """Run one method on one pair -> per-pair record (errors in degrees, inf on failure)."""
+KEEP_FIELDS = ("mask", "stats")
+
+
+def run_method(m: Method, rec, problem: str, threshold: float, clock: Optional[Callable[[], float]] = None,
+               keep: Sequence[str] = ()) -> Dict[str, Any]:
+    """Run one method on one pair -> per-pair record (errors in degrees, inf on failure).
+
+    ``clock``: the CPU clock of ``cpu_seconds`` (default ``time.process_time``; the engines running several
+    pairs at once in one process pass ``time.thread_time``). ``keep``: the memory-heavy fields to add to the
+    record, among :data:`KEEP_FIELDS`: 'mask' (``inlier_mask``, the (n,) bool inlier mask, None on failure),
+    'stats' (``stats``, the estimator's stats dict; nefsac methods only, None for peers)."""
     from .metrics import rotation_error_deg, translation_error_deg  # noqa: PLC0415
+    bad = [k for k in keep if k not in KEEP_FIELDS]
+    if bad:
+        raise ValueError(f"keep: unknown field {bad[0]!r}; valid: {', '.join(KEEP_FIELDS)}")
+    cpu_clock = clock or time.process_time
+    mask = stats = None
     R = t = None
     models = iterations = None
     inliers = 0
@@ -258,7 +273,7 @@ def run_method(m: Method, rec, problem: str, threshold: float) -> Dict[str, Any]
     if m.kind == "nefsac":
         import nefsac  # noqa: PLC0415
         opts = m.options if "threshold" in m.params else m.options.replace(threshold=threshold)
-        c0, t0 = time.process_time(), time.perf_counter()
+        c0, t0 = cpu_clock(), time.perf_counter()
         try:
             if problem == "E":
                 r = nefsac.estimate_essential(rec.x1, rec.x2, rec.K1, rec.K2, options=opts, quality=rec.quality)
@@ -269,7 +284,7 @@ def run_method(m: Method, rec, problem: str, threshold: float) -> Dict[str, Any]
                                                 image_size1=rec.image_size1, image_size2=rec.image_size2)
                 if r.success:  # nefsac's own pose from F (native cheirality, no OpenCV)
                     R, t, *_ = r.relative_pose(rec.K1, rec.K2)
-            seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+            seconds, cpu = time.perf_counter() - t0, cpu_clock() - c0
             models = int(r.stats.get("models_evaluated", 0))
             iterations = int(r.stats.get("iterations", 0))
             inliers = int(r.num_inliers)
@@ -277,33 +292,44 @@ def run_method(m: Method, rec, problem: str, threshold: float) -> Dict[str, Any]
             filter_used = None if usage is None else usage["used"]
             if not r.success:
                 error = r.reason
+            elif "mask" in keep:
+                mask = np.asarray(r.inliers, bool).copy()
+            if "stats" in keep:
+                stats = dict(r.stats)
         except ValueError as e:
-            seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+            seconds, cpu = time.perf_counter() - t0, cpu_clock() - c0
             error = str(e)
     else:
         kw = dict(m.params)
         kw.setdefault("threshold", threshold)
-        c0, t0 = time.process_time(), time.perf_counter()
+        c0, t0 = cpu_clock(), time.perf_counter()
         try:
             res = m.fn(rec.x1, rec.x2, rec.K1, rec.K2, image_size1=rec.image_size1, image_size2=rec.image_size2,
                        **kw)
-            seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+            seconds, cpu = time.perf_counter() - t0, cpu_clock() - c0
             R, t = res.R, res.t
             models, iterations = res.models, res.iterations
             inliers = int(np.count_nonzero(res.inliers))
             error = res.error
             if not res.ok:
                 R = t = None
+            elif "mask" in keep and res.inliers is not None:
+                mask = np.asarray(res.inliers, bool).reshape(-1).copy()
         except Exception as e:  # noqa: BLE001 - a peer crashing on one pair is a failure of that pair
-            seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+            seconds, cpu = time.perf_counter() - t0, cpu_clock() - c0
             error = f"{type(e).__name__}: {e}"
     if R is None or t is None:
         R_err = t_err = float("inf")
     else:
         R_err, t_err = rotation_error_deg(R, rec.R), translation_error_deg(t, rec.t)
-    return dict(name=rec.name, gap=int(rec.gap), n=int(rec.n), R_err=R_err, t_err=t_err, seconds=float(seconds),
-                wall_seconds=float(seconds), cpu_seconds=float(cpu), models=models, iterations=iterations,
-                inliers=inliers, error=error, filter_used=filter_used)
+    out = dict(name=rec.name, gap=int(rec.gap), n=int(rec.n), R_err=R_err, t_err=t_err, seconds=float(seconds),
+               wall_seconds=float(seconds), cpu_seconds=float(cpu), models=models, iterations=iterations,
+               inliers=inliers, error=error, filter_used=filter_used)
+    if "mask" in keep:
+        out["inlier_mask"] = mask
+    if "stats" in keep:
+        out["stats"] = stats
+    return out
 
 
 
