@@ -121,6 +121,38 @@ def test_results_do_not_depend_on_threads_or_chunking(base_db, tmp_path):
     assert other.keys() == rows[0].keys() and other != rows[0]  # the seed changes the estimates
 
 
+def test_reports_keep_only_the_fields_asked_for(base_db, tmp_path):
+    path, _ = base_db
+    opts = colmap.VerifyOptions(**FAST)
+    db = _copy(path, tmp_path, "plain.db")
+    s = colmap.verify_database(db, options=opts, threads=2, progress=False)
+    assert s.reports is None  # the default keeps the counts alone
+    rows = colmap.read_geometries(db)
+    runs = {}
+    for keep in (colmap.KEEP_FIELDS, (), ("stats",)):
+        d = _copy(path, tmp_path, f"keep{len(keep)}.db")
+        s = colmap.verify_database(d, options=opts, threads=2, progress=False, return_reports=True, keep=keep)
+        assert colmap.read_geometries(d) == rows  # the writer gets every field whatever keep says
+        assert len(s.reports) == s.pairs == len(rows)
+        runs[len(keep)] = {g.pair_id: g for g in s.reports}
+    full, bare, stats = runs[4], runs[0], runs[1]
+    for pid, g in full.items():
+        b = bare[pid]
+        assert g.inlier_matches.shape[0] == g.num_inliers == b.num_inliers > 0
+        assert g.stats["E_inliers"] > 0 and g.qvec is not None and g.E is not None
+        assert b.inlier_matches is None and b.E is b.F is b.H is b.qvec is b.tvec is b.stats is None
+        assert (b.config, b.reason, b.num_matches) == (g.config, g.reason, g.num_matches)
+        assert stats[pid].stats == g.stats and stats[pid].inlier_matches is None
+        assert rows[pid][2] == g.inlier_matches.tobytes()
+    with pytest.raises(ValueError, match="keep"):
+        colmap.verify_database(db, options=opts, progress=False, keep=("masks",))
+    with colmap.ColmapDatabase(path) as d:
+        tasks = d.tasks([(p, None) for p in next(d.iter_pair_ids(3))])
+    lean = colmap.verify_tasks(tasks, opts, keep=())
+    assert all(g.inlier_matches is None and g.num_inliers > 0 for g in lean)
+    assert [g.num_inliers for g in lean] == [g.num_inliers for g in colmap.verify_tasks(tasks, opts)]
+
+
 def test_pair_seed_and_ids():
     assert colmap.pair_seed(0, 5) != colmap.pair_seed(0, 6) != colmap.pair_seed(1, 5)
     assert 0 <= colmap.pair_seed(2**64 - 1, 2**40) < 2**63

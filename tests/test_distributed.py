@@ -4,6 +4,7 @@ import shutil
 import signal
 import time
 
+import numpy as np
 import pytest
 
 pytest.importorskip("pycolmap")
@@ -41,6 +42,29 @@ def test_ray_writes_the_rows_of_the_threads_engine(cluster, dbs, tmp_path):
     assert s.pairs == 21 and s.verified == 21
     assert colmap.read_geometries(db) == want
     assert not (tmp_path / "ray.db.nefsac-shards").exists()  # removed once the run completed
+
+
+def test_ray_reports_match_the_threads_engine(cluster, dbs, tmp_path):
+    base, want = dbs
+    reports = {}
+    for engine in ("threads", "ray"):
+        for keep in ((), ("stats", "inlier_matches")):
+            db = tmp_path / f"{engine}{len(keep)}.db"
+            shutil.copy(base, db)
+            s = colmap.verify_database(db, options=OPTS, threads=2, engine=engine, progress=False,
+                                       return_reports=True, keep=keep)
+            assert colmap.read_geometries(db) == want
+            reports[engine, len(keep)] = {g.pair_id: g for g in s.reports}
+    for n in (0, 2):
+        thr, ray_ = reports["threads", n], reports["ray", n]
+        assert thr.keys() == ray_.keys() and len(thr) == 21
+        for pid, g in thr.items():
+            r = ray_[pid]
+            assert (g.config, g.reason, g.num_inliers, g.stats) == (r.config, r.reason, r.num_inliers, r.stats)
+            assert (g.inlier_matches is None) == (n == 0) and r.E is None
+            if n:
+                assert np.array_equal(g.inlier_matches, r.inlier_matches) and g.stats is not None
+    assert all(g.stats is None for g in reports["ray", 0].values())
 
 
 def test_ray_recovers_from_a_killed_worker(cluster, dbs, tmp_path):
@@ -104,6 +128,8 @@ def test_shard_round_trip_and_bad_shard(tmp_path, dbs):
     distributed.write_shard(tmp_path / "s.npz", geoms)
     back = distributed.read_shard(tmp_path / "s.npz")
     assert len(back) == 4 and all(a.same_as(b) for a, b in zip(geoms, back))
+    assert [g.stats for g in back] == [g.stats for g in geoms] and back[0].stats["E_inliers"] >= 0
+    assert back[3].stats is None and [g.num_inliers for g in back] == [g.num_inliers for g in geoms]
     (tmp_path / "bad.npz").write_bytes(b"junk")
     with pytest.raises(ValueError, match="not a nefsac shard"):
         distributed.read_shard(tmp_path / "bad.npz")

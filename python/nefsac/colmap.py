@@ -34,7 +34,12 @@ import numpy as np
 
 __all__ = ["VerifyOptions", "PairTask", "PairGeometry", "DatabaseError", "ColmapDatabase", "verify_pair",
            "verify_tasks", "verify_database", "pair_id_from_images", "images_from_pair_id", "pair_seed",
-           "undistort_points", "CONFIGURATIONS"]
+           "undistort_points", "CONFIGURATIONS", "KEEP_FIELDS", "strip_geometry"]
+
+# The per-pair report fields a caller may keep (:func:`verify_database`'s ``keep``): the inlier matches, the
+# models (F, E, H), the pose (qvec, tvec), the stats (E/F/H inlier counts). The pair id, configuration, reason
+# and the match and inlier counts are always kept.
+KEEP_FIELDS = ("inlier_matches", "models", "pose", "stats")
 
 # COLMAP's TwoViewGeometry::ConfigurationType codes.
 CONFIGURATIONS = {"UNDEFINED": 0, "DEGENERATE": 1, "CALIBRATED": 2, "UNCALIBRATED": 3, "PLANAR": 4, "PANORAMIC": 5,
@@ -197,7 +202,9 @@ class PairGeometry:
 
     ``config``: COLMAP's configuration code (:data:`CONFIGURATIONS`), ``inlier_matches`` (k, 2) uint32,
     F/E/H (3, 3) or None, ``qvec`` (w, x, y, z) and ``tvec`` of cam2_from_cam1 or None, ``reason``: why a
-    DEGENERATE pair is one ('verified' otherwise), ``num_matches``: the raw matches."""
+    DEGENERATE pair is one ('verified' otherwise), ``num_matches``: the raw matches, ``num_inliers``: the inlier
+    matches (kept when :func:`strip_geometry` drops them), ``stats``: ``E_inliers``, ``F_inliers``, ``H_inliers``
+    of the estimators run (None where none ran)."""
 
     pair_id: int
     config: int
@@ -209,6 +216,12 @@ class PairGeometry:
     tvec: Optional[np.ndarray] = None
     reason: str = "verified"
     num_matches: int = 0
+    stats: Optional[Dict[str, int]] = None
+    num_inliers: int = -1
+
+    def __post_init__(self) -> None:
+        if self.num_inliers < 0 and self.inlier_matches is not None:
+            self.num_inliers = int(self.inlier_matches.shape[0])
 
     @property
     def config_name(self) -> str:
@@ -223,10 +236,38 @@ class PairGeometry:
                                                                            "tvec")))
 
 
-def _degenerate(task_or_id: Any, reason: str, num_matches: int = 0) -> PairGeometry:
+def _degenerate(task_or_id: Any, reason: str, num_matches: int = 0,
+                stats: Optional[Dict[str, int]] = None) -> PairGeometry:
     pid = task_or_id.pair_id if isinstance(task_or_id, PairTask) else int(task_or_id)
     return PairGeometry(pid, CONFIGURATIONS["DEGENERATE"], np.zeros((0, 2), np.uint32), reason=reason,
-                        num_matches=num_matches)
+                        num_matches=num_matches, stats=stats)
+
+
+def _check_keep(keep: Any) -> Tuple[str, ...]:
+    if isinstance(keep, str):
+        keep = (keep,)
+    try:
+        keep = tuple(keep)
+    except TypeError:
+        raise ValueError(f"keep must be a sequence of {', '.join(KEEP_FIELDS)}, got {keep!r}") from None
+    bad = [k for k in keep if k not in KEEP_FIELDS]
+    if bad:
+        raise ValueError(f"keep: unknown field {bad[0]!r}; valid: {', '.join(KEEP_FIELDS)}")
+    return keep
+
+
+def strip_geometry(g: PairGeometry, keep: Sequence[str] = KEEP_FIELDS) -> PairGeometry:
+    """``g`` without the fields not in ``keep`` (:data:`KEEP_FIELDS`; the dropped ones are None): the
+    per-pair report a caller keeps in memory. ``g`` itself when everything is kept."""
+    keep = _check_keep(keep)
+    if len(set(keep)) == len(KEEP_FIELDS):
+        return g
+    models, pose = "models" in keep, "pose" in keep
+    return PairGeometry(g.pair_id, g.config, g.inlier_matches if "inlier_matches" in keep else None,
+                        F=g.F if models else None, E=g.E if models else None, H=g.H if models else None,
+                        qvec=g.qvec if pose else None, tvec=g.tvec if pose else None, reason=g.reason,
+                        num_matches=g.num_matches, stats=g.stats if "stats" in keep else None,
+                        num_inliers=g.num_inliers)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -400,10 +441,11 @@ def verify_pair(task: PairTask, options: Optional[VerifyOptions] = None) -> Pair
         mask, n_best, config = np.ones(m, bool), 0, cfg["DEGENERATE"]
     H, h_mask = _fit_homography(x1, x2, mask, thr, o.max_H_inlier_ratio if n_best else 0.25, seed)
     nH = int(h_mask.sum()) if h_mask is not None else 0
+    stats = {"E_inliers": nE, "F_inliers": nF, "H_inliers": nH}
     if config == cfg["DEGENERATE"]:
         if nH < min_in:
             reasons = [r["reason"] for r in (e, f) if r is not None and not r["success"]]
-            return _degenerate(task, reasons[0] if reasons else "too_few_inliers", m)
+            return _degenerate(task, reasons[0] if reasons else "too_few_inliers", m, stats)
         n_best = 0
     R = t = None
     if config == cfg["CALIBRATED"] and o.compute_pose:
@@ -429,7 +471,8 @@ def verify_pair(task: PairTask, options: Optional[VerifyOptions] = None) -> Pair
     if o.detect_watermark and _is_watermark(task, mask, o):
         config = cfg["WATERMARK"]
         R = t = None
-    g = PairGeometry(task.pair_id, config, np.ascontiguousarray(task.matches[mask], np.uint32), num_matches=m)
+    g = PairGeometry(task.pair_id, config, np.ascontiguousarray(task.matches[mask], np.uint32), num_matches=m,
+                     stats=stats)
     if f is not None and f["success"]:
         g.F = np.asarray(f["model"], np.float64)
     if e is not None and e["success"]:
@@ -441,16 +484,21 @@ def verify_pair(task: PairTask, options: Optional[VerifyOptions] = None) -> Pair
 
 
 def verify_tasks(tasks: Sequence[PairTask], options: Optional[VerifyOptions] = None, threads: int = 1,
-                 pool: Optional[ThreadPoolExecutor] = None) -> List[PairGeometry]:
-    """:func:`verify_pair` over many tasks on ``threads`` threads (the native estimators release the GIL)."""
+                 pool: Optional[ThreadPoolExecutor] = None, keep: Sequence[str] = KEEP_FIELDS) -> List[PairGeometry]:
+    """:func:`verify_pair` over many tasks on ``threads`` threads (the native estimators release the GIL);
+    ``keep``: the fields of each result to keep (:func:`strip_geometry`; the default keeps all)."""
     o = options or VerifyOptions()
+    keep = _check_keep(keep)
     _estimators(o)  # load the filters before the threads start
+
+    def one(t):
+        return strip_geometry(verify_pair(t, o), keep)
     if pool is not None:
-        return list(pool.map(lambda t: verify_pair(t, o), tasks))
+        return list(pool.map(one, tasks))
     if threads <= 1 or len(tasks) <= 1:
-        return [verify_pair(t, o) for t in tasks]
+        return [one(t) for t in tasks]
     with ThreadPoolExecutor(threads) as p:
-        return list(p.map(lambda t: verify_pair(t, o), tasks))
+        return list(p.map(one, tasks))
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -777,8 +825,12 @@ class Summary:
     seconds: float = 0.0
     configs: Dict[str, int] = field(default_factory=dict)
     reasons: Dict[str, int] = field(default_factory=dict)
+    reports: Optional[List[PairGeometry]] = None  # per-pair reports (verify_database's return_reports)
+    keep: Tuple[str, ...] = ()
 
     def add(self, g: PairGeometry) -> None:
+        if self.reports is not None:
+            self.reports.append(strip_geometry(g, self.keep))
         self.pairs += 1
         name = g.config_name
         self.configs[name] = self.configs.get(name, 0) + 1
@@ -843,7 +895,8 @@ def _chunks(db: ColmapDatabase, pairs: Optional[Sequence[Tuple[int, Optional[flo
 def verify_database(path: Any, pairs_file: Any = None, options: Optional[VerifyOptions] = None, threads: int = 0,
                     engine: str = "threads", address: Optional[str] = None, overwrite: bool = False,
                     progress: Any = None, shard_dir: Any = None, tasks_per_chunk: Optional[int] = None,
-                    on_chunk: Optional[Callable[[int], None]] = None) -> Summary:
+                    on_chunk: Optional[Callable[[int], None]] = None, return_reports: bool = False,
+                    keep: Sequence[str] = ("stats",)) -> Summary:
     """Verifies the matched pairs of a COLMAP database and writes their ``two_view_geometries``.
 
     Args:
@@ -857,9 +910,14 @@ def verify_database(path: Any, pairs_file: Any = None, options: Optional[VerifyO
         progress: a stream for the progress bar (None: stderr; False: none).
         shard_dir: the Ray engine's shard folder (default: ``<database>.nefsac-shards``).
         on_chunk: called with the number of pairs after each chunk is written (tests, progress).
+        return_reports: also return the per-pair reports (``Summary.reports``, :class:`PairGeometry` in the
+            order written); False (the default) keeps only the counts, so memory does not grow with the pairs.
+        keep: the fields of each report to keep, among :data:`KEEP_FIELDS` (default: the stats alone; the
+            others are in the database). The writer gets every field whatever ``keep`` says; the Ray workers ship
+            the stats only when kept.
 
     Returns:
-        :class:`Summary` (pairs, verified, per-configuration counts, reasons, seconds).
+        :class:`Summary` (pairs, verified, per-configuration counts, reasons, seconds, and the reports).
 
     Raises:
         DatabaseError: missing, corrupt, foreign, locked or read-only database. ValueError: bad options or pairs
@@ -870,14 +928,16 @@ def verify_database(path: Any, pairs_file: Any = None, options: Optional[VerifyO
         raise ValueError(f"engine must be 'threads' or 'ray', got {engine!r}")
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
         raise ValueError(f"threads must be a non-negative integer (0: all cores), got {threads!r}")
+    keep = _check_keep(keep)
     if engine == "ray":
         from .distributed import verify_database_ray  # noqa: PLC0415
         return verify_database_ray(path, pairs_file=pairs_file, options=o, workers=threads, address=address,
                                    overwrite=overwrite, progress=progress, shard_dir=shard_dir,
-                                   tasks_per_chunk=tasks_per_chunk, on_chunk=on_chunk)
+                                   tasks_per_chunk=tasks_per_chunk, on_chunk=on_chunk,
+                                   return_reports=return_reports, keep=keep)
     threads = threads or (os.cpu_count() or 1)
     t0 = time.perf_counter()
-    summary = Summary()
+    summary = Summary(reports=[] if return_reports else None, keep=keep)
     with ColmapDatabase(path) as db:
         db.check_writable()
         pairs = db.read_pairs_file(pairs_file) if pairs_file is not None else None

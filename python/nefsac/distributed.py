@@ -33,7 +33,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .colmap import (ColmapDatabase, PairGeometry, PairTask, Progress, Summary, VerifyOptions, _chunks,
+from .colmap import (ColmapDatabase, PairGeometry, PairTask, Progress, Summary, VerifyOptions, _check_keep, _chunks,
                      verify_tasks)
 
 __all__ = ["verify_database_ray", "write_shard", "read_shard", "worker_pids", "map_chunks", "evaluate",
@@ -43,6 +43,7 @@ ENGINES = ("threads", "ray")
 
 _ACTORS: List[Any] = []  # the actors of the run in progress (worker_pids)
 _REASON_CHARS = 200
+_STATS = ("E_inliers", "F_inliers", "H_inliers")
 
 
 def _ray():
@@ -76,6 +77,8 @@ def write_shard(path: Any, geoms: Sequence[PairGeometry]) -> None:
         if g.qvec is not None:
             q[i], t[i] = g.qvec, g.tvec
     has = np.array([[getattr(g, k) is not None for k in ("F", "E", "H", "qvec")] for g in geoms], bool).reshape(n, 4)
+    stats = np.array([[-1, -1, -1] if g.stats is None else [g.stats[k] for k in _STATS] for g in geoms],
+                     np.int64).reshape(n, 3)
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as fh:
@@ -83,7 +86,8 @@ def write_shard(path: Any, geoms: Sequence[PairGeometry]) -> None:
                  config=np.array([g.config for g in geoms], np.int32),
                  num_matches=np.array([g.num_matches for g in geoms], np.int64),
                  reason=np.array([g.reason[:_REASON_CHARS] for g in geoms], f"<U{_REASON_CHARS}"),
-                 counts=counts, inliers=inl, F=mats["F"], E=mats["E"], H=mats["H"], qvec=q, tvec=t, has=has)
+                 counts=counts, inliers=inl, F=mats["F"], E=mats["E"], H=mats["H"], qvec=q, tvec=t, has=has,
+                 stats=stats)
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
@@ -94,11 +98,11 @@ def read_shard(path: Any) -> List[PairGeometry]:
     try:
         with np.load(path, allow_pickle=False) as z:
             d = {k: z[k] for k in ("pair_id", "config", "num_matches", "reason", "counts", "inliers", "F", "E", "H",
-                                   "qvec", "tvec", "has")}
+                                   "qvec", "tvec", "has", "stats")}
     except (OSError, KeyError, ValueError) as e:
         raise ValueError(f"{path}: not a nefsac shard ({e})") from None
     n = d["pair_id"].shape[0]
-    if any(d[k].shape[0] != n for k in ("config", "num_matches", "reason", "counts", "F", "qvec", "has")) \
+    if any(d[k].shape[0] != n for k in ("config", "num_matches", "reason", "counts", "F", "qvec", "has", "stats")) \
             or int(d["counts"].sum()) != d["inliers"].shape[0]:
         raise ValueError(f"{path}: inconsistent shard")
     out, off = [], 0
@@ -110,7 +114,8 @@ def read_shard(path: Any) -> List[PairGeometry]:
                                 F=d["F"][i].copy() if has[0] else None, E=d["E"][i].copy() if has[1] else None,
                                 H=d["H"][i].copy() if has[2] else None, qvec=d["qvec"][i].copy() if has[3] else None,
                                 tvec=d["tvec"][i].copy() if has[3] else None, reason=str(d["reason"][i]),
-                                num_matches=int(d["num_matches"][i])))
+                                num_matches=int(d["num_matches"][i]),
+                                stats=None if d["stats"][i][0] < 0 else dict(zip(_STATS, map(int, d["stats"][i])))))
         off += c
     return out
 
@@ -128,8 +133,9 @@ class _Verifier:
         from .colmap import _estimators  # noqa: PLC0415
         _estimators(options)  # load the filter's weights once per actor
 
-    def run(self, tasks: List[PairTask]) -> List[PairGeometry]:
-        return verify_tasks(tasks, self.options, self.threads)
+    def run(self, tasks: List[PairTask], keep: Sequence[str] = ("inlier_matches", "models", "pose", "stats")
+            ) -> List[PairGeometry]:
+        return verify_tasks(tasks, self.options, self.threads, keep=keep)
 
     def pid(self) -> int:
         return os.getpid()
@@ -151,20 +157,25 @@ def verify_database_ray(path: Any, pairs_file: Any = None, options: Optional[Ver
                         workers: int = 0, address: Optional[str] = None, overwrite: bool = False,
                         progress: Any = None, shard_dir: Any = None, tasks_per_chunk: Optional[int] = None,
                         on_chunk: Optional[Callable[[int], None]] = None, threads_per_worker: int = 1,
-                        in_flight: int = 2) -> Summary:
+                        in_flight: int = 2, return_reports: bool = False, keep: Sequence[str] = ("stats",)
+                        ) -> Summary:
     """:func:`nefsac.colmap.verify_database` on a Ray cluster (see the module's docstring).
 
     ``workers``: actors (0: the cluster's CPUs / ``threads_per_worker``), each with ``threads_per_worker`` CPUs
     and threads; ``in_flight``: tasks queued per actor; ``tasks_per_chunk``: pairs per task (default: the
-    options' ``chunk_size``)."""
+    options' ``chunk_size``); ``return_reports``/``keep``: as :func:`~nefsac.colmap.verify_database`'s (the
+    actors return what the database writer needs, the inlier matches, models and pose, plus the stats only when
+    kept)."""
     ray = _ray()
     o = options or VerifyOptions()
+    keep = _check_keep(keep)
+    ship = ("inlier_matches", "models", "pose") + (("stats",) if "stats" in keep else ())
     path = os.fspath(path)
     per_task = int(tasks_per_chunk or o.chunk_size)
     if per_task < 1:
         raise ValueError(f"tasks_per_chunk must be positive, got {per_task}")
     t0 = time.perf_counter()
-    summary = Summary()
+    summary = Summary(reports=[] if return_reports else None, keep=keep)
     shards = Path(shard_dir) if shard_dir is not None else Path(path + ".nefsac-shards")
     key = _run_key(path, o)
     with ColmapDatabase(path) as db:
@@ -216,7 +227,7 @@ def verify_database_ray(path: Any, pairs_file: Any = None, options: Optional[Ver
                     if load[a] >= in_flight:
                         return
                     k = queue.pop(0)
-                    ref = actors[a].run.remote(db.tasks(chunks[k]))
+                    ref = actors[a].run.remote(db.tasks(chunks[k]), ship)
                     pending[ref], owner[ref] = k, a
                     load[a] += 1
 
