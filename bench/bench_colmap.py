@@ -1,7 +1,7 @@
 """A real client: pycolmap's verification vs nefsac's on the same COLMAP databases, then pycolmap's mapper.
 
     bench/bench_colmap.py [--sets fountain,herzjesu,kitti06] [--max-image-size 1600] [--max-features 4000]
-        [--threads 2] [--repeats 3] [--work DIR] [--out FILE]
+        [--threads 2] [--repeats 3] [--mappers incremental[,global]] [--work DIR] [--out FILE]
 
 Per set: SIFT features (pycolmap.extract_features, PINHOLE cameras with the known intrinsics, so both verifiers
 take the calibrated path) and raw matches (match_exhaustive, or match_sequential for KITTI, with
@@ -10,7 +10,9 @@ fresh copies: ``pycolmap.verify_matches`` on one copy and ``nefsac.colmap.verify
 same thread count (wall time of the verification alone). On the last copies ``pycolmap.incremental_mapping``
 runs; the table gives registered images, 3D points, mean reprojection error and the relative-pose AUC@5/10
 (max of the rotation and translation-direction errors, degrees) over all image pairs against the ground truth,
-a pair with an unregistered image counting as a failure (error = inf).
+a pair with an unregistered image counting as a failure (error = inf). ``--mappers incremental,global`` also runs
+``pycolmap.global_mapping`` (GLOMAP: rotation averaging and global positioning) on the same databases, one row
+per verifier and mapper.
 """
 from __future__ import annotations
 
@@ -129,17 +131,28 @@ def run_nefsac(db: Path, threads: int, filt) -> float:
     return time.perf_counter() - t0
 
 
-def mapping(db: Path, image_dir: Path, out: Path, names, gt, threads: int, mapper=None):
+MAPPERS = ("incremental", "global")
+
+
+def mapping(db: Path, image_dir: Path, out: Path, names, gt, threads: int, mapper=None, kind: str = "incremental"):
+    """pycolmap's incremental (``mapper``: IncrementalMapperOptions overrides) or global mapper on ``db``."""
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
-    opts = pycolmap.IncrementalPipelineOptions()
-    opts.num_threads = threads
-    opts.random_seed = 0
-    for k, v in (mapper or {}).items():
-        setattr(opts.mapper, k, v)
+    if kind == "global":
+        opts = pycolmap.GlobalPipelineOptions()
+        opts.num_threads = threads
+        opts.random_seed = 0
+        run = pycolmap.global_mapping
+    else:
+        opts = pycolmap.IncrementalPipelineOptions()
+        opts.num_threads = threads
+        opts.random_seed = 0
+        for k, v in (mapper or {}).items():
+            setattr(opts.mapper, k, v)
+        run = pycolmap.incremental_mapping
     t0 = time.perf_counter()
-    recs = pycolmap.incremental_mapping(str(db), str(image_dir), str(out), options=opts)
+    recs = run(str(db), str(image_dir), str(out), options=opts)
     secs = time.perf_counter() - t0
     if not recs:
         return dict(reg=0, points=0, reproj=float("nan"), auc5=0.0, auc10=0.0, models=0, map_s=secs)
@@ -186,10 +199,18 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--filter", default="photo", help="nefsac's filter ('none': off)")
+    ap.add_argument("--mappers", default="incremental", help="pycolmap mappers run on each verified database, "
+                    "comma-separated: incremental, global (pycolmap.global_mapping)")
     ap.add_argument("--work", default=str(Path(os.environ.get("TMPDIR", "/tmp")) / "nefsac_bench_colmap"))
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     sets = [s for s in args.sets.split(",") if s]
+    mappers = [m for m in args.mappers.split(",") if m]
+    bad = [m for m in mappers if m not in MAPPERS]
+    if bad or not mappers:
+        ap.error(f"--mappers: expected some of {', '.join(MAPPERS)}, got {args.mappers!r}")
+    if "global" in mappers and not hasattr(pycolmap, "global_mapping"):
+        ap.error(f"--mappers global: pycolmap {pycolmap.__version__} has no global_mapping")
     filt = None if args.filter.lower() == "none" else args.filter
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -213,18 +234,22 @@ def main() -> int:
         ratios = [n / p for n, p in zip(times["nefsac"], times["pycolmap"])]
         for who in ("pycolmap", "nefsac"):
             db = work / f"{s}_{who}.db"
-            m = mapping(db, image_dir, work / f"{s}_{who}_sparse", names, gt, args.threads,
-                        MAPPER.get(s))
             cfg, inl = configs(db)
-            rows.append(dict(set=s, who=who, images=len(names), pairs=n_pairs, secs=statistics.median(times[who]),
-                             ratio=statistics.median(ratios), cfg=cfg, inliers=inl, **m))
-            print(f"[{s}] {who}: {rows[-1]}", file=sys.stderr)
+            for kind in mappers:
+                m = mapping(db, image_dir, work / f"{s}_{who}_{kind}_sparse", names, gt, args.threads,
+                            MAPPER.get(s), kind=kind)
+                rows.append(dict(set=s, who=who, mapper=kind, images=len(names), pairs=n_pairs,
+                                 secs=statistics.median(times[who]), ratio=statistics.median(ratios), cfg=cfg,
+                                 inliers=inl, **m))
+                print(f"[{s}] {who} {kind}: {rows[-1]}", file=sys.stderr)
     out = Path(args.out) if args.out else REPO / "bench" / "results" / f"colmap_verify_{'_'.join(sets)}_2026-12-24.md"
     lines = [
-        f"# COLMAP two-view verification: pycolmap {pycolmap.__version__} vs nefsac, then pycolmap's incremental mapper",
+        f"# COLMAP two-view verification: pycolmap {pycolmap.__version__} vs nefsac, then pycolmap's "
+        + " and ".join(mappers) + " mapper" + ("s" if len(mappers) > 1 else ""),
         "",
         f"`bench/bench_colmap.py --sets {','.join(sets)} --max-image-size {args.max_image_size} --max-features "
-        f"{args.max_features} --threads {args.threads} --repeats {args.repeats} --filter {args.filter}` on this "
+        f"{args.max_features} --threads {args.threads} --repeats {args.repeats} --filter {args.filter}"
+        + (f" --mappers {','.join(mappers)}" if mappers != ["incremental"] else "") + "` on this "
         f"{os.cpu_count()}-core machine (shared with other jobs: times are medians of A/B-interleaved runs, "
         f"compare the ratio). Images downscaled to {args.max_image_size} px on the long side for SIFT "
         f"(keypoints in full-resolution pixels), at most {args.max_features} features each; PINHOLE cameras with the "
@@ -232,17 +257,18 @@ def main() -> int:
         f"sequential pairs up to gap {args.overlap} (KITTI 06, first {len(SETS['kitti06']()[1]) if 'kitti06' in sets else 51} frames). "
         "Both at their defaults: threshold 4 px, min 15 inliers, E/F ratio 0.95, H/E ratio 0.8. The mapper at its "
         "defaults but on KITTI " + ", ".join(f"{k} = {v}" for k, v in MAPPER["kitti06"].items()) + " (its "
-        "defaults find no initial pair in forward motion).",
+        "defaults find no initial pair in forward motion)"
+        + ("; the global mapper (pycolmap.global_mapping, GLOMAP) at its defaults." if "global" in mappers else "."),
         "",
         "AUC@5/10: relative pose of every image pair from the reconstruction vs the ground truth, max(rotation, "
         "translation direction) error in degrees; a pair with an unregistered image is a failure.",
         "",
-        "| set | verifier | pairs | verify s | nefsac / pycolmap time | configurations | inlier matches | registered | "
-        "3D points | reproj px | AUC@5 | AUC@10 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| set | verifier | mapper | pairs | verify s | nefsac / pycolmap time | configurations | inlier matches | "
+        "registered | 3D points | reproj px | AUC@5 | AUC@10 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        lines.append(f"| {r['set']} | {r['who']} | {r['pairs']} | {r['secs']:.3f} | "
+        lines.append(f"| {r['set']} | {r['who']} | {r['mapper']} | {r['pairs']} | {r['secs']:.3f} | "
                      f"{r['ratio']:.3f} | {r['cfg']} | {r['inliers']} | {r['reg']}/{r['images']} | {r['points']} | "
                      f"{r['reproj']:.3f} | {r['auc5']:.2f} | {r['auc10']:.2f} |")
     out.write_text("\n".join(lines) + "\n")

@@ -282,6 +282,29 @@ def test_incremental_mapping_consumes_the_database(base_db, tmp_path):
     assert rec.compute_mean_reprojection_error() < 1.5
 
 
+@pytest.mark.skipif(not hasattr(pycolmap, "global_mapping"), reason="pycolmap without global_mapping")
+def test_global_mapping_consumes_the_database(base_db, tmp_path):
+    import importlib.util
+    path, gt = base_db
+    db = _copy(path, tmp_path)
+    colmap.verify_database(db, options=colmap.VerifyOptions(**FAST), progress=False)
+    spec = importlib.util.spec_from_file_location("bench_colmap", colmap.__file__.rsplit("/python/", 1)[0]
+                                                  + "/bench/bench_colmap.py")
+    if spec is None or not os.path.exists(spec.origin):
+        pytest.skip("bench/ absent (installed package)")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    con = sqlite3.connect(db)
+    names = [n for (n,) in con.execute("SELECT name FROM images ORDER BY image_id")]
+    con.close()
+    poses = {n: (np.asarray(R), np.asarray(t)) for n, (R, t) in zip(names, gt["poses"])}
+    res = {kind: bench.mapping(db, tmp_path, tmp_path / kind, names, poses, 1, kind=kind)
+           for kind in ("incremental", "global")}
+    for kind, m in res.items():
+        assert m["reg"] == 6 and m["points"] > 300 and m["reproj"] < 1.5, kind
+        assert m["auc5"] > 80, kind  # the relative poses of the reconstruction against the synthetic truth
+
+
 def test_cli_verify(base_db, tmp_path):
     path, _ = base_db
     db = _copy(path, tmp_path)
