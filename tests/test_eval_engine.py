@@ -60,6 +60,8 @@ def test_threads_engine_matches_the_default_loop(tmp_path, capsys, pair_set, def
     _same(got, default_run)
     assert summary["pairs"] == 6 and got["nefsac"][0]["inliers"] > 50
     assert all(r["cpu_seconds"] > 0 for r in got["nefsac"])
+    md = (tmp_path / "thr" / "report.md").read_text()
+    assert "Engine: threads (2 workers, 2 pairs per task); ms: CPU time of the worker's thread." in md
 
 
 def test_engine_flags_need_an_engine(tmp_path, capsys, pair_set):
@@ -114,6 +116,25 @@ def test_ray_engine_matches_the_default_loop(cluster, tmp_path, capsys, pair_set
     got, summary = _eval(tmp_path, capsys, pair_set, "ray", "--engine", "ray", "--workers", "2", "--chunk-size", "2")
     _same(got, default_run)
     assert summary["pairs"] == 6
+    assert "Engine: ray (2 workers, 2 pairs per task)" in (tmp_path / "ray" / "report.md").read_text()
+
+
+def test_ray_engine_recovers_from_a_killed_actor(cluster, pair_set, default_run):
+    import os
+    import signal
+    from nefsac.eval.sets import load_pair_set
+    killed = []
+
+    def kill_one(n):
+        if not killed:
+            pid = distributed.worker_pids()[0]
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+    got = distributed.evaluate(load_pair_set(pair_set), SPECS, "E", 1.0, engine="ray", workers=2, chunk_size=1,
+                               on_chunk=kill_one)
+    assert killed
+    _same(got, default_run)
 
 
 def test_ray_engine_keep_ships_masks_only_when_asked(cluster):

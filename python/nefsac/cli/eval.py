@@ -247,8 +247,8 @@ def _write_eval(args, problem, methods, records, results, set_info, wall, env=No
                                       ("nefsac", "opencv", "poselib", "pycolmap", "pymagsac")) + "."]
     if getattr(args, "engine", None):
         notes += ["", f"Engine: {args.engine} ({args.workers or 'all'} workers, {args.chunk_size} pairs per task"
-                  + (f", cluster {args.address}" if args.address else "") + "); ms: CPU time of the worker's thread"
-                  if args.timing == "cpu" else ")"]
+                  + (f", cluster {args.address}" if args.address else "") + ")"
+                  + ("; ms: CPU time of the worker's thread." if args.timing == "cpu" else ".")]
     unused = {}
     for label, recs in results.items():
         flags = [r.get("filter_used") for r in recs if r.get("filter_used") is not None]
