@@ -121,6 +121,38 @@ def test_results_do_not_depend_on_threads_or_chunking(base_db, tmp_path):
     assert other.keys() == rows[0].keys() and other != rows[0]  # the seed changes the estimates
 
 
+def test_reports_keep_only_the_fields_asked_for(base_db, tmp_path):
+    path, _ = base_db
+    opts = colmap.VerifyOptions(**FAST)
+    db = _copy(path, tmp_path, "plain.db")
+    s = colmap.verify_database(db, options=opts, threads=2, progress=False)
+    assert s.reports is None  # the default keeps the counts alone
+    rows = colmap.read_geometries(db)
+    runs = {}
+    for keep in (colmap.KEEP_FIELDS, (), ("stats",)):
+        d = _copy(path, tmp_path, f"keep{len(keep)}.db")
+        s = colmap.verify_database(d, options=opts, threads=2, progress=False, return_reports=True, keep=keep)
+        assert colmap.read_geometries(d) == rows  # the writer gets every field whatever keep says
+        assert len(s.reports) == s.pairs == len(rows)
+        runs[len(keep)] = {g.pair_id: g for g in s.reports}
+    full, bare, stats = runs[4], runs[0], runs[1]
+    for pid, g in full.items():
+        b = bare[pid]
+        assert g.inlier_matches.shape[0] == g.num_inliers == b.num_inliers > 0
+        assert g.stats["E_inliers"] > 0 and g.qvec is not None and g.E is not None
+        assert b.inlier_matches is None and b.E is b.F is b.H is b.qvec is b.tvec is b.stats is None
+        assert (b.config, b.reason, b.num_matches) == (g.config, g.reason, g.num_matches)
+        assert stats[pid].stats == g.stats and stats[pid].inlier_matches is None
+        assert rows[pid][2] == g.inlier_matches.tobytes()
+    with pytest.raises(ValueError, match="keep"):
+        colmap.verify_database(db, options=opts, progress=False, keep=("masks",))
+    with colmap.ColmapDatabase(path) as d:
+        tasks = d.tasks([(p, None) for p in next(d.iter_pair_ids(3))])
+    lean = colmap.verify_tasks(tasks, opts, keep=())
+    assert all(g.inlier_matches is None and g.num_inliers > 0 for g in lean)
+    assert [g.num_inliers for g in lean] == [g.num_inliers for g in colmap.verify_tasks(tasks, opts)]
+
+
 def test_pair_seed_and_ids():
     assert colmap.pair_seed(0, 5) != colmap.pair_seed(0, 6) != colmap.pair_seed(1, 5)
     assert 0 <= colmap.pair_seed(2**64 - 1, 2**40) < 2**63
@@ -248,6 +280,29 @@ def test_incremental_mapping_consumes_the_database(base_db, tmp_path):
     rec = recs[0]
     assert rec.num_reg_images() == 6 and rec.num_points3D() > 300
     assert rec.compute_mean_reprojection_error() < 1.5
+
+
+@pytest.mark.skipif(not hasattr(pycolmap, "global_mapping"), reason="pycolmap without global_mapping")
+def test_global_mapping_consumes_the_database(base_db, tmp_path):
+    import importlib.util
+    path, gt = base_db
+    db = _copy(path, tmp_path)
+    colmap.verify_database(db, options=colmap.VerifyOptions(**FAST), progress=False)
+    spec = importlib.util.spec_from_file_location("bench_colmap", colmap.__file__.rsplit("/python/", 1)[0]
+                                                  + "/bench/bench_colmap.py")
+    if spec is None or not os.path.exists(spec.origin):
+        pytest.skip("bench/ absent (installed package)")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    con = sqlite3.connect(db)
+    names = [n for (n,) in con.execute("SELECT name FROM images ORDER BY image_id")]
+    con.close()
+    poses = {n: (np.asarray(R), np.asarray(t)) for n, (R, t) in zip(names, gt["poses"])}
+    res = {kind: bench.mapping(db, tmp_path, tmp_path / kind, names, poses, 1, kind=kind)
+           for kind in ("incremental", "global")}
+    for kind, m in res.items():
+        assert m["reg"] == 6 and m["points"] > 300 and m["reproj"] < 1.5, kind
+        assert m["auc5"] > 80, kind  # the relative poses of the reconstruction against the synthetic truth
 
 
 def test_cli_verify(base_db, tmp_path):
