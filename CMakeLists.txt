@@ -80,7 +80,7 @@ set(NEFSAC_FLAGS_avx512bf16 -march=x86-64-v4 -mavx512bf16)
 set(NEFSAC_FLAGS_amx -march=x86-64-v4 -mavx512bf16 -mamx-tile -mamx-bf16)
 
 # One static library per layer of the architecture (cpp/src/<layer>/*.cpp), per stack (suffix "" or "_v3").
-# cpu <- geometry (+ solvers) <- robust <- estimators ;  cpu <- filter, independent of the geometry.
+# cpu <- geometry (+ solvers) <- robust <- estimators <- training ;  cpu <- filter, independent of the geometry.
 # A layer's kernels/ folder: dispatch.cpp (the stack's flags) and one file per kernel and level.
 function(nefsac_layer name suffix levels)
   file(GLOB _src CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/src/${name}/*.cpp)
@@ -148,6 +148,7 @@ function(nefsac_stack suffix march)  # ARGN: the kernel levels of the stack
   nefsac_layer(filter "${suffix}" "${_levels}" cpu)
   nefsac_layer(robust "${suffix}" "${_levels}" solvers geometry)
   nefsac_layer(estimators "${suffix}" "${_levels}" robust solvers geometry filter)
+  nefsac_layer(training "${suffix}" "${_levels}" estimators)
 endfunction()
 
 nefsac_stack("" "${NEFSAC_ARCH_BASELINE}" generic)
@@ -197,7 +198,7 @@ if(NEFSAC_BUILD_PYTHON)
     # Each module its own nanobind domain: nefsac/_core.py imports the base one to ask cpuid, then maybe the other.
     nanobind_add_module(${mod} STABLE_ABI NB_STATIC NB_DOMAIN ${mod} ${_bind})
     target_compile_definitions(${mod} PRIVATE NEFSAC_MODULE=${mod})
-    target_link_libraries(${mod} PRIVATE nefsac_estimators${_suffix})
+    target_link_libraries(${mod} PRIVATE nefsac_training${_suffix})
     install(TARGETS ${mod} LIBRARY DESTINATION nefsac)
   endforeach()
 endif()

@@ -1,4 +1,4 @@
-// Bindings of the training-label generator (cpp/include/nefsac/estimators/labels.hpp). Argument checking with
+// Bindings of the training-label generator (cpp/include/nefsac/training/labels.hpp). Argument checking with
 // clear errors happens in python/nefsac/train/labels.py; the GIL is released around the native work.
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
@@ -8,7 +8,7 @@
 #include <string>
 
 #include "bindings.hpp"
-#include "nefsac/estimators/labels.hpp"
+#include "nefsac/training/labels.hpp"
 
 using namespace nefsac;
 

@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "check.hpp"
-#include "nefsac/estimators/labels.hpp"
+#include "nefsac/training/labels.hpp"
 #include "nefsac/geometry/epipolar.hpp"
 
 using namespace nefsac;

@@ -1,5 +1,5 @@
 // Batched, multi-threaded minimal-sample labelling for training the NeFSAC filter (see labels.hpp).
-#include "nefsac/estimators/labels.hpp"
+#include "nefsac/training/labels.hpp"
 
 #include <algorithm>
 #include <cmath>
