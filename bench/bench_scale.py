@@ -7,7 +7,8 @@ correspondences (vectorized, 60% inliers), records its peak RSS with the data in
 a fixed number of iterations (min_iterations = max_iterations, so the work per hypothesis is what scales) and
 records the peak RSS again. Reported: seconds, microseconds per correspondence, peak RSS, and the estimator's
 own peak (peak after minus peak before). Checks: time grows linearly (per-point cost at 10^6 within 2.5x of the
-one at 10^4) and the peak RSS at 10^6 is under 200 MB.
+one at 10^4) and the peak RSS at 10^6 is under 240 MB (the default pipeline's filtered stage keeps the
+network's and the prior's per-correspondence inputs: about 20 MB more than the plain estimator at 10^6).
 
 Usage: PYTHONPATH=python .venv/bin/python bench/bench_scale.py [--iterations 50] [--repeats 1]
 Writes bench/results/scale_<date>.md (and prints it).
@@ -24,7 +25,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 NS = (10**3, 10**4, 10**5, 10**6)
-LIMIT_MB = 200.0
+LIMIT_MB = 240.0
 
 CHILD = r"""
 import json, resource, sys, time

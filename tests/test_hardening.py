@@ -176,7 +176,9 @@ def test_a_million_points(problem):
 
 @pytest.mark.parametrize("problem", ["E", "F"])
 def test_a_million_points_peak_memory(problem):
-    """Peak RSS of a fresh process estimating on 10^6 correspondences stays under 200 MB (the bench's child)."""
+    """Peak RSS of a fresh process estimating on 10^6 correspondences with the default pipeline (its plain and
+    filtered stages: the run has no time to converge) stays under 240 MB (the bench's child); the plain estimator's
+    share is 100 MB, the filtered stage's per-correspondence inputs add about 20 MB."""
     import importlib.util  # noqa: PLC0415
     path = Path(__file__).resolve().parents[1] / "bench" / "bench_scale.py"
     spec = importlib.util.spec_from_file_location("bench_scale", path)
@@ -185,8 +187,8 @@ def test_a_million_points_peak_memory(problem):
     row = mod.run_one(problem, 10**6, 20, 1, pythonpath=os.environ.get("PYTHONPATH"))  # as this process imports
     assert row["success"]
     assert row["peak_mb"] < mod.LIMIT_MB, row
-    # the estimator's own share, net of the interpreter and the input arrays: about 85 bytes per point
-    assert row["peak_mb"] - row["data_mb"] < 120.0, row
+    # the estimator's own share, net of the interpreter and the input arrays: about 120 bytes per point
+    assert row["peak_mb"] - row["data_mb"] < 150.0, row
 
 # ------------------------------------------------------------------------------------------------ NaN, inf
 @pytest.mark.parametrize("problem, batch", MODES, ids=mode_ids)
