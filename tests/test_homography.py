@@ -1,4 +1,5 @@
-"""nefsac.estimate_homography against OpenCV's USAC_DEFAULT and PoseLib on synthetic planar scenes."""
+"""nefsac.estimate_homography (the robust loop of E and F on the 4-point solver) against OpenCV's USAC_DEFAULT and
+PoseLib on synthetic planar scenes; each option it reads changes its behaviour."""
 import numpy as np
 import pytest
 
@@ -66,8 +67,10 @@ def test_options_seed_batch_and_bad_input():
     a = nefsac.estimate_homography(x1, x2, threshold=2.0, seed=1)
     b = nefsac.estimate_homography(x1, x2, threshold=2.0, seed=1)
     assert np.array_equal(a.H, b.H) and np.array_equal(a.inliers, b.inliers)
-    c = nefsac.estimate_homography(x1, x2, threshold=2.0, seed=2)
-    assert not np.array_equal(a.H, c.H)
+    c = nefsac.estimate_homography(x1, x2, threshold=2.0, seed=2)  # other samples (the refinement may meet)
+    assert c.stats["points_verified"] != a.stats["points_verified"]
+    a0, c0 = (nefsac.estimate_homography(x1, x2, threshold=2.0, seed=s, local_optimization="none") for s in (1, 2))
+    assert not np.array_equal(a0.H, c0.H)
     tight = nefsac.estimate_homography(x1, x2, threshold=0.3, seed=1)
     assert tight.num_inliers < a.num_inliers
     capped = nefsac.estimate_homography(x1, x2, threshold=2.0, min_iterations=1, max_iterations=2, seed=1)
@@ -89,3 +92,48 @@ def test_options_seed_batch_and_bad_input():
     rng = np.random.default_rng(0)
     noise = nefsac.estimate_homography(rng.uniform(0, 800, (50, 2)), rng.uniform(0, 800, (50, 2)), threshold=0.5)
     assert noise.num_inliers <= 10
+
+
+def test_sampler_prosac_follows_quality():
+    x1, x2, _, inl = _scene(4, n=600, outliers=0.7)
+    q = inl + np.random.default_rng(0).uniform(0, 0.5, inl.size)  # the inliers ranked first, mostly
+    pro = nefsac.estimate_homography(x1, x2, quality=q, threshold=2.0, sampler="prosac", seed=1)
+    uni = nefsac.estimate_homography(x1, x2, quality=q, threshold=2.0, sampler="uniform", seed=1)
+    assert pro.stats["sampler"] == "prosac" and uni.stats["sampler"] == "uniform"
+    assert pro.success and uni.success
+    assert pro.stats["iterations"] < uni.stats["iterations"]
+    batch = nefsac.estimate_homography_batch([(x1, x2, q)], threshold=2.0, sampler="prosac", seed=1)
+    assert np.array_equal(batch[0].H, pro.H) and batch[0].stats["sampler"] == "prosac"
+    with pytest.raises(ValueError, match="quality"):
+        nefsac.estimate_homography(x1, x2, quality=q[:10])
+
+
+def test_score_magsac_differs_from_msac():
+    x1, x2, H_gt, inl = _scene(5)
+    ms = nefsac.estimate_homography(x1, x2, threshold=2.0, score="msac", seed=1)
+    mg = nefsac.estimate_homography(x1, x2, threshold=2.0, score="magsac++", seed=1)
+    assert ms.success and mg.success
+    assert not np.array_equal(ms.H, mg.H) and ms.cost != mg.cost
+    assert _corner_error(mg.H, H_gt) < 3.0 and (mg.inliers == inl).mean() > 0.95
+
+
+def test_sprt_stops_bad_models_early():
+    x1, x2, _, _ = _scene(6, n=2000, outliers=0.6)
+    on = nefsac.estimate_homography(x1, x2, threshold=2.0, sprt=True, seed=1)
+    off = nefsac.estimate_homography(x1, x2, threshold=2.0, sprt=False, seed=1)
+    assert on.success and off.success
+    assert on.stats["sprt_rejections"] > 0 and off.stats["sprt_rejections"] == 0
+    per_model = lambda r: r.stats["points_verified"] / r.stats["models_evaluated"]  # noqa: E731
+    assert per_model(on) < per_model(off)
+
+
+def test_collinear_samples_refused_and_confidence():
+    x1, x2, _, _ = _scene(7)
+    lo = nefsac.estimate_homography(x1, x2, threshold=2.0, confidence=0.9, min_iterations=0, seed=1)
+    hi = nefsac.estimate_homography(x1, x2, threshold=2.0, confidence=0.99999, min_iterations=0, seed=1)
+    assert lo.stats["iterations"] < hi.stats["iterations"]
+    # points on two lines: many samples hold three collinear points
+    t = np.linspace(0, 1, 60)
+    y1 = np.r_[np.c_[100 + 600 * t, 100 + 0 * t], np.c_[100 + 0 * t, 100 + 400 * t], [[500.0, 400.0], [300, 350]]]
+    r = nefsac.estimate_homography(y1, y1 + 3.0, threshold=1.0, seed=1)
+    assert r.stats["samples_rejected"] > 0

@@ -4,34 +4,32 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
-#include <cstring>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "bindings.hpp"
+#include "options.hpp"
 #include "nefsac/estimators/homography.hpp"
 
 using namespace nefsac;
 
 namespace {
 using Points = nb::ndarray<const double, nb::shape<-1, 2>, nb::c_contig, nb::device::cpu>;
+using VecIn = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
-HomographyOptions options_from(double threshold, double confidence, int min_iterations, int max_iterations,
-                               uint64_t seed, int lo_refits) {
-  if (!(threshold > 0.0) || !(threshold < 1e300)) throw nb::value_error("threshold must be a positive number");
-  if (!(confidence > 0.0 && confidence < 1.0)) throw nb::value_error("confidence must be in (0, 1)");
-  if (min_iterations < 0 || max_iterations < 1 || min_iterations > max_iterations)
-    throw nb::value_error("iterations: need 0 <= min_iterations <= max_iterations, max_iterations >= 1");
-  if (lo_refits < 0) throw nb::value_error("lo_refits must be non-negative");
-  HomographyOptions o;
-  o.threshold = threshold;
-  o.confidence = confidence;
-  o.min_iterations = min_iterations;
-  o.max_iterations = max_iterations;
-  o.seed = seed;
-  o.lo_refits = lo_refits;
-  return o;
+PairInput h_pair_in(const Points& a, const Points& b, const VecIn* q) {
+  if (a.shape(0) != b.shape(0)) throw nb::value_error("x1 and x2 must have the same number of points");
+  if (a.shape(0) > size_t(2147483647)) throw nb::value_error("x1 has too many points");
+  PairInput in;
+  in.x1 = a.data();
+  in.x2 = b.data();
+  in.n = int(a.shape(0));
+  if (q) {
+    if (size_t(q->shape(0)) != size_t(in.n)) throw nb::value_error("quality must have one value per correspondence");
+    in.quality = q->data();
+  }
+  return in;
 }
 
 nb::dict result_out(const HomographyResult& r) {
@@ -51,11 +49,24 @@ nb::dict result_out(const HomographyResult& r) {
   d["success"] = r.success;
   d["reason"] = std::string(reason_name(r.reason));
   d["cost"] = r.cost;
+  const Stats& st = r.stats;
   nb::dict s;
-  s["iterations"] = r.iterations;
-  s["models_evaluated"] = r.models;
-  s["lo_runs"] = r.lo_runs;
-  s["seconds_total"] = r.seconds;
+  s["iterations"] = st.iterations;
+  s["models_evaluated"] = st.models_evaluated;
+  s["samples_rejected"] = st.samples_rejected;
+  s["models_rejected"] = st.models_rejected;
+  s["sprt_rejections"] = st.sprt_rejections;
+  s["lo_runs"] = st.lo_runs;
+  s["points_verified"] = st.points_verified;
+  s["inlier_ratio"] = st.inlier_ratio;
+  s["sampler"] = st.sampler_used ? "prosac" : "uniform";
+  s["refine_threshold"] = st.refine_threshold;
+  s["seconds_total"] = st.seconds_total;
+  s["seconds_sampling"] = st.seconds_sampling;
+  s["seconds_solver"] = st.seconds_solver;
+  s["seconds_scoring"] = st.seconds_scoring;
+  s["seconds_lo"] = st.seconds_lo;
+  s["seconds_refine"] = st.seconds_refine;
   d["stats"] = s;
   return d;
 }
@@ -64,49 +75,47 @@ nb::dict result_out(const HomographyResult& r) {
 void bind_homography(nb::module_& m) {
   m.def(
       "estimate_homography",
-      [](const Points& x1, const Points& x2, double threshold, double confidence, int min_iterations,
-         int max_iterations, uint64_t seed, int lo_refits) {
-        if (x1.shape(0) != x2.shape(0)) throw nb::value_error("x1 and x2 must have the same number of points");
-        if (x1.shape(0) > size_t(2147483647)) throw nb::value_error("x1 has too many points");
-        const HomographyOptions o = options_from(threshold, confidence, min_iterations, max_iterations, seed, lo_refits);
+      [](const Points& x1, const Points& x2, nb::object quality, const nb::object& options) {
+        VecIn q;
+        if (!quality.is_none()) q = nb::cast<VecIn>(quality);
+        const PairInput in = h_pair_in(x1, x2, quality.is_none() ? nullptr : &q);
+        const NativeOptions o = options_in(options);
         HomographyResult r;
         {
           nb::gil_scoped_release release;
-          r = estimate_homography(x1.data(), x2.data(), int(x1.shape(0)), o);
+          r = estimate_homography(in, o.ransac);
         }
         return result_out(r);
       },
-      nb::arg("x1"), nb::arg("x2"), nb::arg("threshold"), nb::arg("confidence"), nb::arg("min_iterations"),
-      nb::arg("max_iterations"), nb::arg("seed"), nb::arg("lo_refits"),
-      "Robust homography x2 ~ H x1 (pixels): LO-RANSAC, 4-point solver, MSAC on the transfer error.");
+      nb::arg("x1"), nb::arg("x2"), nb::arg("quality").none(), nb::arg("options"),
+      "Robust homography x2 ~ H x1 (pixels): the USAC loop on the 4-point solver, the transfer error.");
   m.def(
       "estimate_homography_batch",
-      [](const std::vector<nb::tuple>& pairs, double threshold, double confidence, int min_iterations,
-         int max_iterations, uint64_t seed, int lo_refits, int threads) {
-        const HomographyOptions o = options_from(threshold, confidence, min_iterations, max_iterations, seed, lo_refits);
+      [](const std::vector<nb::tuple>& pairs, const nb::object& options, int threads) {
+        const NativeOptions o = options_in(options);
         std::vector<Points> keep;
+        std::vector<VecIn> keep_q;
         keep.reserve(2 * pairs.size());
-        std::vector<HomographyInput> in;
+        keep_q.reserve(pairs.size());
+        std::vector<PairInput> in;
         in.reserve(pairs.size());
         for (const auto& p : pairs) {
-          if (p.size() != 2) throw nb::value_error("each pair must be (x1, x2)");
+          if (p.size() != 2 && p.size() != 3) throw nb::value_error("each pair must be (x1, x2[, quality])");
           keep.push_back(nb::cast<Points>(p[0]));
           keep.push_back(nb::cast<Points>(p[1]));
-          const Points &a = keep[keep.size() - 2], &b = keep.back();
-          if (a.shape(0) != b.shape(0)) throw nb::value_error("x1 and x2 must have the same number of points");
-          if (a.shape(0) > size_t(2147483647)) throw nb::value_error("x1 has too many points");
-          in.push_back(HomographyInput{a.data(), b.data(), int(a.shape(0))});
+          const VecIn* q = nullptr;
+          if (p.size() == 3 && !p[2].is_none()) { keep_q.push_back(nb::cast<VecIn>(p[2])); q = &keep_q.back(); }
+          in.push_back(h_pair_in(keep[keep.size() - 2], keep.back(), q));
         }
         std::vector<HomographyResult> rs;
         {
           nb::gil_scoped_release release;
-          rs = estimate_homography_batch(in, o, threads);
+          rs = estimate_homography_batch(in, o.ransac, threads);
         }
         nb::list out;
         for (const auto& r : rs) out.append(result_out(r));
         return out;
       },
-      nb::arg("pairs"), nb::arg("threshold"), nb::arg("confidence"), nb::arg("min_iterations"),
-      nb::arg("max_iterations"), nb::arg("seed"), nb::arg("lo_refits"), nb::arg("threads") = 0,
-      "estimate_homography over many (x1, x2) pairs on several threads (GIL released).");
+      nb::arg("pairs"), nb::arg("options"), nb::arg("threads") = 0,
+      "estimate_homography over many (x1, x2[, quality]) pairs on several threads (GIL released).");
 }

@@ -566,33 +566,34 @@ def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], *_positional: Any
     return results
 
 
-def _homography_options(options: Optional[RansacOptions], overrides: dict) -> tuple:
-    """The options a homography reads: (threshold, confidence, min_iterations, max_iterations, seed, lo_refits)."""
+def _homography_options(options: Optional[RansacOptions], overrides: dict) -> dict:
+    """The native options of a homography: those of the robust loop, without a sample filter ('auto' or None
+    means none; a named filter is a ValueError)."""
     if overrides.get("filter") not in (None, "auto"):
         raise ValueError("filter: the homography estimator has no NeFSAC filter (a model for H is not shipped)")
     o = RansacOptions(**overrides) if options is None else _explicit_options(options, overrides)
     if not (o.filter is None or (isinstance(o.filter, str) and o.filter == "auto")):
         raise ValueError("filter: the homography estimator has no NeFSAC filter (a model for H is not shipped)")
-    lo = 0 if o.local_optimization == "none" else max(1, o.lo_irls_iterations)
-    return (float(o.threshold), float(o.confidence), int(o.min_iterations), int(o.max_iterations),
-            int(o.seed) & (2**64 - 1), lo)
+    return o._native()
 
 
-def estimate_homography(x1: Any, x2: Any, options: Optional[RansacOptions] = None,
+def estimate_homography(x1: Any, x2: Any, options: Optional[RansacOptions] = None, quality: Any = None,
                         **overrides: Any) -> HomographyResult:
-    """Robust homography x2 ~ H x1 (4-point solver, LO-RANSAC) from pixel correspondences.
+    """Robust homography x2 ~ H x1 (4-point solver) from pixel correspondences, in the robust loop of E and F.
 
-    The loop draws uniform 4-point samples (conditioned coordinates), scores each H by MSAC on the one-sided
-    transfer error |x2 - H x1| in pixels, refits each new best by weighted DLT on its inliers
-    (``lo_irls_iterations`` refits; ``local_optimization='none'``: none, nor the final Levenberg-Marquardt
-    polish of the transfer error on the inliers) and stops at ``confidence`` (the
-    standard count from the inlier ratio, at least ``min_iterations``, at most ``max_iterations``). Of the
-    :class:`RansacOptions` it reads ``threshold`` (pixels), ``confidence``, ``min_iterations``,
-    ``max_iterations``, ``seed``, ``local_optimization`` and ``lo_irls_iterations``; the sample filter does
-    not apply (a ValueError).
+    The loop draws 4-point samples (``sampler``: PROSAC in the order of ``quality`` where one is given, else
+    uniform; conditioned coordinates), refuses samples with three collinear points and hypotheses whose points lie
+    on both sides of the plane's horizon, scores each H (``score``: MSAC or MAGSAC++) on the one-sided transfer
+    error |x2 - H x1| in pixels with SPRT's early exit (``sprt``), runs LO-RANSAC on each new best
+    (``local_optimization``, ``lo_*``: weighted DLT fits, and for ``'lo+refine'`` a Levenberg-Marquardt step on
+    the transfer error), stops at ``confidence`` (within ``min_iterations``, ``max_iterations``), then polishes
+    and refines as E and F do. ``threshold`` is in pixels; ``seed`` seeds the call's RNG. The sample filter does
+    not apply: ``filter='auto'`` (or None) runs unfiltered, a named filter is a ValueError.
 
     Args:
         x1, x2: (n, 2) pixel coordinates, n >= 5 (four points always fit a homography).
+        options, overrides: as in :func:`estimate_essential`.
+        quality: optional (n,) match quality (higher is better): PROSAC's order.
 
     Returns:
         :class:`HomographyResult`.
@@ -601,7 +602,8 @@ def estimate_homography(x1: Any, x2: Any, options: Optional[RansacOptions] = Non
     if a.shape[0] < 5:
         raise ValueError(f"x1 has {a.shape[0]} correspondences: a homography needs at least 5 (a minimal sample "
                          f"of 4 and one more to verify it)")
-    return _homography_from_native(_core.estimate_homography(a, b, *_homography_options(options, overrides)))
+    q = _quality(quality, a.shape[0])
+    return _homography_from_native(_core.estimate_homography(a, b, q, _homography_options(options, overrides)))
 
 
 def estimate_homography_batch(pairs: Iterable[Sequence[Any]], options: Optional[RansacOptions] = None,
@@ -609,18 +611,19 @@ def estimate_homography_batch(pairs: Iterable[Sequence[Any]], options: Optional[
     """Many homographies on several threads (the GIL released); results do not depend on ``threads``.
 
     Args:
-        pairs: iterable of ``(x1, x2)``.
+        pairs: iterable of ``(x1, x2)`` or ``(x1, x2, quality)``.
     """
     prepared = []
     for i, p in enumerate(_pairs_list(pairs)):
-        if len(p) != 2:
-            raise ValueError(f"pairs[{i}] must be (x1, x2)")
+        if len(p) not in (2, 3):
+            raise ValueError(f"pairs[{i}] must be (x1, x2[, quality])")
         try:
             a, b = _pair(p[0], p[1], 4)
             if a.shape[0] < 5:
                 raise ValueError(f"x1 has {a.shape[0]} correspondences: a homography needs at least 5")
+            q = _quality(p[2] if len(p) == 3 else None, a.shape[0])
         except ValueError as e:
             raise ValueError(f"pairs[{i}]: {e}") from None
-        prepared.append((a, b))
-    out = _core.estimate_homography_batch(prepared, *_homography_options(options, overrides), _threads(threads))
+        prepared.append((a, b, q))
+    out = _core.estimate_homography_batch(prepared, _homography_options(options, overrides), _threads(threads))
     return [_homography_from_native(d) for d in out]

@@ -362,7 +362,7 @@ def _homography_iterations(ratio: float, confidence: float = 0.9999) -> int:
 
 def _fit_homography(x1: np.ndarray, x2: np.ndarray, mask: np.ndarray, threshold: float, ratio: float = 0.8,
                     seed: int = 0):
-    """H fitted to the epipolar inliers (nefsac's native LO-RANSAC, :func:`nefsac.estimate_homography`'s core,
+    """H fitted to the epipolar inliers (the robust loop of :func:`nefsac.estimate_homography`,
     the GIL released) and counted (transfer error in image 2 under the threshold) on every match: (H in pixels,
     inlier mask) or (None, None).
 
@@ -373,8 +373,10 @@ def _fit_homography(x1: np.ndarray, x2: np.ndarray, mask: np.ndarray, threshold:
     idx = np.flatnonzero(mask)
     if idx.size < 5:
         return None, None
-    r = _core.estimate_homography(np.ascontiguousarray(x1[idx]), np.ascontiguousarray(x2[idx]), float(threshold),
-                                  0.9999, 0, _homography_iterations(ratio), int(seed), 2)
+    r = _core.estimate_homography(np.ascontiguousarray(x1[idx]), np.ascontiguousarray(x2[idx]), None,
+                                  {"threshold": float(threshold), "confidence": 0.9999, "min_iterations": 0,
+                                   "max_iterations": _homography_iterations(ratio),
+                                   "seed": int(seed) & (2**64 - 1)})
     if not r["success"]:
         return None, None
     H = np.asarray(r["model"], np.float64)

@@ -1,99 +1,91 @@
-// Robust homography: LO-RANSAC on the 4-point solver with MSAC scoring of the transfer error in pixels.
+// Robust homography: the 4-point solver as a Problem of Ransac<Problem>, scored on the one-sided transfer error in
+// pixels (see estimators/homography.hpp).
 #include "nefsac/estimators/homography.hpp"
 
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <limits>
 
-#include "nefsac/parallel.hpp"
-#include "nefsac/robust/rng.hpp"
+#include "nefsac/estimators/prepare.hpp"
+#include "nefsac/estimators/problem_base.hpp"
+#include "nefsac/estimators/run.hpp"
+#include "nefsac/robust/ransac.hpp"
 #include "nefsac/solvers/homography.hpp"
 
 namespace nefsac {
 namespace {
 
-// Hartley's similarity of n points: centroid to the origin, mean distance sqrt(2). False if they coincide.
-bool similarity(const double* x, int n, Mat3* T) {
-  double cx = 0.0, cy = 0.0;
-  for (int i = 0; i < n; ++i) { cx += x[2 * i]; cy += x[2 * i + 1]; }
-  cx /= n;
-  cy /= n;
-  double d = 0.0;
-  for (int i = 0; i < n; ++i) d += std::hypot(x[2 * i] - cx, x[2 * i + 1] - cy);
-  d /= n;
-  if (!(d > 1e-12) || !std::isfinite(d)) return false;
-  const double s = std::sqrt(2.0) / d;
-  *T << s, 0.0, -s * cx, 0.0, s, -s * cy, 0.0, 0.0, 1.0;
-  return true;
-}
-
-struct Scored {
-  double cost = std::numeric_limits<double>::infinity();
-  int inliers = 0;
-};
-
-class Problem {
+class HomographyProblem : ProblemBase {
  public:
-  Problem(const double* x1, const double* x2, int n, const HomographyOptions& o, const Mat3& T1, const Mat3& T2)
-      : x1_(x1), x2_(x2), n_(n), t2_(o.threshold * o.threshold), T1_(T1), T2_(T2), T1inv_(T1.inverse()),
-        T2inv_(T2.inverse()), c1_(n), c2_(n) {
-    for (int i = 0; i < n; ++i) {
-      c1_[size_t(i)] = T1 * Vec3(x1[2 * i], x1[2 * i + 1], 1.0);
-      c2_[size_t(i)] = T2 * Vec3(x2[2 * i], x2[2 * i + 1], 1.0);
+  static constexpr int kMinimal = 4;
+  static constexpr int kNonMinimal = 5;
+  static constexpr bool kDegeneracy = false;
+  static constexpr bool kPointCheck = false;
+
+  explicit HomographyProblem(const Correspondences& d) : ProblemBase(d) {}
+
+  // The residual (robust/verifier.hpp): the conditioned model in pixels, T2^-1 M T1, and its transfer errors.
+  static Mat3 pixel_model(const Correspondences& d, const Mat3& M) { return d.T2.inverse() * M * d.T1; }
+  static void residuals_sq(const Mat3& H, const double* x1, const double* y1, const double* x2, const double* y2,
+                           int b, double* r2) {
+    for (int j = 0; j < b; ++j) r2[j] = homography_transfer_sq(H, x1[j], y1[j], x2[j], y2[j]);
+  }
+
+  // Distinct points, no three of them collinear in either image (conditioned coordinates, where the points
+  // spread over ~1: a triangle's doubled area under 1e-9 is a line).
+  bool sample_ok(const int* idx) const {
+    if (!distinct(idx, kMinimal)) return false;
+    Vec3 a[4], b[4];
+    for (int i = 0; i < 4; ++i) { a[i] = d_.c1(idx[i]); b[i] = d_.c2(idx[i]); }
+    static constexpr int tri[4][3] = {{0, 1, 2}, {0, 1, 3}, {0, 2, 3}, {1, 2, 3}};
+    for (const auto& t : tri) {
+      if (std::abs(a[t[0]].cross(a[t[1]]).dot(a[t[2]])) < 1e-9) return false;
+      if (std::abs(b[t[0]].cross(b[t[1]]).dot(b[t[2]])) < 1e-9) return false;
     }
+    return true;
   }
-  Mat3 to_pixels(const Mat3& Hc) const { return T2inv_ * Hc * T1_; }
-  // MSAC cost of a pixel homography; stops once the cost passes `bound` (it cannot be the best then).
-  Scored score(const Mat3& H, double bound) const {
-    Scored s;
-    double c = 0.0;
-    for (int i = 0; i < n_; ++i) {
-      const double e = homography_transfer_sq(H, x1_[2 * i], x1_[2 * i + 1], x2_[2 * i], x2_[2 * i + 1]);
-      if (e <= t2_) { c += e / t2_; ++s.inliers; } else { c += 1.0; }
-      if (c > bound) return Scored{};
+  int solve(const int* idx, std::vector<Mat3>* out) {
+    gather(idx, kMinimal);
+    out->clear();
+    Mat3 H;
+    if (!solve_homography_4pt(g1_.data(), g2_.data(), &H) || !H.allFinite()) return 0;
+    out->push_back(H);
+    return 1;
+  }
+  // Orientation: H c1 = lambda c2 with one sign of lambda on the sample (the points lie on one side of the
+  // plane's horizon in both views).
+  bool check(const Mat3& H, const int* idx) {
+    double s0 = 0.0;
+    for (int i = 0; i < kMinimal; ++i) {
+      const double s = H.row(2).dot(d_.c1(idx[i]));
+      if (i == 0) s0 = s;
+      else if (!(s * s0 > 0.0)) return false;
     }
-    s.cost = c;
-    return s;
+    return true;
   }
-  void mask(const Mat3& H, std::vector<uint8_t>* m) const {
-    m->assign(size_t(n_), 0);
-    for (int i = 0; i < n_; ++i)
-      (*m)[size_t(i)] = homography_transfer_sq(H, x1_[2 * i], x1_[2 * i + 1], x2_[2 * i], x2_[2 * i + 1]) <= t2_;
+  bool fit(const int* idx, const double* w, int n, Mat3* H) {
+    gather(idx, n);
+    return fit_homography_linear(g1_.data(), g2_.data(), w, n, H) && H->allFinite();
   }
-  // Weighted DLT on the inliers of H (conditioned coordinates): weights 1 - e^2 / t^2.
-  bool refit(const Mat3& H, Mat3* Hc) {
-    g1_.clear(); g2_.clear(); w_.clear();
-    for (int i = 0; i < n_; ++i) {
-      const double e = homography_transfer_sq(H, x1_[2 * i], x1_[2 * i + 1], x2_[2 * i], x2_[2 * i + 1]);
-      if (e <= t2_) {
-        g1_.push_back(c1_[size_t(i)]);
-        g2_.push_back(c2_[size_t(i)]);
-        w_.push_back(std::max(1.0 - e / t2_, 1e-3));
-      }
-    }
-    if (g1_.size() < 5) return false;
-    return fit_homography_linear(g1_.data(), g2_.data(), w_.data(), int(g1_.size()), Hc) && Hc->allFinite();
-  }
-  // Levenberg-Marquardt on the transfer error of the inliers of the pixel homography H (in conditioned
-  // coordinates: the same minimizer, a similarity away), Hc(2, 2) = 1; the refined pixel homography in *out.
-  bool refine(const Mat3& H, int iters, Mat3* out) const {
-    std::vector<int> in;
-    for (int i = 0; i < n_; ++i)
-      if (homography_transfer_sq(H, x1_[2 * i], x1_[2 * i + 1], x2_[2 * i], x2_[2 * i + 1]) <= t2_) in.push_back(i);
-    if (in.size() < 5) return false;
-    Mat3 Hc = T2_ * H * T1inv_;
+  // Levenberg-Marquardt on the weighted transfer error of the n points (conditioned coordinates, H(2, 2) = 1),
+  // robust by a Cauchy loss at loss_scale (conditioned units); the result kept where it lowers that cost.
+  bool refine(const int* idx, const double* w, int n, int iters, double loss_scale, Mat3* H) {
+    gather(idx, n);
+    Mat3 Hc = *H;
     if (!(std::abs(Hc(2, 2)) > 1e-12 * Hc.norm())) return false;
     Hc /= Hc(2, 2);
+    const double s2 = loss_scale > 0.0 ? loss_scale * loss_scale : std::numeric_limits<double>::infinity();
+    const Vec3* a = g1_.data();
+    const Vec3* b = g2_.data();
     auto cost = [&](const Mat3& M) {
       double c = 0.0;
-      for (int i : in) {
-        const Vec3 &a = c1_[size_t(i)], &b = c2_[size_t(i)];
-        const Vec3 p = M * a;
+      for (int i = 0; i < n; ++i) {
+        const Vec3 p = M * a[i];
         if (p(2) == 0.0) return std::numeric_limits<double>::infinity();
-        c += (p(0) / p(2) - b(0)) * (p(0) / p(2) - b(0)) + (p(1) / p(2) - b(1)) * (p(1) / p(2) - b(1));
+        const double dx = p(0) / p(2) - b[i](0), dy = p(1) / p(2) - b[i](1), r2 = dx * dx + dy * dy;
+        c += w[i] * (std::isfinite(s2) ? s2 * std::log1p(r2 / s2) : r2);
       }
       return c;
     };
@@ -101,18 +93,19 @@ class Problem {
     for (int it = 0; it < iters && std::isfinite(c0); ++it) {
       Eigen::Matrix<double, 8, 8> A = Eigen::Matrix<double, 8, 8>::Zero();
       Eigen::Matrix<double, 8, 1> g = Eigen::Matrix<double, 8, 1>::Zero();
-      for (int i : in) {
-        const Vec3 &a = c1_[size_t(i)], &b = c2_[size_t(i)];
-        const Vec3 p = Hc * a;
-        const double w = p(2), px = p(0) / w, py = p(1) / w;
+      for (int i = 0; i < n; ++i) {
+        const Vec3 p = Hc * a[i];
+        const double z = p(2), px = p(0) / z, py = p(1) / z;
+        const double rx = px - b[i](0), ry = py - b[i](1), r2 = rx * rx + ry * ry;
+        const double wi = w[i] * (std::isfinite(s2) ? 1.0 / (1.0 + r2 / s2) : 1.0);  // IRLS weight of the loss
         Eigen::Matrix<double, 8, 1> jx, jy;
-        jx << a(0) / w, a(1) / w, 1.0 / w, 0.0, 0.0, 0.0, -px * a(0) / w, -px * a(1) / w;
-        jy << 0.0, 0.0, 0.0, a(0) / w, a(1) / w, 1.0 / w, -py * a(0) / w, -py * a(1) / w;
-        A.noalias() += jx * jx.transpose() + jy * jy.transpose();
-        g.noalias() += jx * (px - b(0)) + jy * (py - b(1));
+        jx << a[i](0) / z, a[i](1) / z, 1.0 / z, 0.0, 0.0, 0.0, -px * a[i](0) / z, -px * a[i](1) / z;
+        jy << 0.0, 0.0, 0.0, a[i](0) / z, a[i](1) / z, 1.0 / z, -py * a[i](0) / z, -py * a[i](1) / z;
+        A.noalias() += wi * (jx * jx.transpose() + jy * jy.transpose());
+        g.noalias() += wi * (jx * rx + jy * ry);
       }
       bool improved = false;
-      for (int k = 0; k < 6 && !improved; ++k) {
+      for (int k = 0; k < 6; ++k) {
         Eigen::Matrix<double, 8, 8> D = A;
         D.diagonal() *= (1.0 + lambda);
         const Eigen::Matrix<double, 8, 1> d = D.ldlt().solve(-g);
@@ -120,28 +113,19 @@ class Problem {
         Mat3 C = Hc;
         for (int q = 0; q < 8; ++q) C(q / 3, q % 3) += d(q);
         const double c1 = cost(C);
-        if (c1 < c0) { Hc = C; improved = c0 - c1 > 1e-12 * c0; c0 = c1; lambda = std::max(lambda * 0.1, 1e-9); }
-        else lambda *= 10.0;
-        if (c1 < c0 || improved) break;
+        if (c1 < c0) {
+          improved = c0 - c1 > 1e-12 * c0;
+          Hc = C; c0 = c1; lambda = std::max(lambda * 0.1, 1e-9);
+          break;
+        }
+        lambda *= 10.0;
       }
       if (!improved) break;
     }
-    *out = to_pixels(Hc);
-    return out->allFinite();
+    if (!Hc.allFinite()) return false;
+    *H = Hc;
+    return true;
   }
-  bool solve(const int* idx, Mat3* Hc) const {
-    Vec3 a[4], b[4];
-    for (int k = 0; k < 4; ++k) { a[k] = c1_[size_t(idx[k])]; b[k] = c2_[size_t(idx[k])]; }
-    return solve_homography_4pt(a, b, Hc) && Hc->allFinite();
-  }
-
- private:
-  const double *x1_, *x2_;
-  int n_;
-  double t2_;
-  Mat3 T1_, T2_, T1inv_, T2inv_;
-  std::vector<Vec3> c1_, c2_, g1_, g2_;
-  std::vector<double> w_;
 };
 
 Mat3 normalized(const Mat3& H) {
@@ -152,95 +136,45 @@ Mat3 normalized(const Mat3& H) {
 
 }  // namespace
 
-HomographyResult estimate_homography(const double* x1, const double* x2, int n, const HomographyOptions& opt) {
-  const auto t0 = std::chrono::steady_clock::now();
-  HomographyResult res;
-  res.inliers.assign(size_t(std::max(n, 0)), 0);
-  auto done = [&]() {
-    res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    return res;
-  };
-  if (n < 5) {  // 4 points always fit: a fifth must verify the model
-    res.reason = Reason::TooFewPoints;
-    return done();
+HomographyResult estimate_homography(const PairInput& in, const RansacOptions& opt) {
+  const auto t0 = Clock::now();
+  HomographyResult out;
+  out.inliers.assign(size_t(std::max(in.n, 0)), 0);
+  if (in.n < HomographyProblem::kMinimal + 1) {  // 4 points always fit: a fifth must verify the model
+    out.reason = Reason::TooFewPoints;
+    return out;
   }
-  Mat3 T1, T2;
-  if (!similarity(x1, n, &T1) || !similarity(x2, n, &T2)) {
-    res.reason = Reason::DegenerateInput;
-    return done();
-  }
-  Problem p(x1, x2, n, opt, T1, T2);
   Rng rng(opt.seed);
-  Mat3 best = Mat3::Identity(), Hc;
-  Scored best_s;
-  int64_t needed = opt.max_iterations;
-  const double log_fail = std::log(std::max(1.0 - opt.confidence, 1e-300));
-  int idx[4];
-  int64_t it = 0;
-  for (; it < opt.max_iterations && (it < opt.min_iterations || it < needed); ++it) {
-    for (int k = 0; k < 4; ++k) {
-      bool dup;
-      do {
-        idx[k] = int(rng.uniform(uint32_t(n)));
-        dup = false;
-        for (int j = 0; j < k; ++j) dup |= idx[j] == idx[k];
-      } while (dup);
-    }
-    if (!p.solve(idx, &Hc)) continue;
-    ++res.models;
-    Mat3 H = p.to_pixels(Hc);
-    Scored s = p.score(H, best_s.cost);
-    if (!(s.cost < best_s.cost)) continue;
-    // local optimization: weighted DLT refits on the inliers while the cost drops
-    for (int r = 0; r < opt.lo_refits; ++r) {
-      Mat3 Hr;
-      if (!p.refit(H, &Hr)) break;
-      const Mat3 Hp = p.to_pixels(Hr);
-      const Scored sr = p.score(Hp, s.cost);
-      if (!(sr.cost < s.cost)) break;
-      H = Hp;
-      s = sr;
-    }
-    if (opt.lo_refits > 0) ++res.lo_runs;
-    best = H;
-    best_s = s;
-    const double w = double(s.inliers) / n;
-    const double p4 = w * w * w * w;
-    needed = p4 >= 1.0 ? 0 : (p4 <= 0.0 ? opt.max_iterations
-                                         : int64_t(std::ceil(log_fail / std::log1p(-p4))));
+  Correspondences d;
+  prepare_correspondences(in, hartley_conditioning(in.x1, in.n), hartley_conditioning(in.x2, in.n), rng, &d);
+  if (input_degenerate(d, opt.threshold)) {  // coincident or collinear points in an image: H is not defined
+    out.reason = Reason::DegenerateInput;
+    out.stats.seconds_total = seconds_since(t0);
+    return out;
   }
-  res.iterations = it;
-  if (!std::isfinite(best_s.cost)) {
-    res.reason = Reason::NoModel;
-    return done();
-  }
-  // The final polish: Levenberg-Marquardt on the inliers' transfer error, kept where the MSAC cost does not rise.
-  if (opt.lo_refits > 0) {
-    Mat3 Hr;
-    if (p.refine(best, 10, &Hr)) {
-      const Scored sr = p.score(Hr, best_s.cost * (1.0 + 1e-12) + 1e-300);
-      if (sr.cost <= best_s.cost) { best = Hr; best_s = sr; }
-    }
-  }
-  res.H = normalized(best);
-  res.cost = best_s.cost;
-  p.mask(res.H, &res.inliers);
-  res.num_inliers = int(std::count(res.inliers.begin(), res.inliers.end(), uint8_t(1)));
-  res.success = res.num_inliers >= 5;
-  if (!res.success) {
-    std::fill(res.inliers.begin(), res.inliers.end(), uint8_t(0));
-    res.num_inliers = 0;
-    res.reason = Reason::NoModel;
-  } else {
-    res.reason = (it >= opt.max_iterations && it < needed) ? Reason::MaxIterations : Reason::Converged;
-  }
-  return done();
+  HomographyProblem problem(d);
+  Result res;
+  run_robust(problem, in, d, opt, rng, nullptr, 1.0, &res);
+  out.stats = res.stats;
+  out.reason = res.reason;
+  out.cost = res.cost;
+  if (res.inliers.empty()) { out.stats.seconds_total = seconds_since(t0); return out; }
+  out.H = normalized(HomographyProblem::pixel_model(d, res.model));
+  res.success = res.num_inliers >= HomographyProblem::kMinimal + 1 && out.H.allFinite();
+  if (!res.success) res.reason = Reason::NoModel;
+  to_caller_order(d, &res);
+  out.inliers = std::move(res.inliers);
+  out.num_inliers = res.num_inliers;
+  out.success = res.success;
+  out.reason = res.reason;
+  out.stats.seconds_total = seconds_since(t0);
+  return out;
 }
 
-std::vector<HomographyResult> estimate_homography_batch(const std::vector<HomographyInput>& in,
-                                                        const HomographyOptions& opt, int threads) {
+std::vector<HomographyResult> estimate_homography_batch(const std::vector<PairInput>& in, const RansacOptions& opt,
+                                                        int threads) {
   std::vector<HomographyResult> out(in.size());
-  parallel_for(in.size(), threads, [&](size_t i) { out[i] = estimate_homography(in[i].x1, in[i].x2, in[i].n, opt); });
+  parallel_for(in.size(), threads, [&](size_t i) { out[i] = estimate_homography(in[i], opt); });
   return out;
 }
 

@@ -52,21 +52,21 @@ class LocalOptimizer {
   }
 
   // The threshold of the polish and the final refinement (pixels): with MSAC and refine_noise_sigmas > 0,
-  // min(threshold, refine_noise_sigmas x sigma), sigma the noise scale of M's inliers (their median Sampson error
+  // min(threshold, refine_noise_sigmas x sigma), sigma the noise scale of M's inliers (their median residual, the Sampson error
   // / 0.6745, the MAD scale of a zero-mean residual), at least threshold / 4; else the threshold. The MSAC
   // threshold bounds an inlier's residual, usually a few times the actual noise: at the noise's own scale the
   // polish and the refinement see the inliers' core rather than the band's edge.
   double end_threshold(const Mat3& M) {
     const double t = opt_.threshold;
     if (!(opt_.refine_noise_sigmas > 0.0) || v_.scorer().kind() != ScoreKind::Msac) return t;
-    const Mat3 F = d_.to_pixels(M);
+    const Mat3 F = pixel_model<Problem>(d_, M);
     const double thr2 = v_.scorer().threshold_sq();
     std::vector<double>& r2s = v_.weight_buffer();  // scratch
     double r2b[kSampsonBlock];
     int k = 0;
     for (int i0 = 0; i0 < d_.n; i0 += kSampsonBlock) {
       const int b = std::min(kSampsonBlock, d_.n - i0);
-      sampson_sq_block(F, d_.x1.data() + i0, d_.y1.data() + i0, d_.x2.data() + i0, d_.y2.data() + i0, b, r2b);
+      residuals_block<Problem>(F, d_, i0, b, r2b);
       for (int j = 0; j < b; ++j)
         if (r2b[j] < thr2) r2s[size_t(k++)] = r2b[j];
     }

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cstdint>
 #include <limits>
+#include <type_traits>
 #include <vector>
 
 #include "nefsac/geometry/epipolar.hpp"
@@ -14,6 +15,31 @@
 #include "nefsac/robust/sprt.hpp"
 
 namespace nefsac {
+
+// A Problem's residual: the Sampson error of the model as a fundamental matrix in pixels (Correspondences::
+// to_pixels) unless the Problem has its own, in which case it supplies both halves:
+//   static Mat3 pixel_model(const Correspondences& d, const Mat3& M);   // the conditioned model in pixels
+//   static void residuals_sq(const Mat3& P, const double* x1, const double* y1, const double* x2,
+//                            const double* y2, int b, double* r2);      // b squared residuals (pixels^2)
+// (E and F use the Sampson default; the homography its transfer error.)
+template <class Problem, class = void>
+struct HasResiduals : std::false_type {};
+template <class Problem>
+struct HasResiduals<Problem, std::void_t<decltype(&Problem::residuals_sq)>> : std::true_type {};
+
+template <class Problem>
+inline Mat3 pixel_model(const Correspondences& d, const Mat3& M) {
+  if constexpr (HasResiduals<Problem>::value) return Problem::pixel_model(d, M);
+  else return d.to_pixels(M);
+}
+// Squared residuals of the pixel model P on points [i0, i0 + b) of d into r2.
+template <class Problem>
+inline void residuals_block(const Mat3& P, const Correspondences& d, int i0, int b, double* r2) {
+  if constexpr (HasResiduals<Problem>::value)
+    Problem::residuals_sq(P, d.x1.data() + i0, d.y1.data() + i0, d.x2.data() + i0, d.y2.data() + i0, b, r2);
+  else
+    sampson_sq_block(P, d.x1.data() + i0, d.y1.data() + i0, d.x2.data() + i0, d.y2.data() + i0, b, r2);
+}
 
 // The best model so far (conditioned coordinates), its cost and inlier count.
 struct Best {
@@ -63,7 +89,7 @@ class Verifier {
   static constexpr int kCheckPoints = 100;
 
   Eval evaluate(const Mat3& M, double best_cost, bool use_sprt) {
-    const Mat3 F = d_.to_pixels(M);
+    const Mat3 F = pixel_model<Problem>(d_, M);
     Eval e;
     const int n = d_.n;
     const double thr2 = scorer_.threshold_sq();
@@ -83,7 +109,8 @@ class Verifier {
     double r2b[kSampsonBlock];
     for (int i0 = 0; i0 < n; i0 += kSampsonBlock) {
       const int b = std::min(kSampsonBlock, n - i0);
-      sampson_sq_block(F, x1 + i0, y1 + i0, x2 + i0, y2 + i0, b, r2b);
+      if constexpr (HasResiduals<Problem>::value) Problem::residuals_sq(F, x1 + i0, y1 + i0, x2 + i0, y2 + i0, b, r2b);
+      else sampson_sq_block(F, x1 + i0, y1 + i0, x2 + i0, y2 + i0, b, r2b);
       if (msac && (!use_sprt || llr + b * up <= la)) {
         double bc;
         int nin;
@@ -129,12 +156,12 @@ class Verifier {
   // Indices (idx()) and IRLS weights (weights()) of the points under thr2 for the conditioned model M that pass
   // the point check; returns the count.
   int collect(const Mat3& M, double thr2, bool weights) {
-    const Mat3 F = d_.to_pixels(M);
+    const Mat3 F = pixel_model<Problem>(d_, M);
     int k = 0;
     double r2b[kSampsonBlock];
     for (int i0 = 0; i0 < d_.n; i0 += kSampsonBlock) {
       const int b = std::min(kSampsonBlock, d_.n - i0);
-      sampson_sq_block(F, d_.x1.data() + i0, d_.y1.data() + i0, d_.x2.data() + i0, d_.y2.data() + i0, b, r2b);
+      residuals_block<Problem>(F, d_, i0, b, r2b);
       for (int j = 0; j < b; ++j) {
         const double r2 = r2b[j];
         if (!(r2 < thr2)) continue;
