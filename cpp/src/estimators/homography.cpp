@@ -3,6 +3,7 @@
 #include "nefsac/estimators/homography.hpp"
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
@@ -65,9 +66,29 @@ class HomographyProblem : ProblemBase {
     }
     return true;
   }
+  // Weighted DLT on the conditioned points (already Hartley-conditioned for the whole set: no per-fit
+  // conditioning), the null vector of the 9 x 9 normal matrix by its symmetric eigensolver (a JacobiSVD of it
+  // was most of LO's time).
   bool fit(const int* idx, const double* w, int n, Mat3* H) {
-    gather(idx, n);
-    return fit_homography_linear(g1_.data(), g2_.data(), w, n, H) && H->allFinite();
+    using Mat9 = Eigen::Matrix<double, 9, 9>;
+    using Vec9 = Eigen::Matrix<double, 9, 1>;
+    if (n < kMinimal) return false;
+    Mat9 A = Mat9::Zero();
+    for (int i = 0; i < n; ++i) {
+      const Vec3 p = d_.c1(idx[i]), q = d_.c2(idx[i]);
+      Vec9 r1, r2;  // rows of the DLT (h = H row-major) for q = (x, y, 1)
+      r1 << 0.0, 0.0, 0.0, -p(0), -p(1), -p(2), q(1) * p(0), q(1) * p(1), q(1) * p(2);
+      r2 << p(0), p(1), p(2), 0.0, 0.0, 0.0, -q(0) * p(0), -q(0) * p(1), -q(0) * p(2);
+      A.selfadjointView<Eigen::Lower>().rankUpdate(r1, w[i]);
+      A.selfadjointView<Eigen::Lower>().rankUpdate(r2, w[i]);
+    }
+    const Eigen::SelfAdjointEigenSolver<Mat9> es(A);  // reads the lower triangle; eigenvalues ascending
+    if (es.info() != Eigen::Success) return false;
+    const Vec9 ev = es.eigenvalues();
+    if (!(ev(1) > 1e-14 * ev(8))) return false;  // the null space must be one-dimensional
+    const Vec9 h = es.eigenvectors().col(0);
+    *H << h(0), h(1), h(2), h(3), h(4), h(5), h(6), h(7), h(8);
+    return H->allFinite();
   }
   // Levenberg-Marquardt on the weighted transfer error of the n points (conditioned coordinates, H(2, 2) = 1),
   // robust by a Cauchy loss at loss_scale (conditioned units); the result kept where it lowers that cost.
@@ -101,9 +122,11 @@ class HomographyProblem : ProblemBase {
         Eigen::Matrix<double, 8, 1> jx, jy;
         jx << a[i](0) / z, a[i](1) / z, 1.0 / z, 0.0, 0.0, 0.0, -px * a[i](0) / z, -px * a[i](1) / z;
         jy << 0.0, 0.0, 0.0, a[i](0) / z, a[i](1) / z, 1.0 / z, -py * a[i](0) / z, -py * a[i](1) / z;
-        A.noalias() += wi * (jx * jx.transpose() + jy * jy.transpose());
+        A.selfadjointView<Eigen::Lower>().rankUpdate(jx, wi);
+        A.selfadjointView<Eigen::Lower>().rankUpdate(jy, wi);
         g.noalias() += wi * (jx * rx + jy * ry);
       }
+      A = A.selfadjointView<Eigen::Lower>();
       bool improved = false;
       for (int k = 0; k < 6; ++k) {
         Eigen::Matrix<double, 8, 8> D = A;
