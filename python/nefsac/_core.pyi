@@ -52,12 +52,12 @@ def pose_from_essential(E: numpy.typing.ArrayLike, x1: numpy.typing.ArrayLike, x
     Releases the GIL while it computes.
     """
 
-def estimate_homography(x1: Annotated[NDArray[numpy.float64], dict(shape=(None, 2), order='C', device='cpu', writable=False)], x2: Annotated[NDArray[numpy.float64], dict(shape=(None, 2), order='C', device='cpu', writable=False)], threshold: float, confidence: float, min_iterations: int, max_iterations: int, seed: int, lo_refits: int) -> dict:
+def estimate_homography(x1: Annotated[NDArray[numpy.float64], dict(shape=(None, 2), order='C', device='cpu', writable=False)], x2: Annotated[NDArray[numpy.float64], dict(shape=(None, 2), order='C', device='cpu', writable=False)], quality: object | None, options: object) -> dict:
     """
-    Robust homography x2 ~ H x1 (pixels): LO-RANSAC, 4-point solver, MSAC on the transfer error.
+    Robust homography x2 ~ H x1 (pixels): the USAC loop on the 4-point solver, the transfer error.
     """
 
-def estimate_homography_batch(pairs: Sequence[tuple], threshold: float, confidence: float, min_iterations: int, max_iterations: int, seed: int, lo_refits: int, threads: int = 0) -> list:
+def estimate_homography_batch(pairs: Sequence[tuple], options: object, threads: int = 0) -> list:
     """
-    estimate_homography over many (x1, x2) pairs on several threads (GIL released).
+    estimate_homography over many (x1, x2[, quality]) pairs on several threads (GIL released).
     """

@@ -135,7 +135,8 @@ class HomographyResult:
         H: (3, 3) homography in pixels, x2 ~ H x1, scaled to H[2, 2] = 1 (unit Frobenius norm where H[2, 2] ~ 0).
         inliers: (n,) bool: transfer error |x2 - H x1| in pixels under the threshold, against the returned H.
         num_inliers, success, reason, cost, stats: as in :class:`EssentialResult` (stats: iterations,
-            models_evaluated, lo_runs, seconds_total).
+            models_evaluated, samples_rejected, models_rejected, sprt_rejections, lo_runs, points_verified,
+            inlier_ratio, sampler, refine_threshold and the seconds_* of the loop's stages).
     """
 
     H: np.ndarray
