@@ -368,7 +368,9 @@ def _fit_homography(x1: np.ndarray, x2: np.ndarray, mask: np.ndarray, threshold:
 
     The test asks only whether more than ``ratio`` of the epipolar inliers fit one H, so the run draws at most
     the samples that find such an H with probability 0.9999 (:func:`_homography_iterations`: 51 at 0.8), and
-    fewer where its own termination (confidence 0.9999 at the best H's inlier ratio) comes first."""
+    fewer where its own termination (confidence 0.9999 at the best H's inlier ratio) comes first. Its local
+    optimization is the IRLS weighted-DLT refits alone (no inner sampling, polish or Levenberg-Marquardt step):
+    the count needs no more, and the test takes about a third of the full default's time per pair."""
     from . import _core  # noqa: PLC0415
     idx = np.flatnonzero(mask)
     if idx.size < 5:
@@ -376,7 +378,8 @@ def _fit_homography(x1: np.ndarray, x2: np.ndarray, mask: np.ndarray, threshold:
     r = _core.estimate_homography(np.ascontiguousarray(x1[idx]), np.ascontiguousarray(x2[idx]), None,
                                   {"threshold": float(threshold), "confidence": 0.9999, "min_iterations": 0,
                                    "max_iterations": _homography_iterations(ratio),
-                                   "seed": int(seed) & (2**64 - 1)})
+                                   "seed": int(seed) & (2**64 - 1), "local_optimization": "lo",
+                                   "lo_iterations": 0, "final_lo_rounds": 0, "final_refinement": False})
     if not r["success"]:
         return None, None
     H = np.asarray(r["model"], np.float64)

@@ -137,7 +137,7 @@ class HomographyProblem : ProblemBase {
         for (int q = 0; q < 8; ++q) C(q / 3, q % 3) += d(q);
         const double c1 = cost(C);
         if (c1 < c0) {
-          improved = c0 - c1 > 1e-12 * c0;
+          improved = c0 - c1 > 1e-8 * c0;  // converged once a step gains under 1e-8 of the cost
           Hc = C; c0 = c1; lambda = std::max(lambda * 0.1, 1e-9);
           break;
         }
