@@ -258,6 +258,14 @@ def _two_stage(how, flt) -> bool:
     return flt is not None and how[1] and how[0].sampler == "auto"
 
 
+def _stages(run, flt, pri, how, n: int):
+    """(result, pipeline stage or None) of one call: a single run, or the default pipeline's two stages."""
+    if not _two_stage(how, flt):
+        return run(flt, pri), None
+    plain = run(None, None)
+    return _pick(plain, run(flt, pri) if _is_hard(plain, n) else None)
+
+
 def _finish(r, how: Tuple[RansacOptions, bool], x2: np.ndarray, problem: str, domain: str,
             image_size: Optional[Tuple[int, int]] = None, which: Optional[str] = None):
     """The Python side of a result: which stage of the default pipeline it comes from (``stats['pipeline']``:
@@ -413,12 +421,8 @@ def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, *_positional: Any, op
     domain = _domain_of_K(k1)
     native, flt, pri, how = _resolve(options, overrides, "E", domain)
     run = lambda f, p: _essential_from_native(_core.estimate_essential(a, b, k1, k2, q, native, f, p))  # noqa: E731
-    if _two_stage(how, flt):
-        plain = run(None, None)
-        r, which = _pick(plain, run(flt, pri) if _is_hard(plain, a.shape[0]) else None)
-        r = _finish(r, how, b, "E", domain, which=which)
-    else:
-        r = _finish(run(flt, pri), how, b, "E", domain)
+    r, which = _stages(run, flt, pri, how, a.shape[0])
+    r = _finish(r, how, b, "E", domain, which=which)
     return _degenerate_hint(r, a, b, _threshold_of(options, overrides), k1) if not r.success else r
 
 
@@ -452,12 +456,8 @@ def estimate_fundamental(x1: Any, x2: Any, *_positional: Any, options: Optional[
     native, flt, pri, how = _resolve(options, overrides, "F", domain)
     run = lambda f, p: _fundamental_from_native(  # noqa: E731
         _core.estimate_fundamental(a, b, q, native, s1[0], s1[1], s2[0], s2[1], f, p), _owned(a, x1), _owned(b, x2))
-    if _two_stage(how, flt):
-        plain = run(None, None)
-        r, which = _pick(plain, run(flt, pri) if _is_hard(plain, a.shape[0]) else None)
-        r = _finish(r, how, b, "F", domain, s2, which=which)
-    else:
-        r = _finish(run(flt, pri), how, b, "F", domain, s2)
+    r, which = _stages(run, flt, pri, how, a.shape[0])
+    r = _finish(r, how, b, "F", domain, s2, which=which)
     return _degenerate_hint(r, a, b, _threshold_of(options, overrides)) if not r.success else r
 
 
@@ -491,20 +491,29 @@ def estimate_essential_batch(pairs: Iterable[Sequence[Any]], *_positional: Any, 
         except ValueError as e:
             raise ValueError(f"pairs[{i}]: {e}") from None
         prepared.append((a, b, k1, k2, q))
-    # filter='auto': each pair gets its camera's model; the pairs of one domain run as one native batch
-    domains = [_domain_of_K(p[2]) for p in prepared]
-    results: List[Any] = [None] * len(prepared)
+    run = lambda native, ids, f, p: [_essential_from_native(d) for d in  # noqa: E731
+                                     _core.estimate_essential_batch([prepared[i] for i in ids], native,
+                                                                    _threads(threads), f, p)]
+    finish = lambda i, r, how, domain, which: _finish(r, how, prepared[i][1], "E", domain,  # noqa: E731
+                                                      which=which)
+    return _grouped_batch("E", [_domain_of_K(p[2]) for p in prepared], [p[0].shape[0] for p in prepared],
+                          options, overrides, run, finish)
+
+
+def _grouped_batch(problem: str, domains: List[str], sizes: List[int], options, overrides: dict, run, finish):
+    """A batch under its options: with filter='auto' each pair gets its camera's model, the pairs of one domain
+    running as one native batch (``run(native, indices, filter, prior)``), each through the default pipeline's
+    stages where it applies; ``finish(index, result, how, domain, stage)`` makes the caller's result."""
+    results: List[Any] = [None] * len(domains)
     for domain in _groups(domains):
         idx = [i for i, d in enumerate(domains) if d == domain]
-        native, flt, pri, how = _resolve(options, overrides, "E", domain)
-        if not how[1] and len(idx) < len(prepared):  # not 'auto': one filter for all, one batch
-            idx = list(range(len(prepared)))
-        run = lambda ids, f, p: [_essential_from_native(d) for d in  # noqa: E731
-                                 _core.estimate_essential_batch([prepared[i] for i in ids], native, _threads(threads),
-                                                                f, p)]
-        for i, r, which in _batch_stages(idx, run, flt, pri, how, [prepared[i][0].shape[0] for i in idx]):
-            results[i] = _finish(r, how, prepared[i][1], "E", domain, which=which)
-        if len(idx) == len(prepared):
+        native, flt, pri, how = _resolve(options, overrides, problem, domain)
+        if not how[1] and len(idx) < len(domains):  # not 'auto': one filter for all, one batch
+            idx = list(range(len(domains)))
+        stages = _batch_stages(idx, lambda ids, f, p: run(native, ids, f, p), flt, pri, how, [sizes[i] for i in idx])
+        for i, r, which in stages:
+            results[i] = finish(i, r, how, domain, which)
+        if len(idx) == len(domains):
             break
     return results
 
@@ -548,22 +557,13 @@ def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], *_positional: Any
             raise ValueError(f"pairs[{i}]: {e}") from None
         prepared.append((a, b, q, s1[0], s1[1], s2[0], s2[1]))
         points.append((_owned(a, p[0]), _owned(b, p[1])))
-    domains = [_domain_of_image((p[3], p[4]), p[0]) for p in prepared]
-    results: List[Any] = [None] * len(prepared)
-    for domain in _groups(domains):
-        idx = [i for i, d in enumerate(domains) if d == domain]
-        native, flt, pri, how = _resolve(options, overrides, "F", domain)
-        if not how[1] and len(idx) < len(prepared):  # not 'auto': one filter for all, one batch
-            idx = list(range(len(prepared)))
-        run = lambda ids, f, p: [_fundamental_from_native(d, *points[i]) for i, d in  # noqa: E731
-                                 zip(ids, _core.estimate_fundamental_batch([prepared[i] for i in ids], native,
-                                                                           _threads(threads), f, p))]
-        for i, r, which in _batch_stages(idx, run, flt, pri, how, [prepared[i][0].shape[0] for i in idx]):
-            p = prepared[i]
-            results[i] = _finish(r, how, p[1], "F", domain, (p[5], p[6]), which=which)
-        if len(idx) == len(prepared):
-            break
-    return results
+    run = lambda native, ids, f, p: [_fundamental_from_native(d, *points[i]) for i, d in  # noqa: E731
+                                     zip(ids, _core.estimate_fundamental_batch([prepared[i] for i in ids], native,
+                                                                               _threads(threads), f, p))]
+    finish = lambda i, r, how, domain, which: _finish(r, how, prepared[i][1], "F", domain,  # noqa: E731
+                                                      (prepared[i][5], prepared[i][6]), which=which)
+    return _grouped_batch("F", [_domain_of_image((p[3], p[4]), p[0]) for p in prepared],
+                          [p[0].shape[0] for p in prepared], options, overrides, run, finish)
 
 
 def _homography_options(options: Optional[RansacOptions], overrides: dict) -> dict:

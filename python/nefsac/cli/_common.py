@@ -125,12 +125,7 @@ def _dump_json(obj: Any) -> str:
 
 
 
-def _exists(p: Path) -> bool:
-    """Path.exists that says False for a name the file system cannot take (too long, a NUL byte)."""
-    try:
-        return p.exists()
-    except (OSError, ValueError):
-        return False
+from ..data.pairs import _exists  # noqa: E402  (Path.exists, False for a name the file system cannot take)
 
 
 

@@ -73,6 +73,7 @@ class _NoBar:
 
 
 def _exists(p: Path) -> bool:
+    """Path.exists that says False for a name the file system cannot take (too long, a NUL byte)."""
     try:
         return p.exists()
     except (OSError, ValueError):
