@@ -479,9 +479,9 @@ def test_cached_options_do_not_keep_a_filter():
     assert run(filter=None).stats["samples_scored"] == 0
     from nefsac._api import _resolve
     from nefsac.filter import load_cached
-    assert _resolve(None, {"filter": "driving"}, "E")[1] is load_cached("driving", problem="E")._native
-    assert _resolve(None, {"filter": "photo"}, "E")[1] is load_cached("photo", problem="E")._native
-    assert _resolve(None, {"filter": None}, "E")[1] is None
+    assert _resolve(None, {}, "E", "photo", "driving")[1] is load_cached("driving", problem="E")._native
+    assert _resolve(None, {}, "E", "photo", "photo")[1] is load_cached("photo", problem="E")._native
+    assert _resolve(None, {}, "E", "photo", None)[1] is None
     # the default 'auto' resolves to the shipped model of the call's domain, not to a filter of an earlier call
     assert _resolve(None, {}, "E", "driving")[1] is load_cached("driving", problem="E")._native
     assert _resolve(None, {}, "E", "photo")[1] is load_cached("photo", problem="E")._native

@@ -2,6 +2,8 @@
 filter=None is the plain estimator, sampler='auto' is 'uniform' under a filter and 'prosac' without one, the
 a-contrario significance test (significance), the batch functions under the same rules, E's no_motion without a
 model, and the structured-outlier pairs of nefsac.synthetic."""
+import inspect
+
 import numpy as np
 import pytest
 
@@ -40,7 +42,7 @@ def photo():
 
 # ------------------------------------------------------------------------------------------------ filter='auto'
 def test_auto_filter_picks_the_domain_from_K_for_E(driving, photo):
-    assert nefsac.RansacOptions().filter == "auto"
+    assert inspect.signature(nefsac.estimate_essential).parameters["filter"].default == "auto"
     assert driving.image_size1[0] >= 2 * driving.image_size1[1] and photo.image_size1[0] < 2 * photo.image_size1[1]
     for p, domain in ((driving, "driving"), (photo, "photo")):
         r = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality)
@@ -149,8 +151,8 @@ def test_auto_sampler_is_uniform_under_a_filter_and_prosac_without():
             assert signature(auto) == signature(prosac) != signature(run(filter=None, sampler="uniform"))
             assert auto.stats["sampler"] == "prosac"
     # the default, with options given as an object, is the same
-    o = nefsac.RansacOptions(filter=None)
-    a = nefsac.estimate_essential(easy.x1, easy.x2, easy.K1, easy.K2, quality=easy.quality, options=o)
+    o = nefsac.RansacOptions()
+    a = nefsac.estimate_essential(easy.x1, easy.x2, easy.K1, easy.K2, quality=easy.quality, options=o, filter=None)
     b = nefsac.estimate_essential(easy.x1, easy.x2, easy.K1, easy.K2, quality=easy.quality, filter=None,
                                   sampler="prosac")
     assert signature(a) == signature(b)
@@ -259,11 +261,11 @@ def test_points_that_did_not_move_are_no_motion():
 def test_method_specs_take_the_new_defaults():
     from nefsac.eval.methods import MethodError, parse_methods
     (m,) = parse_methods(["nefsac"])   # filter='auto' is not preloaded: it picks its model per pair
-    assert m.options.filter == "auto" and m.options.sampler == "auto" and m.options.significance == 0.0
+    assert m.filter == "auto" and m.options.sampler == "auto" and m.options.significance == 0.0
     (m,) = parse_methods(["nefsac:filter=none,significance=none"])
-    assert m.options.filter is None and m.options.significance is None
+    assert m.filter is None and m.options.significance is None
     (m,) = parse_methods(["nefsac:filter=driving,significance=-3"])
-    assert m.options.filter.problem == "E" and m.options.significance == -3.0
+    assert m.filter.problem == "E" and m.options.significance == -3.0
     with pytest.raises(MethodError, match="filter=no_such_model"):
         parse_methods(["nefsac:filter=no_such_model"])
     with pytest.raises(MethodError, match="significance"):

@@ -361,7 +361,7 @@ BAD_OPTIONS = [
     ("filter_guided", "yes", "filter_guided must be a bool"),
     ("filter_costs", "clock", "filter_costs must be one of"),
     ("filter", 3, "filter must be None, 'auto', a model name, a path or a nefsac.SampleFilter"),
-    ("filter_prior", 3, "filter_prior must be True, False, None, a path or a nefsac.CorrespondencePrior"),
+    ("filter_prior", 3, r"prior \(filter_prior\) must be True, False, None, a path or a nefsac.CorrespondencePrior"),
 ]
 
 

@@ -392,8 +392,9 @@ def test_errors_are_value_errors_naming_the_argument(pair, tmp_path):
     with pytest.raises(ValueError, match="filter must be"):
         nefsac.estimate_essential(pair.x1, pair.x2, pair.K1, pair.K2, filter=prior)
     with pytest.raises(ValueError, match="filter must be"):
-        nefsac.estimate_essential(pair.x1, pair.x2, pair.K1, pair.K2, options=nefsac.RansacOptions(filter=prior))
-    with pytest.raises(ValueError, match="filter_prior must be"):
+        with pytest.warns(DeprecationWarning, match="argument of the estimate"):
+            nefsac.estimate_essential(pair.x1, pair.x2, pair.K1, pair.K2, options=nefsac.RansacOptions(filter=prior))
+    with pytest.raises(ValueError, match="prior .*must be"):
         nefsac.estimate_essential(pair.x1, pair.x2, pair.K1, pair.K2, filter="driving",
                                   filter_prior=SampleFilter.load("E_driving"))
     o = nefsac.RansacOptions()

@@ -1,7 +1,6 @@
 """The options have one source of truth: the native field tables (``_core._option_fields()``, read off the C++
 structs RansacOptions and FilterOptions, which the binding parses by). The Python dataclass, the binding's known
 keys and _NativeOptions' fields must agree with them."""
-import dataclasses
 import math
 
 import pytest
@@ -11,18 +10,30 @@ from nefsac import _core
 from nefsac import options as opts
 
 NATIVE = {f["name"]: f for f in _core._option_fields()}
-PY = {f.name: f for f in dataclasses.fields(nefsac.RansacOptions)}
 
 
-def test_dataclass_fields_are_the_native_fields_plus_the_models():
-    assert set(PY) - set(opts._PYTHON_ONLY) == set(NATIVE)
+def test_the_flat_keywords_are_the_native_fields_plus_the_python_ones():
+    assert set(opts.FLAT_NAMES) - set(opts._PYTHON_ONLY) == set(NATIVE)
     # the same order, so that the docs and repr read as the structs
-    assert [n for n in PY if n in NATIVE] == list(NATIVE)
+    assert [n for n in opts.FLAT_NAMES if n in NATIVE] == list(NATIVE)
 
 
-def test_dataclass_defaults_are_the_native_defaults():
+def test_the_groups_nest_every_native_field_at_most_once():
+    seen = [flat for fields in opts.GROUPS.values() for flat in fields.values()]
+    assert len(seen) == len(set(seen)) and set(seen) <= set(NATIVE)
+    top = [n for n in opts.FLAT_NAMES if n not in seen]
+    assert top == ["threshold", "confidence", "min_iterations", "max_iterations", "seed", "sampler", "score",
+                   "degensac", "prosac_growth_max_samples", "significance"]
+    for group, fields in opts.GROUPS.items():  # a group's class documents each field with its flat keyword
+        doc = getattr(nefsac, type(getattr(nefsac.RansacOptions(), group)).__name__).__doc__
+        for field, flat in fields.items():
+            assert f"{field} [``{flat}``]" in doc, (group, field)
+
+
+def test_defaults_are_the_native_defaults():
+    o = nefsac.RansacOptions().to_dict()
     for name, nf in NATIVE.items():
-        d = PY[name].default
+        d = o[name]
         if name == "filter_cascade":  # None (the model's recommendation) is the native 0
             assert d is None and nf["default"] == 0.0
             continue
@@ -34,7 +45,7 @@ def test_native_options_expose_every_field_with_the_parsed_value():
                              filter_guided=False, filter_cascade=0.5)
     n = _core._NativeOptions(o._native())
     for name in NATIVE:
-        want = getattr(o, name)
+        want = o.to_dict()[name]
         got = getattr(n, name)
         assert got == want, (name, got, want)
 

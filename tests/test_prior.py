@@ -125,7 +125,7 @@ def test_filter_prior_changes_the_run_and_is_checked():
     assert explicit.stats["iterations"] == on.stats["iterations"] and np.array_equal(explicit.inliers, on.inliers)
     with pytest.raises(ValueError, match="a prior for E, not for F"):
         run(filter_prior="E")
-    with pytest.raises(ValueError, match="filter_prior must be"):
+    with pytest.raises(ValueError, match=r"prior \(filter_prior\) must be"):
         run(filter_prior=2.5)
     # without a filter the prior is never loaded (a missing path is not an error then)
     nefsac.estimate_fundamental(p.x1, p.x2, filter=None, filter_prior="/no/such/prior.npz")

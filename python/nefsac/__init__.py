@@ -15,7 +15,7 @@ except ImportError as _e:  # the extension is missing: a source checkout without
     raise
 from ._api import estimate_essential, estimate_essential_batch, estimate_fundamental, estimate_fundamental_batch
 from ._api import estimate_homography, estimate_homography_batch
-from .options import RansacOptions
+from .options import FilterOptions, LocalOptimizationOptions, RansacOptions, RefineOptions, SprtOptions
 from .result import EssentialResult, FundamentalResult, HomographyResult
 
 __version__ = "0.1.0"
@@ -37,7 +37,7 @@ cpu_info()  # a bad NEFSAC_CPU fails here, naming the variable, not inside the f
 __all__ = [
     "estimate_essential", "estimate_fundamental", "estimate_essential_batch", "estimate_fundamental_batch",
     "estimate_homography", "estimate_homography_batch", "HomographyResult",
-    "RansacOptions", "EssentialResult", "FundamentalResult", "SampleFilter", "CorrespondencePrior", "cpu_info",
+    "RansacOptions", "SprtOptions", "LocalOptimizationOptions", "RefineOptions", "FilterOptions", "EssentialResult", "FundamentalResult", "SampleFilter", "CorrespondencePrior", "cpu_info",
 ]
 
 

@@ -9,7 +9,7 @@ from typing import Any, Iterable, List, Optional, Sequence, Tuple
 import numpy as np
 
 from . import _core
-from .options import RansacOptions
+from .options import DEFAULTS, RansacOptions, _check_model
 from .result import EssentialResult, FundamentalResult, _essential_from_native, _fundamental_from_native
 from .result import HomographyResult, _homography_from_native
 
@@ -179,41 +179,46 @@ _OPTIONS_CACHE: dict = {}
 _CACHEABLE = (bool, int, float, str, type(None))
 
 
-def _resolve(options: Optional[RansacOptions], overrides: dict, problem: str, domain: str = "photo"):
+def _resolve(options: Optional[RansacOptions], overrides: dict, problem: str, domain: str = "photo",
+             flt: Any = "auto", pri: Any = True):
     """(native options: a parsed _core._NativeOptions or the options dict, native filter or None, native prior or
-    None, the RansacOptions) of a call; ``domain`` is the shipped filter that ``filter='auto'`` loads."""
+    None, (the RansacOptions, whether the filter is 'auto')) of a call; ``domain`` is the shipped filter that
+    ``filter='auto'`` loads. ``flt``, ``pri``: the estimate's filter and prior arguments (the flat keyword
+    ``filter_prior`` among the overrides stands for ``prior``; a model left in the options by their deprecated
+    keywords is used where the argument has its default)."""
+    if "filter_prior" in overrides:
+        overrides = dict(overrides)
+        pri = overrides.pop("filter_prior")
     if options is None:
-        # A filter object stays out of the key (a SampleFilter is not kept alive by the cache): the cached
-        # options are filter-free and the filter goes to the core beside them, checked as check() does (no
-        # copy of the options per call). A filter given by name or path is a plain string and part of the key.
-        flt = overrides.get("filter")
-        if type(flt) is str:
-            flt = None
-        rest = {k: v for k, v in overrides.items() if k != "filter"} if flt is not None else overrides
-        if not all(type(v) in _CACHEABLE for v in rest.values()):
+        # The options of keyword overrides are parsed once per distinct set of values (the models are not part
+        # of the key: they go to the core beside the options).
+        if not all(type(v) in _CACHEABLE for v in overrides.values()):
             opts = RansacOptions(**overrides)
-            return _with_filter(opts._native(), opts, opts.filter, problem, domain)
-        key = tuple(sorted((k, type(v), v) for k, v in rest.items()))
+            return _with_filter(opts._native(), opts, flt, pri, problem, domain)
+        key = tuple(sorted((k, type(v), v) for k, v in overrides.items()))
         hit = _OPTIONS_CACHE.get(key)
         if hit is None:
-            o = RansacOptions(**rest)
+            o = RansacOptions(**overrides)
             hit = (o, _core._NativeOptions(o._native()))  # parsed once by the core
             if len(_OPTIONS_CACHE) >= 256:
                 _OPTIONS_CACHE.clear()
             _OPTIONS_CACHE[key] = hit
-        if flt is None:
-            return _with_filter(hit[1], hit[0], hit[0].filter, problem, domain)
-        if not isinstance(flt, (str, os.PathLike)) and not hasattr(flt, "_native"):
-            raise ValueError("filter must be None, 'auto', a model name, a path or a nefsac.SampleFilter")
-        return _with_filter(hit[1], hit[0], flt, problem, domain)
+        return _with_filter(hit[1], hit[0], flt, pri, problem, domain)
     opts = _explicit_options(options, overrides)
-    return _with_filter(opts._native(), opts, opts.filter, problem, domain)
+    m = opts._models
+    if m:  # deprecated: RansacOptions(filter=..., filter_prior=...)
+        if "filter" in m and isinstance(flt, str) and flt == "auto":
+            flt = m["filter"]
+        if "prior" in m and pri is True:
+            pri = m["prior"]
+    return _with_filter(opts._native(), opts, flt, pri, problem, domain)
 
 
-def _with_filter(native, opts: RansacOptions, f: Any, problem: str, domain: str):
+def _with_filter(native, opts: RansacOptions, f: Any, p: Any, problem: str, domain: str):
+    _check_model("prior", p)
     flt = _filter(f, problem, domain)
     auto = isinstance(f, str) and f == "auto"
-    return native, flt, (_prior(opts.filter_prior, problem) if flt is not None else None), (opts, auto)
+    return native, flt, (_prior(p, problem) if flt is not None else None), (opts, auto)
 
 
 def _domain_of_K(K: np.ndarray) -> str:
@@ -300,11 +305,11 @@ def _prior(p: Any, problem: str):
     prior = _lazy("prior")
     if not isinstance(p, prior.CorrespondencePrior):
         if p is not True and not isinstance(p, (str, os.PathLike)):
-            raise ValueError(f"filter_prior must be True, False, None, a path or a nefsac.CorrespondencePrior, "
+            raise ValueError(f"prior (filter_prior) must be True, False, None, a path or a nefsac.CorrespondencePrior, "
                              f"got {type(p).__name__}")
         return prior.load_cached(p, problem)._native  # checks the problem
     if p.problem != problem:
-        raise ValueError(f"filter_prior is a prior for {p.problem}, not for {problem}")
+        raise ValueError(f"prior (filter_prior) is a prior for {p.problem}, not for {problem}")
     return p._native
 
 
@@ -360,7 +365,7 @@ def _threshold_of(options: Any, overrides: dict) -> float:
         return overrides["threshold"]
     if isinstance(options, RansacOptions):
         return options.threshold
-    return options.get("threshold", RansacOptions.threshold) if isinstance(options, dict) else RansacOptions.threshold
+    return options.get("threshold", DEFAULTS["threshold"]) if isinstance(options, dict) else DEFAULTS["threshold"]
 
 
 def _degenerate_hint(result, a: np.ndarray, b: np.ndarray, threshold: Any, K: Optional[np.ndarray] = None):
@@ -392,7 +397,8 @@ def _degenerate_hint(result, a: np.ndarray, b: np.ndarray, threshold: Any, K: Op
 
 
 def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, *_positional: Any, options: Optional[RansacOptions] = None,
-                       quality: Any = None, **overrides: Any) -> EssentialResult:
+                       quality: Any = None, filter: Any = "auto", prior: Any = True,
+                       **overrides: Any) -> EssentialResult:
     """Robust essential matrix (5-point) from pixel correspondences.
 
     Args:
@@ -402,6 +408,26 @@ def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, *_positional: Any, op
             Keyword only, as ``quality``.
         quality: optional (n,) match quality, higher is better (e.g. 1 - ratio of the ratio test); the PROSAC
             sampler draws in decreasing quality.
+        filter: the NeFSAC sample filter: 'auto' (the default: the shipped model of the camera's domain,
+            'driving' for a wide image, width at least twice the height, as vehicle cameras have, else 'photo';
+            ``stats['filter_model']`` says which; with ``sampler='auto'`` it runs as the two-stage default
+            pipeline: the plain estimator first, and where its model holds under half the correspondences or it
+            did not converge, the filtered uniform run too, the result of lower cost returned,
+            ``stats['pipeline']`` saying which: 'plain', 'plain-kept' or 'filtered'), None (the plain estimator,
+            PROSAC by default), a shipped model name ('driving', 'photo': the distilled ``<problem>_<domain>_fast``
+            model where one ships, else ``<problem>_<domain>``; or a full name such as 'E_driving'), a path, or a
+            :class:`nefsac.SampleFilter`. A string is a path when it contains a '/' or ends with .npz / .pt /
+            .pth; any other string is a shipped name, looked up inside the package only (docs/hardening.md). How
+            it runs: ``options.filter`` (:class:`nefsac.FilterOptions`); in the default adaptive mode the filter
+            runs only where it pays.
+        prior: the correspondence prior of the filter's guided batches (:mod:`nefsac.prior`): a
+            per-correspondence inlier classifier run once per call, when the first guided batch is drawn
+            (~0.45-0.65 ms per 1,000 correspondences on an AVX2 core); its squared probabilities weight the guided
+            half of every batch on top of the filter's votes, and the prior cascade ranks those batches by them
+            (``options.filter.cascade``). True (the default): the shipped prior of the problem (``prior_E`` /
+            ``prior_F``); False or None: the votes alone; a path or a :class:`nefsac.CorrespondencePrior`. Used
+            only with a filter, ``options.filter.guided``, adaptive mode and the uniform base sampler. The flat
+            keyword ``filter_prior=`` is an alias.
 
     OpenCV's (n, 1, 2) point arrays are accepted too. Points that look like normalized coordinates (given with
     a K in pixels) give ``success=False, reason='degenerate_input'`` with a ``message`` saying what to pass.
@@ -419,7 +445,7 @@ def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, *_positional: Any, op
     k2 = _intrinsics("K2", K2)
     q = _quality(quality, a.shape[0])
     domain = _domain_of_K(k1)
-    native, flt, pri, how = _resolve(options, overrides, "E", domain)
+    native, flt, pri, how = _resolve(options, overrides, "E", domain, filter, prior)
     run = lambda f, p: _essential_from_native(_core.estimate_essential(a, b, k1, k2, q, native, f, p))  # noqa: E731
     r, which = _stages(run, flt, pri, how, a.shape[0])
     r = _finish(r, how, b, "E", domain, which=which)
@@ -428,13 +454,14 @@ def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, *_positional: Any, op
 
 def estimate_fundamental(x1: Any, x2: Any, *_positional: Any, options: Optional[RansacOptions] = None,
                          quality: Any = None, image_size1: Optional[Sequence[int]] = None, image_size2: Optional[Sequence[int]] = None,
-                         **overrides: Any) -> FundamentalResult:
+                         filter: Any = "auto", prior: Any = True, **overrides: Any) -> FundamentalResult:
     """Robust fundamental matrix (7-point, DEGENSAC) from pixel correspondences.
 
     Args:
         x1, x2: (n, 2) pixel coordinates, n >= 8 (7 points always fit a 7-point model, so nothing would
             verify it: fewer than 8 is a ValueError).
-        options, quality, overrides: as in :func:`estimate_essential` (keyword only). F needs no intrinsics:
+        options, quality, filter, prior, overrides: as in :func:`estimate_essential` (keyword only). F needs
+            no intrinsics:
             for a pose, give them to :meth:`FundamentalResult.relative_pose`.
         image_size1, image_size2: optional (width, height) of the images in pixels (used by the NeFSAC filter's
             input normalization; without them the filter uses the points' bounding box).
@@ -453,7 +480,7 @@ def estimate_fundamental(x1: Any, x2: Any, *_positional: Any, options: Optional[
     s1 = _image_size("image_size1", image_size1)
     s2 = _image_size("image_size2", image_size2)
     domain = _domain_of_image(s1, a)
-    native, flt, pri, how = _resolve(options, overrides, "F", domain)
+    native, flt, pri, how = _resolve(options, overrides, "F", domain, filter, prior)
     run = lambda f, p: _fundamental_from_native(  # noqa: E731
         _core.estimate_fundamental(a, b, q, native, s1[0], s1[1], s2[0], s2[1], f, p), _owned(a, x1), _owned(b, x2))
     r, which = _stages(run, flt, pri, how, a.shape[0])
@@ -470,13 +497,15 @@ def _threads(threads: Optional[int]) -> int:
 
 
 def estimate_essential_batch(pairs: Iterable[Sequence[Any]], *_positional: Any, options: Optional[RansacOptions] = None,
-                             threads: Optional[int] = None, **overrides: Any) -> List[EssentialResult]:
+                             threads: Optional[int] = None, filter: Any = "auto", prior: Any = True,
+                             **overrides: Any) -> List[EssentialResult]:
     """Many essential-matrix problems on several threads; results do not depend on ``threads``.
 
     Args:
         pairs: iterable of ``(x1, x2, K1, K2)`` or ``(x1, x2, K1, K2, quality)``.
         threads: worker threads (None or 0: all cores).
-        options, overrides: as in :func:`estimate_essential` (keyword only).
+        options, filter, prior, overrides: as in :func:`estimate_essential` (keyword only); with
+            ``filter='auto'`` each pair gets its camera's model.
     """
     _misplaced("estimate_essential_batch", _positional, "pass options and threads by keyword: "
                "estimate_essential_batch(pairs, options=opts, threads=0)")
@@ -497,20 +526,22 @@ def estimate_essential_batch(pairs: Iterable[Sequence[Any]], *_positional: Any, 
     finish = lambda i, r, how, domain, which: _finish(r, how, prepared[i][1], "E", domain,  # noqa: E731
                                                       which=which)
     return _grouped_batch("E", [_domain_of_K(p[2]) for p in prepared], [p[0].shape[0] for p in prepared],
-                          options, overrides, run, finish)
+                          options, overrides, run, finish, filter, prior)
 
 
-def _grouped_batch(problem: str, domains: List[str], sizes: List[int], options, overrides: dict, run, finish):
+def _grouped_batch(problem: str, domains: List[str], sizes: List[int], options, overrides: dict, run, finish,
+                   flt: Any = "auto", pri: Any = True):
     """A batch under its options: with filter='auto' each pair gets its camera's model, the pairs of one domain
     running as one native batch (``run(native, indices, filter, prior)``), each through the default pipeline's
     stages where it applies; ``finish(index, result, how, domain, stage)`` makes the caller's result."""
     results: List[Any] = [None] * len(domains)
     for domain in _groups(domains):
         idx = [i for i, d in enumerate(domains) if d == domain]
-        native, flt, pri, how = _resolve(options, overrides, problem, domain)
+        native, nflt, npri, how = _resolve(options, overrides, problem, domain, flt, pri)
         if not how[1] and len(idx) < len(domains):  # not 'auto': one filter for all, one batch
             idx = list(range(len(domains)))
-        stages = _batch_stages(idx, lambda ids, f, p: run(native, ids, f, p), flt, pri, how, [sizes[i] for i in idx])
+        stages = _batch_stages(idx, lambda ids, f, p: run(native, ids, f, p), nflt, npri, how,
+                               [sizes[i] for i in idx])
         for i, r, which in stages:
             results[i] = finish(i, r, how, domain, which)
         if len(idx) == len(domains):
@@ -535,12 +566,13 @@ def _groups(domains: List[str]) -> List[str]:
 
 
 def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], *_positional: Any,
-                               options: Optional[RansacOptions] = None, threads: Optional[int] = None, **overrides: Any) -> List[FundamentalResult]:
+                               options: Optional[RansacOptions] = None, threads: Optional[int] = None,
+                               filter: Any = "auto", prior: Any = True, **overrides: Any) -> List[FundamentalResult]:
     """Many fundamental-matrix problems on several threads.
 
     Args:
         pairs: iterable of ``(x1, x2)``, ``(x1, x2, quality)`` or ``(x1, x2, quality, image_size1, image_size2)``.
-        options, threads, overrides: as in :func:`estimate_essential_batch` (keyword only).
+        options, threads, filter, prior, overrides: as in :func:`estimate_essential_batch` (keyword only).
     """
     _misplaced("estimate_fundamental_batch", _positional, "pass options and threads by keyword: "
                "estimate_fundamental_batch(pairs, options=opts, threads=0)")
@@ -563,22 +595,21 @@ def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], *_positional: Any
     finish = lambda i, r, how, domain, which: _finish(r, how, prepared[i][1], "F", domain,  # noqa: E731
                                                       (prepared[i][5], prepared[i][6]), which=which)
     return _grouped_batch("F", [_domain_of_image((p[3], p[4]), p[0]) for p in prepared],
-                          [p[0].shape[0] for p in prepared], options, overrides, run, finish)
+                          [p[0].shape[0] for p in prepared], options, overrides, run, finish, filter, prior)
 
 
-def _homography_options(options: Optional[RansacOptions], overrides: dict) -> dict:
+def _homography_options(options: Optional[RansacOptions], overrides: dict, flt: Any) -> dict:
     """The native options of a homography: those of the robust loop, without a sample filter ('auto' or None
     means none; a named filter is a ValueError)."""
-    if overrides.get("filter") not in (None, "auto"):
-        raise ValueError("filter: the homography estimator has no NeFSAC filter (a model for H is not shipped)")
-    o = RansacOptions(**overrides) if options is None else _explicit_options(options, overrides)
-    if not (o.filter is None or (isinstance(o.filter, str) and o.filter == "auto")):
+    o = _explicit_options(options or {}, overrides)
+    if not (flt is None or (isinstance(flt, str) and flt == "auto")) or \
+            not (o._models.get("filter") is None or o._models.get("filter") == "auto"):
         raise ValueError("filter: the homography estimator has no NeFSAC filter (a model for H is not shipped)")
     return o._native()
 
 
 def estimate_homography(x1: Any, x2: Any, options: Optional[RansacOptions] = None, quality: Any = None,
-                        **overrides: Any) -> HomographyResult:
+                        filter: Any = None, **overrides: Any) -> HomographyResult:
     """Robust homography x2 ~ H x1 (4-point solver) from pixel correspondences, in the robust loop of E and F.
 
     The loop draws 4-point samples (``sampler``: PROSAC in the order of ``quality`` where one is given, else
@@ -603,11 +634,12 @@ def estimate_homography(x1: Any, x2: Any, options: Optional[RansacOptions] = Non
         raise ValueError(f"x1 has {a.shape[0]} correspondences: a homography needs at least 5 (a minimal sample "
                          f"of 4 and one more to verify it)")
     q = _quality(quality, a.shape[0])
-    return _homography_from_native(_core.estimate_homography(a, b, q, _homography_options(options, overrides)))
+    return _homography_from_native(_core.estimate_homography(a, b, q, _homography_options(options, overrides, filter)))
 
 
 def estimate_homography_batch(pairs: Iterable[Sequence[Any]], options: Optional[RansacOptions] = None,
-                              threads: Optional[int] = None, **overrides: Any) -> List[HomographyResult]:
+                              threads: Optional[int] = None, filter: Any = None,
+                              **overrides: Any) -> List[HomographyResult]:
     """Many homographies on several threads (the GIL released); results do not depend on ``threads``.
 
     Args:
@@ -625,5 +657,6 @@ def estimate_homography_batch(pairs: Iterable[Sequence[Any]], options: Optional[
         except ValueError as e:
             raise ValueError(f"pairs[{i}]: {e}") from None
         prepared.append((a, b, q))
-    out = _core.estimate_homography_batch(prepared, _homography_options(options, overrides), _threads(threads))
+    out = _core.estimate_homography_batch(prepared, _homography_options(options, overrides, filter),
+                                         _threads(threads))
     return [_homography_from_native(d) for d in out]

@@ -285,9 +285,10 @@ class _Estimators:
         self.base: Dict[str, Dict[str, Any]] = {}
         self.filters: Dict[str, Tuple[Any, Any]] = {}
         for problem in ("E", "F"):
-            o = RansacOptions(**options.ransac, threshold=options.threshold, seed=0, filter=options.filter)
+            o = RansacOptions(**options.ransac, threshold=options.threshold, seed=0)
             self.base[problem] = o._native()
-            self.filters[problem] = _api._with_filter(None, o, o.filter, problem, "photo")[1:3]
+            self.filters[problem] = _api._with_filter(None, o, options.filter, o._models.get("prior", True), problem,
+                                                      "photo")[1:3]
 
     def native(self, problem: str, threshold: float, seed: int):
         d = dict(self.base[problem])

@@ -119,7 +119,7 @@ def _option_json(v: Any) -> Any:
 def cmd_pose(args) -> int:
     import nefsac  # noqa: PLC0415
     from ..data.matching import match_sift, undistort_points  # noqa: PLC0415
-    from ..options import RansacOptions  # noqa: PLC0415
+    from ..options import RansacOptions, _check_model  # noqa: PLC0415
 
     problem = args.problem.upper()
     img1 = _existing_file(args.image1, "image")
@@ -139,19 +139,24 @@ def cmd_pose(args) -> int:
                 overrides[k] = convert_option(f"--option {kv}", k, v, types)
         except MethodError as e:
             raise CLIError(str(e), code=e.code) from None
+    # the filter and the prior are the estimate's arguments (-o filter=... and -o filter_prior=... name them too)
+    flt = overrides.pop("filter", "auto")
+    pri = overrides.pop("filter_prior", True)
     if args.filter is not None:
-        overrides["filter"] = convert_option(f"--filter {args.filter}", "filter", args.filter, types)
+        flt = convert_option(f"--filter {args.filter}", "filter", args.filter, types)
     try:
         opts = RansacOptions(**overrides)
+        _check_model("prior", pri)
     except ValueError as e:
         raise CLIError(f"--option: {e}") from None
     # filter='auto' (the default) picks its model from the camera in the call: nothing to preload
-    if opts.filter is not None and not (isinstance(opts.filter, str) and opts.filter == "auto"):
+    flt_name = flt
+    if flt is not None and not (isinstance(flt, str) and flt == "auto"):
         from ..filter import SampleFilter  # noqa: PLC0415
         try:
-            opts = opts.replace(filter=SampleFilter.load(opts.filter, problem=problem))
+            flt = SampleFilter.load(flt, problem=problem)
         except (OSError, ValueError) as e:
-            raise CLIError(f"--filter {args.filter}: {e}") from None
+            raise CLIError(f"--filter {args.filter or flt}: {e}") from None
 
     t0 = time.perf_counter()
     try:
@@ -171,11 +176,11 @@ def cmd_pose(args) -> int:
     t0 = time.perf_counter()
     try:
         if problem == "E":
-            r = nefsac.estimate_essential(x1, x2, K1, K2, options=opts, quality=q)
+            r = nefsac.estimate_essential(x1, x2, K1, K2, options=opts, quality=q, filter=flt, prior=pri)
         else:
             from ..data import image_size  # noqa: PLC0415
             r = nefsac.estimate_fundamental(x1, x2, options=opts, quality=q, image_size1=image_size(img1),
-                                            image_size2=image_size(img2))
+                                            image_size2=image_size(img2), filter=flt, prior=pri)
     except ValueError as e:
         raise CLIError(str(e)) from None
     est_ms = 1e3 * (time.perf_counter() - t0)
@@ -195,7 +200,7 @@ def cmd_pose(args) -> int:
     rot_deg = None
     if R is not None:
         rot_deg = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
-    usage = filter_usage(opts, r.stats)
+    usage = filter_usage(flt, opts, r.stats)
     payload = dict(image1=str(img1), image2=str(img2), problem=problem, success=r.success, reason=r.reason,
                    matches=len(x1), keypoints=[m.n_keypoints1, m.n_keypoints2], inliers=int(r.num_inliers),
                    inlier_mask=np.asarray(r.inliers, bool), x1=x1, x2=x2, filter=usage,
@@ -203,7 +208,8 @@ def cmd_pose(args) -> int:
                    E=r.E if problem == "E" else None, F=r.F,
                    timings_ms=dict(matching=match_ms, estimation=est_ms,
                                    estimator_internal=1e3 * r.stats.get("seconds_total", 0.0)),
-                   stats=r.stats, options={k: _option_json(v) for k, v in opts.to_dict().items()},
+                   stats=r.stats, options={**{k: _option_json(v) for k, v in opts.to_dict().items()},
+                                                 "filter": _option_json(flt), "filter_prior": _option_json(pri)},
                    show=str(shown) if shown else None)
     if args.json:
         print(_dump_json(payload))
@@ -227,7 +233,7 @@ def cmd_pose(args) -> int:
         print("stats: " + ", ".join(f"{k}={st[k]:.3f}" if isinstance(st.get(k), float) else f"{k}={st.get(k)}"
                                     for k in keys if k in st))
         if usage is not None:
-            name = args.filter or _option_json(opts.filter)
+            name = args.filter or _option_json(flt_name)
             if "filter_model" in st:
                 name = f"{name} ({st['filter_model']})"
             print(f"filter: {name} "

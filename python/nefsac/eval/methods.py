@@ -47,6 +47,8 @@ class Method:
     base: str                     # "nefsac" or the peer's name
     params: Dict[str, Any]
     options: Any = None           # RansacOptions for nefsac
+    filter: Any = "auto"          # nefsac: the estimate's filter (a loaded SampleFilter, 'auto' or None)
+    prior: Any = True             # nefsac: the estimate's correspondence prior
     fn: Optional[Callable] = None  # the peer function
 
     def run(self, rec, problem: str, threshold: float, clock: Optional[Callable[[], float]] = None,
@@ -80,8 +82,10 @@ _OPTIONAL_TYPES = {"filter_cascade": float, "significance": float}
 
 
 def option_types() -> Dict[str, type]:
-    from ..options import RansacOptions  # noqa: PLC0415
-    return {f.name: _OPTIONAL_TYPES.get(f.name, type(f.default)) for f in dataclasses.fields(RansacOptions)}
+    from ..options import DEFAULTS  # noqa: PLC0415
+    types = {name: _OPTIONAL_TYPES.get(name, type(d)) for name, d in DEFAULTS.items()}
+    types.update(filter=str, filter_prior=bool)  # the estimate's filter and prior arguments, by their keys
+    return types
 
 
 
@@ -169,7 +173,7 @@ def _peer_function(name: str, problem: str) -> Tuple[Callable, Callable]:
 
 def parse_methods(texts: Sequence[str], problem: str = "E", load_filters: bool = True) -> List[Method]:
     """Method specs -> :class:`Method` list (MethodError with the bad spec named)."""
-    from ..options import RansacOptions  # noqa: PLC0415
+    from ..options import RansacOptions, _check_model  # noqa: PLC0415
     import importlib  # noqa: PLC0415
     types = option_types()
     out: List[Method] = []
@@ -182,18 +186,23 @@ def parse_methods(texts: Sequence[str], problem: str = "E", load_filters: bool =
         pairs_kv = parse_kv(spec, opts)
         if base == "nefsac":
             params = {k: convert_option(spec, k, v, types) for k, v in pairs_kv}
+            opt_params = {k: v for k, v in params.items() if k not in ("filter", "filter_prior")}
+            flt, pri = params.get("filter", "auto"), params.get("filter_prior", True)
             try:
-                ro = RansacOptions(**params)
+                ro = RansacOptions(**opt_params)
+                _check_model("filter", flt)
+                _check_model("prior", pri)
             except ValueError as e:
                 raise MethodError(f"method {spec!r}: {e}") from None
             # filter='auto' (the default) picks its model per pair, from the camera: nothing to preload
-            if load_filters and ro.filter is not None and not (isinstance(ro.filter, str) and ro.filter == "auto"):
+            if load_filters and flt is not None and not (isinstance(flt, str) and flt == "auto"):
                 from ..filter import SampleFilter  # noqa: PLC0415
                 try:
-                    ro = ro.replace(filter=SampleFilter.load(ro.filter, problem=problem))
+                    flt = SampleFilter.load(flt, problem=problem)
                 except (OSError, ValueError) as e:
-                    raise MethodError(f"method {spec!r}: filter={ro.filter}: {e}") from None
-            out.append(Method(label=label.strip() or spec, kind="nefsac", base="nefsac", params=params, options=ro))
+                    raise MethodError(f"method {spec!r}: filter={flt}: {e}") from None
+            out.append(Method(label=label.strip() or spec, kind="nefsac", base="nefsac", params=params, options=ro,
+                              filter=flt, prior=pri))
         else:
             fn, sig_fn = _peer_function(base, problem)
             mod, pkg = _MODULES.get(base.split("-")[0], (None, None))
@@ -224,12 +233,12 @@ def parse_methods(texts: Sequence[str], problem: str = "E", load_filters: bool =
 
 
 
-def filter_usage(options, stats: Dict[str, Any]) -> Optional[Dict[str, Any]]:
+def filter_usage(flt, options, stats: Dict[str, Any]) -> Optional[Dict[str, Any]]:
     """Whether a run given a filter used it: None without a filter, else ``used`` (the network ranked at least
     one batch) and, when unused, ``reason``: the stats' own reason where the estimator gives one
     (``filter_unused_reason``), else what the stats show (the run ended before the adaptive rule switched the
     filter on: with PROSAC, converged first; with the uniform sampler, unfiltered sampling predicted cheaper)."""
-    if options is None or getattr(options, "filter", None) is None:
+    if flt is None:
         return None
     used = int(stats.get("filter_batches", 0) or 0) > 0
     out: Dict[str, Any] = {"used": used, "batches": int(stats.get("filter_batches", 0) or 0)}
@@ -239,7 +248,7 @@ def filter_usage(options, stats: Dict[str, Any]) -> Optional[Dict[str, Any]]:
             its = stats.get("iterations")
             if stats.get("sampler") == "prosac":
                 reason = f"PROSAC converged first ({its} samples), before the adaptive rule switched the filter on"
-            elif getattr(options, "filter_mode", "adaptive") == "adaptive":
+            elif options is None or options.filter_mode == "adaptive":
                 reason = (f"the adaptive rule predicted unfiltered sampling cheaper for this pair ({its} samples; "
                           "filter_mode='fixed' always filters)")
             else:
@@ -276,19 +285,21 @@ def run_method(m: Method, rec, problem: str, threshold: float, clock: Optional[C
         c0, t0 = cpu_clock(), time.perf_counter()
         try:
             if problem == "E":
-                r = nefsac.estimate_essential(rec.x1, rec.x2, rec.K1, rec.K2, options=opts, quality=rec.quality)
+                r = nefsac.estimate_essential(rec.x1, rec.x2, rec.K1, rec.K2, options=opts, quality=rec.quality,
+                                              filter=m.filter, prior=m.prior)
                 if r.success:
                     R, t = r.R, r.t
             else:
                 r = nefsac.estimate_fundamental(rec.x1, rec.x2, options=opts, quality=rec.quality,
-                                                image_size1=rec.image_size1, image_size2=rec.image_size2)
+                                                image_size1=rec.image_size1, image_size2=rec.image_size2,
+                                                filter=m.filter, prior=m.prior)
                 if r.success:  # nefsac's own pose from F (native cheirality, no OpenCV)
                     R, t, *_ = r.relative_pose(rec.K1, rec.K2)
             seconds, cpu = time.perf_counter() - t0, cpu_clock() - c0
             models = int(r.stats.get("models_evaluated", 0))
             iterations = int(r.stats.get("iterations", 0))
             inliers = int(r.num_inliers)
-            usage = filter_usage(opts, r.stats)
+            usage = filter_usage(m.filter, opts, r.stats)
             filter_used = None if usage is None else usage["used"]
             if not r.success:
                 error = r.reason
