@@ -20,7 +20,9 @@ of; 'ray://HEAD:10001': a remote cluster through Ray Client). nefsac must be ins
 
 The same engine serves ``nefsac eval`` (:func:`evaluate`): :func:`map_chunks` runs a worker class's ``run`` over
 chunks of items, on threads of this process or on Ray actors (which keep the parsed methods and their filters
-loaded), and returns the results in the items' order whatever the engine, the worker count or the chunking.
+loaded), and returns the results in the items' order whatever the engine, the worker count or the chunking. It
+serves the label generation of ``nefsac train`` too (:func:`label_pool`, :class:`LabelWorker`): each pair's samples
+are seeded from (seed, the pair's index), so the labelled pool is the same array for array.
 """
 from __future__ import annotations
 
@@ -37,7 +39,7 @@ from .colmap import (ColmapDatabase, PairGeometry, PairTask, Progress, Summary, 
                      verify_tasks)
 
 __all__ = ["verify_database_ray", "write_shard", "read_shard", "worker_pids", "map_chunks", "evaluate",
-           "EvalWorker", "ENGINES"]
+           "EvalWorker", "ENGINES", "LabelWorker", "label_pool"]
 
 ENGINES = ("threads", "ray")
 
@@ -428,3 +430,62 @@ def evaluate(records: Sequence[Any], specs: Sequence[str], problem: str = "E", t
                       local_worker=w)
     labels = list(rows[0]) if rows else []
     return {label: [row[label] for row in rows] for label in labels}
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# nefsac train's label generation on the engine
+
+
+class LabelWorker:
+    """The per-pair work of ``nefsac train``'s pool: :func:`nefsac.train.dataset.label_pair` on each ``(index,
+    record)`` of a chunk, a pure function of the pair, its index among the records and the seed (never of the
+    worker), labelled on ``threads`` native threads (1: the worker's own core)."""
+
+    def __init__(self, problem: str, samples_per_pair: int, seed: int, inlier_fraction: float = 0.5,
+                 near_fraction: float = 0.0, threads: int = 1):
+        from .train.labels import SAMPLE_SIZE  # noqa: PLC0415
+        if problem not in SAMPLE_SIZE:
+            raise ValueError(f"problem must be 'E' or 'F', got {problem!r}")
+        self.problem, self.samples_per_pair, self.seed = problem, int(samples_per_pair), int(seed)
+        self.inlier_fraction, self.near_fraction, self.threads = float(inlier_fraction), float(near_fraction), \
+            int(threads)
+
+    def run(self, items: Sequence[Tuple[int, Any]]) -> List[Any]:
+        """One ``(inputs, errors)`` (None for a pair too small to sample) per ``(index, record)``."""
+        from .train.dataset import label_pair  # noqa: PLC0415
+        return [label_pair(rec, int(i), self.problem, self.samples_per_pair, self.seed, self.inlier_fraction,
+                           self.near_fraction, self.threads) for i, rec in items]
+
+    def pid(self) -> int:
+        return os.getpid()
+
+
+def label_pool(records: Sequence[Any], problem: str, samples_per_pair: int = 2048, seed: int = 0,
+               inlier_fraction: float = 0.5, near_fraction: float = 0.0, engine: str = "threads", workers: int = 0,
+               address: Optional[str] = None, chunk_size: int = 16, progress: bool = False,
+               on_chunk: Optional[Callable[[int], None]] = None) -> List[Any]:
+    """The per-pair labels of :func:`nefsac.train.dataset.build_pool` (which assembles the pool from them) on the
+    engine: :func:`~nefsac.train.dataset.label_pair`'s result for every record, in the records' order, the same
+    whatever the engine, ``workers`` or ``chunk_size``. Each thread or actor labels on one core."""
+    bar = None
+    if progress:
+        try:
+            from tqdm import tqdm  # noqa: PLC0415
+            bar = tqdm(total=len(records), desc=f"labels {problem} ({engine})", leave=False)
+        except ImportError:
+            pass
+
+    def chunk_done(n: int) -> None:
+        if bar is not None:
+            bar.update(n)
+        if on_chunk is not None:
+            on_chunk(n)
+
+    init = (problem, int(samples_per_pair), int(seed), float(inlier_fraction), float(near_fraction), 1)
+    try:
+        return map_chunks(LabelWorker, init, list(enumerate(records)), engine=engine, workers=workers,
+                          address=address, chunk_size=chunk_size, on_chunk=chunk_done,
+                          local_worker=LabelWorker(*init) if engine == "threads" else None)
+    finally:
+        if bar is not None:
+            bar.close()

@@ -36,7 +36,7 @@ import numpy as np
 from .labels import SAMPLE_SIZE, label_samples
 
 __all__ = ["PairRecord", "Pool", "kitti_pairs", "strecha_pairs", "tum_pairs", "synthetic_pairs", "pose_pairs",
-           "sift_like_outliers", "build_pool", "pair_inputs", "default_sources", "shared_root"]
+           "sift_like_outliers", "build_pool", "label_pair", "pair_inputs", "default_sources", "shared_root"]
 
 ERROR_KEYS = ("pose_error", "rot_error", "trans_error", "sampson", "driving_error", "photo_error")
 
@@ -396,28 +396,61 @@ def draw_pool_samples(rec: PairRecord, m: int, count: int, rng, inlier_fraction:
     return s[np.array([len(set(r)) == m for r in s])][:count]
 
 
+def label_pair(rec: PairRecord, index: int, problem: str, samples_per_pair: int = 2048, seed: int = 0,
+               inlier_fraction: float = 0.5, near_fraction: float = 0.0, threads: int = 0
+               ) -> Optional[Tuple[np.ndarray, Dict[str, np.ndarray]]]:
+    """The labelled samples of one pair of :func:`build_pool`: ``(inputs (k, m, 4), {error key: (k,)})``, or None
+    for a pair with fewer than m correspondences. A pure function of the pair, its ``index`` among the records and
+    ``seed`` (the samples are drawn from ``np.random.default_rng([seed, index])``; the labels do not depend on
+    ``threads``), so every engine labels a pair the same."""
+    m = SAMPLE_SIZE[problem]
+    if rec.n < m:
+        return None
+    rng = np.random.default_rng([seed, index])
+    s = draw_pool_samples(rec, m, samples_per_pair, rng, inlier_fraction, near_fraction)
+    lab = label_samples(rec.x1, rec.x2, rec.K1, rec.K2, rec.R, rec.t, problem, samples=s, threads=threads)
+    return pair_inputs(rec, problem)[lab["indices"]], {k: lab[k] for k in ERROR_KEYS}
+
+
 def build_pool(records: Sequence[PairRecord], problem: str, samples_per_pair: int = 2048, seed: int = 0,
                inlier_fraction: float = 0.5, threads: int = 0, progress: bool = False,
-               near_fraction: float = 0.0) -> Pool:
+               near_fraction: float = 0.0, engine: Optional[str] = None, workers: int = 0,
+               address: Optional[str] = None, chunk_size: Optional[int] = None) -> Pool:
     """Labelled minimal samples of ``records``: per pair ``samples_per_pair`` of them, ``inlier_fraction`` drawn
     among the ground-truth inliers (Sampson < 2 px against the true F), ``near_fraction`` hard negatives (m - 1
     ground-truth inliers and one other match: the samples a filter must tell apart at the top of its ranking on
-    low-inlier pairs), the rest uniformly at random. Pairs with fewer than m + 2 inliers get uniform samples only."""
+    low-inlier pairs), the rest uniformly at random. Pairs with fewer than m + 2 inliers get uniform samples only.
+
+    ``engine`` None: the pairs one after the other in this process, each labelled on ``threads`` native threads
+    (0: all cores). 'threads' or 'ray': the pairs through :func:`nefsac.distributed.map_chunks` in tasks of
+    ``chunk_size`` pairs (default 16), on ``workers`` threads of this process or Ray actors (0: all cores, or the cluster's
+    CPUs; ``address`` as ``ray.init``'s), each labelling on one core (:class:`nefsac.distributed.LabelWorker`).
+    The pool is the same, array for array, whatever the engine, the workers or the chunking: each pair's samples
+    are seeded from (``seed``, its index in ``records``)."""
     if not (0.0 <= inlier_fraction and 0.0 <= near_fraction and inlier_fraction + near_fraction <= 1.0):
         raise ValueError("inlier_fraction and near_fraction must be >= 0 and sum to at most 1")
-    m = SAMPLE_SIZE[problem]
+    if problem not in SAMPLE_SIZE:
+        raise ValueError(f"problem must be 'E' or 'F', got {problem!r}")
+    if engine is None:
+        for name, val in (("address", address), ("workers", workers or None), ("chunk_size", chunk_size)):
+            if val is not None:
+                raise ValueError(f"{name} is the engines' (engine='threads' or 'ray')")
+        labelled = [label_pair(rec, pi, problem, samples_per_pair, seed, inlier_fraction, near_fraction, threads)
+                    for pi, rec in enumerate(_progress(records, progress, f"labels {problem}"))]
+    else:
+        from .. import distributed  # noqa: PLC0415
+        labelled = distributed.label_pool(records, problem, samples_per_pair, seed, inlier_fraction, near_fraction,
+                                          engine=engine, workers=workers, address=address,
+                                          chunk_size=16 if chunk_size is None else chunk_size, progress=progress)
     inputs, errs, pids, names = [], {k: [] for k in ERROR_KEYS}, [], []
-    for pi, rec in enumerate(_progress(records, progress, f"labels {problem}")):
-        if rec.n < m:
+    for rec, got in zip(records, labelled):
+        if got is None:
             continue
-        rng = np.random.default_rng([seed, pi])
-        s = draw_pool_samples(rec, m, samples_per_pair, rng, inlier_fraction, near_fraction)
-        lab = label_samples(rec.x1, rec.x2, rec.K1, rec.K2, rec.R, rec.t, problem, samples=s, threads=threads)
-        pts = pair_inputs(rec, problem)
-        inputs.append(pts[lab["indices"]])
+        x, e = got
+        inputs.append(x)
         for k_ in ERROR_KEYS:
-            errs[k_].append(lab[k_])
-        pids.append(np.full(len(s), len(names), np.int32))
+            errs[k_].append(e[k_])
+        pids.append(np.full(len(x), len(names), np.int32))
         names.append(rec.name)
     summary = {"pairs": len(names), "samples": int(sum(len(p) for p in pids)),
                "sources": {s: int(sum(1 for r in records if r.source == s)) for s in sorted({r.source for r in records})}}
