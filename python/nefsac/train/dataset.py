@@ -393,7 +393,8 @@ def draw_pool_samples(rec: PairRecord, m: int, count: int, rng, inlier_fraction:
                 samples.append(near.astype(np.int32))
     samples.append(rng.integers(0, rec.n, (n_rand * 2, m)).astype(np.int32))
     s = np.concatenate(samples)
-    return s[np.array([len(set(r)) == m for r in s])][:count]
+    distinct = np.all(np.diff(np.sort(s, axis=1), axis=1) != 0, axis=1)  # no index twice in a row
+    return s[distinct][:count]
 
 
 def label_pair(rec: PairRecord, index: int, problem: str, samples_per_pair: int = 2048, seed: int = 0,
