@@ -127,3 +127,13 @@ def test_models_in_the_options_are_deprecated_but_still_used(pair):
 
 def run_no_prior(pair):
     return nefsac.estimate_fundamental(pair.x1, pair.x2, sampler="uniform", seed=1, filter="photo", prior=False)
+
+
+def test_signature_and_dir_list_every_keyword():
+    import inspect
+    from nefsac.options import FLAT_NAMES
+    params = inspect.signature(nefsac.RansacOptions).parameters
+    assert set(params) == set(FLAT_NAMES) | set(GROUPS)
+    assert all(p.kind is p.KEYWORD_ONLY for p in params.values())
+    assert params["threshold"].default == 1.0 and params["lo_iterations"].default == DEFAULTS["lo_iterations"]
+    assert {"lo", "filter", "sprt_delta", "final_lo_rounds"} <= set(dir(nefsac.RansacOptions()))

@@ -25,6 +25,7 @@ validates every value (``ValueError`` naming the option) and converts to the dic
 from __future__ import annotations
 
 import difflib
+import inspect
 import math
 import os
 import warnings
@@ -503,6 +504,21 @@ class RansacOptions:
                 raise ValueError("filter_keep must be <= filter_batch (filter.keep, filter.batch)")
         if v["significance"] is not None:
             num("significance", -1e300, 1e300)
+
+
+def _signature() -> inspect.Signature:
+    """RansacOptions' keywords for help() and editors: the top-level options and the groups, then every flat
+    keyword of a group field (None: the group's value)."""
+    kw = inspect.Parameter.KEYWORD_ONLY
+    params = [inspect.Parameter(n, kw, default=DEFAULTS[n]) for n in _TOP]
+    params += [inspect.Parameter(g, kw, default=None, annotation=_GROUP_CLASSES[g].__name__) for g in GROUPS]
+    params += [inspect.Parameter(flat, kw, default=DEFAULTS[flat]) for fs in GROUPS.values() for flat in fs.values()
+               if flat not in GROUPS]
+    return inspect.Signature(params)
+
+
+RansacOptions.__signature__ = _signature()
+RansacOptions.__dir__ = lambda self: sorted({*object.__dir__(self), *FLAT_NAMES, *GROUPS} - {"_v", "_models"})
 
 
 def _rebuild(values: Dict[str, Any], models: Dict[str, Any]) -> RansacOptions:
