@@ -380,3 +380,13 @@ def test_watermark(tmp_path):
     assert colmap.verify_pair(t, o).config_name == "WATERMARK"
     assert colmap.verify_pair(t, o.replace(detect_watermark=False)).config_name != "WATERMARK"
     assert colmap.verify_pair(t, o.replace(watermark_border_size=0.0)).config_name != "WATERMARK"
+
+
+def test_verify_options_take_the_filter_group_not_a_model_in_ransac():
+    from nefsac.colmap import VerifyOptions, _estimators
+    v = VerifyOptions(ransac={"filter": {"batch": 2000, "keep": 100}, "lo_iterations": 3})
+    assert _estimators(v).base["E"]["filter_batch"] == 2000 and _estimators(v).base["F"]["lo_iterations"] == 3
+    with pytest.raises(ValueError, match="'filter' is a VerifyOptions field"):
+        VerifyOptions(ransac={"filter": "driving"})
+    with pytest.raises(ValueError, match="'seed' is a VerifyOptions field"):
+        VerifyOptions(ransac={"seed": 3})

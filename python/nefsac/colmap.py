@@ -160,7 +160,9 @@ class VerifyOptions:
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         if not isinstance(self.ransac, dict):
             raise ValueError(f"ransac must be a dict of nefsac.RansacOptions keywords, got {type(self.ransac).__name__}")
-        bad = [k for k in self.ransac if k in ("threshold", "seed", "filter")]
+        from .options import FilterOptions
+        bad = [k for k in self.ransac if k in ("threshold", "seed")
+               or k == "filter" and not isinstance(self.ransac[k], (dict, FilterOptions))]  # the group is welcome
         if bad:
             raise ValueError(f"ransac: {bad[0]!r} is a VerifyOptions field, set it there")
         from .options import RansacOptions
