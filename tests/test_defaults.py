@@ -52,7 +52,7 @@ def test_auto_filter_picks_the_domain_from_K_for_E(driving, photo):
         plain = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, filter=None)
         assert "filter_model" not in named.stats and "pipeline" not in named.stats
         same = named if r.stats["pipeline"] == "filtered" else plain
-        assert signature(same) == signature(r, ignore=("filter_model", "pipeline"))
+        assert signature(same) == signature(r, ignore=("filter_model", "pipeline", "pipeline_selection"))
     # the rule reads the principal point: the same points with a wide or a 4:3 camera
     x1, x2 = photo.x1, photo.x2
     assert nefsac.estimate_essential(x1, x2, K_WIDE, K_WIDE).stats["filter_model"] == "driving"
@@ -95,7 +95,7 @@ def test_filter_none_is_the_plain_estimator(driving):
     # the default's plain stage is this plain estimator
     r2 = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality)
     if r2.stats["pipeline"] != "filtered":
-        assert signature(r2, ignore=("filter_model", "pipeline")) == signature(r)
+        assert signature(r2, ignore=("filter_model", "pipeline", "pipeline_selection")) == signature(r)
 
 
 # ------------------------------------------------------------------------------------------------ two stages
@@ -113,7 +113,7 @@ def test_default_pipeline_runs_the_filter_where_the_plain_run_is_hard():
     assert d.stats["pipeline"] in ("filtered", "plain-kept")
     best = filt if d.stats["pipeline"] == "filtered" else plain
     assert best.cost == min(plain.cost, filt.cost) == d.cost
-    assert signature(d, ignore=("filter_model", "pipeline")) == signature(best)
+    assert signature(d, ignore=("filter_model", "pipeline", "pipeline_selection")) == signature(best)
     # a batch applies the same rule pair by pair
     b = nefsac.estimate_essential_batch([args + (hard.quality,), (easy.x1, easy.x2, easy.K1, easy.K2, easy.quality)])
     assert [x.stats["pipeline"] for x in b] == [d.stats["pipeline"], "plain"]
@@ -299,3 +299,45 @@ def test_structured_outlier_pairs():
     q = synthetic.make_structured_pair(n=600, inlier_ratio=0.4, structured_fraction=0.5, clusters=2,
                                        wrong_angle_deg=30.0, seed=3)
     assert np.array_equal(p.x1, q.x1) and np.array_equal(p.x2, q.x2)   # seeded
+
+
+# ------------------------------------------------------------------------------------------------ selection
+def test_selection_prefers_the_spread_support_over_a_cluster():
+    """On scenes whose wrong matches form compact clusters agreeing with one wrong motion, the cluster's model can
+    cost less than the true one: the default pipeline's spread rule takes the run whose inliers cover the image."""
+    from nefsac.eval.metrics import pose_error_deg
+    pairs = [synthetic.make_structured_pair(kind="photo", seed=s) for s in (3, 11, 13)]
+    for p in pairs:
+        a = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality)
+        b = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality, selection="cost")
+        assert a.stats["pipeline_selection"] == "spread" and b.stats["pipeline_selection"] == "cost"
+        assert a.stats["pipeline"] != b.stats["pipeline"]
+        assert pose_error_deg(a.R, a.t, p.R, p.t) < 3.0 < 15.0 < pose_error_deg(b.R, b.t, p.R, p.t)
+    batch = nefsac.estimate_essential_batch([(p.x1, p.x2, p.K1, p.K2, p.quality) for p in pairs], threads=2)
+    for p, r in zip(pairs, batch):
+        one = nefsac.estimate_essential(p.x1, p.x2, p.K1, p.K2, quality=p.quality)
+        assert np.array_equal(r.E, one.E) and r.stats["pipeline_selection"] == "spread"
+    with pytest.raises(ValueError, match="selection must be one of"):
+        nefsac.estimate_essential(pairs[0].x1, pairs[0].x2, pairs[0].K1, pairs[0].K2, selection="nfa")
+
+
+def test_pick_rule():
+    from types import SimpleNamespace as R
+    from nefsac._api import _SPREAD_GRID, _pick, _spread
+    rng = np.random.default_rng(0)
+    x1 = rng.uniform(0, 640, (400, 2))
+    spread_mask = np.zeros(400, bool)
+    spread_mask[::4] = True                                      # 100 points over the whole image
+    cluster = (x1[:, 0] < 640 / _SPREAD_GRID) & (x1[:, 1] < 640 / _SPREAD_GRID)  # one cell
+    cluster |= spread_mask & (np.arange(400) < 40)              # plus a few spread points
+    assert _spread(x1, spread_mask) > 1.2 * _spread(x1, cluster)
+    plain = R(success=True, cost=10.0, inliers=cluster)
+    filt = R(success=True, cost=12.0, inliers=spread_mask)
+    assert _pick(plain, filt, x1, "cost")[1:] == ("plain-kept", "cost")
+    assert _pick(plain, filt, x1, "spread")[1:] == ("filtered", "spread")
+    assert _pick(filt, plain, x1, "spread")[1:] == ("plain-kept", "spread")  # either way round
+    same = R(success=True, cost=12.0, inliers=cluster.copy())
+    assert _pick(plain, same, x1, "spread")[1:] == ("plain-kept", "cost")   # equal spread: the cost decides
+    assert _pick(plain, None, x1)[1:] == ("plain", None)
+    assert _pick(R(success=False, cost=np.inf, inliers=cluster), filt, x1)[1:] == ("filtered", None)
+    assert _pick(plain, R(success=False, cost=np.inf, inliers=cluster), x1)[1:] == ("plain-kept", None)

@@ -76,7 +76,7 @@ def test_nested_round_trips():
     o = nefsac.RansacOptions(threshold=2.0, lo={"iterations": 4}, filter={"cascade": 0.5}, significance=None)
     d = o.to_dict(nested=True)
     assert set(d) == {"threshold", "confidence", "min_iterations", "max_iterations", "seed", "sampler", "score",
-                      "degensac", "prosac_growth_max_samples", "significance", *GROUPS}
+                      "degensac", "prosac_growth_max_samples", "significance", "selection", *GROUPS}
     assert d["lo"]["iterations"] == 4 and d["filter"]["cascade"] == 0.5
     assert nefsac.RansacOptions(**d) == o == nefsac.RansacOptions(**o.to_dict())
     assert pickle.loads(pickle.dumps(o)) == o

@@ -23,7 +23,7 @@ def test_the_groups_nest_every_native_field_at_most_once():
     assert len(seen) == len(set(seen)) and set(seen) <= set(NATIVE)
     top = [n for n in opts.FLAT_NAMES if n not in seen]
     assert top == ["threshold", "confidence", "min_iterations", "max_iterations", "seed", "sampler", "score",
-                   "degensac", "prosac_growth_max_samples", "significance"]
+                   "degensac", "prosac_growth_max_samples", "significance", "selection"]
     for group, fields in opts.GROUPS.items():  # a group's class documents each field with its flat keyword
         doc = getattr(nefsac, type(getattr(nefsac.RansacOptions(), group)).__name__).__doc__
         for field, flat in fields.items():

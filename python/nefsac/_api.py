@@ -249,13 +249,39 @@ def _is_hard(plain, n: int) -> bool:
     return not (plain.success and plain.reason == "converged" and plain.num_inliers >= _HARD_INLIER_SHARE * n)
 
 
-def _pick(plain, filtered):
-    """(result, which) of the two runs of the default pipeline: the successful one, else the lower cost."""
+# Model selection between the two runs (``selection='spread'``): the lower cost, unless the other run's inliers
+# spread over the image more, by this factor, in the sum over an 8 x 8 grid on image 1 of the square root of each
+# cell's inlier count. A wrong motion that a compact cluster of matches agrees with (a repetitive facade, road
+# markings) can cost less than the true one, whose inliers cover the scene; the square root counts a dense cell
+# for less than the same inliers spread over several (tuning half: docs/accuracy.md).
+_SPREAD_GRID = 8
+_SPREAD_FACTOR = 1.2
+
+
+def _spread(x1: np.ndarray, inliers: np.ndarray) -> float:
+    """Sum over a grid on the points' bounding box in image 1 of sqrt(inliers in the cell)."""
+    lo, hi = x1.min(axis=0), x1.max(axis=0)
+    c = np.floor((x1[inliers] - lo) / np.maximum(hi - lo, 1e-12) * _SPREAD_GRID).clip(0, _SPREAD_GRID - 1)
+    counts = np.bincount((c[:, 0] * _SPREAD_GRID + c[:, 1]).astype(np.int64), minlength=_SPREAD_GRID ** 2)
+    return float(np.sqrt(counts).sum())
+
+
+def _pick(plain, filtered, x1: Optional[np.ndarray] = None, selection: str = "spread"):
+    """(result, which, criterion) of the two runs of the default pipeline: the successful one, else the lower cost,
+    unless (``selection='spread'``) the other run's inliers spread over image 1 more by _SPREAD_FACTOR."""
     if filtered is None:
-        return plain, "plain"
-    if not plain.success or (filtered.success and filtered.cost < plain.cost):
-        return filtered, "filtered"
-    return plain, "plain-kept"
+        return plain, "plain", None
+    if not plain.success:
+        return filtered, "filtered", None
+    if not filtered.success:
+        return plain, "plain-kept", None
+    take = filtered.cost < plain.cost
+    criterion = "cost"
+    if selection == "spread" and x1 is not None:
+        kept, other = (filtered, plain) if take else (plain, filtered)
+        if _spread(x1, other.inliers) > _SPREAD_FACTOR * _spread(x1, kept.inliers):
+            take, criterion = not take, "spread"
+    return (filtered, "filtered", criterion) if take else (plain, "plain-kept", criterion)
 
 
 def _two_stage(how, flt) -> bool:
@@ -263,22 +289,26 @@ def _two_stage(how, flt) -> bool:
     return flt is not None and how[1] and how[0].sampler == "auto"
 
 
-def _stages(run, flt, pri, how, n: int):
-    """(result, pipeline stage or None) of one call: a single run, or the default pipeline's two stages."""
+def _stages(run, flt, pri, how, x1: np.ndarray):
+    """(result, pipeline stage or None, selection criterion or None) of one call: a single run, or the default
+    pipeline's two stages."""
     if not _two_stage(how, flt):
-        return run(flt, pri), None
+        return run(flt, pri), None, None
     plain = run(None, None)
-    return _pick(plain, run(flt, pri) if _is_hard(plain, n) else None)
+    return _pick(plain, run(flt, pri) if _is_hard(plain, x1.shape[0]) else None, x1, how[0].selection)
 
 
 def _finish(r, how: Tuple[RansacOptions, bool], x2: np.ndarray, problem: str, domain: str,
-            image_size: Optional[Tuple[int, int]] = None, which: Optional[str] = None):
+            image_size: Optional[Tuple[int, int]] = None, which: Optional[str] = None,
+            criterion: Optional[str] = None):
     """The Python side of a result: which stage of the default pipeline it comes from (``stats['pipeline']``:
     'plain', the easy exit; 'filtered' or 'plain-kept', which of the two runs was returned), which shipped filter
     ``filter='auto'`` chose (``stats['filter_model']``), and the significance test."""
     opts, auto = how
     if which is not None:
         r.stats["pipeline"] = which
+    if criterion is not None:
+        r.stats["pipeline_selection"] = criterion
     if auto:
         r.stats["filter_model"] = domain
     if r.success:
@@ -447,8 +477,8 @@ def estimate_essential(x1: Any, x2: Any, K1: Any, K2: Any, *_positional: Any, op
     domain = _domain_of_K(k1)
     native, flt, pri, how = _resolve(options, overrides, "E", domain, filter, prior)
     run = lambda f, p: _essential_from_native(_core.estimate_essential(a, b, k1, k2, q, native, f, p))  # noqa: E731
-    r, which = _stages(run, flt, pri, how, a.shape[0])
-    r = _finish(r, how, b, "E", domain, which=which)
+    r, which, criterion = _stages(run, flt, pri, how, a)
+    r = _finish(r, how, b, "E", domain, which=which, criterion=criterion)
     return _degenerate_hint(r, a, b, _threshold_of(options, overrides), k1) if not r.success else r
 
 
@@ -483,8 +513,8 @@ def estimate_fundamental(x1: Any, x2: Any, *_positional: Any, options: Optional[
     native, flt, pri, how = _resolve(options, overrides, "F", domain, filter, prior)
     run = lambda f, p: _fundamental_from_native(  # noqa: E731
         _core.estimate_fundamental(a, b, q, native, s1[0], s1[1], s2[0], s2[1], f, p), _owned(a, x1), _owned(b, x2))
-    r, which = _stages(run, flt, pri, how, a.shape[0])
-    r = _finish(r, how, b, "F", domain, s2, which=which)
+    r, which, criterion = _stages(run, flt, pri, how, a)
+    r = _finish(r, how, b, "F", domain, s2, which=which, criterion=criterion)
     return _degenerate_hint(r, a, b, _threshold_of(options, overrides)) if not r.success else r
 
 
@@ -523,17 +553,17 @@ def estimate_essential_batch(pairs: Iterable[Sequence[Any]], *_positional: Any, 
     run = lambda native, ids, f, p: [_essential_from_native(d) for d in  # noqa: E731
                                      _core.estimate_essential_batch([prepared[i] for i in ids], native,
                                                                     _threads(threads), f, p)]
-    finish = lambda i, r, how, domain, which: _finish(r, how, prepared[i][1], "E", domain,  # noqa: E731
-                                                      which=which)
-    return _grouped_batch("E", [_domain_of_K(p[2]) for p in prepared], [p[0].shape[0] for p in prepared],
+    finish = lambda i, r, how, domain, which, crit: _finish(r, how, prepared[i][1], "E", domain,  # noqa: E731
+                                                            which=which, criterion=crit)
+    return _grouped_batch("E", [_domain_of_K(p[2]) for p in prepared], [p[0] for p in prepared],
                           options, overrides, run, finish, filter, prior)
 
 
-def _grouped_batch(problem: str, domains: List[str], sizes: List[int], options, overrides: dict, run, finish,
+def _grouped_batch(problem: str, domains: List[str], x1s: List[np.ndarray], options, overrides: dict, run, finish,
                    flt: Any = "auto", pri: Any = True):
     """A batch under its options: with filter='auto' each pair gets its camera's model, the pairs of one domain
     running as one native batch (``run(native, indices, filter, prior)``), each through the default pipeline's
-    stages where it applies; ``finish(index, result, how, domain, stage)`` makes the caller's result."""
+    stages where it applies; ``finish(index, result, how, domain, stage, criterion)`` makes the caller's result."""
     results: List[Any] = [None] * len(domains)
     for domain in _groups(domains):
         idx = [i for i, d in enumerate(domains) if d == domain]
@@ -541,23 +571,23 @@ def _grouped_batch(problem: str, domains: List[str], sizes: List[int], options, 
         if not how[1] and len(idx) < len(domains):  # not 'auto': one filter for all, one batch
             idx = list(range(len(domains)))
         stages = _batch_stages(idx, lambda ids, f, p: run(native, ids, f, p), nflt, npri, how,
-                               [sizes[i] for i in idx])
-        for i, r, which in stages:
-            results[i] = finish(i, r, how, domain, which)
+                               [x1s[i] for i in idx])
+        for i, r, which, crit in stages:
+            results[i] = finish(i, r, how, domain, which, crit)
         if len(idx) == len(domains):
             break
     return results
 
 
-def _batch_stages(idx: List[int], run, flt, pri, how, sizes: List[int]):
-    """(index, result, pipeline stage or None) of a batch's pairs: one native batch, or under the default pipeline
-    the plain batch and then one filtered batch of the pairs that turned out hard."""
+def _batch_stages(idx: List[int], run, flt, pri, how, x1s: List[np.ndarray]):
+    """(index, result, pipeline stage or None, criterion or None) of a batch's pairs: one native batch, or under
+    the default pipeline the plain batch and then one filtered batch of the pairs that turned out hard."""
     if not _two_stage(how, flt):
-        return [(i, r, None) for i, r in zip(idx, run(idx, flt, pri))]
+        return [(i, r, None, None) for i, r in zip(idx, run(idx, flt, pri))]
     plain = run(idx, None, None)
-    hard = [k for k, r in enumerate(plain) if _is_hard(r, sizes[k])]
+    hard = [k for k, r in enumerate(plain) if _is_hard(r, x1s[k].shape[0])]
     filtered = dict(zip(hard, run([idx[k] for k in hard], flt, pri))) if hard else {}
-    return [(i, *_pick(r, filtered.get(k))) for k, (i, r) in enumerate(zip(idx, plain))]
+    return [(i, *_pick(r, filtered.get(k), x1s[k], how[0].selection)) for k, (i, r) in enumerate(zip(idx, plain))]
 
 
 def _groups(domains: List[str]) -> List[str]:
@@ -592,10 +622,11 @@ def estimate_fundamental_batch(pairs: Iterable[Sequence[Any]], *_positional: Any
     run = lambda native, ids, f, p: [_fundamental_from_native(d, *points[i]) for i, d in  # noqa: E731
                                      zip(ids, _core.estimate_fundamental_batch([prepared[i] for i in ids], native,
                                                                                _threads(threads), f, p))]
-    finish = lambda i, r, how, domain, which: _finish(r, how, prepared[i][1], "F", domain,  # noqa: E731
-                                                      (prepared[i][5], prepared[i][6]), which=which)
+    finish = lambda i, r, how, domain, which, crit: _finish(r, how, prepared[i][1], "F", domain,  # noqa: E731
+                                                            (prepared[i][5], prepared[i][6]), which=which,
+                                                            criterion=crit)
     return _grouped_batch("F", [_domain_of_image((p[3], p[4]), p[0]) for p in prepared],
-                          [p[0].shape[0] for p in prepared], options, overrides, run, finish, filter, prior)
+                          [p[0] for p in prepared], options, overrides, run, finish, filter, prior)
 
 
 def _homography_options(options: Optional[RansacOptions], overrides: dict, flt: Any) -> dict:

@@ -39,10 +39,11 @@ __all__ = ["RansacOptions", "SprtOptions", "LocalOptimizationOptions", "RefineOp
 _NATIVE_FIELDS: List[Dict[str, Any]] = list(_core._option_fields())
 _NATIVE = {f["name"]: f for f in _NATIVE_FIELDS}
 # Options of the Python layer only (the significance test runs after the core), with their defaults.
-_PYTHON_FIELDS: Dict[str, Any] = {"significance": 0.0}
+_PYTHON_FIELDS: Dict[str, Any] = {"significance": 0.0, "selection": "spread"}
+_SELECTIONS = ("spread", "cost")
 # Deprecated option names of the models, now arguments of the estimate: option name -> the estimate's argument.
 _MODEL_ALIASES = {"filter": "filter", "filter_prior": "prior"}
-_PYTHON_ONLY = ("significance",)
+_PYTHON_ONLY = ("significance", "selection")
 MAX_FILTER_BATCH = int(_NATIVE["filter_batch"]["hi"])  # kMaxFilterBatch
 _INT_MAX = {"int": 2**31 - 1, "int64": 2**63 - 1, "uint64": 2**64 - 1}
 
@@ -301,6 +302,12 @@ class RansacOptions:
             be below this bound, else ``success=False, reason='not_significant'`` (the model and mask are kept).
             ``stats['log10_nfa']`` gives the value on every successful result. None: no test. Default 0.0
             (NFA < 1).
+        selection: how the default pipeline (``filter='auto'``, ``sampler='auto'``) chooses between its two runs
+            where both succeed: 'spread' (the default: the lower cost, unless the other run's inliers spread over
+            image 1 more, by a factor 1.2 in the sum over an 8 x 8 grid of the square root of each cell's inlier
+            count: a wrong motion that one compact cluster of matches agrees with, as repetitive structure makes,
+            can cost less than the true motion, whose inliers cover the scene) or 'cost' (the lower cost).
+            ``stats['pipeline_selection']`` says which criterion decided. Default 'spread'.
 
     Groups (each a class with its fields' documentation; assign a group object, a dict of its fields, or set
     fields through the attribute):
@@ -504,6 +511,8 @@ class RansacOptions:
                 raise ValueError("filter_keep must be <= filter_batch (filter.keep, filter.batch)")
         if v["significance"] is not None:
             num("significance", -1e300, 1e300)
+        if not isinstance(v["selection"], str) or v["selection"] not in _SELECTIONS:
+            raise ValueError(f"selection must be one of {list(_SELECTIONS)}, got {v['selection']!r}")
 
 
 def _signature() -> inspect.Signature:
