@@ -328,26 +328,31 @@ class RansacOptions:
     def __init__(self, **kwargs: Any) -> None:
         object.__setattr__(self, "_v", dict(DEFAULTS))
         object.__setattr__(self, "_models", {})
+        self._apply(kwargs)
+
+    def _apply(self, kwargs: Dict[str, Any]) -> None:
+        """Sets the given keywords (strict keys): groups first, flat keywords over them; validated as a whole."""
         valid = _valid_names()
         unknown = [k for k in kwargs if k not in valid]
         if unknown:
             raise ValueError(_unknown(unknown, valid))
         flat: Dict[str, Any] = {}
-        for k, v in kwargs.items():  # groups first, flat keywords over them
+        for k, v in kwargs.items():
             if k in GROUPS and _is_group_value(k, v):
                 flat = {**self._group_values(k, v), **flat}
             elif k in _MODEL_ALIASES:
-                self._set_model(k, v)
+                self._set_model(k, v, stacklevel=4)
             else:
                 flat[k] = v
-        self._v.update(flat)
-        self._check_values(self._v)
+        new = {**self._v, **flat}
+        self._check_values(new)
+        object.__setattr__(self, "_v", new)
 
     # -- the models (deprecated as options) --------------------------------------------------------------------
-    def _set_model(self, name: str, value: Any) -> None:
+    def _set_model(self, name: str, value: Any, stacklevel: int = 3) -> None:
         arg = _MODEL_ALIASES[name]
         warnings.warn(f"RansacOptions({name}=...) is deprecated: the {arg} model is an argument of the estimate, "
-                      f"e.g. nefsac.estimate_essential(x1, x2, K1, K2, {arg}=...)", DeprecationWarning, stacklevel=3)
+                      f"e.g. nefsac.estimate_essential(x1, x2, K1, K2, {arg}=...)", DeprecationWarning, stacklevel=stacklevel)
         _check_model(arg, value)
         self._models[arg] = value
 
@@ -410,21 +415,7 @@ class RansacOptions:
         o = RansacOptions.__new__(RansacOptions)
         object.__setattr__(o, "_v", dict(self._v))
         object.__setattr__(o, "_models", dict(self._models))
-        valid = _valid_names()
-        unknown = [k for k in overrides if k not in valid]
-        if unknown:
-            raise ValueError(_unknown(unknown, valid))
-        flat: Dict[str, Any] = {}
-        for k, v in overrides.items():
-            if k in GROUPS and _is_group_value(k, v):
-                flat = {**self._group_values(k, v), **flat}
-            elif k in _MODEL_ALIASES:
-                o._set_model(k, v)
-            else:
-                flat[k] = v
-        new = {**o._v, **flat}
-        self._check_values(new)
-        object.__setattr__(o, "_v", new)
+        o._apply(overrides)
         return o
 
     def to_dict(self, nested: bool = False) -> Dict[str, Any]:

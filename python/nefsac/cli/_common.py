@@ -205,6 +205,46 @@ def _bounded(kind: type, lo: float, hi: float, what: str):
 
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return v
+
+
+ENGINE_CHUNK = 16  # --chunk-size's default: pairs per task
+
+
+def add_engine_arguments(parser: argparse.ArgumentParser, engine_help: str) -> None:
+    """nefsac.distributed's flags, shared by the commands that run on its engine: --engine threads|ray (described
+    by ``engine_help``), --address, --workers, --chunk-size."""
+    parser.add_argument("--engine", choices=("threads", "ray"), default=None, help=engine_help)
+    parser.add_argument("--address", default=None, help="--engine ray: the cluster (ray.init's address: 'auto', "
+                        "'ray://HEAD:10001'; default: a local cluster of WORKERS CPUs)")
+    parser.add_argument("--workers", type=_non_negative_int, default=0, help="--engine: threads or Ray actors (0: "
+                        "all cores, or the cluster's CPUs)")
+    parser.add_argument("--chunk-size", type=_positive_int, default=ENGINE_CHUNK,
+                        help=f"--engine: pairs per task (default {ENGINE_CHUNK})")
+
+
+def engine_flags_error(args) -> Optional[str]:
+    """The message (exit 2) for engine flags that need another: --address, --workers and --chunk-size need
+    --engine, --address needs --engine ray; None when they are consistent."""
+    engine = getattr(args, "engine", None)
+    if engine is None:
+        for flag, val, default in (("--address", getattr(args, "address", None), None),
+                                   ("--workers", getattr(args, "workers", 0), 0),
+                                   ("--chunk-size", getattr(args, "chunk_size", ENGINE_CHUNK), ENGINE_CHUNK)):
+            if val != default:
+                return f"{flag} needs --engine threads|ray"
+    elif args.address is not None and engine != "ray":
+        return "--address needs --engine ray"
+    return None
+
+
 def _positive_int(text: str) -> int:
     try:
         v = int(text)

@@ -11,7 +11,8 @@ from pathlib import Path
 from typing import Any, Dict, List, Sequence
 
 from ..eval.methods import Method, MethodError, default_methods, environment, parse_methods
-from ._common import CLIError, _dump_json, _exists, _Formatter, _positive_int, _progress, _threshold
+from ._common import (CLIError, _dump_json, _exists, _Formatter, _positive_int, _progress, _threshold,
+                      add_engine_arguments, engine_flags_error)
 
 
 def register(sub) -> argparse.ArgumentParser:
@@ -45,16 +46,10 @@ def register(sub) -> argparse.ArgumentParser:
     e.add_argument("--no-warmup", action="store_true", help="do not run each method once before timing")
     e.add_argument("--timing", choices=("cpu", "wall"), default="cpu", help="run time reported: CPU time of the "
                    "process (robust to other load; every method runs single-threaded) or wall time")
-    e.add_argument("--engine", choices=("threads", "ray"), default=None, help="run the per-pair evaluation on "
-                   "nefsac.distributed's engine: 'threads' (WORKERS threads of this process) or 'ray' (WORKERS Ray "
-                   "actors, each keeping the methods and their filters loaded; pip install 'nefsac[distributed]'); "
-                   "the per-pair results are those of the default in-process loop, cpu timing is per thread "
-                   "(default: the single-threaded in-process loop)")
-    e.add_argument("--address", default=None, help="--engine ray: the cluster (ray.init's address: 'auto', "
-                   "'ray://HEAD:10001'; default: a local cluster of WORKERS CPUs)")
-    e.add_argument("--workers", type=_non_negative_int, default=0, help="--engine: threads or Ray actors (0: all "
-                   "cores, or the cluster's CPUs)")
-    e.add_argument("--chunk-size", type=_positive_int, default=16, help="--engine: pairs per task")
+    add_engine_arguments(e, "run the per-pair evaluation on nefsac.distributed's engine: 'threads' (WORKERS threads "
+                         "of this process) or 'ray' (WORKERS Ray actors, each keeping the methods and their filters "
+                         "loaded; pip install 'nefsac[distributed]'); the per-pair results are those of the default "
+                         "in-process loop, cpu timing is per thread (default: the single-threaded in-process loop)")
     e.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_eval)
@@ -91,28 +86,13 @@ def _replot(args) -> int:
 
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return v
-
-
 def cmd_eval(args) -> int:
     from ..eval.sets import load_pair_set, load_pair_set_meta  # noqa: PLC0415
 
+    err = engine_flags_error(args)
+    if err:
+        raise CLIError(err)
     engine = getattr(args, "engine", None)
-    if engine is None:
-        for flag, val, default in (("--address", getattr(args, "address", None), None),
-                                   ("--workers", getattr(args, "workers", 0), 0),
-                                   ("--chunk-size", getattr(args, "chunk_size", 16), 16)):
-            if val != default:
-                raise CLIError(f"{flag} needs --engine threads|ray")
-    elif args.address is not None and engine != "ray":
-        raise CLIError("--address needs --engine ray")
 
     if args.replot:
         if args.sets:

@@ -12,15 +12,13 @@ import sys
 import time
 from pathlib import Path
 
-from ..cli._common import MAX_GAP, _bounded, _positive_int, parse_frames, parse_gaps
+from ..cli._common import MAX_GAP, _bounded, add_engine_arguments, engine_flags_error, parse_frames, parse_gaps
 
 __all__ = ["add_arguments", "run", "main", "DATA_SOURCES"]
 
 _count = _bounded(int, 0, 10**7, "a count in [0, 10000000]")
 _positive = _bounded(int, 1, 10**9, "an integer in [1, 1000000000]")
 _fraction = _bounded(float, 0.0, 1.0, "a fraction in [0, 1]")
-_non_negative = _bounded(int, 0, 10**6, "a non-negative integer")
-DEFAULT_CHUNK = 16
 
 DATA_SOURCES = ("kitti", "strecha", "tum", "poses", "synthetic")
 DEFAULT_DATA = {"driving": "kitti,poses,synthetic", "photo": "strecha,tum,poses,synthetic",
@@ -64,17 +62,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--init", default=None, help="fine-tune from a checkpoint of ours (--checkpoint output)")
     parser.add_argument("--real-weight", type=_positive, default=1,
                         help="repeat the samples of real (SIFT) pairs this many times in the pool")
-    parser.add_argument("--engine", choices=("threads", "ray"), default=None,
-                        help="label the pool on nefsac.distributed's engine: 'threads' (WORKERS threads of this "
-                             "process) or 'ray' (WORKERS Ray actors; pip install 'nefsac[distributed]'), each "
-                             "labelling on one core; the pool is that of the default in-process loop (default: the "
-                             "pairs one after the other, each labelled on all cores)")
-    parser.add_argument("--address", default=None, help="--engine ray: the cluster (ray.init's address: 'auto', "
-                        "'ray://HEAD:10001'; default: a local cluster of WORKERS CPUs)")
-    parser.add_argument("--workers", type=_non_negative, default=0, help="--engine: threads or Ray actors (0: all "
-                        "cores, or the cluster's CPUs)")
-    parser.add_argument("--chunk-size", type=_positive_int, default=DEFAULT_CHUNK,
-                        help=f"--engine: pairs per task (default {DEFAULT_CHUNK})")
+    add_engine_arguments(parser, "label the pool on nefsac.distributed's engine: 'threads' (WORKERS threads of this "
+                         "process) or 'ray' (WORKERS Ray actors; pip install 'nefsac[distributed]'), each labelling "
+                         "on one core; the pool is that of the default in-process loop (default: the pairs one "
+                         "after the other, each labelled on all cores)")
     parser.add_argument("--no-progress", action="store_true")
     return parser
 
@@ -82,16 +73,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
 def check_engine(args):
     """The engine flags' error (a message for exit code 2), or None: --address, --workers and --chunk-size need
     --engine, --address needs --engine ray, and an engine labels a new pool (not one loaded with --data)."""
+    err = engine_flags_error(args)
     engine = getattr(args, "engine", None)
-    if engine is None:
-        for flag, val, default in (("--address", getattr(args, "address", None), None),
-                                   ("--workers", getattr(args, "workers", 0), 0),
-                                   ("--chunk-size", getattr(args, "chunk_size", DEFAULT_CHUNK), DEFAULT_CHUNK)):
-            if val != default:
-                return f"{flag} needs --engine threads|ray"
-        return None
-    if args.address is not None and engine != "ray":
-        return "--address needs --engine ray"
+    if err or engine is None:
+        return err
     if _is_pool_file(args.data):
         return f"--engine labels a new pool; --data {args.data} is a labelled pool already"
     if engine == "ray":
