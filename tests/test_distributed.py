@@ -1,7 +1,5 @@
 """The Ray engine of nefsac.colmap on a local cluster (2 workers on the loopback), against the threads engine."""
-import os
 import shutil
-import signal
 import time
 
 import numpy as np
@@ -14,13 +12,6 @@ from nefsac import colmap, distributed  # noqa: E402
 from nefsac.colmap_synthetic import make_synthetic_database  # noqa: E402
 
 OPTS = colmap.VerifyOptions(filter=None, chunk_size=5)
-
-
-@pytest.fixture(scope="module")
-def cluster():
-    ray.init(num_cpus=2, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
-    yield
-    ray.shutdown()
 
 
 @pytest.fixture(scope="module")
@@ -67,21 +58,13 @@ def test_ray_reports_match_the_threads_engine(cluster, dbs, tmp_path):
     assert all(g.stats is None for g in reports["ray", 0].values())
 
 
-def test_ray_recovers_from_a_killed_worker(cluster, dbs, tmp_path):
+def test_ray_recovers_from_a_killed_worker(kill_first_worker, cluster, dbs, tmp_path):
     base, want = dbs
     db = tmp_path / "kill.db"
     shutil.copy(base, db)
-    killed = []
-
-    def kill_one(n):
-        if not killed:
-            pid = distributed.worker_pids()[0]
-            os.kill(pid, signal.SIGKILL)
-            killed.append(pid)
-
-    s = distributed.verify_database_ray(db, options=OPTS, workers=2, progress=False, on_chunk=kill_one,
+    s = distributed.verify_database_ray(db, options=OPTS, workers=2, progress=False, on_chunk=kill_first_worker,
                                         in_flight=1)
-    assert killed and s.pairs == 21
+    assert kill_first_worker.killed and s.pairs == 21
     assert colmap.read_geometries(db) == want
 
 

@@ -104,14 +104,6 @@ def test_map_chunks_checks_its_arguments():
 # ------------------------------------------------------------------------------------------------ Ray
 
 
-@pytest.fixture(scope="module")
-def cluster():
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
-    yield ray
-    ray.shutdown()
-
-
 def test_ray_engine_matches_the_default_loop(cluster, tmp_path, capsys, pair_set, default_run):
     got, summary = _eval(tmp_path, capsys, pair_set, "ray", "--engine", "ray", "--workers", "2", "--chunk-size", "2")
     _same(got, default_run)
@@ -119,21 +111,11 @@ def test_ray_engine_matches_the_default_loop(cluster, tmp_path, capsys, pair_set
     assert "Engine: ray (2 workers, 2 pairs per task)" in (tmp_path / "ray" / "report.md").read_text()
 
 
-def test_ray_engine_recovers_from_a_killed_actor(cluster, pair_set, default_run):
-    import os
-    import signal
+def test_ray_engine_recovers_from_a_killed_actor(kill_first_worker, cluster, pair_set, default_run):
     from nefsac.eval.sets import load_pair_set
-    killed = []
-
-    def kill_one(n):
-        if not killed:
-            pid = distributed.worker_pids()[0]
-            os.kill(pid, signal.SIGKILL)
-            killed.append(pid)
-
     got = distributed.evaluate(load_pair_set(pair_set), SPECS, "E", 1.0, engine="ray", workers=2, chunk_size=1,
-                               on_chunk=kill_one)
-    assert killed
+                               on_chunk=kill_first_worker)
+    assert kill_first_worker.killed
     _same(got, default_run)
 
 

@@ -1,7 +1,5 @@
 """``nefsac train --engine threads|ray``: the labelled pool of the default in-process loop, array for array, whatever
 the engine, the worker count or the chunking (each pair's samples are seeded from (seed, the pair's index))."""
-import os
-import signal
 import sys
 
 import numpy as np
@@ -140,31 +138,15 @@ def test_top_level_cli_exit_code(tmp_path, capsys):
 # ------------------------------------------------------------------------------------------------ Ray
 
 
-@pytest.fixture(scope="module")
-def cluster():
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
-    yield ray
-    ray.shutdown()
-
-
 def test_ray_engine_gives_the_default_pool(cluster, records, default_pools):
     for problem in "EF":
         got = D.build_pool(records, problem, engine="ray", workers=2, chunk_size=2, **KW)
         _same_pool(got, default_pools[problem])
 
 
-def test_ray_engine_recovers_from_a_killed_actor(cluster, records, default_pools):
-    killed = []
-
-    def kill_one(n):
-        if not killed:
-            pid = distributed.worker_pids()[0]
-            os.kill(pid, signal.SIGKILL)
-            killed.append(pid)
-
-    got = distributed.label_pool(records, "E", engine="ray", workers=2, chunk_size=1, on_chunk=kill_one, **KW)
-    assert killed
+def test_ray_engine_recovers_from_a_killed_actor(kill_first_worker, cluster, records, default_pools):
+    got = distributed.label_pool(records, "E", engine="ray", workers=2, chunk_size=1, on_chunk=kill_first_worker, **KW)
+    assert kill_first_worker.killed
     ref = [D.label_pair(r, i, "E", **KW) for i, r in enumerate(records)]
     assert len(got) == len(ref) and got[2] is None
     for g, r in zip(got, ref):
